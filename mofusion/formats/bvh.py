@@ -1,0 +1,385 @@
+"""BVH reader and writer.
+
+The reader accepts any hierarchy (ROOT, JOINT, End Site), any subset of the six
+channels per joint in any order, ``.bvh`` and ``.bvh.gz``. The HIERARCHY block
+is small and parsed token by token (keeping line numbers for errors); the
+MOTION block, which is nearly all of the file, is parsed vectorised with numpy.
+
+Every malformed input raises :class:`~mofusion.errors.BvhError` naming the file
+and line. Values are kept exactly as written (file units, degrees): turning
+channels into rotations and translations is :mod:`mofusion.skeleton.motion`'s job.
+"""
+
+from __future__ import annotations
+
+import gzip
+import io
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from mofusion.errors import BvhError
+
+POSITION_CHANNELS = ("Xposition", "Yposition", "Zposition")
+ROTATION_CHANNELS = ("Xrotation", "Yrotation", "Zrotation")
+VALID_CHANNELS = POSITION_CHANNELS + ROTATION_CHANNELS
+
+
+@dataclass
+class BvhData:
+    """The content of one BVH file, channels as written.
+
+    Attributes:
+        names: joint names (J,), in file (depth-first, topological) order.
+        parents: parent index per joint, -1 for the root (J,).
+        offsets: OFFSET per joint in file units, (J, 3) float64.
+        channels: channel names per joint, e.g. ``("Xposition", ..., "Yrotation")``.
+        end_sites: joint index -> End Site offset (3,) in file units.
+        frame_time: seconds per frame.
+        motion: channel values, (N, C) float64, C = total channel count, in
+            file order (joint by joint, channels in listed order).
+        path: where it was read from ("" if built in memory).
+    """
+
+    names: list[str]
+    parents: list[int]
+    offsets: np.ndarray
+    channels: list[tuple[str, ...]]
+    end_sites: dict[int, np.ndarray]
+    frame_time: float
+    motion: np.ndarray
+    path: str = ""
+    channel_start: list[int] = field(default_factory=list)
+
+    def __post_init__(self):
+        if not self.channel_start:
+            starts, s = [], 0
+            for ch in self.channels:
+                starts.append(s)
+                s += len(ch)
+            self.channel_start = starts
+
+    @property
+    def num_frames(self) -> int:
+        return int(self.motion.shape[0])
+
+    @property
+    def num_joints(self) -> int:
+        return len(self.names)
+
+    @property
+    def fps(self) -> float:
+        return 1.0 / self.frame_time
+
+    def joint_channels(self, j: int) -> np.ndarray:
+        """Values of joint j's channels, (N, len(channels[j]))."""
+        s = self.channel_start[j]
+        return self.motion[:, s : s + len(self.channels[j])]
+
+
+# ----------------------------------------------------------------------------- reading
+def _open_bytes(path: Path) -> bytes:
+    try:
+        if path.name.endswith(".gz"):
+            with gzip.open(path, "rb") as f:
+                return f.read()
+        return path.read_bytes()
+    except FileNotFoundError:
+        raise BvhError(str(path), None, "file not found") from None
+    except (OSError, EOFError) as e:  # gzip.BadGzipFile is an OSError
+        raise BvhError(str(path), None, f"cannot read file: {e}") from None
+
+
+def read_bvh(path: str | os.PathLike) -> BvhData:
+    """Read a ``.bvh`` or ``.bvh.gz`` file. Raises :class:`BvhError` on any defect."""
+    path = Path(path)
+    raw = _open_bytes(path)
+    return parse_bvh(raw, str(path))
+
+
+def parse_bvh(raw: bytes, path: str = "<bytes>") -> BvhData:
+    """Parse BVH content given as bytes; ``path`` only labels error messages."""
+    if b"\x00" in raw[:4096]:
+        raise BvhError(path, None, "binary data, not a BVH text file")
+    try:
+        key = raw.index(b"MOTION")
+    except ValueError:
+        key = -1
+    head_bytes = raw if key < 0 else raw[:key]
+    try:
+        head = head_bytes.decode("utf-8")
+    except UnicodeDecodeError:
+        head = head_bytes.decode("latin-1")
+    names, parents, offsets, channels, end_sites = _parse_hierarchy(head, path, has_motion=key >= 0)
+    head_lines = head.count("\n")
+    n_channels = sum(len(c) for c in channels)
+    frame_time, motion = _parse_motion(raw[key:], path, head_lines + 1, n_channels)
+    return BvhData(
+        names=names,
+        parents=parents,
+        offsets=np.asarray(offsets, dtype=np.float64).reshape(-1, 3),
+        channels=channels,
+        end_sites=end_sites,
+        frame_time=frame_time,
+        motion=motion,
+        path=path,
+    )
+
+
+def _tokens_with_lines(text: str):
+    for ln, line in enumerate(text.splitlines(), start=1):
+        for tok in line.split():
+            yield tok, ln
+
+
+def _parse_hierarchy(text: str, path: str, has_motion: bool):
+    toks = list(_tokens_with_lines(text))
+    n = len(toks)
+    i = 0
+
+    def err(msg, ln=None):
+        raise BvhError(path, ln, msg)
+
+    def take(expect=None, what=None):
+        nonlocal i
+        if i >= n:
+            last = toks[-1][1] if toks else 1
+            err(f"unexpected end of HIERARCHY (expected {what or expect or 'more tokens'})", last)
+        t, ln = toks[i]
+        i += 1
+        if expect is not None and t != expect:
+            err(f"expected {expect!r}, found {t!r}", ln)
+        return t, ln
+
+    def take_float():
+        t, ln = take(what="a number")
+        try:
+            return float(t)
+        except ValueError:
+            err(f"non-numeric value {t!r} in OFFSET", ln)
+
+    if n == 0 or toks[0][0] != "HIERARCHY":
+        err("file does not start with HIERARCHY", toks[0][1] if toks else 1)
+    i = 1
+    names: list[str] = []
+    parents: list[int] = []
+    offsets: list[list[float]] = []
+    channels: list[tuple[str, ...]] = []
+    end_sites: dict[int, np.ndarray] = {}
+    stack: list[tuple[int, int]] = []  # (joint index or -2 for End Site, line of "{")
+
+    t, ln = take("ROOT")
+    while True:
+        # t is ROOT / JOINT / End
+        if t in ("ROOT", "JOINT"):
+            if t == "ROOT" and names:
+                err("more than one ROOT is not supported", ln)
+            if t == "JOINT" and not stack:
+                err("JOINT outside of any joint's braces (unbalanced braces?)", ln)
+            name, nln = take(what="a joint name")
+            if name in ("{", "}"):
+                err(f"{t} without a name", nln)
+            parent = stack[-1][0] if stack else -1
+            if parent == -2:
+                err("JOINT inside an End Site", ln)
+            _, bln = take("{")
+            idx = len(names)
+            names.append(name)
+            parents.append(parent)
+            stack.append((idx, bln))
+            take("OFFSET")
+            offsets.append([take_float(), take_float(), take_float()])
+            tok, cln = take("CHANNELS")
+            cnt_tok, cnt_ln = take(what="a channel count")
+            try:
+                cnt = int(cnt_tok)
+            except ValueError:
+                err(f"channel count {cnt_tok!r} is not an integer", cnt_ln)
+            if not 0 <= cnt <= 6:
+                err(f"channel count {cnt} out of range 0-6", cnt_ln)
+            chans = []
+            for _ in range(cnt):
+                c, chl = take(what="a channel name")
+                if c not in VALID_CHANNELS:
+                    err(f"unknown channel name {c!r} (expected one of {', '.join(VALID_CHANNELS)})", chl)
+                chans.append(c)
+            if len(set(chans)) != len(chans):
+                err(f"repeated channel in {chans}", cln)
+            channels.append(tuple(chans))
+        elif t == "End":
+            _, sln = take("Site")
+            if not stack or stack[-1][0] < 0:
+                err("End Site outside of a joint", sln)
+            owner = stack[-1][0]
+            _, bln = take("{")
+            take("OFFSET")
+            end_sites[owner] = np.array([take_float(), take_float(), take_float()])
+            _, cln = take("}")
+        elif t == "}":
+            if not stack:
+                err("unbalanced braces: '}' without a matching '{'", ln)
+            stack.pop()
+        else:
+            err(f"unexpected token {t!r} in HIERARCHY", ln)
+        if i >= n:
+            break
+        t, ln = take()
+    if stack:
+        idx, bln = stack[-1]
+        err(f"unbalanced braces: '{{' of joint {names[idx]!r} is never closed", bln)
+    if not has_motion:
+        err("no MOTION section", text.count("\n") + 1)
+    return names, parents, offsets, channels, end_sites
+
+
+_SPACE = np.zeros(256, dtype=bool)
+_SPACE[[9, 10, 11, 12, 13, 32]] = True
+
+
+def _parse_motion(buf: bytes, path: str, first_line: int, n_channels: int):
+    """Parse from ``MOTION`` to the end. ``first_line`` is the line of ``MOTION``."""
+    lines = buf.split(b"\n", 3)
+
+    def header(k, label):
+        if len(lines) <= k:
+            raise BvhError(path, first_line + k, f"truncated MOTION: missing '{label}' line")
+        s = lines[k].decode("latin-1").strip()
+        if not s.startswith(label):
+            raise BvhError(path, first_line + k, f"expected '{label}', found {s[:40]!r}")
+        return s[len(label) :].strip()
+
+    if lines[0].strip() != b"MOTION":
+        raise BvhError(path, first_line, f"expected 'MOTION', found {lines[0][:40]!r}")
+    frames_s = header(1, "Frames:")
+    try:
+        n_frames = int(frames_s)
+    except ValueError:
+        raise BvhError(path, first_line + 1, f"frame count {frames_s!r} is not an integer") from None
+    ft_s = header(2, "Frame Time:")
+    try:
+        frame_time = float(ft_s)
+    except ValueError:
+        raise BvhError(path, first_line + 2, f"frame time {ft_s!r} is not a number") from None
+    if not frame_time > 0:
+        raise BvhError(path, first_line + 2, f"frame time must be positive, got {frame_time}")
+    if n_frames <= 0:
+        raise BvhError(path, first_line + 1, f"zero frames: 'Frames: {n_frames}'")
+    data = lines[3] if len(lines) > 3 else b""
+    data_line0 = first_line + 3  # file line number of data's first line
+
+    # Tokens per line, vectorised: a token starts where a non-space follows a space.
+    arr = np.frombuffer(data, dtype=np.uint8)
+    if arr.size == 0:
+        raise BvhError(path, data_line0, f"truncated MOTION: 'Frames: {n_frames}' declared but no frame data")
+    space = _SPACE[arr]
+    starts = np.flatnonzero(~space & np.concatenate(([True], space[:-1])))
+    line_of_byte = np.cumsum(arr == 10)
+    tok_line = line_of_byte[starts]
+    per_line = np.bincount(tok_line, minlength=int(line_of_byte[-1]) + 1)
+    nonempty = np.flatnonzero(per_line)
+    # Frame lines must be contiguous: a blank line inside the data is tolerated only at the end.
+    counts = per_line[nonempty]
+    if n_channels == 0:
+        if nonempty.size:
+            raise BvhError(path, data_line0 + int(nonempty[0]), "frame data present but the hierarchy has no channels")
+        motion = np.zeros((n_frames, 0))
+        return frame_time, motion
+    bad = np.flatnonzero(counts != n_channels)
+    if bad.size:
+        k = int(bad[0])
+        ln = data_line0 + int(nonempty[k])
+        if k == counts.size - 1 and counts[k] < n_channels and counts.size <= n_frames:
+            raise BvhError(
+                path, ln, f"truncated MOTION: last line has {counts[k]} of {n_channels} values"
+                f" ({counts.size} of {n_frames} declared frames present)"
+            )
+        raise BvhError(path, ln, f"wrong number of values: {counts[k]} on this line, expected {n_channels}")
+    n_lines = counts.size
+    if n_lines < n_frames:
+        raise BvhError(
+            path, data_line0 + int(nonempty[-1]),
+            f"truncated MOTION: 'Frames: {n_frames}' declared but only {n_lines} frame lines",
+        )
+    if n_lines > n_frames:
+        raise BvhError(
+            path, first_line + 1,
+            f"frame count disagrees with the data: 'Frames: {n_frames}' declared but {n_lines} frame lines found",
+        )
+    try:
+        values = np.array(data.split(), dtype=np.float64)
+    except ValueError:
+        values = None
+    if values is None or not np.all(np.isfinite(values)):
+        # Slow path, only to locate the offending token.
+        for k, tok in enumerate(data.split()):
+            try:
+                v = float(tok)
+            except ValueError:
+                v = None
+            if v is None or not np.isfinite(v):
+                ln = data_line0 + int(tok_line[k])
+                raise BvhError(path, ln, f"non-numeric value {tok.decode('latin-1')[:30]!r} in frame data")
+    return frame_time, values.reshape(n_frames, n_channels)
+
+
+# ----------------------------------------------------------------------------- writing
+def format_bvh(data: BvhData, precision: int = 6) -> str:
+    """Serialise to BVH text (tab-indented, one frame per line)."""
+    out = io.StringIO()
+    w = out.write
+    w("HIERARCHY\n")
+    children: dict[int, list[int]] = {j: [] for j in range(-1, data.num_joints)}
+    for j, p in enumerate(data.parents):
+        children[p].append(j)
+
+    def fmt(v):
+        return " ".join(f"{x:.{precision}f}" for x in v)
+
+    def emit(j, depth):
+        ind = "\t" * depth
+        kind = "ROOT" if data.parents[j] < 0 else "JOINT"
+        w(f"{ind}{kind} {data.names[j]}\n{ind}{{\n")
+        w(f"{ind}\tOFFSET {fmt(data.offsets[j])}\n")
+        ch = data.channels[j]
+        w(f"{ind}\tCHANNELS {len(ch)}{(' ' + ' '.join(ch)) if ch else ''}\n")
+        for c in children[j]:
+            emit(c, depth + 1)
+        if j in data.end_sites:
+            w(f"{ind}\tEnd Site\n{ind}\t{{\n{ind}\t\tOFFSET {fmt(data.end_sites[j])}\n{ind}\t}}\n")
+        elif not children[j]:
+            # BVH tools expect every leaf to carry an End Site.
+            w(f"{ind}\tEnd Site\n{ind}\t{{\n{ind}\t\tOFFSET 0.0 0.0 0.0\n{ind}\t}}\n")
+        w(f"{ind}}}\n")
+
+    roots = children[-1]
+    if len(roots) != 1:
+        raise ValueError(f"a BVH needs exactly one root, got {len(roots)}")
+    emit(roots[0], 0)
+    w(f"MOTION\nFrames: {data.num_frames}\nFrame Time: {data.frame_time:.8f}\n")
+    if data.motion.shape[1]:
+        buf = io.StringIO()
+        np.savetxt(buf, data.motion, fmt=f"%.{precision}f", delimiter=" ")
+        w(buf.getvalue())
+    else:
+        w("\n" * data.num_frames)
+    return out.getvalue()
+
+
+def write_bvh(path: str | os.PathLike, data: BvhData, precision: int = 6) -> None:
+    """Write atomically (temporary file, then rename); ``.gz`` compresses."""
+    path = Path(path)
+    text = format_bvh(data, precision).encode("utf-8")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    try:
+        if path.name.endswith(".gz"):
+            with gzip.open(tmp, "wb") as f:
+                f.write(text)
+        else:
+            tmp.write_bytes(text)
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()

@@ -1,0 +1,297 @@
+"""The :class:`Skeleton` data structure, topology grouping and heading."""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass, field
+from functools import cached_property
+
+import numpy as np
+import torch
+
+from mofusion.errors import SkeletonError
+
+GROUP_NAMES = ("root", "left_leg", "right_leg", "spine", "left_arm", "right_arm", "head")
+UP = np.array([0.0, 1.0, 0.0])
+
+
+@dataclass(frozen=True)
+class CollapsedRoot:
+    """A redundant root removed on reading; writing restores it (zero channels)."""
+
+    name: str
+    offset: tuple[float, float, float]
+    channels: tuple[str, ...]
+
+
+@dataclass(eq=False)
+class Skeleton:
+    """A kinematic tree.
+
+    Attributes:
+        joint_names: (J,) names, topological order (parents before children).
+        parents: (J,) parent index, -1 for the root (joint 0).
+        offsets: (J, 3) rest offsets to the parent in the skeleton's units.
+        end_sites: joint index -> End Site offset (3,), for export.
+        translated: (J,) whether the joint's translation varies per frame (the
+            root always does). Others use their offset.
+        channels: (J,) BVH channel layout per joint, used when writing, so a file
+            read and written keeps its layout (Bandai-Namco: 6 channels each).
+        unit: metres per skeleton unit (0.01 for centimetres).
+        name: a label, e.g. "bandai" or "canonical".
+        collapsed_root: the redundant root removed on reading, if any.
+    """
+
+    joint_names: tuple[str, ...]
+    parents: tuple[int, ...]
+    offsets: np.ndarray
+    end_sites: dict[int, np.ndarray] = field(default_factory=dict)
+    translated: tuple[bool, ...] = ()
+    channels: tuple[tuple[str, ...], ...] = ()
+    unit: float = 1.0
+    name: str = ""
+    collapsed_root: CollapsedRoot | None = None
+
+    def __post_init__(self):
+        J = len(self.joint_names)
+        self.joint_names = tuple(self.joint_names)
+        self.parents = tuple(int(p) for p in self.parents)
+        self.offsets = np.asarray(self.offsets, dtype=np.float64).reshape(J, 3)
+        if len(self.parents) != J:
+            raise SkeletonError(f"{J} joint names but {len(self.parents)} parents")
+        if J == 0 or self.parents[0] != -1 or any(p < 0 for p in self.parents[1:]):
+            raise SkeletonError("joint 0 must be the only root (parent -1)")
+        if any(p >= j for j, p in enumerate(self.parents) if j):
+            raise SkeletonError("parents must come before their children")
+        if len(set(self.joint_names)) != J:
+            raise SkeletonError("joint names must be unique")
+        if not self.translated:
+            self.translated = (True,) + (False,) * (J - 1)
+        self.translated = tuple(bool(t) for t in self.translated)
+        if not self.channels:
+            rot = ("Zrotation", "Yrotation", "Xrotation")
+            pos = ("Xposition", "Yposition", "Zposition")
+            self.channels = tuple(pos + rot if t else rot for t in self.translated)
+        self.channels = tuple(tuple(c) for c in self.channels)
+
+    # ------------------------------------------------------------------ structure
+    @property
+    def num_joints(self) -> int:
+        return len(self.joint_names)
+
+    def index(self, name: str) -> int:
+        try:
+            return self.joint_names.index(name)
+        except ValueError:
+            raise SkeletonError(f"skeleton {self.name!r} has no joint {name!r}") from None
+
+    @cached_property
+    def children(self) -> list[list[int]]:
+        ch: list[list[int]] = [[] for _ in self.joint_names]
+        for j, p in enumerate(self.parents):
+            if p >= 0:
+                ch[p].append(j)
+        return ch
+
+    def subtree(self, j: int) -> list[int]:
+        out, stack = [], [j]
+        while stack:
+            k = stack.pop()
+            out.append(k)
+            stack.extend(reversed(self.children[k]))
+        return sorted(out)
+
+    def rest_positions(self) -> np.ndarray:
+        """(J, 3) joint positions with every local rotation at identity (skeleton units)."""
+        pos = np.zeros((self.num_joints, 3))
+        for j, p in enumerate(self.parents):
+            pos[j] = self.offsets[j] + (pos[p] if p >= 0 else 0.0)
+        pos[0] = 0.0
+        return pos
+
+    def bone_lengths(self) -> np.ndarray:
+        """(J,) length of each joint's offset (0 for the root)."""
+        L = np.linalg.norm(self.offsets, axis=1)
+        L[0] = 0.0
+        return L
+
+    def path_to_root(self, j: int) -> list[int]:
+        out = [j]
+        while self.parents[out[-1]] >= 0:
+            out.append(self.parents[out[-1]])
+        return out
+
+    def translations(self, num_frames: int, root_position: torch.Tensor | None = None, dtype=torch.float64) -> torch.Tensor:
+        """(N, J, 3) local translations from the offsets, the root's set to ``root_position`` (N, 3)."""
+        t = torch.as_tensor(self.offsets, dtype=dtype).expand(num_frames, -1, -1).clone()
+        if root_position is not None:
+            t[:, 0] = root_position
+        return t
+
+    # ------------------------------------------------------------------ grouping
+    @cached_property
+    def groups(self) -> dict[str, list[int]]:
+        return topology_groups(self)
+
+    @property
+    def is_lafan1(self) -> bool:
+        """LaFAN1 naming (its heading rule is the root's local +Y axis)."""
+        need = {"Hips", "LeftUpLeg", "RightUpLeg", "LeftToe", "RightToe", "Spine2", "LeftForeArm"}
+        return need.issubset(self.joint_names)
+
+    def heading_joints(self) -> tuple[int, int, int, int]:
+        """(left hip, right hip, left shoulder, right shoulder) joint indices for the heading."""
+        g = self.groups
+        rest = self.rest_positions()
+
+        def hip(chain):
+            # skip zero-length joints at the base of the leg (CMU's LHipJoint)
+            for j in chain:
+                if np.linalg.norm(rest[j] - rest[0]) > 1e-6:
+                    return j
+            return chain[0]
+
+        def shoulder(chain):
+            return chain[1] if len(chain) >= 4 else chain[0]
+
+        return hip(g["left_leg"]), hip(g["right_leg"]), shoulder(g["left_arm"]), shoulder(g["right_arm"])
+
+    def forward(self, positions: torch.Tensor, root_rotation: torch.Tensor | None = None) -> torch.Tensor:
+        """Facing direction on the floor, unit (..., 3) with y = 0.
+
+        Args:
+            positions: global joint positions (..., J, 3).
+            root_rotation: global root rotation (..., 3, 3); used for LaFAN1
+                skeletons, whose rule is the root's local +Y axis projected.
+
+        Otherwise the heading is geometric: ``up x across`` where ``across`` is
+        (right hip - left hip) + (right shoulder - left shoulder), after Holden
+        et al. 2016, so it depends on positions alone.
+        """
+        if self.is_lafan1 and root_rotation is not None:
+            f = root_rotation[..., :, 1].clone()
+        else:
+            lh, rh, ls, rs = self.heading_joints()
+            across = (positions[..., rh, :] - positions[..., lh, :]) + (positions[..., rs, :] - positions[..., ls, :])
+            up = torch.tensor([0.0, 1.0, 0.0], dtype=positions.dtype, device=positions.device).expand_as(across)
+            f = torch.cross(up, across, dim=-1)
+        f = f * torch.tensor([1.0, 0.0, 1.0], dtype=f.dtype, device=f.device)
+        return f / f.norm(dim=-1, keepdim=True).clamp_min(1e-9)
+
+    def height(self) -> float:
+        """Rest-pose sum of bone lengths from a foot to the head, in skeleton units.
+
+        A bone-length sum rather than a standing height, because some rigs'
+        zero pose (Bandai-Namco's) is not a standing pose.
+        """
+        g = self.groups
+        L = self.bone_lengths()
+        foot = g["left_leg"][-1]
+        top = g["head"][-1] if g["head"] else g["spine"][-1]
+        up_path = set(self.path_to_root(foot)) ^ set(self.path_to_root(top))
+        return float(sum(L[j] for j in up_path))
+
+    def __repr__(self) -> str:
+        return f"Skeleton({self.name!r}, J={self.num_joints}, unit={self.unit})"
+
+
+# ----------------------------------------------------------------------------- naming
+_CAMEL = re.compile(r"[A-Z]+(?=[A-Z][a-z])|[A-Z]?[a-z]+|[A-Z]+|\d+")
+
+
+def name_tokens(name: str) -> list[str]:
+    """Lower-case word tokens of a joint name: 'LHipJoint' -> ['l', 'hip', 'joint']."""
+    out = []
+    for part in re.split(r"[_\-:.\s|]+", name):
+        out.extend(t.lower() for t in _CAMEL.findall(part))
+    return out
+
+
+def side_from_name(name: str) -> int:
+    """+1 for left, -1 for right, 0 when the name does not say."""
+    toks = set(name_tokens(name))
+    left = bool(toks & {"l", "left", "lft"})
+    right = bool(toks & {"r", "right", "rt", "rgt"})
+    return int(left) - int(right)
+
+
+# ----------------------------------------------------------------------------- topology
+def topology_groups(skel: Skeleton) -> dict[str, list[int]]:
+    """Group joints from the tree alone: root, legs, spine, arms, head.
+
+    * Joints above the first branching joint (the pelvis) are the ``root`` group,
+      with the pelvis itself.
+    * Among the pelvis's children the spine is the largest subtree; the legs are
+      the symmetric pair (equal subtree sizes) among the others.
+    * The spine runs up to the first branching joint (the chest, included); the
+      chest's symmetric pair of subtrees are the arms, what remains is the head.
+    * Left and right come from joint names where they say so, else from the
+      rest-pose x coordinate (+x is the body's left, as on the canonical skeleton).
+
+    Returns a dict with keys :data:`GROUP_NAMES`, each a list of joint indices in
+    tree order (``head`` may be empty).
+    """
+    ch = skel.children
+    size = [len(skel.subtree(j)) for j in range(skel.num_joints)]
+    root_chain = [0]
+    while len(ch[root_chain[-1]]) == 1:
+        root_chain.append(ch[root_chain[-1]][0])
+    pelvis = root_chain[-1]
+    kids = ch[pelvis]
+    if len(kids) < 3:
+        raise SkeletonError(
+            f"skeleton {skel.name!r}: pelvis {skel.joint_names[pelvis]!r} has {len(kids)} children; "
+            "topology grouping needs two legs and a spine"
+        )
+    spine_root = max(kids, key=lambda k: size[k])
+    others = [k for k in kids if k != spine_root]
+    legs = _symmetric_pair(others, size)
+    if legs is None:
+        raise SkeletonError(f"skeleton {skel.name!r}: no symmetric pair of legs under {skel.joint_names[pelvis]!r}")
+    spine = [spine_root]
+    while len(ch[spine[-1]]) == 1:
+        spine.append(ch[spine[-1]][0])
+    chest = spine[-1]
+    ckids = ch[chest]
+    arms = _symmetric_pair(ckids, size) if len(ckids) >= 2 else None
+    if arms is None:
+        raise SkeletonError(f"skeleton {skel.name!r}: no symmetric pair of arms under {skel.joint_names[chest]!r}")
+    head: list[int] = []
+    for k in ckids:
+        if k not in arms:
+            head.extend(skel.subtree(k))
+    # pelvis children that are neither legs nor spine (a tail...) join the root group
+    extra = [j for k in others if k not in legs for j in skel.subtree(k)]
+    rest = skel.rest_positions()
+
+    def side(chain_root: int) -> float:
+        votes = sum(side_from_name(skel.joint_names[j]) for j in skel.subtree(chain_root))
+        return votes if votes != 0 else float(np.sign(rest[skel.subtree(chain_root)][:, 0].mean() - rest[pelvis, 0]))
+
+    def order(pair):
+        a, b = pair
+        sa, sb = side(a), side(b)
+        if sa == sb:
+            raise SkeletonError(f"skeleton {skel.name!r}: cannot tell left from right for {skel.joint_names[a]!r}")
+        return (a, b) if sa > sb else (b, a)
+
+    ll, rl = order(legs)
+    la, ra = order(arms)
+    return {
+        "root": sorted(root_chain + extra),
+        "left_leg": skel.subtree(ll),
+        "right_leg": skel.subtree(rl),
+        "spine": spine,
+        "left_arm": skel.subtree(la),
+        "right_arm": skel.subtree(ra),
+        "head": sorted(head),
+    }
+
+
+def _symmetric_pair(cands: list[int], size: list[int]) -> tuple[int, int] | None:
+    best = None
+    for i, a in enumerate(cands):
+        for b in cands[i + 1 :]:
+            if size[a] == size[b] and (best is None or size[a] > size[best[0]]):
+                best = (a, b)
+    return best
