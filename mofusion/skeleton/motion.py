@@ -11,6 +11,7 @@ import torch
 from mofusion.formats.bvh import POSITION_CHANNELS, BvhData, read_bvh, write_bvh
 from mofusion.geometry import euler_to_matrix, matrix_to_euler
 from mofusion.skeleton.kinematics import forward_kinematics
+from mofusion.errors import SkeletonError
 from mofusion.skeleton.skeleton import CollapsedRoot, Skeleton
 
 UNIT_CANDIDATES = {"m": 1.0, "cm": 0.01, "mm": 0.001, "inch": 0.0254, "cmu": 0.0254 / 0.45}
@@ -158,7 +159,10 @@ def motion_from_bvh(
         )
     skel = Skeleton(**skel_kwargs, collapsed_root=collapsed)
     if unit is None:
-        unit = guess_unit(skel.height())[1]
+        try:
+            unit = guess_unit(skel.height())[1]
+        except SkeletonError:
+            unit = 1.0  # not a humanoid the grouping understands: keep file units
     elif isinstance(unit, str):
         unit = UNIT_CANDIDATES[unit]
     skel.unit = float(unit)

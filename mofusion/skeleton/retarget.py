@@ -26,10 +26,11 @@ How a source clip becomes a canonical clip
 5. **Unmapped canonical joints** get identity local rotations; **unmapped
    source joints** are folded into their nearest mapped ancestor (their
    rotation is absorbed in the mapped descendants' global rotations).
-6. **Scale and floor.** Positions are scaled by ``H_canonical / H_source``
-   (foot-to-head bone-length sums, see :meth:`Skeleton.height`); the root height
-   is shifted so that a standing pose stands on the same floor despite
-   different leg proportions.
+6. **Scale and floor.** The canonical bones are fixed, so scaling is the root
+   trajectory's: by the leg-length ratio (default) or by the height ratio
+   ``H_canonical / H_source`` (foot-to-head bone-length sums, see
+   :meth:`Skeleton.height`). The root height is then shifted so that the
+   floors match (from a standing pose, refined on the fitting clips).
 
 The inverse (:func:`inverse_retarget`) applies ``G_s = G_c C^-1 W`` and gives
 unmapped source joints either a reference clip's rotations (exact round trip)
@@ -175,6 +176,22 @@ class RetargetPlan:
     alignment: torch.Tensor
     unmapped_rotations: torch.Tensor
     segments: dict[int, list[int]] = field(default_factory=dict)
+    height_scale: float = 1.0
+    root_scale: str = "leg"
+
+    def leg_length(self) -> tuple[float, float]:
+        """(source, target) rest thigh + shin length, mean of both sides, in their units."""
+        out = []
+        for skel, idx in ((self.source, lambda t: self.mapping.get(t)), (self.target, lambda t: t)):
+            rest = skel.rest_positions()
+            sides = []
+            for side in ("L", "R"):
+                chain = [idx(self.target.index(f"{side}_{n}")) for n in ("hip", "knee", "ankle")]
+                if None in chain:
+                    continue
+                sides.append(sum(np.linalg.norm(rest[b] - rest[a]) for a, b in zip(chain[:-1], chain[1:])))
+            out.append(float(np.mean(sides)) if sides else 0.0)
+        return out[0], out[1]
 
     # -------------------------------------------------------------- fitting
     @classmethod
@@ -185,8 +202,17 @@ class RetargetPlan:
         target: Skeleton | None = None,
         aliases: dict[str, dict[str, str]] | None = None,
         unit: float | str | None = None,
+        root_scale: str = "leg",
     ) -> "RetargetPlan":
-        """Fit a plan for ``source`` (optionally from clips, which fix bone twists)."""
+        """Fit a plan for ``source`` (optionally from clips, which fix bone twists).
+
+        ``root_scale`` picks how the root trajectory is scaled (the canonical
+        bones are fixed, so this is all that scaling changes): "height", the
+        ratio of foot-to-head bone-length sums, or "leg" (default), the ratio of
+        thigh + shin lengths, which keeps strides and floor contact consistent
+        with the canonical legs when the source's legs are proportionally longer
+        or shorter (CMU's are ~10 % longer than SMPL's at equal height).
+        """
         target = target or canonical_skeleton()
         mapping, conv = map_joints(source, target, aliases)
         if mapping[0] != 0:
@@ -260,7 +286,15 @@ class RetargetPlan:
         h_src = source.height()
         if h_src <= 0:
             raise RetargetError(f"skeleton {source.name!r} has zero height")
-        plan.scale = target.height() * target.unit / h_src
+        plan.height_scale = target.height() * target.unit / h_src
+        if root_scale == "height":
+            plan.scale = plan.height_scale
+        elif root_scale == "leg":
+            ls, lt = plan.leg_length()
+            plan.scale = lt * target.unit / ls if ls > 0 else plan.height_scale
+        else:
+            raise RetargetError(f"root_scale must be 'height' or 'leg', got {root_scale!r}")
+        plan.root_scale = root_scale
         plan.height_shift = plan._standing_shift()
         if frames:
             # With clips, match the floors directly (median over clips of the
@@ -303,7 +337,8 @@ class RetargetPlan:
         )
         return (
             f"retarget {self.source.name!r} -> {self.target.name!r}: convention={self.convention}, "
-            f"unit={self.unit_name} ({self.unit:g} m/unit), scale={self.scale:.5f} m/unit, "
+            f"unit={self.unit_name} ({self.unit:g} m/unit), root scale ({self.root_scale})={self.scale:.5f} m/unit "
+            f"(height ratio {self.height_scale:.5f}), "
             f"height_shift={self.height_shift * 100:.1f} cm, {len(self.mapping)} joints mapped: {m}"
         )
 

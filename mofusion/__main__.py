@@ -1,0 +1,5 @@
+import sys
+
+from mofusion.cli.main import main
+
+sys.exit(main())

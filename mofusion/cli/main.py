@@ -1,0 +1,114 @@
+"""The ``mofusion`` command line.
+
+``mofusion bvh info FILE``, ``mofusion bvh positions FILE --out F.npy`` and
+``mofusion bvh retarget FILE --out OUT.bvh``. Every failure prints one line
+``mofusion: error: ...`` and exits with status 2 (1 for unexpected errors).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from mofusion.errors import MoFusionError
+
+
+def _cmd_bvh_info(args) -> int:
+    import numpy as np
+
+    from mofusion.formats.bvh import read_bvh
+    from mofusion.skeleton.motion import guess_unit, motion_from_bvh
+
+    bvh = read_bvh(args.file)
+    motion = motion_from_bvh(bvh)
+    skel = motion.skeleton
+    unit_name, unit = guess_unit(skel.height())
+    print(f"file:      {args.file}")
+    print(f"frames:    {bvh.num_frames} at {bvh.fps:.3f} fps ({bvh.num_frames / bvh.fps:.2f} s)")
+    print(f"joints:    {bvh.num_joints} in the file, {sum(len(c) for c in bvh.channels)} channels")
+    if skel.collapsed_root is not None:
+        print(f"root:      redundant root {skel.collapsed_root.name!r} collapsed into {skel.joint_names[0]!r}")
+    print(f"height:    {skel.height():.3f} file units (foot-to-head bone lengths); unit guess: {unit_name} "
+          f"({unit:g} m/unit) -> {skel.height() * unit:.2f} m")
+    for j, name in enumerate(bvh.names):
+        depth = 0
+        p = bvh.parents[j]
+        while p >= 0:
+            depth += 1
+            p = bvh.parents[p]
+        off = np.array2string(bvh.offsets[j], precision=3, suppress_small=True)
+        print(f"  {'  ' * depth}{name:<20s} offset {off:<28s} {' '.join(bvh.channels[j])}")
+    print("topology groups:")
+    for g, idx in skel.groups.items():
+        print(f"  {g:<10s} {', '.join(skel.joint_names[i] for i in idx) or '-'}")
+    return 0
+
+
+def _cmd_bvh_positions(args) -> int:
+    import numpy as np
+
+    from mofusion.formats.bvh import read_bvh
+    from mofusion.skeleton.motion import motion_from_bvh
+    from mofusion.utils.io import atomic_np_save
+
+    bvh = read_bvh(args.file)
+    motion = motion_from_bvh(bvh, collapse_root=False)
+    pos = motion.positions().numpy().astype(np.float64)
+    atomic_np_save(args.out, pos)
+    print(f"wrote {args.out}: positions {pos.shape} (frames, joints, xyz) in file units")
+    return 0
+
+
+def _cmd_bvh_retarget(args) -> int:
+    from mofusion.skeleton.motion import load_bvh, save_bvh
+    from mofusion.skeleton.retarget import RetargetPlan, retarget
+
+    motion = load_bvh(args.file, unit=args.unit)
+    plan = RetargetPlan.fit(motion.skeleton, [motion])
+    print(plan.summary())
+    out = retarget(motion, plan)
+    if args.fps:
+        from mofusion.motion.features import resample
+
+        out = resample(out, args.fps)
+    save_bvh(args.out, out)
+    print(f"wrote {args.out}: {out.num_frames} frames at {out.fps:g} fps on the canonical skeleton (metres)")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="mofusion", description="MoFusion: unified motion synthesis with diffusion.")
+    sub = p.add_subparsers(dest="command", required=True)
+    bvh = sub.add_parser("bvh", help="inspect, measure and retarget BVH files")
+    bsub = bvh.add_subparsers(dest="bvh_command", required=True)
+    info = bsub.add_parser("info", help="joints, channels, frames, fps, unit guess, topology groups")
+    info.add_argument("file")
+    info.set_defaults(func=_cmd_bvh_info)
+    pos = bsub.add_parser("positions", help="world joint positions (N, J, 3) in file units, every joint")
+    pos.add_argument("file")
+    pos.add_argument("--out", required=True)
+    pos.set_defaults(func=_cmd_bvh_positions)
+    rt = bsub.add_parser("retarget", help="the clip on the canonical skeleton, as BVH in metres")
+    rt.add_argument("file")
+    rt.add_argument("--out", required=True)
+    rt.add_argument("--unit", default=None, help="source unit: m, cm, mm, inch, cmu (default: guessed)")
+    rt.add_argument("--fps", type=float, default=None, help="resample to this frame rate")
+    rt.set_defaults(func=_cmd_bvh_retarget)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except MoFusionError as e:
+        print(f"mofusion: error: {e}", file=sys.stderr)
+        return 2
+    except (OSError, ValueError, KeyError) as e:
+        print(f"mofusion: error: {type(e).__name__}: {e}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

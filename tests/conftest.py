@@ -1,0 +1,59 @@
+"""Shared fixtures. Real data lives read-only in ../shared/data beside the checkout."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+SHARED = Path(os.environ.get("MOFUSION_SHARED_DATA", REPO.parent / "shared" / "data"))
+IN_CI = os.environ.get("CI", "").lower() in ("1", "true", "yes")
+
+
+def shared_path(*parts: str) -> Path:
+    """A path under ../shared/data: skip when absent, but fail under CI=true."""
+    p = SHARED.joinpath(*parts)
+    if not p.exists():
+        msg = f"shared data not found at {p} (see README: ../shared/data)"
+        if IN_CI:
+            pytest.fail(msg + "; CI=true requires it")
+        pytest.skip(msg)
+    return p
+
+
+def bandai_files() -> list[Path]:
+    root = shared_path("bandai-namco")
+    return sorted(root.glob("dataset-*/data/*.bvh"))
+
+
+def cmu_files() -> list[Path]:
+    root = shared_path("cmu-xia")
+    return sorted(root.rglob("*.bvh"))
+
+
+LAFAN1_JOINTS = [
+    ("Hips", -1, (0, 0, 0)), ("LeftUpLeg", 0, (0.1, -0.05, 0)), ("LeftLeg", 1, (0, -0.42, 0)),
+    ("LeftFoot", 2, (0, -0.42, 0)), ("LeftToe", 3, (0, -0.05, 0.14)), ("RightUpLeg", 0, (-0.1, -0.05, 0)),
+    ("RightLeg", 5, (0, -0.42, 0)), ("RightFoot", 6, (0, -0.42, 0)), ("RightToe", 7, (0, -0.05, 0.14)),
+    ("Spine", 0, (0, 0.1, 0)), ("Spine1", 9, (0, 0.12, 0)), ("Spine2", 10, (0, 0.12, 0)), ("Neck", 11, (0, 0.2, 0)),
+    ("Head", 12, (0, 0.1, 0)), ("LeftShoulder", 11, (0.05, 0.15, 0)), ("LeftArm", 14, (0.12, 0, 0)),
+    ("LeftForeArm", 15, (0.28, 0, 0)), ("LeftHand", 16, (0.25, 0, 0)), ("RightShoulder", 11, (-0.05, 0.15, 0)),
+    ("RightArm", 18, (-0.12, 0, 0)), ("RightForeArm", 19, (-0.28, 0, 0)), ("RightHand", 20, (-0.25, 0, 0)),
+]  # fmt: skip
+
+
+@pytest.fixture
+def lafan1_skeleton():
+    import numpy as np
+
+    from mofusion.skeleton import Skeleton
+
+    return Skeleton(
+        joint_names=[n for n, _, _ in LAFAN1_JOINTS],
+        parents=[p for _, p, _ in LAFAN1_JOINTS],
+        offsets=np.array([o for _, _, o in LAFAN1_JOINTS], dtype=float) * 100,
+        unit=0.01,
+        name="lafan1-fixture",
+    )
