@@ -275,9 +275,9 @@ def _parse_motion(buf: bytes, path: str, first_line: int, n_channels: int):
         raise BvhError(path, data_line0, f"truncated MOTION: 'Frames: {n_frames}' declared but no frame data")
     space = _SPACE[arr]
     starts = np.flatnonzero(~space & np.concatenate(([True], space[:-1])))
-    line_of_byte = np.cumsum(arr == 10)
-    tok_line = line_of_byte[starts]
-    per_line = np.bincount(tok_line, minlength=int(line_of_byte[-1]) + 1)
+    newlines = np.flatnonzero(arr == 10)
+    tok_line = np.searchsorted(newlines, starts)  # line index (0-based) of each token
+    per_line = np.bincount(tok_line, minlength=newlines.size + 1)
     nonempty = np.flatnonzero(per_line)
     # Frame lines must be contiguous: a blank line inside the data is tolerated only at the end.
     counts = per_line[nonempty]
