@@ -247,8 +247,9 @@ class RetargetPlan:
         # Source segment vectors b in each mapped source joint's frame: from the clips
         # (mean direction) or from the zero pose with unmapped joints at their mean.
         if frames:
-            Gs = torch.cat([m.fk()[0] for m in frames], 0)
-            Ps = torch.cat([m.fk()[1] for m in frames], 0)
+            fks = [m.fk() for m in frames]  # once per clip: both globals and positions are used
+            Gs = torch.cat([g for g, _ in fks], 0)
+            Ps = torch.cat([p for _, p in fks], 0)
         else:
             from mofusion.skeleton.kinematics import forward_kinematics
 

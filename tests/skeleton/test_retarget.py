@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import torch
 
-from mofusion.errors import RetargetError
+from mofusion.errors import RetargetError, SkeletonError
 from mofusion.skeleton import Skeleton, canonical_skeleton, load_bvh
 from mofusion.skeleton.retarget import RetargetPlan, inverse_retarget, map_joints, measure_retarget, retarget
 from tests.conftest import bandai_files, cmu_files
@@ -112,5 +112,5 @@ def test_tpose_source_gets_identity_like_alignment(lafan1_skeleton):
 
 def test_bad_skeleton_errors():
     tiny = Skeleton(["a", "b", "c"], [-1, 0, 1], np.ones((3, 3)))
-    with pytest.raises((RetargetError, Exception), match="pelvis|children"):
+    with pytest.raises((RetargetError, SkeletonError), match="pelvis|children"):
         RetargetPlan.fit(tiny)
