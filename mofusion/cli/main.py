@@ -76,6 +76,42 @@ def _cmd_bvh_retarget(args) -> int:
     return 0
 
 
+def _data_overrides(args) -> tuple[list[str], list[str]]:
+    """Split ``prepare`` arguments: ``key=value`` overrides of the source (or ``data.<key>``)."""
+    bad = [a for a in args.overrides if "=" not in a]
+    if bad:
+        raise MoFusionError(f"expected key=value overrides, got {bad}")
+    return args.overrides
+
+
+def _cmd_data_prepare(args) -> int:
+    import logging
+
+    from mofusion.data.cache import PrepareOptions, format_summary, prepare
+    from mofusion.data.config import compose_data
+
+    logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    cfg = compose_data(args.name, _data_overrides(args))
+    opts = PrepareOptions(fps=cfg.fps, skeleton=cfg.skeleton, min_frames=cfg.min_frames, music_sr=cfg.music_sr,
+                          strict=cfg.strict, workers=cfg.prepare_workers, cache_dir=cfg.cache_dir)
+    for name, scfg in cfg.sources.items():
+        corpus = prepare(name, scfg, opts, force=args.force)
+        print(format_summary(corpus.summary))
+        print(f"cache: {corpus.path}")
+    return 0
+
+
+def _cmd_data_list(args) -> int:
+    from mofusion.data.config import conf_dir
+    from mofusion.data.source import source_class, source_names
+
+    for n in source_names():
+        cls = source_class(n)
+        doc = (cls.__module__ and __import__(cls.__module__, fromlist=["_"]).__doc__ or "").strip().splitlines()
+        print(f"{n:12s} {doc[0] if doc else ''}  [{conf_dir() / 'data' / (n + '.yaml')}]")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="mofusion", description="MoFusion: unified motion synthesis with diffusion.")
     sub = p.add_subparsers(dest="command", required=True)
@@ -94,6 +130,17 @@ def build_parser() -> argparse.ArgumentParser:
     rt.add_argument("--unit", default=None, help="source unit: m, cm, mm, inch, cmu (default: guessed)")
     rt.add_argument("--fps", type=float, default=None, help="resample to this frame rate")
     rt.set_defaults(func=_cmd_bvh_retarget)
+    data = sub.add_parser("data", help="list motion sources and prepare their caches")
+    dsub = data.add_subparsers(dest="data_command", required=True)
+    prep = dsub.add_parser("prepare", help="read, retarget, resample and encode a source into the cache",
+                           description="e.g. mofusion data prepare bvh_folder root=/path/to/clips; "
+                           "data-module keys (fps=30 skeleton=native strict=true cache_dir=...) work too")
+    prep.add_argument("name", help="a source (conf/data/<name>.yaml), or several joined by commas")
+    prep.add_argument("overrides", nargs="*", help="key=value options")
+    prep.add_argument("--force", action="store_true", help="rebuild even when the cache is current")
+    prep.set_defaults(func=_cmd_data_prepare)
+    ls = dsub.add_parser("list", help="the registered sources")
+    ls.set_defaults(func=_cmd_data_list)
     return p
 
 

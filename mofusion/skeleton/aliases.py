@@ -43,6 +43,11 @@ _LAFAN1 = {
     "{s}_collar": "{side}Shoulder", "{s}_shoulder": "{side}Arm", "{s}_elbow": "{side}ForeArm", "{s}_wrist": "{side}Hand",
 }  # fmt: skip
 _MIXAMO = dict(_LAFAN1, **{"{s}_foot": "{side}ToeBase"})
+_KIT = {
+    "pelvis": "root", "spine1": "BP", "spine2": "BT", "spine3": "collar", "neck": "BLN", "head": "BUN",
+    "{s}_hip": "{side}_H", "{s}_knee": "{side}_K", "{s}_ankle": "{side}_A", "{s}_foot": "{side}_Fx",
+    "{s}_collar": "{side}_SC", "{s}_shoulder": "{side}_S", "{s}_elbow": "{side}_E", "{s}_wrist": "{side}_W",
+}  # fmt: skip  (the folded MMM model of mofusion.formats.mmm)
 _SMPL = {k: k for k in (
     "pelvis", "spine1", "spine2", "spine3", "neck", "head", "L_hip", "R_hip", "L_knee", "R_knee", "L_ankle", "R_ankle",
     "L_foot", "R_foot", "L_collar", "R_collar", "L_shoulder", "R_shoulder", "L_elbow", "R_elbow", "L_wrist", "R_wrist",
@@ -53,6 +58,7 @@ DEFAULT_ALIASES: dict[str, dict[str, str]] = {
     "cmu": _sided(_CMU, "Left", "Right"),
     "lafan1": _sided(_LAFAN1, "Left", "Right"),
     "mixamo": _sided(_MIXAMO, "Left", "Right"),
+    "kit": _sided(_KIT, "L", "R"),
     "smpl": _SMPL,
 }
 

@@ -28,6 +28,9 @@ CANONICAL_OFFSETS = np.array([
     [0.0910, 0.0305, -0.0089], [-0.0960, 0.0326, -0.0091], [0.2596, -0.0128, -0.0275],
     [-0.2537, -0.0133, -0.0214], [0.2492, 0.0090, -0.0012], [-0.2553, 0.0078, -0.0056],
 ])  # fmt: skip
+#: the pelvis rest position of SMPL's neutral mean shape in the body-model frame (metres): the
+#: pelvis sits at ``trans + SMPL_PELVIS_REST`` for SMPL parameters (AMASS, AIST++)
+SMPL_PELVIS_REST = np.array([-0.00179506, -0.22333345, 0.02821913])
 #: feet used for contacts and floors: ankles and toes
 CANONICAL_FEET = ("L_ankle", "R_ankle", "L_foot", "R_foot")
 

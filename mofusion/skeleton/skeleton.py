@@ -74,6 +74,46 @@ class Skeleton:
             self.channels = tuple(pos + rot if t else rot for t in self.translated)
         self.channels = tuple(tuple(c) for c in self.channels)
 
+    # ------------------------------------------------------------------ serialisation
+    def to_dict(self) -> dict:
+        """Plain JSON-able form (lists and numbers); :meth:`from_dict` inverts it."""
+        return {
+            "joint_names": list(self.joint_names),
+            "parents": list(self.parents),
+            "offsets": self.offsets.tolist(),
+            "end_sites": {str(k): np.asarray(v).tolist() for k, v in self.end_sites.items()},
+            "translated": list(self.translated),
+            "channels": [list(c) for c in self.channels],
+            "unit": self.unit,
+            "name": self.name,
+            "collapsed_root": None if self.collapsed_root is None else {
+                "name": self.collapsed_root.name, "offset": list(self.collapsed_root.offset),
+                "channels": list(self.collapsed_root.channels)},
+        }
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "Skeleton":
+        cr = d.get("collapsed_root")
+        return cls(
+            joint_names=tuple(d["joint_names"]),
+            parents=tuple(d["parents"]),
+            offsets=np.asarray(d["offsets"], dtype=np.float64),
+            end_sites={int(k): np.asarray(v, dtype=np.float64) for k, v in d.get("end_sites", {}).items()},
+            translated=tuple(d.get("translated", ())),
+            channels=tuple(tuple(c) for c in d.get("channels", ())),
+            unit=float(d.get("unit", 1.0)),
+            name=d.get("name", ""),
+            collapsed_root=None if cr is None else CollapsedRoot(cr["name"], tuple(cr["offset"]), tuple(cr["channels"])),
+        )
+
+    def signature(self) -> str:
+        """A short hash of names, parents and offsets: equal for clips on the same rig."""
+        import hashlib
+
+        h = hashlib.sha1(repr((self.joint_names, self.parents)).encode())
+        h.update((np.round(self.offsets * self.unit, 4) + 0.0).tobytes())  # +0.0 folds -0.0
+        return h.hexdigest()[:12]
+
     # ------------------------------------------------------------------ structure
     @property
     def num_joints(self) -> int:

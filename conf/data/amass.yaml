@@ -1,0 +1,3 @@
+# AMASS .npz (poses, trans, mocap_framerate), Z up, through FK on the canonical (SMPL mean-shape) skeleton.
+root: null
+weight: 1.0

@@ -1,0 +1,390 @@
+"""The prepared-corpus cache: a source read, resampled, retargeted and encoded once.
+
+Layout of one prepared corpus, ``<cache dir>/<source>-<key>/``:
+
+* ``features.npy``: (F, D) float32, every clip's frames back to back (metres; not normalised);
+* ``music.npy``: (S,) float32 audio of the clips that have music, back to back (optional);
+* ``audio/<id>.wav``: the built-in corpus's synthesised beat tracks;
+* ``index.json``: the clips (id, start, length, texts, labels, keys, split, music span), the
+  skeleton, fps, codec version, the configuration and the summary.
+
+The key hashes the source's file list (path, size, mtime), its options, the
+target fps and skeleton, the codec version and :data:`PREPARE_VERSION`. A
+changed input gives a new key, so a stale cache is never read. The corpus is
+built in a temporary folder and renamed into place, so an interrupted prepare
+leaves nothing that a later run trusts. A lock file serialises concurrent
+prepares of the same key (under DDP, rank 0 prepares while the others wait).
+
+The default cache location is ``$MOFUSION_CACHE`` or ``~/.cache/mofusion/prepared``.
+"""
+
+from __future__ import annotations
+
+import fcntl
+import hashlib
+import json
+import logging
+import os
+import shutil
+import time
+from collections import Counter
+from concurrent.futures import ProcessPoolExecutor
+from contextlib import contextmanager
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from mofusion.data.source import Clip, DataError, Item, MotionSource, source_class
+from mofusion.formats.audio import read_audio, write_wav
+from mofusion.motion.features import CODEC_VERSION, FeatureSpec, encode, resample
+from mofusion.skeleton.canonical import canonical_skeleton
+from mofusion.skeleton.skeleton import Skeleton
+
+log = logging.getLogger("mofusion.data")
+
+#: bump when what prepare writes changes
+PREPARE_VERSION = 1
+#: clips loaded to fit a retargeting plan per native skeleton
+FIT_CLIPS = 12
+
+
+def default_cache_dir() -> Path:
+    env = os.environ.get("MOFUSION_CACHE")
+    return Path(env) if env else Path.home() / ".cache" / "mofusion" / "prepared"
+
+
+@dataclass
+class PrepareOptions:
+    """What a prepared corpus depends on besides the source.
+
+    Attributes:
+        fps: target frame rate.
+        skeleton: "canonical" (retargeted) or "native".
+        min_frames: clips shorter than this (after resampling) are skipped.
+        music_sr: sample rate of stored audio (Hz).
+        strict: turn skipped clips into an error.
+        workers: processes for the main pass (0 or 1: in-process).
+        cache_dir: None for :func:`default_cache_dir`.
+        progress: show a progress bar.
+    """
+
+    fps: float = 12.5
+    skeleton: str = "canonical"
+    min_frames: int = 8
+    music_sr: int = 22050
+    strict: bool = False
+    workers: int = 2
+    cache_dir: str | None = None
+    progress: bool = True
+
+
+@dataclass
+class ClipRecord:
+    """One clip of a prepared corpus (``features[start:start + length]``)."""
+
+    id: str
+    start: int
+    length: int
+    texts: list[str] = field(default_factory=list)
+    labels: dict = field(default_factory=dict)
+    keys: list[str] = field(default_factory=list)
+    split: str | None = None
+    music_start: int = -1  # sample index into music.npy, -1 when none
+    music_length: int = 0
+    music_offset: float = 0.0  # seconds into the clip's audio where frame 0 sits
+
+
+class PreparedCorpus:
+    """A prepared corpus opened read-only (features memory-mapped)."""
+
+    def __init__(self, path: str | os.PathLike):
+        self.path = Path(path)
+        try:
+            self.index = json.loads((self.path / "index.json").read_text())
+        except (OSError, ValueError) as e:
+            raise DataError(f"{self.path}: not a prepared corpus ({e})") from e
+        self.name: str = self.index["source"]
+        self.fps: float = float(self.index["fps"])
+        self.skeleton = Skeleton.from_dict(self.index["skeleton"])
+        self.skeleton_id: str = self.index["skeleton_id"]
+        self.spec = FeatureSpec(self.skeleton.num_joints)
+        self.clips = [ClipRecord(**c) for c in self.index["clips"]]
+        self.features = np.load(self.path / "features.npy", mmap_mode="r")
+        mp = self.path / "music.npy"
+        self.music = np.load(mp, mmap_mode="r") if mp.exists() else None
+        self.music_sr: int = int(self.index.get("music_sr", 0))
+        self.summary: dict = self.index["summary"]
+
+    def __len__(self) -> int:
+        return len(self.clips)
+
+    def clip_features(self, i: int) -> np.ndarray:
+        c = self.clips[i]
+        return self.features[c.start: c.start + c.length]
+
+    @property
+    def lengths(self) -> np.ndarray:
+        return np.array([c.length for c in self.clips], dtype=np.int64)
+
+    def __repr__(self) -> str:
+        return f"PreparedCorpus({self.name!r}, clips={len(self)}, frames={self.features.shape[0]}, fps={self.fps})"
+
+
+# ----------------------------------------------------------------------------- keys and locks
+def _file_entries(items: list[Item]) -> list[tuple[str, int, int]]:
+    out = []
+    for it in items:
+        for f in it.files:
+            try:
+                st = os.stat(f)
+                out.append((f, st.st_size, st.st_mtime_ns))
+            except OSError:
+                out.append((f, -1, -1))
+    return out
+
+
+def cache_key(name: str, source: MotionSource, items: list[Item], opts: PrepareOptions) -> str:
+    cfg = {k: v for k, v in asdict(source.cfg).items() if k not in ("weight",)}
+    payload = {
+        "source": name, "config": cfg, "fps": float(opts.fps), "skeleton": opts.skeleton,
+        "min_frames": opts.min_frames, "music_sr": opts.music_sr, "codec": CODEC_VERSION,
+        "prepare": PREPARE_VERSION, "extra": source.fingerprint(), "files": _file_entries(items),
+        "items": [it.id for it in items],
+    }
+    return hashlib.sha256(json.dumps(payload, sort_keys=True, default=str).encode()).hexdigest()[:16]
+
+
+@contextmanager
+def _lock(path: Path):
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path, "a+") as f:
+        fcntl.flock(f, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(f, fcntl.LOCK_UN)
+
+
+# ----------------------------------------------------------------------------- workers
+_W: dict = {}
+
+
+def _init_worker(source: MotionSource, plans: dict, opts: PrepareOptions):
+    torch.set_num_threads(1)
+    _W.update(source=source, plans=dict(plans), opts=opts)
+
+
+def _plan_for(motion, plans: dict, source: MotionSource, fit_on: list | None = None):
+    """The retargeting plan of this motion's rig (None when it is the canonical skeleton)."""
+    from mofusion.skeleton.retarget import RetargetPlan
+
+    sig = motion.skeleton.signature()
+    if sig == canonical_skeleton().signature():
+        return None
+    if sig not in plans:
+        plans[sig] = RetargetPlan.fit(motion.skeleton, fit_on or [motion], aliases=source.aliases(),
+                                      unit=source.cfg.unit)
+    return plans[sig]
+
+
+def _process(item: Item):
+    """Load, resample, retarget and encode one item: ("ok", payload) or ("skip", id, reason)."""
+    from mofusion.skeleton.retarget import retarget
+
+    source, plans, opts = _W["source"], _W["plans"], _W["opts"]
+    try:
+        clip: Clip = source.load(item)
+        motion = clip.motion
+        if opts.skeleton == "canonical":
+            plan = _plan_for(motion, plans, source)
+            motion = resample(motion, opts.fps)
+            if plan is not None:
+                motion = retarget(motion, plan)
+        elif opts.skeleton == "native":
+            motion = resample(motion, opts.fps)
+        else:
+            raise DataError(f"skeleton must be 'canonical' or 'native', got {opts.skeleton!r}")
+        if motion.num_frames < opts.min_frames:
+            raise DataError(f"too short: {motion.num_frames} frames at {opts.fps:g} fps (< {opts.min_frames})")
+        x = encode(motion).numpy().astype(np.float32)
+        if not np.isfinite(x).all():
+            raise DataError("non-finite features (NaN or inf in the motion)")
+        wave = None
+        if clip.music_waveform is not None:
+            wave = np.asarray(clip.music_waveform, dtype=np.float32)
+            if clip.music_sr != opts.music_sr:
+                from mofusion.formats.audio import resample_audio
+
+                wave = resample_audio(wave, clip.music_sr, opts.music_sr)
+        skel = motion.skeleton
+        return ("ok", dict(id=clip.id, x=x, texts=list(clip.texts), labels=dict(clip.labels), keys=list(clip.keys),
+                           split=clip.split, music=clip.music, wave=wave, music_offset=clip.music_offset,
+                           skeleton=skel.to_dict(), signature=skel.signature()))
+    except DataError as e:
+        return ("skip", item.id, str(e), type(e).__name__)
+    except Exception as e:  # a bad file must not stop the corpus: count it and say why
+        return ("skip", item.id, f"{type(e).__name__}: {e}", type(e).__name__)
+
+
+def _fit_plans(source: MotionSource, items: list[Item], opts: PrepareOptions) -> dict:
+    """Fit one retargeting plan per native rig on clips spread over the source."""
+    if opts.skeleton != "canonical" or not items:
+        return {}
+    step = max(1, len(items) // FIT_CLIPS)
+    by_sig: dict[str, list] = {}
+    for it in items[::step][:FIT_CLIPS]:
+        try:
+            m = source.load(it).motion
+        except Exception:  # reported by the main pass
+            continue
+        by_sig.setdefault(m.skeleton.signature(), []).append(m)
+    plans: dict = {}
+    for sig, motions in by_sig.items():
+        try:
+            _plan_for(motions[0], plans, source, fit_on=motions)
+        except Exception as e:
+            log.warning("%s: cannot fit a retargeting plan for rig %s: %s", source.name, sig, e)
+    return plans
+
+
+# ----------------------------------------------------------------------------- prepare
+def prepare(name: str, source_cfg, opts: PrepareOptions | None = None, force: bool = False) -> PreparedCorpus:
+    """Prepare source ``name`` (options ``source_cfg``) into the cache, or open it if it is current.
+
+    Raises :class:`DataError` for a missing or empty data folder, and, with
+    ``opts.strict``, for the first clip that cannot be read.
+    """
+    opts = opts or PrepareOptions()
+    source = source_class(name)(source_cfg)
+    items = source.items()
+    key = cache_key(name, source, items, opts)
+    root = Path(opts.cache_dir) if opts.cache_dir else default_cache_dir()
+    final = root / f"{name}-{key}"
+    if not force and (final / "index.json").exists():
+        return PreparedCorpus(final)
+    with _lock(root / f".{name}-{key}.lock"):
+        if (final / "index.json").exists():
+            if not force:
+                return PreparedCorpus(final)
+            shutil.rmtree(final)
+        stale = [p.name for p in root.glob(f"{name}-*") if p.is_dir() and p != final]
+        if stale:
+            log.info("%s: inputs changed; not using older caches %s", name, stale)
+        corpus = _build(name, source, items, opts, key, root, final)
+    return corpus
+
+
+def _build(name, source, items, opts, key, root: Path, final: Path) -> PreparedCorpus:
+    from tqdm import tqdm
+
+    t0 = time.perf_counter()
+    plans = _fit_plans(source, items, opts)
+    workers = int(opts.workers) if len(items) >= 16 else 0
+    bar = tqdm(total=len(items), desc=f"prepare {name}", unit="clip", disable=not opts.progress, dynamic_ncols=True)
+    results = []
+    try:
+        if workers > 1:
+            with ProcessPoolExecutor(workers, initializer=_init_worker, initargs=(source, plans, opts)) as ex:
+                for r in ex.map(_process, items, chunksize=max(1, min(16, len(items) // (4 * workers) or 1))):
+                    results.append(r)
+                    bar.update(1)
+                    if opts.strict and r[0] == "skip":
+                        ex.shutdown(cancel_futures=True)
+                        break
+        else:
+            _init_worker(source, plans, opts)
+            for it in items:
+                r = _process(it)
+                results.append(r)
+                bar.update(1)
+                if opts.strict and r[0] == "skip":
+                    break
+    finally:
+        bar.close()
+    skipped = [r for r in results if r[0] == "skip"]
+    if skipped and opts.strict:
+        _, cid, reason, _ = skipped[0]
+        raise DataError(f"{name}: clip {cid!r} cannot be read: {reason} (strict=true; nothing was written)")
+    for _, cid, reason, _ in skipped:
+        log.warning("%s: skipped %s: %s", name, cid, reason)
+    ok = [r[1] for r in results if r[0] == "ok"]
+    if not ok:
+        raise DataError(f"{name}: none of the {len(items)} clips could be read"
+                        + (f"; first error: {skipped[0][2]}" if skipped else ""))
+    sigs = Counter(r["signature"] for r in ok)
+    if len(sigs) > 1:
+        if opts.skeleton == "native":
+            raise DataError(f"{name}: skeleton=native needs one rig per source, found {len(sigs)} "
+                            f"({dict(sigs)}); use skeleton=canonical or split the folder")
+    skeleton = ok[0]["skeleton"]
+    sig = ok[0]["signature"]
+    skeleton_id = "canonical" if opts.skeleton == "canonical" else f"{name}-{sig}"
+
+    tmp = root / f".tmp-{name}-{key}-{os.getpid()}"
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir(parents=True)
+    try:
+        feats = np.concatenate([r["x"] for r in ok], 0)
+        np.save(tmp / "features.npy", feats)
+        clips, waves, music_pos, audio_cache = [], [], 0, {}
+        start = 0
+        for r in ok:
+            rec = ClipRecord(r["id"], start, int(r["x"].shape[0]), r["texts"], r["labels"], r["keys"], r["split"],
+                             music_offset=float(r["music_offset"]))
+            start += rec.length
+            wave = r["wave"]
+            if wave is not None:
+                write_wav(tmp / "audio" / f"{r['id']}.wav", wave, opts.music_sr)
+            elif r["music"]:
+                if r["music"] not in audio_cache:
+                    audio_cache[r["music"]] = read_audio(r["music"], opts.music_sr)[0]
+                wave = audio_cache[r["music"]]
+            if wave is not None:
+                rec.music_start, rec.music_length = music_pos, int(len(wave))
+                rec.labels = dict(rec.labels, music=str(r["music"] or f"audio/{r['id']}.wav"))
+                waves.append(wave)
+                music_pos += len(wave)
+            clips.append(rec)
+        if waves:
+            np.save(tmp / "music.npy", np.concatenate(waves).astype(np.float32))
+        reasons = Counter(r[3] for r in skipped)
+        frames = int(feats.shape[0])
+        summary = {
+            "source": name, "items": len(items), "clips": len(ok), "skipped": len(skipped),
+            "skipped_by_reason": dict(reasons), "skipped_clips": [[r[1], r[2]] for r in skipped],
+            "frames": frames, "hours": frames / opts.fps / 3600.0, "fps": opts.fps, "skeleton": skeleton_id,
+            "rigs": len(sigs), "plans": [p.summary().splitlines()[0] for p in plans.values()],
+            "wall_s": round(time.perf_counter() - t0, 2), "key": key,
+        }
+        index = {
+            "source": name, "key": key, "fps": opts.fps, "codec": CODEC_VERSION, "prepare": PREPARE_VERSION,
+            "skeleton": skeleton, "skeleton_id": skeleton_id, "music_sr": opts.music_sr if waves else 0,
+            "config": {k: v for k, v in asdict(source.cfg).items()}, "options": asdict(opts),
+            "clips": [asdict(c) for c in clips], "summary": summary,
+        }
+        (tmp / "index.json").write_text(json.dumps(index, default=str))
+        try:
+            os.rename(tmp, final)
+        except OSError:
+            if not (final / "index.json").exists():
+                raise
+            shutil.rmtree(tmp, ignore_errors=True)  # another process finished the same key first
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return PreparedCorpus(final)
+
+
+def format_summary(s: dict) -> str:
+    """A few human lines for a prepare summary."""
+    lines = [f"{s['source']}: {s['clips']} clips read, {s['skipped']} skipped, {s['frames']} frames "
+             f"({s['hours'] * 60:.1f} min at {s['fps']:g} fps), skeleton {s['skeleton']}, {s['wall_s']} s"]
+    for reason, n in sorted(s["skipped_by_reason"].items()):
+        lines.append(f"  skipped ({reason}): {n}")
+    for cid, why in s["skipped_clips"][:20]:
+        lines.append(f"    {cid}: {why}")
+    if len(s["skipped_clips"]) > 20:
+        lines.append(f"    ... and {len(s['skipped_clips']) - 20} more")
+    return "\n".join(lines)

@@ -1,0 +1,330 @@
+"""MotionDataModule: prepared corpora -> batches of windows, for every stage.
+
+* ``prepare_data`` (rank 0 of each node) prepares every configured source into the
+  cache; ``setup`` opens the caches (waiting on the prepare lock if another process
+  holds it), assigns splits, applies exclusions and fits the normaliser on the
+  training clips.
+* Training batches are a pure function of ``(seed, step, rank)``: a resumed run
+  draws exactly what the uninterrupted run would have, and each DDP rank draws
+  from its own disjoint shard of clips.
+* A batch draws one window length ``w`` (from a clip picked in proportion to its
+  frames, uniform in ``[min_frames, min(max_frames, its length)]``), then picks
+  sources by weight and clips of at least ``w`` frames in proportion to their
+  number of windows, so every frame is about equally likely.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import asdict, dataclass, is_dataclass
+
+import lightning as L
+import numpy as np
+import torch
+from torch.utils.data import DataLoader, Dataset, Sampler
+
+from mofusion.data.batch import Conditions, MotionBatch
+from mofusion.data.cache import PreparedCorpus, PrepareOptions, prepare
+from mofusion.data.config import DataConfig
+from mofusion.data.source import DataError
+from mofusion.data.splits import assign_split, hash_fraction, load_split_file, resolve_exclusions
+from mofusion.motion.features import Normalizer
+
+log = logging.getLogger("mofusion.data")
+
+_STREAMS = {"train": 0, "val": 1}
+
+
+@dataclass
+class Pool:
+    """The clips of one corpus that a split (and rank) may draw from."""
+
+    corpus: PreparedCorpus
+    clips: np.ndarray  # (C,) clip indices into corpus.clips
+    lengths: np.ndarray  # (C,) frames
+    weight: float
+
+    @property
+    def name(self) -> str:
+        return self.corpus.name
+
+
+def _conditions(pools_clips: list[tuple[Pool, int, int]], w: int, fps: float, rng, music_sr: int) -> Conditions:
+    texts, any_text, waves = [], False, []
+    for pool, ci, start in pools_clips:
+        rec = pool.corpus.clips[ci]
+        if rec.texts:
+            texts.append(rec.texts[int(rng.integers(len(rec.texts)))])
+            any_text = True
+        else:
+            texts.append(None)
+        if rec.music_start >= 0 and pool.corpus.music is not None:
+            sr = pool.corpus.music_sr
+            a = int(round((rec.music_offset + start / fps) * sr))
+            n = int(round(w / fps * sr))
+            a0, a1 = max(0, a), min(rec.music_length, a + n)
+            seg = np.zeros(n, dtype=np.float32)
+            if a1 > a0:
+                seg[a0 - a: a1 - a] = pool.corpus.music[rec.music_start + a0: rec.music_start + a1]
+            waves.append((seg, max(0, a0 - a), max(0, a1 - a)))
+        else:
+            waves.append(None)
+    music = mask = None
+    sr = 0
+    if any(x is not None for x in waves):
+        n = max(len(x[0]) for x in waves if x is not None)
+        music = torch.zeros(len(waves), n)
+        mask = torch.zeros(len(waves), n, dtype=torch.bool)
+        for b, x in enumerate(waves):
+            if x is not None:
+                seg, lo, hi = x
+                music[b, : len(seg)] = torch.from_numpy(seg)
+                mask[b, lo:hi] = True  # real audio where the track covers the window
+        sr = music_sr
+    return Conditions(text=texts if any_text else None, music=music, music_mask=mask, sample_rate=sr)
+
+
+class WindowBatches(Dataset):
+    """Batch ``i`` of a stream: random windows drawn from ``(seed, stream, i, rank)``."""
+
+    def __init__(self, pools: list[Pool], cfg: DataConfig, normalizer: Normalizer, skeleton_id: str,
+                 stream: str, rank: int, length: int):
+        self.pools = [p for p in pools if len(p.clips)]
+        if not self.pools:
+            raise DataError(f"no {stream} clips to draw from (rank {rank})")
+        self.cfg, self.norm, self.skeleton_id = cfg, normalizer, skeleton_id
+        self.stream, self.rank, self.length = _STREAMS[stream], rank, length
+        self.weights = np.array([p.weight for p in self.pools], dtype=np.float64)
+        self.max_len = max(int(p.lengths.max()) for p in self.pools)
+        if self.max_len < cfg.min_frames:
+            raise DataError(f"the longest {stream} clip has {self.max_len} frames < data.min_frames={cfg.min_frames}")
+
+    def __len__(self) -> int:
+        return self.length
+
+    def __getitem__(self, step: int) -> MotionBatch:
+        cfg = self.cfg
+        rng = np.random.default_rng([cfg.seed, self.stream, int(step), self.rank])
+        # window length: from a clip picked by frames, so w follows the data's lengths
+        frames = np.array([p.lengths.sum() for p in self.pools], dtype=np.float64) * self.weights
+        p0 = self.pools[rng.choice(len(self.pools), p=frames / frames.sum())]
+        eligible = p0.lengths[p0.lengths >= cfg.min_frames]
+        L0 = int(rng.choice(eligible, p=eligible / eligible.sum()))
+        w = int(rng.integers(cfg.min_frames, min(cfg.max_frames, L0) + 1))
+        # sources by weight (among those with a clip of >= w frames), clips by their number of windows
+        counts = [np.clip(p.lengths - w + 1, 0, None).astype(np.float64) for p in self.pools]
+        src_w = np.array([wt if c.sum() > 0 else 0.0 for wt, c in zip(self.weights, counts)])
+        picks = []
+        srcs = rng.choice(len(self.pools), size=cfg.batch_size, p=src_w / src_w.sum())
+        for s in srcs:
+            c = counts[s]
+            k = int(rng.choice(len(c), p=c / c.sum()))
+            start = int(rng.integers(0, self.pools[s].lengths[k] - w + 1))
+            picks.append((self.pools[s], int(self.pools[s].clips[k]), start))
+        x = np.stack([p.corpus.features[p.corpus.clips[ci].start + st: p.corpus.clips[ci].start + st + w]
+                      for p, ci, st in picks])
+        feats = self.norm.normalize(torch.from_numpy(x))
+        cond = _conditions(picks, w, cfg.fps, rng, cfg.music_sr)
+        return MotionBatch(
+            features=feats, mask=torch.ones(len(picks), w, dtype=torch.bool), skeleton=self.skeleton_id, fps=cfg.fps,
+            conditions=cond, source=[p.name for p, _, _ in picks],
+            clip_id=[p.corpus.clips[ci].id for p, ci, _ in picks],
+            start=torch.tensor([st for _, _, st in picks], dtype=torch.long))
+
+
+class ClipBatches(Dataset):
+    """Whole clips (cropped to ``max_frames`` from frame 0), bucketed by length and padded."""
+
+    def __init__(self, pools: list[Pool], cfg: DataConfig, normalizer: Normalizer, skeleton_id: str):
+        self.cfg, self.norm, self.skeleton_id = cfg, normalizer, skeleton_id
+        entries = [(min(int(L), cfg.max_frames), p, int(ci)) for p in pools for ci, L in zip(p.clips, p.lengths)]
+        entries.sort(key=lambda e: (e[0], e[1].name, e[2]))
+        B = cfg.batch_size
+        self.batches = [entries[i: i + B] for i in range(0, len(entries), B)]
+
+    def __len__(self) -> int:
+        return len(self.batches)
+
+    def __getitem__(self, i: int) -> MotionBatch:
+        batch = self.batches[i]
+        n = max(e[0] for e in batch)
+        D = batch[0][1].corpus.features.shape[1]
+        x = torch.zeros(len(batch), n, D)
+        mask = torch.zeros(len(batch), n, dtype=torch.bool)
+        for b, (L, p, ci) in enumerate(batch):
+            rec = p.corpus.clips[ci]
+            x[b, :L] = self.norm.normalize(torch.from_numpy(np.array(p.corpus.features[rec.start: rec.start + L])))
+            mask[b, :L] = True
+        rng = np.random.default_rng([self.cfg.seed, 2, i])
+        cond = _conditions([(p, ci, 0) for _, p, ci in batch], n, self.cfg.fps, rng, self.cfg.music_sr)
+        return MotionBatch(features=x, mask=mask, skeleton=self.skeleton_id, fps=self.cfg.fps, conditions=cond,
+                           source=[p.name for _, p, _ in batch], clip_id=[p.corpus.clips[ci].id for _, p, ci in batch],
+                           start=torch.zeros(len(batch), dtype=torch.long))
+
+
+class StepSampler(Sampler[int]):
+    """Yields batch indices ``start, start + 1, ...`` (the global step), so resuming continues the stream."""
+
+    def __init__(self, length: int, start: int = 0):
+        self.length, self.start = length, start
+
+    def __len__(self) -> int:
+        return self.length
+
+    def __iter__(self):
+        return iter(range(self.start, self.start + self.length))
+
+
+def _identity(batch):
+    return batch
+
+
+class MotionDataModule(L.LightningDataModule):
+    """Batches from the configured sources, for pretraining, adapter warm-up and fine-tuning."""
+
+    def __init__(self, cfg: DataConfig):
+        super().__init__()
+        self.cfg = cfg
+        self.save_hyperparameters({"data": _plain(cfg)})
+        self.corpora: dict[str, PreparedCorpus] = {}
+        self.pools: dict[str, list[Pool]] = {}
+        self.normalizer: Normalizer | None = None
+        self._normalizer_state: dict | None = None
+        self.skeleton = None
+        self.skeleton_id = ""
+        self.start_step = 0
+
+    # ------------------------------------------------------------------ preparing
+    def _options(self) -> PrepareOptions:
+        c = self.cfg
+        return PrepareOptions(fps=c.fps, skeleton=c.skeleton, min_frames=c.min_frames, music_sr=c.music_sr,
+                              strict=c.strict, workers=c.prepare_workers, cache_dir=c.cache_dir)
+
+    def prepare_data(self) -> None:
+        for name, scfg in self.cfg.sources.items():
+            prepare(name, scfg, self._options())
+
+    def _rank(self) -> tuple[int, int]:
+        if self.trainer is not None:
+            return int(self.trainer.global_rank), int(self.trainer.world_size)
+        if torch.distributed.is_available() and torch.distributed.is_initialized():
+            return torch.distributed.get_rank(), torch.distributed.get_world_size()
+        return 0, 1
+
+    def setup(self, stage: str | None = None) -> None:
+        if self.corpora:
+            return
+        for name, scfg in self.cfg.sources.items():
+            opts = self._options()
+            opts.progress = self._rank()[0] == 0
+            self.corpora[name] = prepare(name, scfg, opts)  # opens the cache; prepares under a lock if missing
+        ids = {c.skeleton_id for c in self.corpora.values()}
+        if len(ids) > 1:
+            raise DataError(f"sources are on different skeletons {sorted(ids)}; mixing needs data.skeleton=canonical")
+        first = next(iter(self.corpora.values()))
+        self.skeleton, self.skeleton_id = first.skeleton, first.skeleton_id
+        needed = any(n in ("kit", "amass") for n in self.corpora)
+        excluded = resolve_exclusions(list(self.cfg.exclude), self.cfg.kit_annotations, needed)
+        rank, world = self._rank()
+        split_pools: dict[str, list[Pool]] = {"train": [], "val": [], "test": []}
+        for name, corpus in self.corpora.items():
+            scfg = self.cfg.sources[name]
+            rules = load_split_file(scfg.split) if getattr(scfg, "split", None) else None
+            splits = np.array([assign_split(c.id, c.split, rules) for c in corpus.clips])
+            if not (splits == "val").any():
+                # no validation split: hold out whole training clips by a hash of their id
+                for i, c in enumerate(corpus.clips):
+                    if splits[i] == "train" and hash_fraction(f"{name}:{c.id}") < self.cfg.val_fraction:
+                        splits[i] = "val"
+            keys = [{f"{name}:{c.id}", *c.keys} for c in corpus.clips]
+            allowed_train = np.array([not (k & excluded) for k in keys])
+            n_ex = int((~allowed_train & (splits == "train")).sum())
+            if n_ex:
+                log.info("%s: %d training clips excluded by data.exclude", name, n_ex)
+            lengths = corpus.lengths
+            for split in ("train", "val", "test"):
+                sel = splits == split
+                if split == "train":
+                    sel &= allowed_train
+                    if not self.cfg.holdout_test:
+                        sel |= (splits == "test") & allowed_train
+                idx = np.flatnonzero(sel)
+                if split != "test":
+                    perm = np.random.default_rng([self.cfg.seed, 7]).permutation(len(idx))
+                    idx = np.sort(idx[perm][rank::world])  # disjoint shard per rank
+                split_pools[split].append(Pool(corpus, idx, lengths[idx], float(scfg.weight)))
+        self.pools = split_pools
+        if self._normalizer_state is not None:
+            self.normalizer = Normalizer.from_state_dict(self._normalizer_state)
+        else:
+            self.normalizer = self._fit_normalizer()
+
+    def _fit_normalizer(self) -> Normalizer:
+        """Z-normalisation over every training clip of every source (all ranks, not just a shard)."""
+        D = next(iter(self.corpora.values())).features.shape[1]
+        norm = Normalizer(D)
+        needed = any(n in ("kit", "amass") for n in self.corpora)
+        excluded = resolve_exclusions(list(self.cfg.exclude), self.cfg.kit_annotations, needed)
+        for name, corpus in self.corpora.items():
+            scfg = self.cfg.sources[name]
+            rules = load_split_file(scfg.split) if getattr(scfg, "split", None) else None
+            for c in corpus.clips:
+                if assign_split(c.id, c.split, rules) == "train" and not ({f"{name}:{c.id}", *c.keys} & excluded):
+                    norm.update(torch.from_numpy(np.array(corpus.features[c.start: c.start + c.length])))
+        if norm.count == 0:
+            raise DataError("no training frames to fit the normaliser")
+        return norm
+
+    # ------------------------------------------------------------------ loaders
+    def _loader(self, ds: Dataset, sampler: Sampler | None = None) -> DataLoader:
+        nw = int(self.cfg.num_workers)
+        return DataLoader(ds, batch_size=None, sampler=sampler, shuffle=False, num_workers=nw,
+                          collate_fn=_identity, pin_memory=torch.cuda.is_available(),
+                          persistent_workers=nw > 0)
+
+    def train_dataset(self) -> Dataset:
+        rank, _ = self._rank()
+        if self.cfg.mode == "clip":
+            return ClipBatches(self.pools["train"], self.cfg, self.normalizer, self.skeleton_id)
+        return WindowBatches(self.pools["train"], self.cfg, self.normalizer, self.skeleton_id, "train", rank,
+                             length=1 << 40)
+
+    def train_dataloader(self) -> DataLoader:
+        ds = self.train_dataset()
+        if isinstance(ds, WindowBatches):
+            start = self.start_step
+            if self.trainer is not None:
+                start = max(start, int(self.trainer.fit_loop.epoch_loop._batches_that_stepped))
+            return self._loader(ds, StepSampler(self.cfg.steps_per_epoch, start))
+        return self._loader(ds)
+
+    def val_dataloader(self) -> DataLoader:
+        rank, _ = self._rank()
+        if self.cfg.mode == "clip":
+            return self._loader(ClipBatches(self.pools["val"], self.cfg, self.normalizer, self.skeleton_id))
+        ds = WindowBatches(self.pools["val"], self.cfg, self.normalizer, self.skeleton_id, "val", rank,
+                           length=self.cfg.val_batches)
+        return self._loader(ds, StepSampler(self.cfg.val_batches, 0))
+
+    def test_dataloader(self) -> DataLoader:
+        return self._loader(ClipBatches(self.pools["test"], self.cfg, self.normalizer, self.skeleton_id))
+
+    # ------------------------------------------------------------------ checkpoint state
+    def state_dict(self) -> dict:
+        return {"normalizer": None if self.normalizer is None else self.normalizer.state_dict()}
+
+    def load_state_dict(self, state: dict) -> None:
+        if state.get("normalizer") is not None:
+            self._normalizer_state = state["normalizer"]
+            self.normalizer = Normalizer.from_state_dict(state["normalizer"])
+
+    def describe(self) -> str:
+        lines = []
+        for split, pools in self.pools.items():
+            parts = [f"{p.name}: {len(p.clips)} clips / {int(p.lengths.sum())} frames" for p in pools]
+            lines.append(f"{split}: " + "; ".join(parts))
+        return "\n".join(lines)
+
+
+def _plain(obj):
+    return asdict(obj) if is_dataclass(obj) else obj

@@ -1,0 +1,523 @@
+"""The built-in corpus: procedural motions on the canonical skeleton, with sentences and beats.
+
+Every clip is a pure function of ``(seed, index)``: :func:`clip_spec` draws the
+parameters, :func:`generate` animates them. The generator works like a puppeteer
+with foot locks:
+
+1. joint angles are analytic functions of time (gait phase, beat phase, ...);
+   a leg's sagittal angles are *world* angles (thigh and shin from vertical),
+   turned into local rotations, with the ankle keeping a stance foot flat;
+2. the generator knows when each foot is in contact (stance); the root's
+   horizontal position is then solved so the stance ankle stays where it landed
+   (blended over double support), and its height so the stance foot touches the
+   floor (y = 0); no foot is ever below the floor;
+3. flight phases (runs, jumps) follow a ballistic arc (g = 9.81 m/s^2).
+
+Axes follow the canonical skeleton: Y up, the body faces +Z, its left is +X,
+metres, radians inside, degrees in parameters. A positive rotation about X
+swings a hanging limb backwards; positive yaw turns left.
+
+Dance clips carry a synthesised click-and-kick track (a real waveform, written
+as WAV by the cache) whose beats fall exactly where the knees bend deepest and
+the arms reach their widest; ``labels["beats"]`` lists the beat times (s).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+
+from mofusion.skeleton.canonical import canonical_skeleton
+from mofusion.skeleton.motion import Motion
+
+#: bump when generated motions change (caches key on it)
+GENERATOR_VERSION = 1
+GRAVITY = 9.81
+AUDIO_SR = 22050
+
+KINDS = (
+    "walk", "run", "walk_backwards", "turn", "wave_left", "wave_right", "wave_both",
+    "raise_left", "raise_right", "raise_both", "jump", "squat", "kick", "dance",
+)  # fmt: skip
+
+# canonical joint indices
+PELVIS, L_HIP, R_HIP, SPINE1, L_KNEE, R_KNEE, SPINE2, L_ANKLE, R_ANKLE, SPINE3 = range(10)
+L_FOOT, R_FOOT, NECK, L_COLLAR, R_COLLAR, HEAD, L_SHOULDER, R_SHOULDER = range(10, 18)
+L_ELBOW, R_ELBOW, L_WRIST, R_WRIST = range(18, 22)
+FEET = ((L_ANKLE, L_FOOT), (R_ANKLE, R_FOOT))
+#: resting arm: lowered this far from the T-pose (degrees)
+ARM_DOWN = 72.0
+
+
+# ----------------------------------------------------------------------------- rotations (numpy, batched)
+def _rx(a):
+    c, s = np.cos(a), np.sin(a)
+    o, z = np.ones_like(a), np.zeros_like(a)
+    return np.stack([np.stack([o, z, z], -1), np.stack([z, c, -s], -1), np.stack([z, s, c], -1)], -2)
+
+
+def _ry(a):
+    c, s = np.cos(a), np.sin(a)
+    o, z = np.ones_like(a), np.zeros_like(a)
+    return np.stack([np.stack([c, z, s], -1), np.stack([z, o, z], -1), np.stack([-s, z, c], -1)], -2)
+
+
+def _rz(a):
+    c, s = np.cos(a), np.sin(a)
+    o, z = np.ones_like(a), np.zeros_like(a)
+    return np.stack([np.stack([c, -s, z], -1), np.stack([s, c, z], -1), np.stack([z, z, o], -1)], -2)
+
+
+def _smooth(x):
+    """Smoothstep on [0, 1] (clamped): 0 -> 0, 1 -> 1, zero slope at both ends."""
+    x = np.clip(x, 0.0, 1.0)
+    return x * x * (3 - 2 * x)
+
+
+def _bump(x):
+    """0 at x <= 0 and x >= 1, 1 at x = 0.5, smooth (sin^2)."""
+    x = np.clip(x, 0.0, 1.0)
+    return np.sin(np.pi * x) ** 2
+
+
+def _envelope(t, duration, ramp=0.5):
+    """Ease in over the first ``ramp`` seconds and out over the last."""
+    return _smooth(t / ramp) * _smooth((duration - t) / ramp)
+
+
+# ----------------------------------------------------------------------------- specs
+@dataclass
+class ClipSpec:
+    """Parameters of one generated clip. ``params`` depend on ``kind``; ``duration`` in seconds."""
+
+    index: int
+    kind: str
+    duration: float
+    params: dict = field(default_factory=dict)
+
+
+def clip_spec(index: int, seed: int = 0, kinds: tuple[str, ...] = KINDS) -> ClipSpec:
+    """The parameters of clip ``index``: the kinds cycle, everything else is drawn from ``(seed, index)``."""
+    rng = np.random.default_rng([seed, index, GENERATOR_VERSION])
+    kind = kinds[index % len(kinds)]
+    pace = rng.choice(["slowly", "normal", "quickly"])
+    speed = {"slowly": 0.75, "normal": 1.0, "quickly": 1.3}[pace]
+    p: dict = {"pace": str(pace), "speed": float(speed * rng.uniform(0.92, 1.08))}
+    duration = float(rng.uniform(4.0, 8.0))
+    if kind == "turn":
+        p["direction"] = str(rng.choice(["left", "right"]))
+        p["turn_degrees"] = float(rng.uniform(60, 150))
+        p["turn_start"] = float(rng.uniform(0.3, 0.5))
+    elif kind in ("jump", "squat"):
+        p["count"] = int(rng.integers(1, 4))
+        duration = 1.0 + 1.6 * p["count"] * (1.0 / speed) + rng.uniform(0.3, 1.0)
+    elif kind == "kick":
+        p["side"] = str(rng.choice(["left", "right"]))
+        duration = float(rng.uniform(2.5, 4.0))
+    elif kind == "dance":
+        p["bpm"] = float(rng.choice([90, 100, 110, 120, 128, 140]))
+        p["offset"] = float(rng.uniform(0.2, 0.6))
+        duration = float(rng.uniform(6.0, 10.0))
+    elif kind.startswith(("wave", "raise")):
+        p["hold"] = float(rng.uniform(0.6, 1.4))
+    p["sway"] = float(rng.uniform(0.5, 1.5))  # small idle body sway amplitude scale
+    p["phase"] = float(rng.uniform(0, 1))
+    return ClipSpec(index, kind, round(duration, 3), p)
+
+
+def describe(spec: ClipSpec) -> str:
+    """The sentence of a clip, from its parameters."""
+    k, p = spec.kind, spec.params
+    pace = {"slowly": " slowly", "normal": "", "quickly": " quickly"}[p["pace"]]
+    if k == "walk":
+        return f"a person walks forward{pace}"
+    if k == "run":
+        return f"a person runs forward{pace}"
+    if k == "walk_backwards":
+        return f"a person walks backwards{pace}"
+    if k == "turn":
+        return f"a person walks forward{pace}, then turns {p['direction']}"
+    if k.startswith("wave"):
+        which = {"wave_left": "the left hand", "wave_right": "the right hand", "wave_both": "both hands"}[k]
+        return f"a person waves {which}{pace}"
+    if k.startswith("raise"):
+        which = {"raise_left": "the left hand", "raise_right": "the right hand", "raise_both": "both hands"}[k]
+        return f"a person raises {which}{pace}"
+    times = {1: "once", 2: "twice", 3: "three times"}
+    if k == "jump":
+        return f"a person jumps in place {times[p['count']]}"
+    if k == "squat":
+        return f"a person squats down and stands up {times[p['count']]}"
+    if k == "kick":
+        return f"a person kicks forward with the {p['side']} leg"
+    if k == "dance":
+        tempo = "slow" if p["bpm"] < 105 else ("fast" if p["bpm"] >= 125 else "steady")
+        return f"a person dances to a {tempo} beat, bouncing and swinging the arms"
+    raise ValueError(f"unknown kind {k!r}")
+
+
+# ----------------------------------------------------------------------------- the pose program
+@dataclass
+class _Pose:
+    """Angle tracks over N frames (radians)."""
+
+    N: int
+    yaw: np.ndarray = None  # root heading
+    pitch: np.ndarray = None  # pelvis forward tilt (+: trunk forward)
+    roll: np.ndarray = None
+    thigh: np.ndarray = None  # (N, 2) world forward angle of each thigh (L, R)
+    knee: np.ndarray = None  # (N, 2) flexion (+)
+    foot: np.ndarray = None  # (N, 2) extra toe-up angle on top of "flat"
+    hip_out: np.ndarray = None  # (N, 2) abduction (+: away from the midline)
+    spine: np.ndarray = None  # (N,) forward bend spread over the three spine joints
+    arm_raise: np.ndarray = None  # (N, 2) shoulder elevation from the T-pose (+ up); -ARM_DOWN hangs
+    arm_swing: np.ndarray = None  # (N, 2) forward swing (+ forward)
+    elbow: np.ndarray = None  # (N, 2) flexion forward (+)
+    elbow_up: np.ndarray = None  # (N, 2) forearm lift in the frontal plane (+ up), for waving
+    contact: np.ndarray = None  # (N, 2) bool stance
+    flight: np.ndarray = None  # (N,) bool: no foot on the ground
+    #: jumps in place land where they took off: the horizontal foot locks hold through the flight
+    hold_anchors: bool = False
+
+    def __post_init__(self):
+        z1, z2 = np.zeros(self.N), np.zeros((self.N, 2))
+        for name in ("yaw", "pitch", "roll", "spine"):
+            if getattr(self, name) is None:
+                setattr(self, name, z1.copy())
+        for name in ("thigh", "knee", "foot", "hip_out", "arm_swing", "elbow", "elbow_up"):
+            if getattr(self, name) is None:
+                setattr(self, name, z2.copy())
+        if self.arm_raise is None:
+            self.arm_raise = np.full((self.N, 2), -np.deg2rad(ARM_DOWN))
+        if self.contact is None:
+            self.contact = np.ones((self.N, 2), dtype=bool)
+        if self.flight is None:
+            self.flight = np.zeros(self.N, dtype=bool)
+
+
+def _leg_lengths() -> tuple[float, float, float]:
+    """(thigh, shin, ankle height over the floor with the foot flat), metres, from the canonical rest pose."""
+    off = canonical_skeleton().offsets
+    return float(np.linalg.norm(off[L_KNEE])), float(np.linalg.norm(off[L_ANKLE])), float(-off[L_FOOT][1])
+
+
+def _leg_ik(x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Two-link sagittal IK: (thigh forward angle from vertical, knee flexion) placing the ankle at
+    ``(x forward, y up)`` relative to the hip (y < 0)."""
+    l1, l2, _ = _leg_lengths()
+    d = np.clip(np.hypot(x, y), 0.2, l1 + l2 - 1e-6)
+    knee = np.pi - np.arccos(np.clip((l1 * l1 + l2 * l2 - d * d) / (2 * l1 * l2), -1, 1))
+    alpha = np.arccos(np.clip((l1 * l1 + d * d - l2 * l2) / (2 * l1 * d), -1, 1))
+    return np.arctan2(x, -y) + alpha, knee
+
+
+def _gait(t: np.ndarray, p: dict, run: bool, backwards: bool, T: float, pose: "_Pose") -> None:
+    """Fill a walking or running gait by IK of the ankle paths.
+
+    Per leg, the phase (cycles) is in stance for its first ``beta`` fraction: the
+    ankle sweeps back under the hip at constant speed (so the body moves at a
+    constant speed over the locked foot); in swing it travels to the next
+    footfall along a smoothstep path, lifted by ``lift * sin(pi w)``. The hip
+    height keeps the stance leg at 97 % (walk) or 92 % (run) extension; in a run's
+    flight phase it follows a ballistic arc.
+    """
+    l1, l2, ah = _leg_lengths()
+    L = l1 + l2
+    sp = p["speed"]
+    cadence = (1.35 if run else 0.95) * (0.8 + 0.25 * sp)  # gait cycles per second
+    beta = 0.36 if run else 0.5
+    ext = 0.92 if run else 0.97
+    env = _envelope(t, T, ramp=0.7)
+    sweep = (0.75 if run else 0.55) * sp * env  # stance sweep of the ankle under the hip (m)
+    lift = (0.14 if run else 0.07) * env
+    cycle = 1.0 / cadence
+    phase = p["phase"] + t * cadence
+    v = sweep / (beta * cycle)  # body speed (m/s)
+    flight_T = max(0.0, (0.5 - beta)) * cycle
+    # hip height over the ankle level
+    x_st, in_st, w_sw = np.zeros((len(t), 2)), np.zeros((len(t), 2), bool), np.zeros((len(t), 2))
+    for s in range(2):
+        f = np.mod(phase + 0.5 * s, 1.0)
+        in_st[:, s] = f < beta
+        x_st[:, s] = sweep / 2 - sweep * np.clip(f / beta, 0, 1)
+        w_sw[:, s] = np.clip((f - beta) / (1 - beta), 0, 1)
+    h_stance = np.sqrt(np.maximum((ext * L) ** 2 - x_st ** 2, 0.04))
+    hip = np.where(in_st.any(1), np.where(in_st, h_stance, np.inf).min(1), 0.0)
+    fl = ~in_st.any(1)
+    if fl.any():
+        h_edge = np.sqrt(np.maximum((ext * L) ** 2 - (sweep / 2) ** 2, 0.04))
+        tau = np.mod(phase, 0.5) / cadence - beta * cycle
+        hip = np.where(fl, h_edge + 0.5 * GRAVITY * np.clip(tau, 0, None) * np.clip(flight_T - tau, 0, None), hip)
+    sign = -1.0 if backwards else 1.0
+    for s in range(2):
+        w = w_sw[:, s]
+        D = v * (1 - beta) * cycle  # how far the hip travels during a swing
+        x_sw = -sweep / 2 + (sweep + D) * _smooth(w) - D * w
+        x = np.where(in_st[:, s], x_st[:, s], x_sw) * sign
+        y = -(hip - np.where(in_st[:, s], 0.0, lift * np.sin(np.pi * w)))
+        pose.thigh[:, s], pose.knee[:, s] = _leg_ik(x, y)
+        pose.foot[:, s] = np.where(in_st[:, s], 0.0, np.deg2rad(10) * np.sin(np.pi * w))
+        pose.contact[:, s] = in_st[:, s] | (env < 0.02)
+        # arms swing against the leg of the other side
+        pose.arm_swing[:, 1 - s] = 1.1 * np.arctan2(x, hip) * env
+    pose.flight = ~pose.contact.any(1)
+
+
+def _idle(pose: _Pose, t: np.ndarray, p: dict):
+    """Breathing and a small weight shift, so standing clips are not frozen."""
+    a = 0.015 * p["sway"]
+    pose.roll += a * np.sin(2 * np.pi * 0.4 * t + 6.28 * p["phase"])
+    pose.spine += 0.02 * np.sin(2 * np.pi * 0.25 * t + 3.0 * p["phase"])
+
+
+def _program(spec: ClipSpec, t: np.ndarray) -> _Pose:
+    k, p, T = spec.kind, spec.params, spec.duration
+    N = len(t)
+    pose = _Pose(N)
+    sp = p["speed"]
+    if k in ("walk", "walk_backwards", "turn", "run"):
+        run = k == "run"
+        _gait(t, p, run, k == "walk_backwards", T, pose)
+        env = _envelope(t, T, ramp=0.7)
+        pose.elbow[:] = np.deg2rad(75 if run else 18)
+        pose.pitch += np.deg2rad(9 if run else 3) * env * (1 if k != "walk_backwards" else -0.5)
+        if k == "turn":
+            total = np.deg2rad(p["turn_degrees"]) * (1 if p["direction"] == "left" else -1)
+            t0 = p["turn_start"] * T
+            pose.yaw = total * _smooth((t - t0) / max(1.2, 0.35 * T))
+    elif k.startswith("wave"):
+        sides = {"wave_left": [0], "wave_right": [1], "wave_both": [0, 1]}[k]
+        up = _smooth((t - 0.3) / 0.5) * _smooth((T - 0.3 - t) / 0.5)
+        freq = 1.6 * sp
+        for s in sides:
+            pose.arm_raise[:, s] = -np.deg2rad(ARM_DOWN) + up * np.deg2rad(ARM_DOWN + 15)
+            pose.elbow_up[:, s] = up * (np.deg2rad(75) + np.deg2rad(28) * np.sin(2 * np.pi * freq * t))
+        _idle(pose, t, p)
+    elif k.startswith("raise"):
+        sides = {"raise_left": [0], "raise_right": [1], "raise_both": [0, 1]}[k]
+        rise = 0.9 / sp
+        hold = p["hold"]
+        t_up = 0.4
+        up = _smooth((t - t_up) / rise) * _smooth((t_up + rise + hold + rise - t) / rise)
+        for s in sides:
+            pose.arm_raise[:, s] = -np.deg2rad(ARM_DOWN) + up * np.deg2rad(ARM_DOWN + 80)
+            pose.elbow[:, s] = np.deg2rad(10) * up
+        _idle(pose, t, p)
+    elif k in ("jump", "squat"):
+        period = 1.6 / sp
+        start = 0.5
+        local = (t - start) / period
+        cyc = np.floor(local)
+        u = local - cyc
+        active = (cyc >= 0) & (cyc < p["count"])
+        if k == "squat":
+            d = np.where(active, _bump(u), 0.0)
+            pose.thigh[:] = (np.deg2rad(95) * d)[:, None]
+            pose.knee[:] = (np.deg2rad(115) * d)[:, None]
+            pose.pitch += np.deg2rad(25) * d
+            pose.spine += np.deg2rad(10) * d
+            pose.arm_swing[:] = (np.deg2rad(70) * d)[:, None]
+        else:
+            # crouch (0-0.35), push (0.35-0.45), flight (0.45-0.7), land and absorb (0.7-1)
+            crouch = np.where(u < 0.35, _bump(u / 0.7), np.where(u < 0.45, _bump(0.5) * (0.45 - u) / 0.1, 0.0))
+            land = np.where(u >= 0.7, _bump((u - 0.7) / 0.3) * 0.8, 0.0)
+            tuck = np.where((u >= 0.45) & (u < 0.7), _bump((u - 0.45) / 0.25), 0.0)
+            d = np.where(active, crouch + land, 0.0)
+            tk = np.where(active, tuck, 0.0)
+            pose.thigh[:] = (np.deg2rad(60) * d + np.deg2rad(25) * tk)[:, None]
+            pose.knee[:] = (np.deg2rad(80) * d + np.deg2rad(35) * tk)[:, None]
+            pose.foot[:] = (-np.deg2rad(25) * tk)[:, None]  # toes point down in the air
+            pose.pitch += np.deg2rad(20) * d
+            pose.arm_swing[:] = (np.deg2rad(-35) * d + np.deg2rad(120) * tk)[:, None]
+            air = active & (u >= 0.45) & (u < 0.7)
+            pose.contact[:] = ~air[:, None]
+            pose.flight = air
+            pose.hold_anchors = True
+        _idle(pose, t, p)
+    elif k == "kick":
+        s = 0 if p["side"] == "left" else 1
+        t0, dur = 0.8, 0.9 / sp
+        u = (t - t0) / dur
+        lift = _bump(u)
+        snap = _bump(np.clip((u - 0.25) / 0.5, 0, 1))
+        pose.thigh[:, s] = np.deg2rad(75) * lift
+        pose.knee[:, s] = np.deg2rad(80) * lift * (1 - snap) + np.deg2rad(8) * lift
+        pose.foot[:, s] = -np.deg2rad(20) * snap
+        pose.contact[:, s] = ~((u > 0.02) & (u < 0.98))
+        pose.pitch -= np.deg2rad(8) * lift
+        pose.arm_swing[:, 1 - s] = np.deg2rad(30) * lift
+        pose.arm_raise[:, :] += np.deg2rad(20) * lift[:, None]
+        pose.hip_out[:, 1 - s] = np.deg2rad(3) * lift
+    elif k == "dance":
+        beat = 60.0 / p["bpm"]
+        u = (t - p["offset"]) / beat  # beats since the first beat
+        env = _envelope(t, T, ramp=0.4)
+        # deepest knee bend exactly on each beat: cos^2 peaks at integer u
+        bounce = env * np.cos(np.pi * u) ** 2 * (u > -0.5)
+        pose.thigh[:] = (np.deg2rad(22) * bounce)[:, None]
+        pose.knee[:] = (np.deg2rad(40) * bounce)[:, None]
+        pose.pitch += np.deg2rad(10) * bounce
+        # arms reach their widest on beats, alternating sides every beat: cos(pi u) is +-1 on beats
+        swing = env * np.cos(np.pi * u) * (u > -0.5)
+        pose.arm_raise[:, 0] = -np.deg2rad(ARM_DOWN) + np.deg2rad(55) * np.clip(swing, 0, None)
+        pose.arm_raise[:, 1] = -np.deg2rad(ARM_DOWN) + np.deg2rad(55) * np.clip(-swing, 0, None)
+        pose.elbow[:] = (np.deg2rad(35) * env)[:, None]
+        pose.roll += np.deg2rad(5) * swing
+    else:
+        raise ValueError(f"unknown kind {k!r}")
+    return pose
+
+
+def _local_rotations(pose: _Pose) -> np.ndarray:
+    """(N, 22, 3, 3) local rotations of the canonical skeleton from the angle tracks."""
+    N = pose.N
+    R = np.broadcast_to(np.eye(3), (N, 22, 3, 3)).copy()
+    R[:, PELVIS] = _ry(pose.yaw) @ _rx(pose.pitch) @ _rz(pose.roll)
+    for j in (SPINE1, SPINE2, SPINE3):
+        R[:, j] = _rx(pose.spine / 3)
+    # leaning the trunk by `pitch` also tilts the legs: the hip removes it so thigh angles are world angles
+    for s, (hip, knee, ankle) in enumerate(((L_HIP, L_KNEE, L_ANKLE), (R_HIP, R_KNEE, R_ANKLE))):
+        sign = 1.0 if s == 0 else -1.0
+        q_hip = -pose.thigh[:, s] - pose.pitch
+        q_knee = pose.knee[:, s]
+        R[:, hip] = _rx(q_hip) @ _rz(sign * pose.hip_out[:, s])
+        R[:, knee] = _rx(q_knee)
+        # flat foot: cancel the chain's accumulated pitch; then lift the toes by `foot`
+        R[:, ankle] = _rx(-(pose.pitch + q_hip + q_knee) - pose.foot[:, s])
+    # neck and head keep the gaze level: undo half of the trunk tilt each
+    R[:, NECK] = _rx(-(pose.pitch + pose.spine) / 2)
+    R[:, HEAD] = _rx(-(pose.pitch + pose.spine) / 2)
+    for s, (sh, el) in enumerate(((L_SHOULDER, L_ELBOW), (R_SHOULDER, R_ELBOW))):
+        sign = 1.0 if s == 0 else -1.0
+        # elevate in the frontal plane (about z, mirrored), then swing about the lateral axis
+        R[:, sh] = _rx(-pose.arm_swing[:, s]) @ _rz(sign * pose.arm_raise[:, s])
+        # forward flexion about the upper arm's y, then the frontal-plane lift used for waving
+        R[:, el] = _rz(sign * pose.elbow_up[:, s]) @ _ry(-sign * pose.elbow[:, s])
+    return R
+
+
+def _solve_root(G: np.ndarray, P: np.ndarray, pose: _Pose, fps: float) -> np.ndarray:
+    """Root trajectory (N, 3) that keeps stance ankles in place and feet on the floor.
+
+    ``G``, ``P``: global rotations and positions with the root at the origin.
+    """
+    N = pose.N
+    rel_ankle = np.stack([P[:, L_ANKLE], P[:, R_ANKLE]], 1)  # (N, 2, 3)
+    low = np.stack([P[:, list(f)].min(1)[:, 1] for f in FEET], 1)  # (N, 2) lowest foot joint height
+    root = np.zeros((N, 3))
+    anchors: list[np.ndarray | None] = [None, None]
+    since = [0, 0]
+    vel = np.zeros(3)
+    prev = np.zeros(3)
+    lock = np.ones_like(pose.contact) if pose.hold_anchors else pose.contact
+    for i in range(N):
+        c = lock[i]
+        guess = prev + vel if i else np.zeros(3)
+        for s in range(2):
+            if c[s] and anchors[s] is None:
+                anchors[s] = guess + rel_ankle[i, s]
+                since[s] = 0
+            elif not c[s]:
+                anchors[s] = None
+            if c[s]:
+                since[s] += 1
+        live = [s for s in range(2) if anchors[s] is not None]
+        if live:
+            # the foot planted longest carries the body; the other joins over a few frames
+            ws = np.array([min(since[s], max(3, int(0.12 * fps))) for s in live], dtype=float)
+            ws = ws / ws.sum()
+            pos = sum(w * (anchors[s] - rel_ankle[i, s]) for w, s in zip(ws, live))
+            root[i, [0, 2]] = pos[[0, 2]]
+        else:
+            root[i, [0, 2]] = guess[[0, 2]]
+        if i:
+            vel = root[i] - root[i - 1]
+            vel[1] = 0.0
+        prev = root[i]
+    # height: stance feet on the floor; ballistic arcs in flight; never below the floor
+    y = np.full(N, np.nan)
+    for i in range(N):
+        c = pose.contact[i]
+        if c.any():
+            y[i] = -low[i, c].min()
+    flight = np.isnan(y)
+    if flight.all():
+        y[:] = -low.min(1)
+    else:
+        idx = np.flatnonzero(flight)
+        runs = np.split(idx, np.flatnonzero(np.diff(idx) > 1) + 1) if idx.size else []
+        for r in runs:
+            a, b = r[0] - 1, r[-1] + 1
+            ya = y[a] if a >= 0 else y[b]
+            yb = y[b] if b < N else ya
+            n = b - a
+            tau = (np.arange(1, n) / fps)
+            Tf = n / fps
+            y[r] = ya + (yb - ya) * np.arange(1, n) / n + 0.5 * GRAVITY * tau * (Tf - tau)
+    root[:, 1] = np.maximum(y, -low.min(1))
+    return root
+
+
+def synth_beats(duration: float, bpm: float, offset: float, sr: int = AUDIO_SR) -> tuple[np.ndarray, np.ndarray]:
+    """(waveform (S,) float32, beat times (B,) s): a kick drum every beat and a click on the off-beats."""
+    S = int(round(duration * sr))
+    t = np.arange(S) / sr
+    wave = np.zeros(S)
+    beat = 60.0 / bpm
+    beats = np.arange(offset, duration, beat)
+    for k, b in enumerate(beats):
+        i = int(round(b * sr))
+        n = min(S - i, int(0.25 * sr))
+        if n <= 0:
+            continue
+        tt = t[:n]
+        # kick: a falling 110 -> 45 Hz sine with an exponential decay; accent on the downbeat
+        f = 45 + 65 * np.exp(-tt * 30)
+        kick = np.sin(2 * np.pi * np.cumsum(f) / sr) * np.exp(-tt * 12) * (1.0 if k % 4 == 0 else 0.7)
+        wave[i: i + n] += 0.6 * kick
+        j = int(round((b + beat / 2) * sr))
+        m = min(S - j, int(0.03 * sr))
+        if m > 0:
+            wave[j: j + m] += 0.25 * np.sin(2 * np.pi * 2000 * t[:m]) * np.exp(-t[:m] * 150)
+    return np.clip(wave, -1, 1).astype(np.float32), beats
+
+
+@dataclass
+class GeneratedClip:
+    """A generated clip: the motion (canonical skeleton, metres), its sentence, labels,
+    stance flags (N, 2) (left, right), and the audio (dance only)."""
+
+    spec: ClipSpec
+    motion: Motion
+    text: str
+    labels: dict
+    contact: np.ndarray
+    audio: np.ndarray | None = None
+    audio_sr: int = AUDIO_SR
+    beats: np.ndarray | None = None
+
+
+def generate(spec: ClipSpec, fps: float = 30.0) -> GeneratedClip:
+    """Animate ``spec`` at ``fps`` on the canonical skeleton."""
+    from mofusion.skeleton.kinematics import forward_kinematics
+
+    skel = canonical_skeleton()
+    N = int(round(spec.duration * fps)) + 1
+    t = np.arange(N) / fps
+    pose = _program(spec, t)
+    R = _local_rotations(pose)
+    Rt = torch.as_tensor(R)
+    trans = skel.translations(N)
+    G, P = forward_kinematics(Rt, trans, skel.parents)
+    root = _solve_root(G.numpy(), P.numpy(), pose, fps)
+    trans[:, 0] = torch.as_tensor(root)
+    motion = Motion(skel, Rt, trans, fps=fps, name=f"{spec.kind}_{spec.index:05d}")
+    labels = {"kind": spec.kind, **{k: (f"{v:.3f}" if isinstance(v, float) else str(v)) for k, v in spec.params.items()}}
+    audio = beats = None
+    if spec.kind == "dance":
+        audio, beats = synth_beats(spec.duration, spec.params["bpm"], spec.params["offset"])
+        labels["beats"] = " ".join(f"{b:.4f}" for b in beats)
+    return GeneratedClip(spec, motion, describe(spec), labels, pose.contact.copy(), audio, AUDIO_SR, beats)

@@ -1,0 +1,99 @@
+"""Bandai-Namco Research motion datasets 1 and 2: BVH at 30 fps, centimetres, Y up.
+
+Layout: ``<root>/dataset-{1,2}/data/<dataset>_<content>_<style>_<id>.bvh`` with a
+``.json`` sidecar ``{"content": i, "style": j}`` indexing (0-based) the lines of
+``<dataset>/cfg/content_label.txt`` and ``style_label.txt``. The labels become a
+sentence ("a person waves the left hand in an elderly way"); the raw labels are
+kept in ``Clip.labels``.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import List, Optional
+
+from mofusion.data.source import Clip, DataError, Item, MotionSource, SourceConfig, register
+from mofusion.skeleton.motion import load_bvh
+
+#: content label -> verb phrase (third person)
+CONTENT_PHRASES = {
+    "walk": "walks", "run": "runs", "dash": "dashes forward", "walk-back": "walks backwards",
+    "walk-left": "walks to the left", "walk-right": "walks to the right", "bow": "bows",
+    "bye": "waves goodbye", "byebye": "waves goodbye with both hands", "guide": "gestures to show the way",
+    "respond": "responds with a gesture", "call": "calls someone over", "punch": "punches", "kick": "kicks",
+    "slash": "slashes with a sword", "dance-long": "dances", "dance-short": "dances",
+    "walk-turn-left": "walks and turns left", "walk-turn-right": "walks and turns right",
+    "wave-both-hands": "waves both hands", "wave-left-hand": "waves the left hand",
+    "wave-right-hand": "waves the right hand", "raise-up-both-hands": "raises both hands",
+    "raise-up-left-hand": "raises the left hand", "raise-up-right-hand": "raises the right hand",
+}  # fmt: skip
+#: style label -> adverbial ("" for the neutral style)
+STYLE_PHRASES = {
+    "normal": "", "happy": "happily", "sad": "sadly", "angry": "angrily", "proud": "proudly",
+    "not-confident": "without confidence", "masculinity": "in a masculine way", "masculine": "in a masculine way",
+    "feminine": "in a feminine way", "childish": "in a childish way", "old": "in an elderly way",
+    "elderly": "in an elderly way", "tired": "tiredly", "exhausted": "in an exhausted way", "active": "actively",
+    "musical": "rhythmically", "giant": "heavily, like a giant", "chimpira": "like a thug",
+    "youthful": "in a youthful way",
+}  # fmt: skip
+
+
+def sentence(content: str, style: str) -> str:
+    """'a person <verb phrase> <style adverbial>', e.g. ('walk', 'happy') -> 'a person walks happily'."""
+    verb = CONTENT_PHRASES.get(content, content.replace("-", " "))
+    adv = STYLE_PHRASES.get(style, f"in a {style.replace('-', ' ')} way")
+    return " ".join(p for p in ("a person", verb, adv) if p)
+
+
+@dataclass
+class BandaiConfig(SourceConfig):
+    """Bandai-Namco options. ``datasets``: which of dataset-1 / dataset-2 to read."""
+
+    datasets: List[int] = field(default_factory=lambda: [1, 2])
+    split: Optional[str] = "bandai"
+
+
+@register
+class BandaiSource(MotionSource):
+    name = "bandai"
+    config_class = BandaiConfig
+    folder = "bandai-namco"
+    convention = "bandai"
+
+    def items(self) -> list[Item]:
+        root = self.require_root("dataset-1/data/*.bvh and dataset-2/data/*.bvh")
+        out = []
+        for d in self.cfg.datasets:
+            files = sorted((root / f"dataset-{d}" / "data").glob("*.bvh"))
+            for f in files:
+                side = f.with_suffix(".json")
+                out.append(Item(f.stem, (str(f),) + ((str(side),) if side.exists() else ()), str(f)))
+        if not out:
+            raise DataError(f"bandai: no BVH files under {root}/dataset-{{{','.join(map(str, self.cfg.datasets))}}}/data")
+        return self.limit(out)
+
+    def _labels(self, path: Path) -> dict[str, str]:
+        dataset = path.parent.parent
+        side = path.with_suffix(".json")
+        if side.exists():
+            try:
+                idx = json.loads(side.read_text())
+                content = (dataset / "cfg" / "content_label.txt").read_text().split()[int(idx["content"])]
+                style = (dataset / "cfg" / "style_label.txt").read_text().split()[int(idx["style"])]
+            except (OSError, ValueError, KeyError, IndexError) as e:
+                raise DataError(f"{side}: bad label sidecar ({type(e).__name__}: {e})") from e
+            prefix = dataset.name + "_"
+            return {"content": content.removeprefix(prefix), "style": style.removeprefix(prefix), "take": path.stem[-3:]}
+        # no sidecar: <dataset>_<content>_<style>_<id>
+        parts = path.stem.split("_")
+        if len(parts) < 4:
+            raise DataError(f"{path}: no label sidecar and the name is not <dataset>_<content>_<style>_<id>")
+        return {"content": parts[1], "style": parts[2], "take": parts[-1]}
+
+    def load(self, item: Item) -> Clip:
+        path = Path(item.data)
+        labels = self._labels(path)
+        motion = load_bvh(path, unit=self.cfg.unit or "cm")
+        return Clip(item.id, motion, texts=(sentence(labels["content"], labels["style"]),), labels=labels)

@@ -1,0 +1,57 @@
+"""The built-in procedural corpus (:mod:`mofusion.data.procedural`): the default when no data is configured.
+
+Clips are generated on the canonical skeleton at ``fps`` from ``(seed, index)``,
+so the corpus needs no files and is identical on every machine; the cache key
+covers the generator version and these options. Dance clips carry their
+synthesised beat track, which the cache writes as WAV.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import List, Optional
+
+from mofusion.data import procedural
+from mofusion.data.source import Clip, DataError, Item, MotionSource, SourceConfig, register
+
+
+@dataclass
+class BuiltinConfig(SourceConfig):
+    """Built-in corpus options: how many clips, the seed, the generation rate, which kinds."""
+
+    num_clips: int = 1400
+    seed: int = 0
+    fps: float = 30.0
+    kinds: List[str] = field(default_factory=lambda: list(procedural.KINDS))
+    #: every 10th round through the kinds is test, the next one validation (the source decides)
+    split: Optional[str] = None
+
+
+@register
+class BuiltinSource(MotionSource):
+    name = "builtin"
+    config_class = BuiltinConfig
+    folder = ""
+
+    def fingerprint(self) -> dict:
+        return {"generator": procedural.GENERATOR_VERSION}
+
+    def items(self) -> list[Item]:
+        bad = [k for k in self.cfg.kinds if k not in procedural.KINDS]
+        if bad:
+            raise DataError(f"builtin: unknown kinds {bad}; valid: {list(procedural.KINDS)}")
+        if self.cfg.num_clips < 1:
+            raise DataError(f"builtin: num_clips must be >= 1, got {self.cfg.num_clips}")
+        kinds = tuple(self.cfg.kinds)
+        out = []
+        for i in range(int(self.cfg.num_clips)):
+            spec = procedural.clip_spec(i, int(self.cfg.seed), kinds)
+            out.append(Item(f"{spec.kind}_{i:05d}", (), spec))
+        return self.limit(out)
+
+    def load(self, item: Item) -> Clip:
+        g = procedural.generate(item.data, fps=float(self.cfg.fps))
+        rnd = (item.data.index // len(self.cfg.kinds)) % 10
+        split = "test" if rnd == 0 else ("val" if rnd == 1 else "train")
+        return Clip(item.id, g.motion, texts=(g.text,), labels=g.labels, music_waveform=g.audio,
+                    music_sr=g.audio_sr if g.audio is not None else 0, split=split)
