@@ -57,3 +57,28 @@ def lafan1_skeleton():
         unit=0.01,
         name="lafan1-fixture",
     )
+
+
+def write_lafan1_like(path, frames: int = 90, seed: int = 0, fps: float = 30.0, name: str = "lafan1-fixture") -> Path:
+    """Write a BVH with LaFAN1's joint names (cm, 30 fps) and smooth random motion; return its path."""
+    import numpy as np
+    import torch
+
+    from mofusion.geometry import euler_to_matrix
+    from mofusion.skeleton import Motion, Skeleton, save_bvh
+
+    skel = Skeleton(
+        joint_names=[n for n, _, _ in LAFAN1_JOINTS], parents=[p for _, p, _ in LAFAN1_JOINTS],
+        offsets=np.array([o for _, _, o in LAFAN1_JOINTS], dtype=float) * 100, unit=0.01, name=name)
+    rng = np.random.default_rng(seed)
+    J = skel.num_joints
+    t = np.arange(frames)[:, None] / fps
+    amp, freq, ph = rng.uniform(5, 25, (1, J, 3)), rng.uniform(0.3, 1.5, (1, J, 3)), rng.uniform(0, 6, (1, J, 3))
+    euler = amp * np.sin(2 * np.pi * freq * t[..., None] + ph)
+    R = euler_to_matrix(torch.as_tensor(euler), "ZYX")
+    trans = skel.translations(frames)
+    trans[:, 0] = torch.as_tensor(np.stack([100 * t[:, 0], 90 + 2 * np.sin(6 * t[:, 0]), 20 * t[:, 0]], 1))
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    save_bvh(path, Motion(skel, R, trans, fps=fps, name=path.stem))
+    return path

@@ -265,10 +265,8 @@ def prepare(name: str, source_cfg, opts: PrepareOptions | None = None, force: bo
     if not force and (final / "index.json").exists():
         return PreparedCorpus(final)
     with _lock(root / f".{name}-{key}.lock"):
-        if (final / "index.json").exists():
-            if not force:
-                return PreparedCorpus(final)
-            shutil.rmtree(final)
+        if (final / "index.json").exists() and not force:
+            return PreparedCorpus(final)
         stale = [p.name for p in root.glob(f"{name}-*") if p.is_dir() and p != final]
         if stale:
             log.info("%s: inputs changed; not using older caches %s", name, stale)
@@ -365,12 +363,13 @@ def _build(name, source, items, opts, key, root: Path, final: Path) -> PreparedC
             "clips": [asdict(c) for c in clips], "summary": summary,
         }
         (tmp / "index.json").write_text(json.dumps(index, default=str))
-        try:
-            os.rename(tmp, final)
-        except OSError:
-            if not (final / "index.json").exists():
-                raise
-            shutil.rmtree(tmp, ignore_errors=True)  # another process finished the same key first
+        old = None
+        if final.exists():  # a forced rebuild: swap, so the old corpus is never lost before the new one is whole
+            old = root / f".old-{name}-{key}-{os.getpid()}"
+            os.rename(final, old)
+        os.rename(tmp, final)
+        if old is not None:
+            shutil.rmtree(old, ignore_errors=True)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise

@@ -97,7 +97,8 @@ def _merge(base: DictConfig, other, where: str) -> DictConfig:
         return OmegaConf.merge(base, other)
     except OmegaConfBaseException as e:
         valid = sorted(str(k) for k in base.keys())
-        raise DataError(f"{where}: {e.msg if hasattr(e, 'msg') else e}; valid keys: {valid}") from None
+        msg = str(getattr(e, "msg", None) or e).splitlines()[0]
+        raise DataError(f"{where}: {msg}; valid keys: {valid}") from None
 
 
 def source_config(name: str, options: dict | DictConfig | None = None):

@@ -128,35 +128,33 @@ def clip_spec(index: int, seed: int = 0, kinds: tuple[str, ...] = KINDS) -> Clip
     return ClipSpec(index, kind, round(duration, 3), p)
 
 
+_HANDS = {"left": "the left hand", "right": "the right hand", "both": "both hands"}
+_TIMES = {1: "once", 2: "twice", 3: "three times"}
+#: sentence templates per kind, filled from the parameters (``pace`` is "", " slowly" or " quickly")
+_SENTENCES = {
+    "walk": "a person walks forward{pace}",
+    "run": "a person runs forward{pace}",
+    "walk_backwards": "a person walks backwards{pace}",
+    "turn": "a person walks forward{pace}, then turns {direction}",
+    "wave": "a person waves {hand}{pace}",
+    "raise": "a person raises {hand}{pace}",
+    "jump": "a person jumps in place {times}",
+    "squat": "a person squats down and stands up {times}",
+    "kick": "a person kicks forward with the {side} leg",
+    "dance": "a person dances to a {tempo} beat, bouncing and swinging the arms",
+}
+
+
 def describe(spec: ClipSpec) -> str:
     """The sentence of a clip, from its parameters."""
     k, p = spec.kind, spec.params
-    pace = {"slowly": " slowly", "normal": "", "quickly": " quickly"}[p["pace"]]
-    if k == "walk":
-        return f"a person walks forward{pace}"
-    if k == "run":
-        return f"a person runs forward{pace}"
-    if k == "walk_backwards":
-        return f"a person walks backwards{pace}"
-    if k == "turn":
-        return f"a person walks forward{pace}, then turns {p['direction']}"
-    if k.startswith("wave"):
-        which = {"wave_left": "the left hand", "wave_right": "the right hand", "wave_both": "both hands"}[k]
-        return f"a person waves {which}{pace}"
-    if k.startswith("raise"):
-        which = {"raise_left": "the left hand", "raise_right": "the right hand", "raise_both": "both hands"}[k]
-        return f"a person raises {which}{pace}"
-    times = {1: "once", 2: "twice", 3: "three times"}
-    if k == "jump":
-        return f"a person jumps in place {times[p['count']]}"
-    if k == "squat":
-        return f"a person squats down and stands up {times[p['count']]}"
-    if k == "kick":
-        return f"a person kicks forward with the {p['side']} leg"
-    if k == "dance":
-        tempo = "slow" if p["bpm"] < 105 else ("fast" if p["bpm"] >= 125 else "steady")
-        return f"a person dances to a {tempo} beat, bouncing and swinging the arms"
-    raise ValueError(f"unknown kind {k!r}")
+    base, _, which = k.partition("_")
+    template = _SENTENCES.get(k) or _SENTENCES[base]
+    bpm = p.get("bpm", 0)
+    return template.format(
+        pace={"slowly": " slowly", "normal": "", "quickly": " quickly"}[p["pace"]],
+        direction=p.get("direction", ""), hand=_HANDS.get(which, ""), times=_TIMES.get(p.get("count"), ""),
+        side=p.get("side", ""), tempo="slow" if bpm < 105 else ("fast" if bpm >= 125 else "steady"))
 
 
 # ----------------------------------------------------------------------------- the pose program

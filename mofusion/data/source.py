@@ -77,7 +77,8 @@ class SourceConfig:
 
     Attributes:
         root: the dataset folder; None picks ``<data root>/<default folder>``,
-            where the data root is ``$MOFUSION_DATA`` or ``../shared/data`` beside the checkout.
+            where the data root is ``$MOFUSION_DATA`` (or ``$MOFUSION_SHARED_DATA``), else
+            ``../shared/data`` beside the checkout.
         weight: relative sampling weight when sources are mixed.
         split: a split file, ``conf/splits/<name>.yaml`` or a path; None when the source decides or has none.
         aliases: a YAML file of extra joint-name conventions (see :func:`mofusion.skeleton.aliases.load_aliases`).
@@ -148,7 +149,7 @@ class MotionSource:
 
 
 def default_data_root() -> Path:
-    env = os.environ.get("MOFUSION_DATA")
+    env = os.environ.get("MOFUSION_DATA") or os.environ.get("MOFUSION_SHARED_DATA")
     if env:
         return Path(env)
     return Path(__file__).resolve().parents[2].parent / "shared" / "data"

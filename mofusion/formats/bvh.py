@@ -71,7 +71,11 @@ class BvhData:
 
     @property
     def fps(self) -> float:
-        return 1.0 / self.frame_time
+        """1 / Frame Time, snapped to a multiple of 0.5 when within 1e-4 (relative) of it: files
+        store 0.033333 for 30 fps, and resampling must not drift over a 1/30.00003 s grid."""
+        fps = 1.0 / self.frame_time
+        snapped = round(fps * 2.0) / 2.0
+        return snapped if abs(fps - snapped) <= 1e-4 * fps else fps
 
     def joint_channels(self, j: int) -> np.ndarray:
         """Values of joint j's channels, (N, len(channels[j]))."""

@@ -88,13 +88,17 @@ def _joint_name(node: str) -> str:
     return base
 
 
+def _xml_root(path: Path, what: str) -> ET.Element:
+    try:
+        return ET.parse(path).getroot()
+    except (OSError, ET.ParseError) as e:
+        raise MmmError(path, f"cannot read the {what}: {e}") from e
+
+
 def read_mmm_model(path: str | os.PathLike) -> MmmModel:
     """Parse the MMM reference model (``mmm.xml``) into a folded joint tree."""
     path = Path(path)
-    try:
-        root = ET.parse(path).getroot()
-    except (OSError, ET.ParseError) as e:
-        raise MmmError(path, f"cannot read the MMM model: {e}") from e
+    root = _xml_root(path, "MMM model")
     nodes: dict[str, _Node] = {}
     for el in root.iter("RobotNode"):
         name = el.get("name")
@@ -203,11 +207,7 @@ def _floats(text: str | None, n: int, path, frame: int, what: str) -> np.ndarray
 def read_mmm_motion(path: str | os.PathLike) -> MmmMotion:
     """Parse an MMM motion file (``<id>_mmm.xml``); the first ``Motion`` element is read."""
     path = Path(path)
-    try:
-        root = ET.parse(path).getroot()
-    except (OSError, ET.ParseError) as e:
-        raise MmmError(path, f"cannot read the MMM motion: {e}") from e
-    mot = root.find("Motion")
+    mot = _xml_root(path, "MMM motion").find("Motion")
     if mot is None:
         raise MmmError(path, "no <Motion> element")
     order = [j.get("name") for j in mot.findall("JointOrder/Joint")]

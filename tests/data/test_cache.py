@@ -1,0 +1,120 @@
+"""The prepared-corpus cache: keyed, atomic, and honest about bad input."""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+import pytest
+
+from mofusion.data import cache as cache_mod
+from mofusion.data.cache import PrepareOptions, PreparedCorpus, format_summary, prepare
+from mofusion.data.config import source_config
+from mofusion.data.source import DataError
+from tests.conftest import shared_path, write_lafan1_like
+
+
+def _opts(tmp_path, **kw):
+    return PrepareOptions(cache_dir=str(tmp_path / "cache"), progress=False, workers=0, **kw)
+
+
+def _folder(tmp_path, n=3):
+    root = tmp_path / "clips"
+    for i in range(n):
+        write_lafan1_like(root / f"walk{i}_subject1.bvh", seed=i, frames=60)
+    return root
+
+
+def test_builtin_prepare_is_cached_and_reused(tmp_path, monkeypatch):
+    cfg = source_config("builtin", {"num_clips": 20})
+    c1 = prepare("builtin", cfg, _opts(tmp_path))
+    assert isinstance(c1, PreparedCorpus) and len(c1) == 20
+    assert c1.features.dtype == np.float32 and c1.features.shape[1] == c1.spec.dim == 204
+    assert c1.summary["clips"] == 20 and c1.summary["skipped"] == 0
+    # the dance clips' beat tracks are real WAV files and sit in music.npy
+    dances = [c for c in c1.clips if c.id.startswith("dance")]
+    assert dances and all((c1.path / "audio" / f"{c.id}.wav").exists() for c in dances)
+    assert c1.music is not None and dances[0].music_length > 0
+    calls = []
+    monkeypatch.setattr(cache_mod, "_build", lambda *a, **k: calls.append(a) or None)
+    c2 = prepare("builtin", cfg, _opts(tmp_path))
+    assert c2.path == c1.path and not calls
+    # another option is another key, so it is rebuilt, never reused
+    c3 = prepare("builtin", cfg, _opts(tmp_path, fps=30.0))
+    assert calls and c3 is None
+
+
+def test_changed_file_rebuilds(tmp_path):
+    root = _folder(tmp_path)
+    cfg = source_config("bvh_folder", {"root": str(root)})
+    c1 = prepare("bvh_folder", cfg, _opts(tmp_path))
+    f = root / "walk1_subject1.bvh"
+    write_lafan1_like(f, seed=42, frames=80)
+    os.utime(f, ns=(f.stat().st_atime_ns, f.stat().st_mtime_ns + 10**9))
+    c2 = prepare("bvh_folder", cfg, _opts(tmp_path))
+    assert c2.path != c1.path
+    lengths = {c.id: c.length for c in c2.clips}
+    assert lengths["walk1_subject1"] > {c.id: c.length for c in c1.clips}["walk1_subject1"]
+
+
+def test_interrupted_prepare_leaves_nothing_trusted(tmp_path, monkeypatch):
+    cfg = source_config("builtin", {"num_clips": 10})
+    real_save = np.save
+
+    def boom(path, arr, *a, **k):
+        if str(path).endswith("features.npy"):
+            raise KeyboardInterrupt  # as if the user pressed Ctrl-C mid-write
+        return real_save(path, arr, *a, **k)
+
+    monkeypatch.setattr(cache_mod.np, "save", boom)
+    with pytest.raises(KeyboardInterrupt):
+        prepare("builtin", cfg, _opts(tmp_path))
+    root = tmp_path / "cache"
+    assert not [p for p in root.iterdir() if p.is_dir()]  # no final dir, no temp dir
+    monkeypatch.setattr(cache_mod.np, "save", real_save)
+    c = prepare("builtin", cfg, _opts(tmp_path))
+    assert len(c) == 10
+
+
+def test_mixed_good_and_broken_files(tmp_path):
+    root = _folder(tmp_path, n=4)
+    good = sorted(p.stem for p in root.glob("*.bvh"))
+    text = (root / "walk0_subject1.bvh").read_text()
+    (root / "truncated.bvh").write_text(text[: len(text) * 2 // 3])
+    (root / "junk.bvh").write_bytes(os.urandom(4096))
+    (root / "model.fbx").write_bytes(b"Kaydara FBX Binary  \x00" + os.urandom(100))
+    (root / "notes.txt").write_text("a note, not a clip")
+    cfg = source_config("bvh_folder", {"root": str(root)})
+    c = prepare("bvh_folder", cfg, _opts(tmp_path))
+    assert sorted(r.id for r in c.clips) == good
+    s = c.summary
+    assert s["clips"] == 4 and s["skipped"] == 3
+    why = dict(s["skipped_clips"])
+    assert set(why) == {"truncated", "junk", "model"}
+    assert "truncated.bvh:" in why["truncated"] and "junk.bvh" in why["junk"]
+    assert "not a BVH file (extension .fbx)" in why["model"]
+    text = format_summary(s)
+    assert "4 clips read, 3 skipped" in text and "model: " in text
+    # strict: the first bad file is an error; nothing is written and the saved corpus survives
+    with pytest.raises(DataError, match="clip '(junk|model|truncated)' cannot be read.*strict=true; nothing was written"):
+        prepare("bvh_folder", cfg, _opts(tmp_path, strict=True), force=True)
+    assert (c.path / "index.json").exists() and len(PreparedCorpus(c.path)) == 4
+
+
+def test_parallel_prepare_matches_serial(tmp_path):
+    cfg = source_config("builtin", {"num_clips": 24})
+    a = prepare("builtin", cfg, PrepareOptions(cache_dir=str(tmp_path / "a"), progress=False, workers=0))
+    b = prepare("builtin", cfg, PrepareOptions(cache_dir=str(tmp_path / "b"), progress=False, workers=2))
+    assert [c.id for c in a.clips] == [c.id for c in b.clips]
+    assert np.array_equal(np.asarray(a.features), np.asarray(b.features))
+
+
+@pytest.mark.shared_data
+@pytest.mark.slow
+def test_prepare_shared_bandai(tmp_path):
+    shared_path("bandai-namco")
+    c = prepare("bandai", source_config("bandai"), PrepareOptions(cache_dir=str(tmp_path), progress=False))
+    assert c.summary["clips"] == 594 and c.summary["skipped"] == 0
+    assert c.skeleton_id == "canonical" and c.features.shape[1] == 204
+    # 98,589 frames at 30 fps -> about 41,000 at 12.5 fps
+    assert 40_000 < c.features.shape[0] < 42_000

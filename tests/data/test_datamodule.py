@@ -1,0 +1,204 @@
+"""MotionDataModule: splits, exclusions, shards, windows, conditions and determinism."""
+
+from __future__ import annotations
+
+import json
+import re
+
+import lightning as L
+import numpy as np
+import pytest
+import torch
+
+from mofusion.data.batch import MotionBatch
+from mofusion.data.config import compose_data
+from mofusion.data.datamodule import MotionDataModule, StepSampler
+from mofusion.data.source import DataError
+from tests.conftest import shared_path
+from tests.data.test_sources import _amass_arrays, _canonical_clip
+
+
+def _dm(tmp_path, select="builtin", overrides=(), rank=None):
+    cfg = compose_data(select, [f"cache_dir={tmp_path / 'cache'}", "prepare_workers=0", *overrides])
+    dm = MotionDataModule(cfg)
+    if rank is not None:
+        dm._rank = lambda: rank
+    dm.setup("fit")
+    return dm
+
+
+@pytest.fixture(scope="module")
+def builtin_dm(tmp_path_factory):
+    return _dm(tmp_path_factory.mktemp("b"), overrides=["builtin.num_clips=140", "batch_size=8"])
+
+
+def test_batches_are_typed_and_windows_respect_lengths(builtin_dm):
+    dm = builtin_dm
+    ds = dm.train_dataset()
+    lengths = {c.id: c.length for p in dm.pools["train"] for c in (p.corpus.clips[i] for i in p.clips)}
+    seen_w = set()
+    for step in range(40):
+        b = ds[step]
+        assert isinstance(b, MotionBatch) and b.features.shape[0] == 8 and b.features.shape[2] == 204
+        w = b.num_frames
+        seen_w.add(w)
+        assert 8 <= w <= 512 and b.mask.all() and b.skeleton == "canonical" and b.fps == 12.5
+        assert all(lengths[c] >= w for c in b.clip_id)
+        assert all(s + w <= lengths[c] for c, s in zip(b.clip_id, b.start.tolist()))
+        assert b.conditions.text is not None and len(b.conditions.text) == 8
+    assert len(seen_w) > 10  # the length is drawn per batch
+
+
+def test_same_step_same_batch_and_resume(tmp_path, builtin_dm):
+    a = builtin_dm.train_dataset()[123]
+    dm2 = _dm(tmp_path, overrides=["builtin.num_clips=140", "batch_size=8"])
+    b = dm2.train_dataset()[123]
+    assert torch.equal(a.features, b.features) and a.clip_id == b.clip_id
+    assert list(StepSampler(3, start=10)) == [10, 11, 12]
+    dm2.start_step = 50
+    loader = dm2.train_dataloader()
+    first = next(iter(loader))
+    assert torch.equal(first.features, dm2.train_dataset()[50].features)
+
+
+def test_normaliser_is_fitted_on_training_clips(builtin_dm):
+    dm = builtin_dm
+    x = torch.cat([torch.from_numpy(np.array(p.corpus.clip_features(i))) for p in dm.pools["train"] for i in p.clips])
+    z = dm.normalizer.normalize(x)
+    assert z.mean(0).abs().max() < 1e-3
+    wide = dm.normalizer.std > 2 * dm.normalizer.std_floor
+    assert torch.allclose(z.std(0)[wide], torch.ones(int(wide.sum())), atol=1e-2)
+    state = dm.state_dict()
+    dm2 = MotionDataModule(dm.cfg)
+    dm2.load_state_dict(state)
+    assert torch.equal(dm2.normalizer.mean, dm.normalizer.mean)
+
+
+def test_splits_hold_out_whole_clips(builtin_dm):
+    ids = {s: {p.corpus.clips[i].id for p in builtin_dm.pools[s] for i in p.clips} for s in ("train", "val", "test")}
+    assert ids["test"] and ids["val"] and not (ids["train"] & ids["test"]) and not (ids["train"] & ids["val"])
+    ds = builtin_dm.train_dataset()
+    drawn = {c for k in range(60) for c in ds[k].clip_id}
+    assert drawn <= ids["train"]
+
+
+def test_ddp_shards_are_disjoint(tmp_path):
+    shards = [_dm(tmp_path, overrides=["builtin.num_clips=70"], rank=(r, 2)) for r in (0, 1)]
+    sets = [{p.corpus.clips[i].id for p in dm.pools["train"] for i in p.clips} for dm in shards]
+    assert sets[0] and sets[1] and not (sets[0] & sets[1])
+    full = _dm(tmp_path, overrides=["builtin.num_clips=70"], rank=(0, 1))
+    assert sets[0] | sets[1] == {p.corpus.clips[i].id for p in full.pools["train"] for i in p.clips}
+    drawn = {c for k in range(30) for c in shards[1].train_dataset()[k].clip_id}
+    assert drawn <= sets[1]
+
+
+def test_clip_mode_buckets_and_pads(tmp_path):
+    dm = _dm(tmp_path, overrides=["builtin.num_clips=70", "mode=clip", "batch_size=4", "max_frames=64"])
+    loader = dm.test_dataloader()
+    prev = 0
+    for b in loader:
+        n = b.mask.sum(1)
+        assert int(n.max()) == b.num_frames <= 64 and int(n.min()) >= prev
+        prev = int(n.max())
+        assert torch.all(b.features[~b.mask] == 0)
+
+
+def test_music_windows_follow_the_motion(tmp_path):
+    dm = _dm(tmp_path, overrides=["builtin.num_clips=56", "builtin.kinds=[dance]", "batch_size=4"])
+    corpus = dm.corpora["builtin"]
+    b = dm.train_dataset()[0]
+    cond = b.conditions
+    sr = cond.sample_rate
+    assert sr == 22050 and cond.music.shape[0] == 4
+    assert cond.music.shape[1] == round(b.num_frames / b.fps * sr)
+    from mofusion.formats.audio import read_audio
+
+    for k in range(4):
+        wav, _ = read_audio(corpus.path / "audio" / f"{b.clip_id[k]}.wav")
+        a = round(int(b.start[k]) / b.fps * sr)
+        seg = wav[a: a + cond.music.shape[1]]
+        valid = cond.music_mask[k]
+        assert torch.allclose(cond.music[k][valid][: len(seg)], torch.from_numpy(seg)[: int(valid.sum())], atol=1e-4)
+
+
+def test_config_errors_name_the_key(tmp_path):
+    with pytest.raises(DataError, match="bogus.*valid keys.*num_clips"):
+        compose_data("builtin", ["data.bogus=1"])
+    with pytest.raises(DataError, match="batch_size"):
+        compose_data("builtin", ["batch_size=many"])
+    with pytest.raises(DataError, match="unknown data key 'bogus'; data-module keys"):
+        compose_data("builtin,bandai", ["bogus=1"])
+    with pytest.raises(DataError, match="skeleton=native reads one source"):
+        compose_data("builtin,bandai", ["skeleton=native"])
+    cfg = compose_data("bandai", ["data.skeleton=native", "data.fps=30", "data.root=/x"])
+    assert cfg.skeleton == "native" and cfg.fps == 30.0 and cfg.sources["bandai"].root == "/x"
+
+
+def test_lightning_consumes_the_batches(tmp_path, builtin_dm):
+    class Probe(L.LightningModule):
+        def __init__(self):
+            super().__init__()
+            self.lin = torch.nn.Linear(204, 1)
+            self.shapes = []
+
+        def training_step(self, batch, _):
+            assert isinstance(batch, MotionBatch)
+            self.shapes.append(tuple(batch.features.shape))
+            return self.lin(batch.features).mean()
+
+        def validation_step(self, batch, _):
+            assert isinstance(batch, MotionBatch)
+
+        def configure_optimizers(self):
+            return torch.optim.SGD(self.parameters(), lr=0.0)
+
+    probe = Probe()
+    trainer = L.Trainer(max_steps=3, limit_val_batches=2, logger=False, enable_checkpointing=False,
+                        enable_progress_bar=False, default_root_dir=tmp_path, accelerator="cpu")
+    trainer.fit(probe, datamodule=builtin_dm)
+    assert len(probe.shapes) == 3
+
+
+@pytest.fixture(scope="module")
+def kit_ids():
+    root = shared_path("kit-ml", "annotations")
+    ann = json.loads((root / "annotations.json").read_text())
+    split = {s: (root / "splits" / f"{s}.txt").read_text().split() for s in ("train", "val", "test")}
+    return ann, split
+
+
+@pytest.mark.shared_data
+def test_kit_exclusion_reaches_amass(tmp_path, kit_ids):
+    ann, split = kit_ids
+    m = _canonical_clip("walk")
+    poses, trans = _amass_arrays(m)
+    chosen = {"train": split["train"][:3], "val": split["val"][:2], "test": split["test"][:2]}
+    root = tmp_path / "amass"
+    for s, ids in chosen.items():
+        for kid in ids:
+            p = root / (ann[kid]["path"] + ".npz")
+            p.parent.mkdir(parents=True, exist_ok=True)
+            np.savez(p, poses=poses, trans=trans, mocap_framerate=np.array(30.0))
+    dm = _dm(tmp_path, select="amass", overrides=[f"amass.root={root}", "batch_size=8", "val_fraction=0"])
+    train_ids = {p.corpus.clips[i].id for p in dm.pools["train"] for i in p.clips}
+    assert train_ids == {ann[k]["path"] for k in chosen["train"]}
+    ds = dm.train_dataset()
+    drawn = {c for k in range(50) for c in ds[k].clip_id}
+    banned = {ann[k]["path"] for k in chosen["val"] + chosen["test"]}
+    assert drawn and not (drawn & banned)
+
+
+@pytest.mark.shared_data
+@pytest.mark.slow
+def test_bandai_split_file(tmp_path_factory):
+    shared_path("bandai-namco")
+    dm = _dm(tmp_path_factory.mktemp("bandai"), select="bandai", overrides=["batch_size=16"])
+    ids = {s: [p.corpus.clips[i].id for p in dm.pools[s] for i in p.clips] for s in ("train", "val", "test")}
+    assert len(ids["test"]) == 70 and all(re.fullmatch(r"dataset-2_.+_006", c) for c in ids["test"])
+    assert len(ids["val"]) == 70 and all(c.endswith("_005") and c.startswith("dataset-2") for c in ids["val"])
+    pairs = {tuple(c.split("_")[1:3]) for c in ids["test"]}
+    assert len(pairs) == 70  # one per (content, style)
+    assert len(ids["train"]) == 594 - 140
+    held = set(ids["test"]) | set(ids["val"])
+    ds = dm.train_dataset()
+    assert not ({c for k in range(100) for c in ds[k].clip_id} & held)

@@ -1,0 +1,143 @@
+"""The built-in corpus: deterministic, physically plausible, and its sentences tell the truth."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from mofusion.data import procedural as P
+from mofusion.formats.audio import read_audio, write_wav
+
+FPS = 30.0
+
+
+def _gen(kind, index=0, **params):
+    i = P.KINDS.index(kind) + len(P.KINDS) * index
+    spec = P.clip_spec(i, seed=3)
+    spec.params.update(params)
+    return P.generate(spec, FPS)
+
+
+@pytest.fixture(scope="module")
+def corpus():
+    return [P.generate(P.clip_spec(i, seed=1), FPS) for i in range(3 * len(P.KINDS))]
+
+
+def test_deterministic_and_seeded():
+    a, b = P.generate(P.clip_spec(5, 0)), P.generate(P.clip_spec(5, 0))
+    assert torch.equal(a.motion.rotations, b.motion.rotations) and torch.equal(a.motion.translations, b.motion.translations)
+    c = P.generate(P.clip_spec(5, 1))
+    assert a.spec.kind == c.spec.kind and not torch.equal(a.motion.translations, c.motion.translations)
+
+
+def test_feet_planted_in_stance_and_never_below_floor(corpus):
+    for g in corpus:
+        pos = g.motion.positions().numpy()
+        for s, (ankle, toe) in enumerate(P.FEET):
+            v = np.linalg.norm(np.diff(pos[:, ankle, [0, 2]], axis=0), axis=1) * FPS
+            both = g.contact[1:, s] & g.contact[:-1, s]
+            if both.any():
+                assert np.percentile(v[both], 95) < 0.05, (g.text, s)
+        assert pos[:, [P.L_ANKLE, P.R_ANKLE, P.L_FOOT, P.R_FOOT], 1].min() > -1e-6, g.text
+        # a stance foot touches the floor
+        for s, (ankle, toe) in enumerate(P.FEET):
+            low = pos[:, [ankle, toe], 1].min(1)
+            if g.contact[:, s].any() and g.spec.kind != "kick":
+                assert np.median(low[g.contact[:, s]]) < 0.01, g.text
+
+
+def test_no_self_penetration(corpus):
+    for g in corpus:
+        pos = g.motion.positions().numpy()
+        # legs never cross: left and right knees, ankles and toes stay apart
+        for a, b in ((P.L_KNEE, P.R_KNEE), (P.L_ANKLE, P.R_ANKLE), (P.L_FOOT, P.R_FOOT)):
+            assert np.linalg.norm(pos[:, a] - pos[:, b], axis=1).min() > 0.08, g.text
+        # hands stay outside the torso: a capsule of radius 0.1 m around pelvis -> spine3
+        for w in (P.L_WRIST, P.R_WRIST, P.L_ELBOW, P.R_ELBOW):
+            a, b = pos[:, P.PELVIS], pos[:, P.SPINE3]
+            ab = b - a
+            u = np.clip(((pos[:, w] - a) * ab).sum(1) / (ab * ab).sum(1), 0, 1)
+            d = np.linalg.norm(pos[:, w] - (a + u[:, None] * ab), axis=1)
+            assert d.min() > 0.1, (g.text, w)
+
+
+def test_wave_left_moves_left_wrist_far_more():
+    for kind, moving, still in (("wave_left", P.L_WRIST, P.R_WRIST), ("wave_right", P.R_WRIST, P.L_WRIST),
+                                ("raise_left", P.L_WRIST, P.R_WRIST), ("raise_right", P.R_WRIST, P.L_WRIST)):
+        g = _gen(kind)
+        assert ("left" if moving == P.L_WRIST else "right") in g.text
+        pos = g.motion.positions().numpy()
+        travel = lambda j: np.linalg.norm(np.diff(pos[:, j], axis=0), axis=1).sum()  # noqa: E731
+        assert travel(moving) > 5 * travel(still), kind
+        assert pos[:, moving, 1].max() > pos[:, P.HEAD, 1].max() - 0.3, kind  # the hand goes up high
+
+
+def _heading_travel(g):
+    pos = g.motion.positions().numpy()
+    d = pos[-1, 0] - pos[0, 0]
+    fwd0 = g.motion.skeleton.forward(torch.as_tensor(pos[:5])).mean(0).numpy()
+    return float(d[[0, 2]] @ fwd0[[0, 2]] / np.linalg.norm(fwd0[[0, 2]])), pos
+
+
+def test_locomotion_matches_its_sentence():
+    walk, _ = _heading_travel(_gen("walk"))
+    back, _ = _heading_travel(_gen("walk_backwards"))
+    run, _ = _heading_travel(_gen("run"))
+    assert walk > 2.0 and back < -2.0 and run > walk
+    slow = _gen("walk", pace="slowly", speed=0.75)
+    quick = _gen("walk", pace="quickly", speed=1.3)
+    v = lambda g: _heading_travel(g)[0] / g.spec.duration  # noqa: E731
+    assert "slowly" in slow.text and "quickly" in quick.text and v(quick) > 1.4 * v(slow)
+    for direction in ("left", "right"):
+        g = _gen("turn", direction=direction, turn_degrees=120.0)
+        assert g.text.endswith(f"turns {direction}")
+        f = g.motion.skeleton.forward(g.motion.positions()).numpy()
+        yaw = np.unwrap(np.arctan2(f[:, 0], f[:, 2]))
+        turned = np.rad2deg(yaw[-10:].mean() - yaw[:10].mean())
+        # positive yaw turns toward +x, the body's left
+        assert (turned > 80) if direction == "left" else (turned < -80), turned
+
+
+def test_jump_has_flight_and_squat_goes_down():
+    g = _gen("jump", count=2)
+    pos = g.motion.positions().numpy()
+    air = ~g.contact.any(1)
+    assert air.sum() > 5
+    low = pos[:, [P.L_ANKLE, P.R_ANKLE, P.L_FOOT, P.R_FOOT], 1].min(1)
+    assert low[air].max() > 0.1 and "twice" in g.text
+    s = _gen("squat")
+    sp = s.motion.positions().numpy()
+    assert sp[:, 0, 1].min() < sp[0, 0, 1] - 0.3
+
+
+def test_dance_moves_on_the_beat(tmp_path):
+    g = _gen("dance", bpm=120.0, offset=0.5)
+    assert g.audio is not None and g.beats is not None
+    assert np.allclose(np.diff(g.beats), 0.5)
+    pos = g.motion.positions().numpy()
+    pelvis = pos[:, 0, 1]
+    # the deepest bounces (pelvis minima) sit on beats
+    mins = [i for i in range(1, len(pelvis) - 1) if pelvis[i] < pelvis[i - 1] and pelvis[i] <= pelvis[i + 1]]
+    deep = np.percentile(pelvis, 30)
+    inner = [i for i in mins if 1.0 < i / FPS < g.spec.duration - 1.0 and pelvis[i] < deep]
+    assert len(inner) >= 4
+    for i in inner:
+        assert np.abs(g.beats - i / FPS).min() <= 1.0 / FPS + 1e-9
+    # the audio has its energy right after each beat (the kick), not just before
+    sr = g.audio_sr
+    for b in g.beats[1:-1]:
+        k = int(b * sr)
+        after = np.abs(g.audio[k: k + sr // 20]).mean()
+        before = np.abs(g.audio[k - sr // 20: k - sr // 100]).mean()
+        assert after > 5 * before
+    # a real WAV round trip
+    write_wav(tmp_path / "beat.wav", g.audio, sr)
+    wave, sr2 = read_audio(tmp_path / "beat.wav")
+    assert sr2 == sr and np.abs(wave - g.audio).max() < 1e-4
+
+
+def test_every_kind_has_a_sentence():
+    texts = {P.generate(P.clip_spec(i, 0)).text for i in range(2 * len(P.KINDS))}
+    assert len(texts) >= len(P.KINDS)
+    assert all(t.startswith("a person ") for t in texts)

@@ -1,0 +1,186 @@
+"""Every source on real shared data or on a fixture in the real format."""
+
+from __future__ import annotations
+
+import json
+import os
+import pickle
+
+import numpy as np
+import pytest
+import torch
+
+from mofusion.data.config import source_config
+from mofusion.data.source import DataError, source_class, source_names
+from mofusion.data import procedural
+from mofusion.formats.mmm import Z_UP_TO_Y_UP
+from mofusion.geometry import matrix_to_axis_angle
+from mofusion.skeleton.canonical import SMPL_PELVIS_REST
+from tests.conftest import shared_path, write_lafan1_like
+
+
+def _source(name, **opts):
+    return source_class(name)(source_config(name, opts))
+
+
+def test_registry_names_match_modules_and_yaml():
+    from mofusion.data.config import conf_dir
+
+    names = source_names()
+    assert set(names) == {"aistpp", "amass", "bandai", "builtin", "bvh_folder", "kit", "lafan1"}
+    for n in names:
+        assert source_class(n).name == n
+        assert (conf_dir() / "data" / f"{n}.yaml").exists()
+        source_config(n)  # every shipped YAML merges onto its schema
+    with pytest.raises(DataError, match="unknown data source 'nope'; valid"):
+        source_class("nope")
+
+
+@pytest.mark.shared_data
+def test_bandai_labels_and_sentences():
+    root = shared_path("bandai-namco")
+    src = _source("bandai", root=str(root))
+    items = src.items()
+    assert len(items) == 594
+    it = next(i for i in items if i.id == "dataset-2_wave-left-hand_elderly_003")
+    clip = src.load(it)
+    assert clip.texts == ("a person waves the left hand in an elderly way",)
+    assert clip.labels == {"content": "wave-left-hand", "style": "elderly", "take": "003"}
+    it = next(i for i in items if i.id == "dataset-1_walk_happy_001")
+    assert src.load(it).texts == ("a person walks happily",)
+    assert clip.motion.fps == pytest.approx(30.0) and clip.motion.skeleton.unit == pytest.approx(0.01)
+
+
+@pytest.mark.shared_data
+def test_bvh_folder_on_shared_cmu():
+    root = shared_path("cmu-xia")
+    src = _source("bvh_folder", root=str(root))
+    items = src.items()
+    assert len([i for i in items if i.id.startswith("xia_test/")]) == 9
+    clip = src.load(next(i for i in items if i.id.startswith("xia_test/")))
+    assert clip.motion.fps == pytest.approx(120.0) and clip.motion.skeleton.num_joints == 31
+
+
+def test_bvh_folder_sidecars_and_csv(tmp_path):
+    write_lafan1_like(tmp_path / "a" / "one.bvh", seed=1)
+    write_lafan1_like(tmp_path / "two.bvh", seed=2)
+    write_lafan1_like(tmp_path / "three.bvh", seed=3)
+    (tmp_path / "a" / "one.txt").write_text("a person hops\na person jumps on one leg\n")
+    (tmp_path / "two.json").write_text(json.dumps({"text": "a person spins", "labels": {"style": "happy"}, "take": 2}))
+    (tmp_path / "labels.csv").write_text("file,text,style\nthree.bvh,a person sits down,tired\nthree,a person rests,\n")
+    src = _source("bvh_folder", root=str(tmp_path), labels_csv="labels.csv")
+    clips = {i.id: src.load(i) for i in src.items()}
+    assert set(clips) == {"a/one", "two", "three"}
+    assert clips["a/one"].texts == ("a person hops", "a person jumps on one leg")
+    assert clips["two"].texts == ("a person spins",) and clips["two"].labels == {"style": "happy", "take": "2"}
+    assert clips["three"].texts == ("a person sits down",) and clips["three"].labels == {"style": "tired"}
+    (tmp_path / "bad.csv").write_text("name,sentence\nx,y\n")
+    with pytest.raises(DataError, match="bad.csv.*'file' and 'text'"):
+        _source("bvh_folder", root=str(tmp_path), labels_csv="bad.csv").items()
+
+
+def test_missing_and_empty_folders_name_the_path(tmp_path):
+    with pytest.raises(DataError, match=f"{tmp_path / 'nowhere'} does not exist; expected a folder of .bvh"):
+        _source("bvh_folder", root=str(tmp_path / "nowhere")).items()
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(DataError, match="no .bvh files under .*empty"):
+        _source("bvh_folder", root=str(tmp_path / "empty")).items()
+    with pytest.raises(DataError, match="bandai: data folder .* does not exist; expected dataset-1/data"):
+        _source("bandai", root=str(tmp_path / "nowhere")).items()
+
+
+def test_lafan1_split_by_subject(tmp_path):
+    for s in range(1, 6):
+        write_lafan1_like(tmp_path / f"walk{s}_subject{s}.bvh", seed=s)
+    write_lafan1_like(tmp_path / "aiming2_subject5.bvh", seed=9)
+    src = _source("lafan1", root=str(tmp_path))
+    clips = [src.load(i) for i in src.items()]
+    split = {c.id: c.split for c in clips}
+    assert split == {"walk1_subject1": "train", "walk2_subject2": "train", "walk3_subject3": "train",
+                     "walk4_subject4": "train", "walk5_subject5": "test", "aiming2_subject5": "test"}
+    assert clips[0].labels["action"] in ("walk", "aiming") and clips[0].motion.skeleton.unit == pytest.approx(0.01)
+    (tmp_path / "oddname.bvh").write_bytes((tmp_path / "walk1_subject1.bvh").read_bytes())
+    with pytest.raises(DataError, match="oddname.bvh: LaFAN1 names are"):
+        src.load(next(i for i in src.items() if i.id == "oddname"))
+
+
+@pytest.mark.shared_data
+def test_kit_reads_real_mmm_and_annotations():
+    shared_path("kit-ml", "mmm-sample")
+    src = _source("kit")
+    items = src.items()
+    assert [i.id for i in items] == ["00001"]
+    clip = src.load(items[0])
+    assert clip.texts[0] == "A person is walking forwards."
+    assert clip.split == "train"  # 00001 is in splits/train.txt
+    assert clip.keys == ("amass:KIT/4/WalkingStraightForward01_poses",)
+    assert clip.motion.num_frames == 378 and clip.motion.fps == pytest.approx(100.0)
+
+
+def _canonical_clip(kind="walk", seed=0):
+    return procedural.generate(procedural.clip_spec(procedural.KINDS.index(kind), seed), 30.0).motion
+
+
+def _amass_arrays(motion):
+    """SMPL parameters (Z up) of a canonical motion: the inverse of the documented conversion."""
+    C = torch.as_tensor(Z_UP_TO_Y_UP)
+    R = motion.rotations.clone()
+    R[:, 0] = C.T @ R[:, 0]
+    poses = matrix_to_axis_angle(R).reshape(motion.num_frames, -1).numpy()
+    trans = (motion.translations[:, 0] @ C).numpy() - SMPL_PELVIS_REST
+    return np.concatenate([poses, np.zeros((motion.num_frames, 156 - 66))], 1), trans
+
+
+def test_amass_fixture_round_trips_through_fk(tmp_path):
+    m = _canonical_clip("walk")
+    poses, trans = _amass_arrays(m)
+    path = tmp_path / "KIT" / "4" / "WalkingStraightForward01_poses.npz"
+    path.parent.mkdir(parents=True)
+    np.savez(path, poses=poses, trans=trans, mocap_framerate=np.array(30.0), betas=np.zeros(16), gender="neutral")
+    np.savez(tmp_path / "KIT" / "4" / "shape.npz", betas=np.zeros(16))
+    src = _source("amass", root=str(tmp_path))
+    items = src.items()
+    assert [i.id for i in items] == ["KIT/4/WalkingStraightForward01_poses"]  # shape.npz is not a clip
+    clip = src.load(items[0])
+    assert clip.keys == ("amass:KIT/4/WalkingStraightForward01_poses",)
+    assert torch.allclose(clip.motion.positions(), m.positions(), atol=1e-6)
+    np.savez(tmp_path / "broken.npz", poses=poses)
+    with pytest.raises(DataError, match="broken.npz: missing keys \\['trans', 'mocap_framerate'\\]"):
+        src.load(next(i for i in src.items() if i.id == "broken"))
+
+
+@pytest.mark.shared_data
+def test_aistpp_fixture_with_real_music(tmp_path):
+    music = shared_path("music", "Kevin_MacLeod_-_Vibe_Ace.ogg")
+    m = _canonical_clip("dance")
+    poses, trans_zup = _amass_arrays(m)
+    # AIST++ is Y up, in centimetre-like units divided by smpl_scaling
+    trans = m.translations[:, 0].numpy() - SMPL_PELVIS_REST
+    R = m.rotations
+    poses = matrix_to_axis_angle(R).reshape(m.num_frames, -1).numpy()
+    scale = 93.5
+    (tmp_path / "motions").mkdir()
+    (tmp_path / "wav").mkdir()
+    with open(tmp_path / "motions" / "gBR_sBM_cAll_d04_mBR0_ch01.pkl", "wb") as f:
+        pickle.dump({"smpl_poses": poses, "smpl_trans": trans * scale, "smpl_scaling": np.array([scale])}, f)
+    os.symlink(music, tmp_path / "wav" / "mBR0.ogg")
+    src = _source("aistpp", root=str(tmp_path), fps=30.0)
+    clip = src.load(src.items()[0])
+    assert clip.music == str(tmp_path / "wav" / "mBR0.ogg") and clip.labels["music"] == "mBR0"
+    assert torch.allclose(clip.motion.positions(), m.positions(), atol=1e-6)
+    with open(tmp_path / "motions" / "gBR_sBM_cAll_d04_mXX9_ch02.pkl", "wb") as f:
+        pickle.dump({"smpl_poses": poses, "smpl_trans": trans, "smpl_scaling": np.array([1.0])}, f)
+    with pytest.raises(DataError, match="no music mXX9"):
+        src.load(next(i for i in src.items() if "mXX9" in i.id))
+
+
+def test_builtin_source_is_deterministic_and_split():
+    src = _source("builtin", num_clips=40)
+    items = src.items()
+    assert len(items) == 40 and items[3].id == f"{procedural.KINDS[3]}_00003"
+    a, b = src.load(items[5]), src.load(items[5])
+    assert torch.equal(a.motion.rotations, b.motion.rotations) and a.texts == b.texts
+    splits = [src.load(i).split for i in items[:2 * len(procedural.KINDS)]]
+    assert splits == ["test"] * len(procedural.KINDS) + ["val"] * len(procedural.KINDS)
+    with pytest.raises(DataError, match="unknown kinds \\['moonwalk'\\]"):
+        _source("builtin", kinds=["walk", "moonwalk"]).items()
