@@ -1,0 +1,27 @@
+"""Deterministic DDIM (Song et al. 2021, eq. 12 with eta = 0) for an x0-predicting model.
+
+``x_s = sqrt(ab_s) x0_hat + sqrt(1 - ab_s) eps_hat`` with
+``eps_hat = (x_t - sqrt(ab_t) x0_hat) / sqrt(1 - ab_t)``; no noise after x_T.
+"""
+
+from __future__ import annotations
+
+import torch
+
+from mofusion.diffusion.samplers.base import Sampler
+from mofusion.diffusion.schedule import _expand
+
+
+class DDIMSampler(Sampler):
+    def __init__(self, schedule, num_steps: int = 50):
+        super().__init__(schedule)
+        self.num_steps = int(num_steps)
+
+    def default_steps(self) -> list[int]:
+        return self.schedule.timesteps(self.num_steps)
+
+    def transition(self, x_t, x0, t, s, noise):
+        eps = self.schedule.predict_noise(x_t, x0, t)
+        ab_s = self.schedule.alpha_bar[s]
+        out = _expand(ab_s.sqrt(), x_t) * x0 + _expand((1 - ab_s).sqrt(), x_t) * eps
+        return torch.where(_expand(t == 0, x_t).bool(), x_t, out)
