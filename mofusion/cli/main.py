@@ -112,6 +112,40 @@ def _cmd_data_list(args) -> int:
     return 0
 
 
+def _cmd_pretrain(args) -> int:
+    import logging
+
+    from mofusion.run.config import compose
+    from mofusion.run.pretrain import run_pretrain
+
+    logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    cfg = compose(args.overrides, stage="pretrain")
+    if args.print_config:
+        from mofusion.run.config import to_yaml
+
+        print(to_yaml(cfg))
+        return 0
+    run_pretrain(cfg)
+    return 0
+
+
+def _cmd_sample(args) -> int:
+    from pathlib import Path
+
+    from mofusion.run.pretrain import write_samples
+    from mofusion.stages.pretrain import PretrainModule
+
+    if not Path(args.ckpt).exists():
+        raise MoFusionError(f"--ckpt {args.ckpt}: no such checkpoint")
+    module = PretrainModule.load_from_checkpoint(args.ckpt, map_location="cpu", weights_only=False)
+    module.eval()
+    steps = args.steps if args.steps < module.schedule.T else None
+    paths = write_samples(module, Path(args.out), args.num, args.frames, steps, seed=args.seed)
+    print(f"wrote {len(paths)} samples ({args.frames} frames at {module.meta['fps']:g} fps, "
+          f"{args.steps} steps) to {args.out}: " + ", ".join(p.name for p in paths))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="mofusion", description="MoFusion: unified motion synthesis with diffusion.")
     sub = p.add_subparsers(dest="command", required=True)
@@ -141,6 +175,20 @@ def build_parser() -> argparse.ArgumentParser:
     prep.set_defaults(func=_cmd_data_prepare)
     ls = dsub.add_parser("list", help="the registered sources")
     ls.set_defaults(func=_cmd_data_list)
+    pre = sub.add_parser("pretrain", help="pretrain the diffusion model (default: tiny preset, built-in corpus)",
+                         description="groups: experiment= data= model= trainer= logger=; overrides: a.b=c, e.g. "
+                         "mofusion pretrain data=bandai model=small trainer.max_steps=20000 trainer.devices=8")
+    pre.add_argument("overrides", nargs="*", help="group=name or key=value")
+    pre.add_argument("--print-config", action="store_true", help="print the composed config and exit")
+    pre.set_defaults(func=_cmd_pretrain)
+    sm = sub.add_parser("sample", help="sample clips from a checkpoint, as BVH (canonical skeleton, FK) and .npz")
+    sm.add_argument("--ckpt", required=True)
+    sm.add_argument("--num", type=int, default=4)
+    sm.add_argument("--frames", type=int, default=120)
+    sm.add_argument("--steps", type=int, default=50, help="model calls (T or more: the full ancestral chain)")
+    sm.add_argument("--out", required=True)
+    sm.add_argument("--seed", type=int, default=0)
+    sm.set_defaults(func=_cmd_sample)
     return p
 
 

@@ -120,6 +120,10 @@ class PreparedCorpus:
     def __len__(self) -> int:
         return len(self.clips)
 
+    def __reduce__(self):
+        # loader workers and DDP children reopen the memory map instead of receiving a copy
+        return (PreparedCorpus, (str(self.path),))
+
     def clip_features(self, i: int) -> np.ndarray:
         c = self.clips[i]
         return self.features[c.start: c.start + c.length]
@@ -145,12 +149,23 @@ def _file_entries(items: list[Item]) -> list[tuple[str, int, int]]:
     return out
 
 
+def _config_files(cfg: dict) -> list[tuple[str, int, int]]:
+    """Files that options name (labels CSV, alias YAML, ...): their contents change the corpus too."""
+    out = []
+    for v in cfg.values():
+        if isinstance(v, str) and v and os.path.isfile(v):
+            st = os.stat(v)
+            out.append((v, st.st_size, st.st_mtime_ns))
+    return out
+
+
 def cache_key(name: str, source: MotionSource, items: list[Item], opts: PrepareOptions) -> str:
     cfg = {k: v for k, v in asdict(source.cfg).items() if k not in ("weight",)}
     payload = {
         "source": name, "config": cfg, "fps": float(opts.fps), "skeleton": opts.skeleton,
         "min_frames": opts.min_frames, "music_sr": opts.music_sr, "codec": CODEC_VERSION,
         "prepare": PREPARE_VERSION, "extra": source.fingerprint(), "files": _file_entries(items),
+        "config_files": _config_files(cfg),
         "items": [it.id for it in items],
     }
     return hashlib.sha256(json.dumps(payload, sort_keys=True, default=str).encode()).hexdigest()[:16]
@@ -184,9 +199,18 @@ def _plan_for(motion, plans: dict, source: MotionSource, fit_on: list | None = N
     if sig == canonical_skeleton().signature():
         return None
     if sig not in plans:
-        plans[sig] = RetargetPlan.fit(motion.skeleton, fit_on or [motion], aliases=source.aliases(),
-                                      unit=source.cfg.unit)
+        if fit_on is None:
+            raise _NeedsPlan(sig)
+        plans[sig] = RetargetPlan.fit(motion.skeleton, fit_on, aliases=source.aliases(), unit=source.cfg.unit)
     return plans[sig]
+
+
+class _NeedsPlan(Exception):
+    """A clip on a rig without a fitted plan: deferred until plans are fitted from that rig's clips,
+    so the result does not depend on how items were spread over workers."""
+
+    def __init__(self, signature: str):
+        self.signature = signature
 
 
 def _process(item: Item):
@@ -197,6 +221,7 @@ def _process(item: Item):
     try:
         clip: Clip = source.load(item)
         motion = clip.motion
+        rig = motion.skeleton.signature()
         if opts.skeleton == "canonical":
             plan = _plan_for(motion, plans, source)
             motion = resample(motion, opts.fps)
@@ -221,11 +246,13 @@ def _process(item: Item):
         skel = motion.skeleton
         return ("ok", dict(id=clip.id, x=x, texts=list(clip.texts), labels=dict(clip.labels), keys=list(clip.keys),
                            split=clip.split, music=clip.music, wave=wave, music_offset=clip.music_offset,
-                           skeleton=skel.to_dict(), signature=skel.signature()))
+                           skeleton=skel.to_dict(), signature=skel.signature(), rig=rig))
+    except _NeedsPlan as e:
+        return ("defer", item.id, e.signature)
     except DataError as e:
-        return ("skip", item.id, str(e), type(e).__name__)
+        return ("skip", item.id, str(e), _reason(type(e).__name__, str(e), item))
     except Exception as e:  # a bad file must not stop the corpus: count it and say why
-        return ("skip", item.id, f"{type(e).__name__}: {e}", type(e).__name__)
+        return ("skip", item.id, f"{type(e).__name__}: {e}", _reason(type(e).__name__, str(e), item))
 
 
 def _fit_plans(source: MotionSource, items: list[Item], opts: PrepareOptions) -> dict:
@@ -241,12 +268,16 @@ def _fit_plans(source: MotionSource, items: list[Item], opts: PrepareOptions) ->
             continue
         by_sig.setdefault(m.skeleton.signature(), []).append(m)
     plans: dict = {}
+    _fit_groups(source, by_sig, plans)
+    return plans
+
+
+def _fit_groups(source, by_sig: dict, plans: dict) -> None:
     for sig, motions in by_sig.items():
         try:
             _plan_for(motions[0], plans, source, fit_on=motions)
         except Exception as e:
             log.warning("%s: cannot fit a retargeting plan for rig %s: %s", source.name, sig, e)
-    return plans
 
 
 # ----------------------------------------------------------------------------- prepare
@@ -263,10 +294,10 @@ def prepare(name: str, source_cfg, opts: PrepareOptions | None = None, force: bo
     root = Path(opts.cache_dir) if opts.cache_dir else default_cache_dir()
     final = root / f"{name}-{key}"
     if not force and (final / "index.json").exists():
-        return PreparedCorpus(final)
+        return _checked(PreparedCorpus(final), opts)
     with _lock(root / f".{name}-{key}.lock"):
         if (final / "index.json").exists() and not force:
-            return PreparedCorpus(final)
+            return _checked(PreparedCorpus(final), opts)
         stale = [p.name for p in root.glob(f"{name}-*") if p.is_dir() and p != final]
         if stale:
             log.info("%s: inputs changed; not using older caches %s", name, stale)
@@ -274,31 +305,78 @@ def prepare(name: str, source_cfg, opts: PrepareOptions | None = None, force: bo
     return corpus
 
 
+def _checked(corpus: PreparedCorpus, opts: PrepareOptions) -> PreparedCorpus:
+    """A current cache that skipped clips does not satisfy ``strict``."""
+    s = corpus.summary
+    if opts.strict and s["skipped"]:
+        cid, why = s["skipped_clips"][0]
+        raise DataError(f"{corpus.name}: the prepared cache {corpus.path} skipped {s['skipped']} clips "
+                        f"(first: {cid!r}: {why}); strict=true needs every clip readable")
+    return corpus
+
+
+def _reason(kind: str, message: str, item: Item) -> str:
+    """A short, path-free reason for counting skips: 'BvhError: line 12: expected 6 values, got 3' ->
+    'BvhError: expected 6 values, got 3'."""
+    import re
+
+    text = message
+    for f in item.files:
+        text = text.replace(f, "")
+    text = re.sub(r"^[:\s]*(line \d+:|\d+:)?\s*", "", text)
+    text = re.sub(r"\d+(\.\d+)?", "N", text)
+    return f"{kind}: {text[:70]}"
+
+
+def _run_pass(source, plans, opts, items: list[Item], bar) -> list:
+    workers = int(opts.workers) if len(items) >= 16 else 0
+    results = []
+    if workers > 1:
+        with ProcessPoolExecutor(workers, initializer=_init_worker, initargs=(source, plans, opts)) as ex:
+            for r in ex.map(_process, items, chunksize=max(1, min(16, len(items) // (4 * workers) or 1))):
+                results.append(r)
+                bar.update(1)
+                if opts.strict and r[0] == "skip":
+                    ex.shutdown(cancel_futures=True)
+                    break
+    else:
+        _init_worker(source, plans, opts)
+        for it in items:
+            r = _process(it)
+            results.append(r)
+            bar.update(1)
+            if opts.strict and r[0] == "skip":
+                break
+    return results
+
+
 def _build(name, source, items, opts, key, root: Path, final: Path) -> PreparedCorpus:
     from tqdm import tqdm
 
     t0 = time.perf_counter()
     plans = _fit_plans(source, items, opts)
-    workers = int(opts.workers) if len(items) >= 16 else 0
+    by_id = {it.id: it for it in items}
     bar = tqdm(total=len(items), desc=f"prepare {name}", unit="clip", disable=not opts.progress, dynamic_ncols=True)
-    results = []
     try:
-        if workers > 1:
-            with ProcessPoolExecutor(workers, initializer=_init_worker, initargs=(source, plans, opts)) as ex:
-                for r in ex.map(_process, items, chunksize=max(1, min(16, len(items) // (4 * workers) or 1))):
-                    results.append(r)
-                    bar.update(1)
-                    if opts.strict and r[0] == "skip":
-                        ex.shutdown(cancel_futures=True)
-                        break
-        else:
-            _init_worker(source, plans, opts)
-            for it in items:
-                r = _process(it)
-                results.append(r)
-                bar.update(1)
-                if opts.strict and r[0] == "skip":
-                    break
+        results = _run_pass(source, plans, opts, items, bar)
+        deferred = [r for r in results if r[0] == "defer"]
+        if deferred and not (opts.strict and any(r[0] == "skip" for r in results)):
+            # rigs the first sample missed: fit their plans on clips spread over each rig, then process them
+            groups: dict[str, list[Item]] = {}
+            for _, cid, sig in deferred:
+                groups.setdefault(sig, []).append(by_id[cid])
+            by_sig = {}
+            for sig, its in groups.items():
+                step = max(1, len(its) // FIT_CLIPS)
+                by_sig[sig] = [source.load(it).motion for it in its[::step][:FIT_CLIPS]]
+            _fit_groups(source, by_sig, plans)
+            bar.reset(total=len(deferred))
+            bar.set_description(f"prepare {name} (rigs fitted late: {len(groups)})")
+            rid = lambda r: r[1]["id"] if r[0] == "ok" else r[1]  # noqa: E731
+            again = {rid(r): r for r in _run_pass(source, plans, opts, [by_id[d[1]] for d in deferred], bar)}
+            results = [again.get(r[1], r) if r[0] == "defer" else r for r in results]
+        results = [("skip", r[1], f"no retargeting plan for rig {r[2]}", "RetargetError: no plan for the rig")
+                   if r[0] == "defer" else r for r in results]
     finally:
         bar.close()
     skipped = [r for r in results if r[0] == "skip"]
@@ -333,17 +411,20 @@ def _build(name, source, items, opts, key, root: Path, final: Path) -> PreparedC
                              music_offset=float(r["music_offset"]))
             start += rec.length
             wave = r["wave"]
-            if wave is not None:
+            if wave is not None:  # the clip's own track (built-in beats): written as WAV, stored once
                 write_wav(tmp / "audio" / f"{r['id']}.wav", wave, opts.music_sr)
-            elif r["music"]:
-                if r["music"] not in audio_cache:
-                    audio_cache[r["music"]] = read_audio(r["music"], opts.music_sr)[0]
-                wave = audio_cache[r["music"]]
-            if wave is not None:
                 rec.music_start, rec.music_length = music_pos, int(len(wave))
-                rec.labels = dict(rec.labels, music=str(r["music"] or f"audio/{r['id']}.wav"))
                 waves.append(wave)
                 music_pos += len(wave)
+                rec.labels = dict(rec.labels, music=f"audio/{r['id']}.wav")
+            elif r["music"]:  # a file many clips may share (AIST++ songs): stored once, clips point into it
+                if r["music"] not in audio_cache:
+                    w = read_audio(r["music"], opts.music_sr)[0]
+                    audio_cache[r["music"]] = (music_pos, int(len(w)))
+                    waves.append(w)
+                    music_pos += len(w)
+                rec.music_start, rec.music_length = audio_cache[r["music"]]
+                rec.labels = dict(rec.labels, music=str(r["music"]))
             clips.append(rec)
         if waves:
             np.save(tmp / "music.npy", np.concatenate(waves).astype(np.float32))
@@ -353,7 +434,7 @@ def _build(name, source, items, opts, key, root: Path, final: Path) -> PreparedC
             "source": name, "items": len(items), "clips": len(ok), "skipped": len(skipped),
             "skipped_by_reason": dict(reasons), "skipped_clips": [[r[1], r[2]] for r in skipped],
             "frames": frames, "hours": frames / opts.fps / 3600.0, "fps": opts.fps, "skeleton": skeleton_id,
-            "rigs": len(sigs), "plans": [p.summary().splitlines()[0] for p in plans.values()],
+            "rigs": len({r["rig"] for r in ok}), "plans": [p.summary().splitlines()[0] for p in plans.values()],
             "wall_s": round(time.perf_counter() - t0, 2), "key": key,
         }
         index = {

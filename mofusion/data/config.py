@@ -135,6 +135,9 @@ def compose_data(select: str | list[str] | None = None, overrides: list[str] | N
         key, value = ov.split("=", 1)
         key = key.removeprefix("data.")
         head = key.split(".", 1)[0]
+        if head in source_names() and head not in per_source and "." in key:
+            raise DataError(f"override {ov!r}: source {head!r} is not selected (selected: {names}); "
+                            f"pick it with data={','.join(names + [head])}")
         if head in per_source and "." in key:
             per_source[head].append(f"{key.split('.', 1)[1]}={value}")
         elif head in DATA_KEYS:
@@ -153,7 +156,12 @@ def compose_data(select: str | list[str] | None = None, overrides: list[str] | N
         opts = OmegaConf.create(base_sources.get(n) or {})
         if per_source[n]:
             opts = OmegaConf.merge(opts, OmegaConf.from_dotlist(per_source[n]))
-        sources[n] = source_config(n, opts)
+        try:
+            sources[n] = source_config(n, opts)
+        except DataError as e:
+            if len(names) == 1:  # the key may have been meant for the data module
+                raise DataError(f"{e}; data-module keys: {sorted(DATA_KEYS)}") from None
+            raise
     out: DataConfig = OmegaConf.to_object(cfg)
     out.sources = sources
     if out.skeleton not in ("canonical", "native"):

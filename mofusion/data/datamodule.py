@@ -49,9 +49,12 @@ class Pool:
         return self.corpus.name
 
 
-def _conditions(pools_clips: list[tuple[Pool, int, int]], w: int, fps: float, rng, music_sr: int) -> Conditions:
+def _conditions(pools_clips: list[tuple[Pool, int, int]], w: int, fps: float, rng, music_sr: int,
+                lengths: list[int] | None = None) -> Conditions:
+    """Sentences and music windows of the picked clips. ``lengths``: real frames per sample (clip mode);
+    music beyond a sample's own frames is masked out."""
     texts, any_text, waves = [], False, []
-    for pool, ci, start in pools_clips:
+    for b, (pool, ci, start) in enumerate(pools_clips):
         rec = pool.corpus.clips[ci]
         if rec.texts:
             texts.append(rec.texts[int(rng.integers(len(rec.texts)))])
@@ -62,7 +65,8 @@ def _conditions(pools_clips: list[tuple[Pool, int, int]], w: int, fps: float, rn
             sr = pool.corpus.music_sr
             a = int(round((rec.music_offset + start / fps) * sr))
             n = int(round(w / fps * sr))
-            a0, a1 = max(0, a), min(rec.music_length, a + n)
+            real = n if lengths is None else int(round(lengths[b] / fps * sr))
+            a0, a1 = max(0, a), min(rec.music_length, a + real)
             seg = np.zeros(n, dtype=np.float32)
             if a1 > a0:
                 seg[a0 - a: a1 - a] = pool.corpus.music[rec.music_start + a0: rec.music_start + a1]
@@ -156,23 +160,39 @@ class ClipBatches(Dataset):
             x[b, :L] = self.norm.normalize(torch.from_numpy(np.array(p.corpus.features[rec.start: rec.start + L])))
             mask[b, :L] = True
         rng = np.random.default_rng([self.cfg.seed, 2, i])
-        cond = _conditions([(p, ci, 0) for _, p, ci in batch], n, self.cfg.fps, rng, self.cfg.music_sr)
+        cond = _conditions([(p, ci, 0) for _, p, ci in batch], n, self.cfg.fps, rng, self.cfg.music_sr,
+                           lengths=[L for L, _, _ in batch])
         return MotionBatch(features=x, mask=mask, skeleton=self.skeleton_id, fps=self.cfg.fps, conditions=cond,
                            source=[p.name for _, p, _ in batch], clip_id=[p.corpus.clips[ci].id for _, p, ci in batch],
                            start=torch.zeros(len(batch), dtype=torch.long))
 
 
 class StepSampler(Sampler[int]):
-    """Yields batch indices ``start, start + 1, ...`` (the global step), so resuming continues the stream."""
+    """Yields batch indices ``start, start + 1, ...``; ``start`` may be a callable (the trainer's step),
+    read each time iteration begins, so resuming and later epochs continue the stream."""
 
-    def __init__(self, length: int, start: int = 0):
+    def __init__(self, length: int, start=0):
         self.length, self.start = length, start
 
     def __len__(self) -> int:
         return self.length
 
     def __iter__(self):
-        return iter(range(self.start, self.start + self.length))
+        s = int(self.start() if callable(self.start) else self.start)
+        return iter(range(s, s + self.length))
+
+
+class EpochShuffle(Sampler[int]):
+    """A permutation of ``range(n)`` drawn from (seed, epoch), the epoch read when iteration begins."""
+
+    def __init__(self, n: int, seed: int, epoch_fn):
+        self.n, self.seed, self.epoch_fn = n, seed, epoch_fn
+
+    def __len__(self) -> int:
+        return self.n
+
+    def __iter__(self):
+        return iter(np.random.default_rng([self.seed, 3, int(self.epoch_fn())]).permutation(self.n).tolist())
 
 
 def _identity(batch):
@@ -194,6 +214,14 @@ class MotionDataModule(L.LightningDataModule):
         self.skeleton_id = ""
         self.start_step = 0
 
+    def __getstate__(self):
+        # spawned workers and DDP children reopen the memory-mapped caches instead of copying them
+        state = self.__dict__.copy()
+        state["corpora"], state["pools"] = {}, {}
+        if self.normalizer is not None:
+            state["_normalizer_state"] = self.normalizer.state_dict()
+        return state
+
     # ------------------------------------------------------------------ preparing
     def _options(self) -> PrepareOptions:
         c = self.cfg
@@ -211,7 +239,12 @@ class MotionDataModule(L.LightningDataModule):
             return torch.distributed.get_rank(), torch.distributed.get_world_size()
         return 0, 1
 
-    def setup(self, stage: str | None = None) -> None:
+    def open(self) -> None:
+        """Open (preparing under a lock if needed) every corpus and fit the normaliser; idempotent.
+
+        Stages call this before building their module, which needs the feature width,
+        skeleton and statistics; :meth:`setup` then shards the clips for the current rank.
+        """
         if self.corpora:
             return
         for name, scfg in self.cfg.sources.items():
@@ -223,10 +256,17 @@ class MotionDataModule(L.LightningDataModule):
             raise DataError(f"sources are on different skeletons {sorted(ids)}; mixing needs data.skeleton=canonical")
         first = next(iter(self.corpora.values()))
         self.skeleton, self.skeleton_id = first.skeleton, first.skeleton_id
+        if self._normalizer_state is not None:
+            self.normalizer = Normalizer.from_state_dict(self._normalizer_state)
+        else:
+            self.normalizer = self._fit_normalizer()
+
+    def _selection(self) -> dict[str, dict[str, np.ndarray]]:
+        """Per source, the clip indices of each split before sharding: whole clips, test held out of
+        training (unless ``holdout_test=False``), excluded keys out of training."""
         needed = any(n in ("kit", "amass") for n in self.corpora)
         excluded = resolve_exclusions(list(self.cfg.exclude), self.cfg.kit_annotations, needed)
-        rank, world = self._rank()
-        split_pools: dict[str, list[Pool]] = {"train": [], "val": [], "test": []}
+        out = {}
         for name, corpus in self.corpora.items():
             scfg = self.cfg.sources[name]
             rules = load_split_file(scfg.split) if getattr(scfg, "split", None) else None
@@ -237,40 +277,47 @@ class MotionDataModule(L.LightningDataModule):
                     if splits[i] == "train" and hash_fraction(f"{name}:{c.id}") < self.cfg.val_fraction:
                         splits[i] = "val"
             keys = [{f"{name}:{c.id}", *c.keys} for c in corpus.clips]
-            allowed_train = np.array([not (k & excluded) for k in keys])
-            n_ex = int((~allowed_train & (splits == "train")).sum())
+            allowed = np.array([not (k & excluded) for k in keys], dtype=bool)
+            train = (splits == "train") | ((splits == "test") & (not self.cfg.holdout_test))
+            n_ex = int((~allowed & train).sum())
             if n_ex:
                 log.info("%s: %d training clips excluded by data.exclude", name, n_ex)
+            if name == "amass" and any(e.startswith("kit:@") for e in self.cfg.exclude):
+                if not any(k.startswith("amass:") for k in excluded & set().union(*keys)) and excluded:
+                    log.warning("amass: data.exclude lists KIT splits, but no AMASS clip id matches their AMASS "
+                                "paths (ids look like %r; expected KIT/<subject>/<name>_poses): is data.amass.root "
+                                "the AMASS root folder?", corpus.clips[0].id if corpus.clips else "")
+            out[name] = {"train": np.flatnonzero(train & allowed), "val": np.flatnonzero(splits == "val"),
+                         "test": np.flatnonzero(splits == "test")}
+        return out
+
+    def setup(self, stage: str | None = None) -> None:
+        """Open the corpora, then assign splits, apply exclusions and shard for this rank (every call).
+
+        Sharding is done here, per rank; the trainer must not add a distributed sampler
+        (``use_distributed_sampler=False``, as :func:`mofusion.run.trainer.build_trainer` sets).
+        """
+        self.open()
+        rank, world = self._rank()
+        split_pools: dict[str, list[Pool]] = {"train": [], "val": [], "test": []}
+        for name, sel in self._selection().items():
+            corpus = self.corpora[name]
             lengths = corpus.lengths
-            for split in ("train", "val", "test"):
-                sel = splits == split
-                if split == "train":
-                    sel &= allowed_train
-                    if not self.cfg.holdout_test:
-                        sel |= (splits == "test") & allowed_train
-                idx = np.flatnonzero(sel)
+            for split, idx in sel.items():
                 if split != "test":
                     perm = np.random.default_rng([self.cfg.seed, 7]).permutation(len(idx))
                     idx = np.sort(idx[perm][rank::world])  # disjoint shard per rank
-                split_pools[split].append(Pool(corpus, idx, lengths[idx], float(scfg.weight)))
+                split_pools[split].append(Pool(corpus, idx, lengths[idx], float(self.cfg.sources[name].weight)))
         self.pools = split_pools
-        if self._normalizer_state is not None:
-            self.normalizer = Normalizer.from_state_dict(self._normalizer_state)
-        else:
-            self.normalizer = self._fit_normalizer()
 
     def _fit_normalizer(self) -> Normalizer:
-        """Z-normalisation over every training clip of every source (all ranks, not just a shard)."""
+        """Z-normalisation over exactly the training clips of every source (all ranks, not one shard)."""
         D = next(iter(self.corpora.values())).features.shape[1]
         norm = Normalizer(D)
-        needed = any(n in ("kit", "amass") for n in self.corpora)
-        excluded = resolve_exclusions(list(self.cfg.exclude), self.cfg.kit_annotations, needed)
-        for name, corpus in self.corpora.items():
-            scfg = self.cfg.sources[name]
-            rules = load_split_file(scfg.split) if getattr(scfg, "split", None) else None
-            for c in corpus.clips:
-                if assign_split(c.id, c.split, rules) == "train" and not ({f"{name}:{c.id}", *c.keys} & excluded):
-                    norm.update(torch.from_numpy(np.array(corpus.features[c.start: c.start + c.length])))
+        for name, sel in self._selection().items():
+            corpus = self.corpora[name]
+            for i in sel["train"]:
+                norm.update(torch.from_numpy(np.array(corpus.clip_features(int(i)))))
         if norm.count == 0:
             raise DataError("no training frames to fit the normaliser")
         return norm
@@ -289,14 +336,21 @@ class MotionDataModule(L.LightningDataModule):
         return WindowBatches(self.pools["train"], self.cfg, self.normalizer, self.skeleton_id, "train", rank,
                              length=1 << 40)
 
+    def _global_step(self) -> int:
+        if self.trainer is not None:
+            # batches consumed so far (restored on resume); with gradient accumulation this is not the optimizer step
+            return max(self.start_step, int(self.trainer.fit_loop.epoch_loop.batch_progress.total.completed))
+        return self.start_step
+
+    def _epoch(self) -> int:
+        return int(self.trainer.current_epoch) if self.trainer is not None else 0
+
     def train_dataloader(self) -> DataLoader:
         ds = self.train_dataset()
         if isinstance(ds, WindowBatches):
-            start = self.start_step
-            if self.trainer is not None:
-                start = max(start, int(self.trainer.fit_loop.epoch_loop._batches_that_stepped))
-            return self._loader(ds, StepSampler(self.cfg.steps_per_epoch, start))
-        return self._loader(ds)
+            # batch index = batches consumed, read when each epoch starts: resumed and later epochs continue the stream
+            return self._loader(ds, StepSampler(self.cfg.steps_per_epoch, self._global_step))
+        return self._loader(ds, EpochShuffle(len(ds), self.cfg.seed, self._epoch))
 
     def val_dataloader(self) -> DataLoader:
         rank, _ = self._rank()

@@ -118,3 +118,60 @@ def test_prepare_shared_bandai(tmp_path):
     assert c.skeleton_id == "canonical" and c.features.shape[1] == 204
     # 98,589 frames at 30 fps -> about 41,000 at 12.5 fps
     assert 40_000 < c.features.shape[0] < 42_000
+
+
+def test_strict_refuses_a_cache_that_skipped(tmp_path):
+    root = _folder(tmp_path)
+    (root / "junk.bvh").write_bytes(os.urandom(512))
+    cfg = source_config("bvh_folder", {"root": str(root)})
+    c = prepare("bvh_folder", cfg, _opts(tmp_path))
+    assert c.summary["skipped"] == 1
+    with pytest.raises(DataError, match="skipped 1 clips.*junk.*strict=true needs every clip readable"):
+        prepare("bvh_folder", cfg, _opts(tmp_path, strict=True))
+
+
+def test_labels_file_contents_are_in_the_key(tmp_path):
+    root = _folder(tmp_path)
+    (root / "labels.csv").write_text("file,text\nwalk0_subject1,a person walks\n")
+    cfg = source_config("bvh_folder", {"root": str(root), "labels_csv": str(root / "labels.csv")})
+    c1 = prepare("bvh_folder", cfg, _opts(tmp_path))
+    f = root / "labels.csv"
+    f.write_text("file,text\nwalk0_subject1,a person strolls\n")
+    os.utime(f, ns=(f.stat().st_atime_ns, f.stat().st_mtime_ns + 10**9))
+    c2 = prepare("bvh_folder", cfg, _opts(tmp_path))
+    assert c2.path != c1.path
+    assert {c.id: c.texts for c in c2.clips}["walk0_subject1"] == ["a person strolls"]
+
+
+def test_two_rigs_parallel_equals_serial(tmp_path):
+    """Plans for rigs the first sample misses are fitted from that rig's clips, not per worker."""
+    root = tmp_path / "clips"
+    for i in range(12):
+        write_lafan1_like(root / f"a{i:02d}.bvh", seed=i, frames=40, name="rig-a")
+    for i in range(12):  # a second rig: the same names, longer bones
+        p = write_lafan1_like(root / f"b{i:02d}.bvh", seed=100 + i, frames=40, name="rig-b")
+        text = p.read_text().replace("OFFSET 0.000000 -42.000000 0.000000", "OFFSET 0.000000 -47.000000 0.000000")
+        p.write_text(text)
+    cfg = source_config("bvh_folder", {"root": str(root)})
+    a = prepare("bvh_folder", cfg, PrepareOptions(cache_dir=str(tmp_path / "s"), progress=False, workers=0))
+    b = prepare("bvh_folder", cfg, PrepareOptions(cache_dir=str(tmp_path / "p"), progress=False, workers=2))
+    assert a.summary["rigs"] == 2 and a.summary["clips"] == 24
+    assert np.array_equal(np.asarray(a.features), np.asarray(b.features))
+
+
+@pytest.mark.shared_data
+def test_shared_music_is_stored_once(tmp_path):
+    import pickle
+
+    music = shared_path("music", "Kevin_MacLeod_-_Vibe_Ace.ogg")
+    (tmp_path / "a" / "motions").mkdir(parents=True)
+    (tmp_path / "a" / "wav").mkdir()
+    os.symlink(music, tmp_path / "a" / "wav" / "mBR0.ogg")
+    poses = np.zeros((60, 72))
+    for k in range(3):
+        with open(tmp_path / "a" / "motions" / f"gBR_sBM_cAll_d0{k}_mBR0_ch0{k}.pkl", "wb") as f:
+            pickle.dump({"smpl_poses": poses, "smpl_trans": np.zeros((60, 3)) + [0, 0.9, 0],
+                         "smpl_scaling": np.array([1.0])}, f)
+    c = prepare("aistpp", source_config("aistpp", {"root": str(tmp_path / "a")}), _opts(tmp_path))
+    starts = {r.music_start for r in c.clips}
+    assert len(c.clips) == 3 and starts == {0} and c.music.shape[0] == c.clips[0].music_length

@@ -118,6 +118,7 @@ def test_music_windows_follow_the_motion(tmp_path):
         a = round(int(b.start[k]) / b.fps * sr)
         seg = wav[a: a + cond.music.shape[1]]
         valid = cond.music_mask[k]
+        assert valid.sum() > 0.9 * valid.numel()  # dance clips have their track over the whole window
         assert torch.allclose(cond.music[k][valid][: len(seg)], torch.from_numpy(seg)[: int(valid.sum())], atol=1e-4)
 
 
@@ -154,7 +155,8 @@ def test_lightning_consumes_the_batches(tmp_path, builtin_dm):
 
     probe = Probe()
     trainer = L.Trainer(max_steps=3, limit_val_batches=2, logger=False, enable_checkpointing=False,
-                        enable_progress_bar=False, default_root_dir=tmp_path, accelerator="cpu")
+                        enable_progress_bar=False, default_root_dir=tmp_path, accelerator="cpu",
+                        use_distributed_sampler=False)
     trainer.fit(probe, datamodule=builtin_dm)
     assert len(probe.shapes) == 3
 
@@ -202,3 +204,52 @@ def test_bandai_split_file(tmp_path_factory):
     held = set(ids["test"]) | set(ids["val"])
     ds = dm.train_dataset()
     assert not ({c for k in range(100) for c in ds[k].clip_id} & held)
+
+
+def test_lightning_epochs_continue_the_stream(tmp_path):
+    """Across epochs (and on resume) the loader draws batch k at step k, never a replay."""
+    dm = _dm(tmp_path, overrides=["builtin.num_clips=70", "batch_size=4", "steps_per_epoch=3"])
+    seen = []
+
+    class Probe(L.LightningModule):
+        def __init__(self):
+            super().__init__()
+            self.lin = torch.nn.Linear(204, 1)
+
+        def training_step(self, batch, _):
+            seen.append((batch.clip_id, batch.start.tolist()))
+            return self.lin(batch.features).mean()
+
+        def configure_optimizers(self):
+            return torch.optim.SGD(self.parameters(), lr=0.0)
+
+    trainer = L.Trainer(max_steps=7, limit_val_batches=0, logger=False, enable_checkpointing=False,
+                        enable_progress_bar=False, default_root_dir=tmp_path, accelerator="cpu",
+                        use_distributed_sampler=False)
+    trainer.fit(Probe(), datamodule=dm)
+    ds = dm.train_dataset()
+    assert seen == [(ds[k].clip_id, ds[k].start.tolist()) for k in range(7)]
+
+
+def test_normaliser_sees_exactly_the_training_clips(tmp_path):
+    dm = _dm(tmp_path, overrides=["builtin.num_clips=70", "val_fraction=0.3"])
+    frames = sum(int(p.lengths.sum()) for p in dm.pools["train"])
+    assert dm.normalizer.count == frames
+
+
+def test_clip_mode_music_mask_follows_each_clip(tmp_path):
+    dm = _dm(tmp_path, overrides=["builtin.num_clips=70", "builtin.kinds=[dance,walk]", "mode=clip",
+                                  "batch_size=6", "max_frames=512"])
+    for b in dm.test_dataloader():
+        cond = b.conditions
+        if cond.music is None:
+            continue
+        sr = cond.sample_rate
+        for k in range(b.batch_size):
+            if b.clip_id[k].startswith("dance"):
+                real = round(int(b.mask[k].sum()) / b.fps * sr)
+                # the track lasts until the last frame's time, one frame short of the window's nominal span
+                assert real - sr / b.fps - 1 <= int(cond.music_mask[k].sum()) <= real
+                assert not cond.music_mask[k, real:].any()
+            else:
+                assert not cond.music_mask[k].any()

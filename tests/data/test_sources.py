@@ -149,6 +149,25 @@ def test_amass_fixture_round_trips_through_fk(tmp_path):
         src.load(next(i for i in src.items() if i.id == "broken"))
 
 
+def test_amass_zero_pose_stands_up_in_y_up(tmp_path):
+    """An independent check of the axes: AMASS's Z-up world holds a standing body as root_orient = Rx(+90 deg)
+    of SMPL's Y-up body frame; ours must then be upright (head above pelvis, feet below) and face +Z's image."""
+    N = 3
+    poses = np.zeros((N, 156))
+    poses[:, 0] = np.pi / 2  # axis-angle (pi/2, 0, 0)
+    np.savez(tmp_path / "stand.npz", poses=poses, trans=np.zeros((N, 3)), mocap_framerate=np.array(60.0))
+    clip = _source("amass", root=str(tmp_path)).load(_source("amass", root=str(tmp_path)).items()[0])
+    P = clip.motion.positions()[0].numpy()
+    names = clip.motion.skeleton.joint_names
+    head, pelvis, ankle = P[names.index("head")], P[names.index("pelvis")], P[names.index("L_ankle")]
+    assert head[1] - pelvis[1] > 0.4 and pelvis[1] - ankle[1] > 0.7
+    assert np.allclose(P[:, [0, 2]].std(0), P[:, [0, 2]].std(0))  # finite
+    # SMPL faces +Z in its body frame; Rx(90) maps it to -Y in AMASS's world, which is -(-Z) = +Z... in ours:
+    # (x, y, z)_zup -> (x, z, -y): AMASS -Y becomes our +Z
+    fwd = clip.motion.skeleton.forward(clip.motion.positions())[0].numpy()
+    assert fwd[2] > 0.9
+
+
 @pytest.mark.shared_data
 def test_aistpp_fixture_with_real_music(tmp_path):
     music = shared_path("music", "Kevin_MacLeod_-_Vibe_Ace.ogg")

@@ -64,6 +64,26 @@ def test_closed_form_chain(tmp_path):
     assert np.allclose(P[1, 2], [bt_zup[0], bt_zup[2], -bt_zup[1]], atol=1e-9)
 
 
+def test_root_rotation_is_roll_pitch_yaw(tmp_path):
+    """RootRotation (roll, pitch, yaw) = Rz(yaw) Ry(pitch) Rx(roll), checked against scipy (intrinsic ZYX)."""
+    from scipy.spatial.transform import Rotation
+
+    from mofusion.formats.mmm import Z_UP_TO_Y_UP
+
+    roll, pitch, yaw = 0.3, -0.5, 1.2
+    text = MOTION.format(angle=0.0, yaw=yaw).replace(f"<RootRotation>0 0 {yaw}</RootRotation>",
+                                                     f"<RootRotation>{roll} {pitch} {yaw}</RootRotation>")
+    (tmp_path / "model.xml").write_text(MODEL)
+    (tmp_path / "m_mmm.xml").write_text(text)
+    mot = mmm_motion(read_mmm_model(tmp_path / "model.xml"), read_mmm_motion(tmp_path / "m_mmm.xml"))
+    R_zup = Rotation.from_euler("ZYX", [yaw, pitch, roll]).as_matrix()
+    C = Z_UP_TO_Y_UP
+    assert np.allclose(mot.rotations[1, 0].numpy(), C @ R_zup @ C.T, atol=1e-9)
+    # and the chain above the root follows it: BP sits 0.2 m along the rotated z axis
+    P = mot.positions()[1].numpy()
+    assert np.allclose(P[1] - P[0], C @ (R_zup @ [0, 0, 0.2]), atol=1e-9)
+
+
 def test_bad_motion_names_the_file(tmp_path):
     (tmp_path / "bad_mmm.xml").write_text(MOTION.format(angle="oops", yaw=0))
     with pytest.raises(MmmError, match="bad_mmm.xml.*frame 1.*JointPosition"):

@@ -62,6 +62,11 @@ class BandaiSource(MotionSource):
     folder = "bandai-namco"
     convention = "bandai"
 
+    def fingerprint(self) -> dict:
+        """The label vocabularies turn into sentences: their contents are inputs too."""
+        files = sorted(self.root.glob("dataset-*/cfg/*.txt")) if self.root.is_dir() else []
+        return {"labels": [(str(f), f.stat().st_size, f.stat().st_mtime_ns) for f in files]}
+
     def items(self) -> list[Item]:
         root = self.require_root("dataset-1/data/*.bvh and dataset-2/data/*.bvh")
         out = []

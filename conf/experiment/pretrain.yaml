@@ -1,0 +1,21 @@
+# Pretraining (stage 1): the x0 DDPM on the mixed corpus at 12.5 fps, condition dropout 0.5.
+# Defaults are the README's main job: the built-in corpus, the tiny preset, CPU-sized.
+defaults:
+  data: builtin
+  model: tiny
+  trainer: default
+  logger: default
+stage: pretrain
+trainer:
+  max_steps: 2000
+  val_check_interval: 250
+optim:
+  lr: 1.0e-3
+  min_lr: 1.0e-6
+  warmup_steps: 100
+data:
+  fps: 12.5
+  batch_size: 32
+  min_frames: 8
+  max_frames: 512
+  exclude: ["kit:@val", "kit:@test"]

@@ -1,0 +1,3 @@
+csv: true
+wandb: false
+tensorboard: false

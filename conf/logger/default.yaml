@@ -1,0 +1,4 @@
+# CSV always, wandb offline (set WANDB_MODE=online or logger.wandb_mode=online to sync)
+csv: true
+wandb: true
+tensorboard: false

@@ -1,0 +1,4 @@
+# no logger at all
+csv: false
+wandb: false
+tensorboard: false

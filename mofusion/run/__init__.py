@@ -1,0 +1,1 @@
+"""Run machinery shared by every stage: composed configs, loggers, checkpoints, trainers."""

@@ -1,0 +1,177 @@
+"""Experiment configuration: ``conf/`` groups composed with omegaconf onto dataclass schemas.
+
+``mofusion pretrain data=bandai model=small trainer=ddp trainer.max_steps=20000 trainer.devices=8``
+
+* ``group=name`` picks ``conf/<group>/<name>.yaml`` for the groups ``experiment``,
+  ``data``, ``model``, ``trainer`` and ``logger`` (``data=bandai,builtin`` mixes sources);
+* ``a.b=c`` overrides one key; ``data.*`` keys go through :func:`mofusion.data.config.compose_data`;
+* an experiment YAML may hold ``defaults: {group: name}`` and values for any section.
+
+Order, later wins: schema defaults, the experiment, the chosen groups, the overrides.
+An unknown key or a wrong type is an error that lists the valid keys. The
+resolved config is saved in the run folder and in every checkpoint.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field, fields
+from typing import Any, Optional
+
+from omegaconf import OmegaConf
+from omegaconf.errors import OmegaConfBaseException
+
+from mofusion.data.config import DataConfig, compose_data, conf_dir
+from mofusion.errors import MoFusionError
+from mofusion.nn.denoiser import DenoiserConfig
+from mofusion.stages.common import DiffusionConfig, OptimConfig
+
+GROUPS = ("experiment", "data", "model", "trainer", "logger")
+
+
+class ConfigError(MoFusionError):
+    """A bad experiment configuration; the message names the key and lists the valid ones."""
+
+
+@dataclass
+class TrainerConfig:
+    """Lightning Trainer options. ``strategy``: auto, ddp, ddp_spawn, fsdp (blocks auto-wrapped);
+    ``precision``: 32-true, bf16-mixed, 16-mixed; ``num_nodes`` with torchrun or SLURM."""
+
+    accelerator: str = "auto"
+    devices: Any = "auto"
+    num_nodes: int = 1
+    strategy: str = "auto"
+    precision: str = "32-true"
+    max_steps: int = 2000
+    val_check_interval: int = 250
+    log_every_n_steps: int = 10
+    gradient_clip_val: float = 1.0
+    enable_progress_bar: bool = True
+    deterministic: bool = False
+
+
+@dataclass
+class LoggerConfig:
+    """Loggers: CSV always (unless ``logger=none``), wandb offline unless ``wandb_mode`` or ``$WANDB_MODE``
+    says otherwise, TensorBoard when asked."""
+
+    csv: bool = True
+    wandb: bool = True
+    tensorboard: bool = False
+    wandb_mode: Optional[str] = None
+    project: str = "mofusion"
+
+
+@dataclass
+class CheckpointConfig:
+    """``last.ckpt`` plus the best ``save_top_k`` by validation loss, written after every validation
+    (``trainer.val_check_interval`` steps)."""
+
+    save_top_k: int = 2
+
+
+@dataclass
+class RunConfig:
+    """Where and how: ``out_dir/name``; ``resume``: None, "last" or a checkpoint path; samples and the
+    loss plot written at the end; ``threads``: torch intra-op threads (None: torch's default)."""
+
+    name: Optional[str] = None
+    out_dir: str = "runs"
+    seed: int = 0
+    resume: Optional[str] = None
+    init_from: Optional[str] = None
+    num_samples: int = 4
+    sample_frames: int = 120
+    sample_steps: int = 50
+    plot: bool = True
+    threads: Optional[int] = None
+
+
+@dataclass
+class ExperimentConfig:
+    stage: str = "pretrain"
+    preset: str = "tiny"
+    data: Any = None
+    model: DenoiserConfig = field(default_factory=DenoiserConfig)
+    diffusion: DiffusionConfig = field(default_factory=DiffusionConfig)
+    optim: OptimConfig = field(default_factory=OptimConfig)
+    trainer: TrainerConfig = field(default_factory=TrainerConfig)
+    logger: LoggerConfig = field(default_factory=LoggerConfig)
+    checkpoint: CheckpointConfig = field(default_factory=CheckpointConfig)
+    run: RunConfig = field(default_factory=RunConfig)
+
+
+def _load_group(group: str, name: str) -> dict:
+    path = conf_dir() / group / f"{name}.yaml"
+    if not path.exists():
+        have = sorted(p.stem for p in (conf_dir() / group).glob("*.yaml"))
+        raise ConfigError(f"{group}={name}: no {path}; valid: {have}")
+    return OmegaConf.to_container(OmegaConf.load(path)) or {}
+
+
+def _merge(base, other, where: str):
+    try:
+        return OmegaConf.merge(base, other)
+    except OmegaConfBaseException as e:
+        key = getattr(e, "full_key", None) or ""
+        head = key.split(".")[0] if key else ""
+        node = base[head] if head and head in base and OmegaConf.is_config(base[head]) else base
+        valid = sorted(str(k) for k in node.keys())
+        msg = str(getattr(e, "msg", None) or e).splitlines()[0]
+        raise ConfigError(f"{where}: {msg}; valid keys{f' of {head}' if node is not base else ''}: {valid}") from None
+
+
+def compose(argv: list[str], stage: str = "pretrain") -> ExperimentConfig:
+    """Compose an :class:`ExperimentConfig` from ``group=name`` and ``a.b=c`` arguments."""
+    picks: dict[str, str] = {}
+    dotted: list[str] = []
+    for a in argv:
+        if "=" not in a:
+            raise ConfigError(f"argument {a!r} is not key=value")
+        k, v = a.split("=", 1)
+        if k in GROUPS:
+            picks[k] = v
+        else:
+            dotted.append(a)
+    exp = _load_group("experiment", picks.get("experiment", stage))
+    defaults = {**exp.pop("defaults", {}), **picks}
+    exp_data = exp.pop("data", {}) or {}
+    schema = OmegaConf.structured(ExperimentConfig)
+    schema.data = None
+    cfg = _merge(schema, {k: v for k, v in exp.items()}, f"experiment={picks.get('experiment', stage)}")
+    model_name = defaults.get("model", "tiny")
+    cfg = _merge(cfg, {"model": _load_group("model", model_name), "preset": model_name}, f"model={model_name}")
+    for g in ("trainer", "logger"):
+        if g in defaults:
+            cfg = _merge(cfg, {g: _load_group(g, defaults[g])}, f"{g}={defaults[g]}")
+    data_over = [d for d in dotted if d.startswith("data.")]
+    rest = [d for d in dotted if not d.startswith("data.")]
+    if rest:
+        try:
+            over = OmegaConf.from_dotlist(rest)
+        except OmegaConfBaseException as e:
+            raise ConfigError(f"bad override in {rest}: {e}") from None
+        bad = [k for k in over.keys() if k not in cfg or k == "data"]
+        if bad:
+            raise ConfigError(f"unknown key {bad[0]!r}; valid top-level keys: {sorted(k for k in cfg.keys())}")
+        cfg = _merge(cfg, over, "overrides")
+    out: ExperimentConfig = OmegaConf.to_object(cfg)
+    try:
+        out.data = compose_data(defaults.get("data", "builtin"), data_over, base=exp_data)
+    except MoFusionError as e:
+        raise ConfigError(str(e)) from None
+    return out
+
+
+def to_dict(cfg: ExperimentConfig) -> dict:
+    """The resolved config as plain data (saved with the run and in checkpoints)."""
+    d = asdict(cfg)
+    return d
+
+
+def to_yaml(cfg: ExperimentConfig) -> str:
+    return OmegaConf.to_yaml(OmegaConf.create(to_dict(cfg)))
+
+
+def section_names() -> list[str]:
+    return [f.name for f in fields(ExperimentConfig)]

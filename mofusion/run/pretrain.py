@@ -1,0 +1,90 @@
+"""``mofusion pretrain``: compose, prepare the data, train, then write samples and the loss plot."""
+
+from __future__ import annotations
+
+import logging
+import os
+from pathlib import Path
+
+import lightning as L
+import numpy as np
+import torch
+
+from mofusion.data.datamodule import MotionDataModule
+from mofusion.run.config import ConfigError, ExperimentConfig, to_dict, to_yaml
+from mofusion.run.trainer import build_trainer, resolve_run_dir, resume_path
+from mofusion.stages.pretrain import PretrainModule, data_meta, module_config
+
+log = logging.getLogger("mofusion.run")
+
+
+def load_init(module: torch.nn.Module, path: str, allowed_missing: tuple[str, ...] = ()) -> None:
+    """Stage hand-off: load weights from ``path``; unexpected missing or extra keys are an error."""
+    if not Path(path).exists():
+        raise ConfigError(f"run.init_from: no checkpoint at {path}")
+    state = torch.load(path, map_location="cpu", weights_only=False)["state_dict"]
+    result = module.load_state_dict(state, strict=False)
+    missing = [k for k in result.missing_keys if not k.startswith(allowed_missing)]
+    if missing or result.unexpected_keys:
+        raise ConfigError(f"run.init_from={path}: missing keys {missing[:10]}, unexpected keys "
+                          f"{result.unexpected_keys[:10]} (the checkpoint does not fit this model)")
+
+
+def write_samples(module: PretrainModule, out: Path, num: int, frames: int, steps: int | None, seed: int = 0) -> list[Path]:
+    """Sample ``num`` clips, decode them through FK on the module's skeleton, write BVH and npz."""
+    from mofusion.motion.features import decode
+    from mofusion.skeleton.motion import save_bvh
+
+    out.mkdir(parents=True, exist_ok=True)
+    g = torch.Generator(device=module.device).manual_seed(seed)
+    x = module.sample(num, frames, steps=steps, generator=g).float().cpu()
+    skel, fps = module.skeleton, float(module.meta["fps"])
+    paths = []
+    for i in range(num):
+        m = decode(x[i].double(), skel, fps, name=f"sample_{i:02d}")
+        p = out / f"sample_{i:02d}.bvh"
+        save_bvh(p, m)
+        np.savez(out / f"sample_{i:02d}.npz", features=x[i].numpy(), positions=m.positions().numpy(), fps=fps)
+        paths.append(p)
+    return paths
+
+
+def run_pretrain(cfg: ExperimentConfig) -> Path:
+    if cfg.run.threads:
+        torch.set_num_threads(int(cfg.run.threads))
+    run_dir = resolve_run_dir(cfg)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    tmp = run_dir / f".config.yaml.tmp{os.getpid()}"
+    tmp.write_text(to_yaml(cfg))
+    os.replace(tmp, run_dir / "config.yaml")
+    L.seed_everything(cfg.run.seed, workers=True, verbose=False)
+    dm = MotionDataModule(cfg.data)
+    dm.open()
+    module = PretrainModule(**module_config(cfg), data_meta=data_meta(dm), seed=cfg.run.seed,
+                            total_steps=cfg.trainer.max_steps, run_config=to_dict(cfg))
+    module.set_normalizer(dm.normalizer)
+    if cfg.run.init_from:
+        load_init(module, cfg.run.init_from)
+    trainer, history = build_trainer(cfg, run_dir)
+    if trainer.is_global_zero:
+        print(f"run folder: {run_dir}\n{dm.describe()}\nmodel: {cfg.preset}, "
+              f"{module.denoiser.num_parameters() / 1e6:.2f}M parameters, D={module.meta['feature_dim']}")
+    trainer.fit(module, datamodule=dm, ckpt_path=resume_path(cfg, run_dir))
+    if trainer.is_global_zero:
+        steps = cfg.run.sample_steps if cfg.run.sample_steps < module.schedule.T else None
+        if cfg.run.num_samples > 0:
+            module.eval()
+            paths = write_samples(module, run_dir / "samples", cfg.run.num_samples, cfg.run.sample_frames, steps)
+            print(f"samples: {len(paths)} BVH + npz in {run_dir / 'samples'}")
+        ck = run_dir / "checkpoints"
+        print(f"checkpoints: {ck} ({', '.join(sorted(p.name for p in ck.glob('*.ckpt')))})")
+        if cfg.logger.csv:
+            print(f"CSV log: {run_dir / 'csv' / 'metrics.csv'}")
+        if cfg.logger.wandb:
+            print(f"wandb (offline unless WANDB_MODE=online): {run_dir / 'wandb'}")
+        if cfg.run.plot and history.train:
+            print(f"loss plot: {run_dir / 'loss.png'}")
+            first = np.mean([v for _, v in history.train[:20]])
+            last = np.mean([v for _, v in history.train[-20:]])
+            print(f"train loss: {first:.4f} (first 20 steps) -> {last:.4f} (last 20), x{last / first:.2f}")
+    return run_dir

@@ -1,0 +1,173 @@
+"""Trainers, loggers, checkpoints and end-of-run artefacts, shared by every stage."""
+
+from __future__ import annotations
+
+import logging
+import os
+from pathlib import Path
+
+import lightning as L
+import torch
+from lightning.pytorch.callbacks import Callback, LearningRateMonitor, ModelCheckpoint, TQDMProgressBar
+from lightning.pytorch.plugins.io import TorchCheckpointIO
+
+from mofusion.run.config import ConfigError, ExperimentConfig
+
+log = logging.getLogger("mofusion.run")
+
+
+class AtomicCheckpointIO(TorchCheckpointIO):
+    """Write each checkpoint to a temporary file beside it, then rename: a crash never leaves a torn file."""
+
+    def save_checkpoint(self, checkpoint, path, storage_options=None):
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+        try:
+            torch.save(checkpoint, tmp)
+            os.replace(tmp, path)
+        finally:
+            tmp.unlink(missing_ok=True)
+
+
+class LossHistory(Callback):
+    """Keeps (step, train loss) and (step, val loss) on rank 0 and draws ``loss.png`` at the end of fit."""
+
+    def __init__(self, path: Path, enabled: bool = True):
+        self.path, self.enabled = Path(path), enabled
+        self.train: list[tuple[int, float]] = []
+        self.val: list[tuple[int, float]] = []
+
+    def on_train_batch_end(self, trainer, pl_module, outputs, batch, batch_idx):
+        loss = outputs["loss"] if isinstance(outputs, dict) else outputs
+        if loss is not None:
+            self.train.append((trainer.global_step, float(loss.detach())))
+
+    def on_validation_end(self, trainer, pl_module):
+        v = trainer.callback_metrics.get("val/loss")
+        if v is not None and not trainer.sanity_checking:
+            self.val.append((trainer.global_step, float(v)))
+
+    def state_dict(self):
+        return {"train": self.train, "val": self.val}
+
+    def load_state_dict(self, state):
+        self.train, self.val = list(state.get("train", [])), list(state.get("val", []))
+
+    def on_fit_end(self, trainer, pl_module):
+        if self.enabled and trainer.is_global_zero and self.train:
+            plot_losses(self.train, self.val, self.path)
+
+
+def plot_losses(train, val, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    steps, losses = np.array(train).T
+    fig, ax = plt.subplots(figsize=(7, 4), dpi=110)
+    ax.plot(steps, losses, lw=0.6, alpha=0.35, color="C0", label="train (per step)")
+    k = max(1, len(losses) // 50)
+    if len(losses) > k:
+        smooth = np.convolve(losses, np.ones(k) / k, mode="valid")
+        ax.plot(steps[k - 1:], smooth, color="C0", label=f"train ({k}-step mean)")
+    if val:
+        vs, vl = np.array(val).T
+        ax.plot(vs, vl, "o-", color="C3", label="validation")
+    ax.set_xlabel("step")
+    ax.set_ylabel("x0 loss (normalised features)")
+    ax.set_yscale("log")
+    ax.grid(alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.stem}.tmp{os.getpid()}.png")
+    fig.savefig(tmp)
+    plt.close(fig)
+    os.replace(tmp, path)
+
+
+def build_loggers(cfg: ExperimentConfig, run_dir: Path) -> list:
+    from lightning.pytorch.loggers import CSVLogger, TensorBoardLogger
+
+    lc = cfg.logger
+    out = []
+    if lc.csv:
+        out.append(CSVLogger(save_dir=str(run_dir), name="csv", version=""))
+    if lc.wandb:
+        mode = lc.wandb_mode or os.environ.get("WANDB_MODE") or "offline"
+        os.environ.setdefault("WANDB_SILENT", "true")
+        from lightning.pytorch.loggers import WandbLogger
+
+        out.append(WandbLogger(project=lc.project, name=run_dir.name, save_dir=str(run_dir), offline=mode == "offline",
+                               mode=mode, id=run_dir.name.replace("/", "_")))
+    if lc.tensorboard:
+        out.append(TensorBoardLogger(save_dir=str(run_dir), name="tensorboard", version=""))
+    return out
+
+
+def build_strategy(cfg: ExperimentConfig):
+    s = cfg.trainer.strategy
+    if s == "fsdp":
+        from lightning.pytorch.strategies import FSDPStrategy
+
+        from mofusion.nn.denoiser import Block
+
+        return FSDPStrategy(auto_wrap_policy={Block}, state_dict_type="full")
+    if s in ("auto", "ddp", "ddp_spawn", "ddp_find_unused_parameters_true", "single_device", "deepspeed"):
+        return s
+    raise ConfigError(f"trainer.strategy={s!r}; valid: auto, ddp, ddp_spawn, fsdp")
+
+
+def build_trainer(cfg: ExperimentConfig, run_dir: Path, extra_callbacks=()) -> tuple[L.Trainer, LossHistory]:
+    t = cfg.trainer
+    loggers = build_loggers(cfg, run_dir)
+    history = LossHistory(run_dir / "loss.png", enabled=cfg.run.plot)
+    ckpt = ModelCheckpoint(dirpath=str(run_dir / "checkpoints"), filename="step{step:06d}",
+                           auto_insert_metric_name=False, monitor="val/loss", mode="min",
+                           save_top_k=cfg.checkpoint.save_top_k, save_last=True, save_on_train_epoch_end=False)
+    callbacks = [ckpt, history, TQDMProgressBar(refresh_rate=10), *extra_callbacks]
+    if loggers:
+        callbacks.append(LearningRateMonitor(logging_interval="step"))
+    strategy = build_strategy(cfg)
+    plugins = [AtomicCheckpointIO()] if cfg.trainer.strategy != "fsdp" else []
+    trainer = L.Trainer(
+        accelerator=t.accelerator, devices=t.devices, num_nodes=t.num_nodes, strategy=strategy,
+        precision=t.precision, max_steps=t.max_steps, val_check_interval=min(t.val_check_interval, t.max_steps),
+        check_val_every_n_epoch=None, log_every_n_steps=t.log_every_n_steps,
+        gradient_clip_val=t.gradient_clip_val or None, enable_progress_bar=t.enable_progress_bar,
+        deterministic=t.deterministic, logger=loggers or False, callbacks=callbacks, plugins=plugins,
+        # the data module shards clips per rank itself; a distributed sampler on top would shard twice
+        use_distributed_sampler=False,
+        default_root_dir=str(run_dir), num_sanity_val_steps=0)
+    return trainer, history
+
+
+def resolve_run_dir(cfg: ExperimentConfig) -> Path:
+    """``out_dir/name``: the given name, or ``<stage>_<preset>_<sources>``; a new run never reuses a folder
+    (a suffix is added) unless it resumes."""
+    base = Path(cfg.run.out_dir)
+    name = cfg.run.name or f"{cfg.stage}_{cfg.preset}_{'+'.join(cfg.data.sources)}"
+    path = base / name
+    if cfg.run.resume:
+        return path
+    if path.exists() and any(path.iterdir()) and not cfg.run.name:
+        k = 1
+        while (base / f"{name}_{k}").exists():
+            k += 1
+        path = base / f"{name}_{k}"
+    elif path.exists() and any(path.iterdir()):
+        raise ConfigError(f"run folder {path} exists; pass run.resume=last to continue it, or another run.name")
+    return path
+
+
+def resume_path(cfg: ExperimentConfig, run_dir: Path) -> str | None:
+    r = cfg.run.resume
+    if not r:
+        return None
+    p = run_dir / "checkpoints" / "last.ckpt" if r == "last" else Path(r)
+    if not p.exists():
+        raise ConfigError(f"run.resume={r}: no checkpoint at {p}")
+    return str(p)

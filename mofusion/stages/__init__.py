@@ -1,0 +1,1 @@
+"""Training stages, one LightningModule each; shared steps are plain functions in ``common``."""

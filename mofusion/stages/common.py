@@ -1,0 +1,118 @@
+"""Plain functions shared by the stages: seeded draws, the masked x0 loss, optimisers, EMA."""
+
+from __future__ import annotations
+
+import copy
+import math
+from dataclasses import dataclass, field
+from typing import List, Optional
+
+import numpy as np
+import torch
+from torch import nn
+
+from mofusion.diffusion import CosineSchedule
+
+
+@dataclass
+class OptimConfig:
+    """AdamW with linear warm-up, then a cosine anneal from ``lr`` to ``min_lr`` at the last step.
+
+    ``ema_decay``: None disables the EMA weights (used for validation and sampling when on).
+    ``fused``: None picks the fused AdamW kernel where this torch has one for the device.
+    """
+
+    lr: float = 1e-3
+    min_lr: float = 1e-6
+    warmup_steps: int = 200
+    weight_decay: float = 0.01
+    betas: List[float] = field(default_factory=lambda: [0.9, 0.99])
+    ema_decay: Optional[float] = 0.999
+    fused: Optional[bool] = None
+
+
+@dataclass
+class DiffusionConfig:
+    """T (``num_steps``) and the condition dropout of classifier-free training (paper: 0.5)."""
+
+    num_steps: int = 200
+    cond_drop: float = 0.5
+
+
+def step_generator(seed: int, step: int, rank: int, device: torch.device | str = "cpu", salt: int = 0) -> torch.Generator:
+    """A generator seeded from (seed, step, rank, salt): resumed runs draw what uninterrupted ones did."""
+    s = int(np.random.SeedSequence([int(seed), int(step), int(rank), int(salt)]).generate_state(1, np.uint64)[0] >> 1)
+    g = torch.Generator(device=torch.device(device))
+    g.manual_seed(s)
+    return g
+
+
+def diffusion_inputs(schedule: CosineSchedule, x0: torch.Tensor, g: torch.Generator, t: torch.Tensor | None = None):
+    """(t (B,), noise (B, N, D), x_t): t uniform in 1..T unless given."""
+    B = x0.shape[0]
+    if t is None:
+        t = torch.randint(1, schedule.T + 1, (B,), generator=g, device=x0.device)
+    noise = torch.randn(x0.shape, generator=g, device=x0.device, dtype=x0.dtype)
+    return t, noise, schedule.q_sample(x0, t, noise)
+
+
+def masked_mse(pred: torch.Tensor, target: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """Per-sample mean squared error over real frames and features: (B,). ||f(x_t, t, c) - x0||^2."""
+    err = (pred.float() - target.float()).pow(2).mean(-1)
+    m = mask.to(err.dtype)
+    return (err * m).sum(1) / m.sum(1).clamp_min(1.0)
+
+
+def per_source(values: torch.Tensor, sources: list[str]) -> dict[str, torch.Tensor]:
+    """Mean of (B,) values per source name."""
+    out = {}
+    for name in sorted(set(sources)):
+        idx = torch.tensor([i for i, s in enumerate(sources) if s == name], device=values.device)
+        out[name] = values.index_select(0, idx).mean()
+    return out
+
+
+def build_optimizer(module: nn.Module, cfg: OptimConfig, device_type: str) -> torch.optim.Optimizer:
+    """AdamW; matrices decay, biases, norms and embeddings do not."""
+    decay, no_decay = [], []
+    for name, p in module.named_parameters():
+        if not p.requires_grad:
+            continue
+        (decay if p.dim() >= 2 and "embedding" not in name else no_decay).append(p)
+    groups = [{"params": decay, "weight_decay": cfg.weight_decay}, {"params": no_decay, "weight_decay": 0.0}]
+    fused = cfg.fused
+    if fused is None:
+        fused = device_type in ("cpu", "cuda")
+    return torch.optim.AdamW(groups, lr=cfg.lr, betas=tuple(cfg.betas), fused=bool(fused))
+
+
+def warmup_cosine(step: int, warmup: int, total: int, lr: float, min_lr: float) -> float:
+    """Multiplier of ``lr`` at ``step``: linear warm-up to 1, then cosine down to ``min_lr / lr`` at ``total``."""
+    if step < warmup:
+        return (step + 1) / max(1, warmup)
+    progress = min(1.0, (step - warmup) / max(1, total - warmup))
+    floor = min_lr / lr
+    return floor + (1 - floor) * 0.5 * (1 + math.cos(math.pi * progress))
+
+
+class EMA(nn.Module):
+    """Exponential moving average of a module's parameters (buffers are copied)."""
+
+    def __init__(self, module: nn.Module, decay: float):
+        super().__init__()
+        self.decay = float(decay)
+        self.module = copy.deepcopy(module)
+        self.module.requires_grad_(False)
+        self.module.eval()
+
+    @torch.no_grad()
+    def update(self, module: nn.Module) -> None:
+        for e, p in zip(self.module.parameters(), module.parameters()):
+            e.lerp_(p.detach().to(e.dtype), 1.0 - self.decay)
+        for e, b in zip(self.module.buffers(), module.buffers()):
+            e.copy_(b)
+
+    def train(self, mode: bool = True):
+        super().train(mode)
+        self.module.eval()  # always in eval mode
+        return self

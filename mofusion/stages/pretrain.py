@@ -1,0 +1,179 @@
+"""Pretraining: the x0-predicting DDPM on the mixed corpus (condition dropped with p = 0.5).
+
+Loss (x0 parameterisation): ``|| f(x_t, t, c) - x0 ||^2`` over real frames, with
+``x_t = sqrt(ab_t) x0 + sqrt(1 - ab_t) eps`` and t uniform in 1..T. Every draw
+(steps, noise, condition dropout) comes from a generator seeded by
+(seed, step, rank), so a resumed run continues exactly.
+
+The module is built from plain dicts (``model``, ``diffusion``, ``optim``,
+``data_meta``), so ``save_hyperparameters`` and ``load_from_checkpoint`` need
+nothing else; the normaliser statistics are buffers, hence in the state dict,
+and a checkpoint is usable alone.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict
+
+import lightning as L
+import torch
+
+from mofusion.data.batch import Conditions, MotionBatch
+from mofusion.diffusion import CosineSchedule
+from mofusion.diffusion.samplers import SAMPLERS
+from mofusion.motion.features import CODEC_VERSION, FeatureSpec, Normalizer
+from mofusion.nn import ConditionTokens, Denoiser, DenoiserConfig
+from mofusion.skeleton.skeleton import Skeleton
+from mofusion.stages.common import (EMA, DiffusionConfig, OptimConfig, build_optimizer, diffusion_inputs,
+                                    masked_mse, per_source, step_generator, warmup_cosine)
+
+
+def data_meta(datamodule) -> dict:
+    """What a checkpoint needs to know about its data: feature width, skeleton, fps, codec version."""
+    skel: Skeleton = datamodule.skeleton
+    return {
+        "feature_dim": FeatureSpec(skel.num_joints).dim, "num_joints": skel.num_joints,
+        "skeleton": skel.to_dict(), "skeleton_id": datamodule.skeleton_id, "fps": float(datamodule.cfg.fps),
+        "codec_version": CODEC_VERSION,
+    }
+
+
+class PretrainModule(L.LightningModule):
+    """Stage 1. ``model``: :class:`DenoiserConfig` fields; ``diffusion``: :class:`DiffusionConfig`;
+    ``optim``: :class:`OptimConfig`; ``data_meta``: :func:`data_meta`; ``total_steps`` sets the LR anneal."""
+
+    def __init__(self, model: dict, diffusion: dict, optim: dict, data_meta: dict, seed: int = 0,
+                 total_steps: int = 1000, run_config: dict | None = None):
+        super().__init__()
+        self.save_hyperparameters()
+        self.diffusion_cfg = DiffusionConfig(**diffusion)
+        self.optim_cfg = OptimConfig(**optim)
+        # derived, never typed in: T from the diffusion config, D from the feature spec
+        self.model_cfg = DenoiserConfig(**{**model, "num_steps": self.diffusion_cfg.num_steps})
+        self.meta = dict(data_meta)
+        D = int(self.meta["feature_dim"])
+        self.denoiser = Denoiser(self.model_cfg, in_dim=D)
+        self.schedule = CosineSchedule(self.diffusion_cfg.num_steps)
+        self.ema = EMA(self.denoiser, self.optim_cfg.ema_decay) if self.optim_cfg.ema_decay else None
+        self.register_buffer("norm_mean", torch.zeros(D))
+        self.register_buffer("norm_std", torch.ones(D))
+        self.seed = int(seed)
+        #: condition encoders by kind ("text", "music"): frozen, they arrive with their issue
+        self.encoders = torch.nn.ModuleDict()
+        self._t_last = None
+
+    # ------------------------------------------------------------------ data statistics
+    def set_normalizer(self, norm: Normalizer) -> None:
+        self.norm_mean.copy_(norm.mean)
+        self.norm_std.copy_(norm.std)
+
+    @property
+    def normalizer(self) -> Normalizer:
+        n = Normalizer(self.norm_mean.numel())
+        n.mean, n.std = self.norm_mean.detach().cpu().float(), self.norm_std.detach().cpu().float()
+        return n
+
+    @property
+    def skeleton(self) -> Skeleton:
+        return Skeleton.from_dict(self.meta["skeleton"])
+
+    # ------------------------------------------------------------------ conditions
+    def encode_conditions(self, cond: Conditions, keep: torch.Tensor) -> ConditionTokens | None:
+        """Condition tokens, or None when the batch has no condition an encoder can read, or all are dropped."""
+        if cond is None or cond.empty or not bool(keep.any()):
+            return None
+        parts = []
+        for kind in ("text", "music"):
+            if getattr(cond, kind) is not None and kind in self.encoders:
+                parts.append(self.encoders[kind](cond))
+        if not parts:
+            return None
+        tokens = torch.cat([p.tokens for p in parts], 1)
+        mask = torch.cat([p.mask for p in parts], 1)
+        return ConditionTokens(tokens, mask, keep & mask.any(1))
+
+    def _rank(self) -> int:
+        return int(self.global_rank) if self._trainer is not None else 0
+
+    # ------------------------------------------------------------------ steps
+    def training_step(self, batch: MotionBatch, batch_idx: int):
+        x0 = batch.features
+        g = step_generator(self.seed, self.global_step, self._rank(), x0.device)
+        t, noise, x_t = diffusion_inputs(self.schedule, x0, g)
+        keep = torch.rand(x0.shape[0], generator=g, device=x0.device) >= self.diffusion_cfg.cond_drop
+        pred = self.denoiser(x_t, t, batch.mask, self.encode_conditions(batch.conditions, keep))
+        per = masked_mse(pred, x0, batch.mask)
+        loss = per.mean()
+        B = x0.shape[0]
+        self.log("train/loss", loss, prog_bar=True, batch_size=B)
+        for name, v in per_source(per.detach(), batch.source).items():
+            self.log(f"train/loss_{name}", v, batch_size=B)
+        self._tokens = int(batch.mask.sum())
+        return loss
+
+    def on_train_batch_end(self, outputs, batch, batch_idx):
+        if self.ema is not None:
+            self.ema.update(self.denoiser)
+        now = time.perf_counter()
+        if self._t_last is not None:
+            self.log("train/tokens_per_s", self._tokens / max(now - self._t_last, 1e-9), prog_bar=False)
+        self._t_last = now
+
+    def on_before_optimizer_step(self, optimizer):
+        norms = [p.grad.detach().float().norm() for p in self.parameters() if p.grad is not None]
+        if norms:
+            self.log("train/grad_norm", torch.stack(norms).norm())
+
+    def eval_denoiser(self) -> Denoiser:
+        return self.ema.module if self.ema is not None else self.denoiser
+
+    def validation_step(self, batch: MotionBatch, batch_idx: int):
+        """A fixed set: batch i of the validation stream, with t spread evenly over 1..T and seeded noise."""
+        x0 = batch.features
+        B = x0.shape[0]
+        g = step_generator(self.seed, batch_idx, 0, x0.device, salt=1)
+        t = 1 + (torch.arange(B, device=x0.device) * self.schedule.T // B + batch_idx * 7) % self.schedule.T
+        t, noise, x_t = diffusion_inputs(self.schedule, x0, g, t=t)
+        pred = self.eval_denoiser()(x_t, t, batch.mask, None)
+        per = masked_mse(pred, x0, batch.mask)
+        self.log("val/loss", per.mean(), prog_bar=True, batch_size=B, sync_dist=True)
+        for name, v in per_source(per, batch.source).items():
+            self.log(f"val/loss_{name}", v, batch_size=B, sync_dist=True)
+
+    # ------------------------------------------------------------------ optimisation
+    def configure_optimizers(self):
+        opt = build_optimizer(self.denoiser, self.optim_cfg, self.device.type)
+        c = self.optim_cfg
+        total = int(self.hparams.total_steps)
+        sched = torch.optim.lr_scheduler.LambdaLR(
+            opt, lambda s: warmup_cosine(s, c.warmup_steps, total, c.lr, c.min_lr))
+        return {"optimizer": opt, "lr_scheduler": {"scheduler": sched, "interval": "step"}}
+
+    def on_save_checkpoint(self, checkpoint: dict) -> None:
+        checkpoint["mofusion"] = {"stage": "pretrain", "codec_version": CODEC_VERSION,
+                                  "feature_spec": {"num_joints": int(self.meta["num_joints"])},
+                                  "skeleton": self.meta["skeleton"], "fps": self.meta["fps"],
+                                  "normalizer": {"mean": self.norm_mean.cpu(), "std": self.norm_std.cpu()}}
+
+    # ------------------------------------------------------------------ sampling
+    @torch.no_grad()
+    def sample(self, num: int, frames: int, steps: int | None = None, sampler: str = "respaced",
+               generator: torch.Generator | None = None) -> torch.Tensor:
+        """Unconditional samples, denormalised features (num, frames, D), with ``steps`` model calls
+        (None: all T, ancestral)."""
+        net = self.eval_denoiser()
+        T = self.schedule.T
+        if steps is None or steps >= T:
+            s = SAMPLERS["ancestral"](self.schedule)
+        else:
+            s = SAMPLERS[sampler](self.schedule, steps)
+        D = int(self.meta["feature_dim"])
+        mask = torch.ones(num, frames, dtype=torch.bool, device=self.device)
+        x = s.sample(lambda x, t, c: net(x, t, mask, c), (num, frames, D), generator=generator, device=self.device)
+        return x * self.norm_std + self.norm_mean
+
+
+def module_config(cfg) -> dict:
+    """Plain-dict arguments of :class:`PretrainModule` from dataclass configs."""
+    return {"model": asdict(cfg.model), "diffusion": asdict(cfg.diffusion), "optim": asdict(cfg.optim)}
