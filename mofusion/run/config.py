@@ -35,7 +35,8 @@ class ConfigError(MoFusionError):
 @dataclass
 class TrainerConfig:
     """Lightning Trainer options. ``strategy``: auto, ddp, ddp_spawn, fsdp (blocks auto-wrapped);
-    ``precision``: 32-true, bf16-mixed, 16-mixed; ``num_nodes`` with torchrun or SLURM."""
+    ``precision``: 32-true, bf16-mixed, 16-mixed; ``num_nodes`` with torchrun or SLURM;
+    ``max_time``: a wall-clock budget "DD:HH:MM:SS" (training stops at whichever limit comes first)."""
 
     accelerator: str = "auto"
     devices: Any = "auto"
@@ -43,6 +44,7 @@ class TrainerConfig:
     strategy: str = "auto"
     precision: str = "32-true"
     max_steps: int = 2000
+    max_time: Optional[str] = None
     val_check_interval: int = 250
     log_every_n_steps: int = 10
     gradient_clip_val: float = 1.0

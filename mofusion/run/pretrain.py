@@ -52,22 +52,27 @@ def write_samples(module: PretrainModule, out: Path, num: int, frames: int, step
 def run_pretrain(cfg: ExperimentConfig) -> Path:
     if cfg.run.threads:
         torch.set_num_threads(int(cfg.run.threads))
+    from mofusion.run.trainer import launch_rank
+
     run_dir = resolve_run_dir(cfg)
     run_dir.mkdir(parents=True, exist_ok=True)
-    tmp = run_dir / f".config.yaml.tmp{os.getpid()}"
-    tmp.write_text(to_yaml(cfg))
-    os.replace(tmp, run_dir / "config.yaml")
+    if launch_rank() == 0:
+        os.environ["MOFUSION_RUN_DIR"] = str(run_dir)  # for the child ranks Lightning's ddp launches
+        tmp = run_dir / f".config.yaml.tmp{os.getpid()}"
+        tmp.write_text(to_yaml(cfg))
+        os.replace(tmp, run_dir / "config.yaml")
     L.seed_everything(cfg.run.seed, workers=True, verbose=False)
     dm = MotionDataModule(cfg.data)
     dm.open()
     module = PretrainModule(**module_config(cfg), data_meta=data_meta(dm), seed=cfg.run.seed,
-                            total_steps=cfg.trainer.max_steps, run_config=to_dict(cfg))
+                            total_steps=cfg.optim.total_steps or cfg.trainer.max_steps, run_config=to_dict(cfg))
     module.set_normalizer(dm.normalizer)
     if cfg.run.init_from:
         load_init(module, cfg.run.init_from)
     trainer, history = build_trainer(cfg, run_dir)
     if trainer.is_global_zero:
-        print(f"run folder: {run_dir}\n{dm.describe()}\nmodel: {cfg.preset}, "
+        corpora = ", ".join(f"{n}: {len(c)} clips, {c.features.shape[0]} frames" for n, c in dm.corpora.items())
+        print(f"run folder: {run_dir}\ndata: {corpora} at {cfg.data.fps:g} fps\nmodel: {cfg.preset}, "
               f"{module.denoiser.num_parameters() / 1e6:.2f}M parameters, D={module.meta['feature_dim']}")
     trainer.fit(module, datamodule=dm, ckpt_path=resume_path(cfg, run_dir))
     if trainer.is_global_zero:

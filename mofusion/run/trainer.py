@@ -116,9 +116,14 @@ def build_strategy(cfg: ExperimentConfig):
         from mofusion.nn.denoiser import Block
 
         return FSDPStrategy(auto_wrap_policy={Block}, state_dict_type="full")
-    if s in ("auto", "ddp", "ddp_spawn", "ddp_find_unused_parameters_true", "single_device", "deepspeed"):
+    if s in ("ddp", "ddp_spawn"):
+        from lightning.pytorch.strategies import DDPStrategy
+
+        # a batch without conditions skips cross-attention, so its parameters may be unused in a step
+        return DDPStrategy(find_unused_parameters=True, start_method="spawn" if s == "ddp_spawn" else "popen")
+    if s in ("auto", "single_device"):
         return s
-    raise ConfigError(f"trainer.strategy={s!r}; valid: auto, ddp, ddp_spawn, fsdp")
+    raise ConfigError(f"trainer.strategy={s!r}; valid: auto, ddp, ddp_spawn, fsdp, single_device")
 
 
 def build_trainer(cfg: ExperimentConfig, run_dir: Path, extra_callbacks=()) -> tuple[L.Trainer, LossHistory]:
@@ -128,14 +133,16 @@ def build_trainer(cfg: ExperimentConfig, run_dir: Path, extra_callbacks=()) -> t
     ckpt = ModelCheckpoint(dirpath=str(run_dir / "checkpoints"), filename="step{step:06d}",
                            auto_insert_metric_name=False, monitor="val/loss", mode="min",
                            save_top_k=cfg.checkpoint.save_top_k, save_last=True, save_on_train_epoch_end=False)
-    callbacks = [ckpt, history, TQDMProgressBar(refresh_rate=10), *extra_callbacks]
+    callbacks = [ckpt, history, *extra_callbacks]
+    if t.enable_progress_bar:
+        callbacks.append(TQDMProgressBar(refresh_rate=10))
     if loggers:
         callbacks.append(LearningRateMonitor(logging_interval="step"))
     strategy = build_strategy(cfg)
     plugins = [AtomicCheckpointIO()] if cfg.trainer.strategy != "fsdp" else []
     trainer = L.Trainer(
         accelerator=t.accelerator, devices=t.devices, num_nodes=t.num_nodes, strategy=strategy,
-        precision=t.precision, max_steps=t.max_steps, val_check_interval=min(t.val_check_interval, t.max_steps),
+        precision=t.precision, max_steps=t.max_steps, max_time=t.max_time, val_check_interval=min(t.val_check_interval, t.max_steps),
         check_val_every_n_epoch=None, log_every_n_steps=t.log_every_n_steps,
         gradient_clip_val=t.gradient_clip_val or None, enable_progress_bar=t.enable_progress_bar,
         deterministic=t.deterministic, logger=loggers or False, callbacks=callbacks, plugins=plugins,
@@ -145,12 +152,24 @@ def build_trainer(cfg: ExperimentConfig, run_dir: Path, extra_callbacks=()) -> t
     return trainer, history
 
 
+def launch_rank() -> int:
+    """This process's global rank as the launcher tells it (Lightning's ddp children, torchrun, SLURM)."""
+    for var in ("RANK", "SLURM_PROCID", "LOCAL_RANK"):
+        if var in os.environ:
+            return int(os.environ[var])
+    return 0
+
+
 def resolve_run_dir(cfg: ExperimentConfig) -> Path:
     """``out_dir/name``: the given name, or ``<stage>_<preset>_<sources>``; a new run never reuses a folder
-    (a suffix is added) unless it resumes."""
+    (a suffix is added) unless it resumes. Rank 0 decides and exports ``MOFUSION_RUN_DIR``, which the
+    processes Lightning's ``ddp`` launches inherit; under torchrun or SLURM give ``run.name``."""
     base = Path(cfg.run.out_dir)
     name = cfg.run.name or f"{cfg.stage}_{cfg.preset}_{'+'.join(cfg.data.sources)}"
     path = base / name
+    if launch_rank() > 0:
+        return Path(os.environ.get("MOFUSION_RUN_DIR", path))
+    os.environ.pop("MOFUSION_RUN_DIR", None)
     if cfg.run.resume:
         return path
     if path.exists() and any(path.iterdir()) and not cfg.run.name:

@@ -20,6 +20,7 @@ class OptimConfig:
 
     ``ema_decay``: None disables the EMA weights (used for validation and sampling when on).
     ``fused``: None picks the fused AdamW kernel where this torch has one for the device.
+    ``total_steps``: the step where the anneal ends; None uses ``trainer.max_steps``.
     """
 
     lr: float = 1e-3
@@ -29,6 +30,7 @@ class OptimConfig:
     betas: List[float] = field(default_factory=lambda: [0.9, 0.99])
     ema_decay: Optional[float] = 0.999
     fused: Optional[bool] = None
+    total_steps: Optional[int] = None
 
 
 @dataclass

@@ -1,0 +1,117 @@
+"""Pretraining end to end on CPU: artefacts, exact resume, stage hand-off, multi-process DDP."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import torch
+
+from mofusion.formats.bvh import read_bvh
+from mofusion.run.config import ConfigError, compose
+from mofusion.run.pretrain import load_init, run_pretrain
+from mofusion.stages.pretrain import PretrainModule
+
+TINY = ["model.layers=2", "model.width=64", "model.heads=4", "model.ffn=128", "data.builtin.num_clips=70",
+        "data.batch_size=8", "data.max_frames=48", "data.prepare_workers=0", "trainer.accelerator=cpu",
+        "trainer.enable_progress_bar=false", "run.num_samples=2", "run.sample_frames=24", "run.sample_steps=5"]
+
+
+def _cfg(tmp_path, *extra):
+    return compose([*TINY, f"data.cache_dir={tmp_path / 'cache'}", f"run.out_dir={tmp_path / 'runs'}", *extra])
+
+
+def test_pretrain_leaves_checkpoint_logs_samples_and_plot(tmp_path):
+    cfg = _cfg(tmp_path, "trainer.max_steps=30", "trainer.val_check_interval=15", "logger=csv", "run.name=a")
+    run = run_pretrain(cfg)
+    assert (run / "config.yaml").exists() and "max_steps: 30" in (run / "config.yaml").read_text()
+    ckpts = sorted(p.name for p in (run / "checkpoints").glob("*.ckpt"))
+    assert "last.ckpt" in ckpts and len(ckpts) >= 2
+    metrics = (run / "csv" / "metrics.csv").read_text()
+    assert "train/loss" in metrics and "val/loss" in metrics and "train/grad_norm" in metrics
+    assert "train/loss_builtin" in metrics and "train/tokens_per_s" in metrics
+    assert (run / "loss.png").stat().st_size > 5000
+    bvhs = sorted((run / "samples").glob("*.bvh"))
+    assert len(bvhs) == 2
+    b = read_bvh(bvhs[0])
+    assert b.num_frames == 24 and b.num_joints == 22 and np.isfinite(b.motion).all()
+    ck = torch.load(run / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=False)
+    meta = ck["mofusion"]
+    assert meta["codec_version"] >= 1 and meta["feature_spec"]["num_joints"] == 22
+    assert len(meta["skeleton"]["joint_names"]) == 22 and meta["normalizer"]["mean"].shape == (204,)
+    assert ck["hyper_parameters"]["run_config"]["trainer"]["max_steps"] == 30
+    # the checkpoint alone rebuilds the module
+    m = PretrainModule.load_from_checkpoint(run / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=False)
+    assert torch.equal(m.norm_std, meta["normalizer"]["std"])
+
+
+def test_resume_continues_exactly(tmp_path):
+    common = ["trainer.val_check_interval=5", "logger=none", "optim.total_steps=20", "optim.warmup_steps=4",
+              "run.num_samples=0", "run.plot=false"]
+    run_pretrain(_cfg(tmp_path, *common, "trainer.max_steps=20", "run.name=full"))
+    run_pretrain(_cfg(tmp_path, *common, "trainer.max_steps=10", "run.name=split"))
+    run_pretrain(_cfg(tmp_path, *common, "trainer.max_steps=20", "run.name=split", "run.resume=last"))
+    a = torch.load(tmp_path / "runs" / "full" / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=False)
+    b = torch.load(tmp_path / "runs" / "split" / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=False)
+    assert a["global_step"] == b["global_step"] == 20
+    for k, v in a["state_dict"].items():
+        assert torch.equal(v, b["state_dict"][k]), k  # bitwise on CPU
+
+
+def test_init_from_fails_loudly_on_a_mismatched_model(tmp_path):
+    run = run_pretrain(_cfg(tmp_path, "trainer.max_steps=5", "trainer.val_check_interval=5", "logger=none",
+                            "run.num_samples=0", "run.name=src"))
+    ck = str(run / "checkpoints" / "last.ckpt")
+    other = PretrainModule(model={"layers": 3, "width": 64, "heads": 4, "ffn": 128}, diffusion={}, optim={},
+                           data_meta=PretrainModule.load_from_checkpoint(ck, map_location="cpu",
+                                                                         weights_only=False).meta)
+    with pytest.raises(ConfigError, match="missing keys \\['denoiser.blocks.2"):
+        load_init(other, ck)
+    same = PretrainModule.load_from_checkpoint(ck, map_location="cpu", weights_only=False)
+    fresh = PretrainModule(**{k: same.hparams[k] for k in ("model", "diffusion", "optim", "data_meta")})
+    load_init(fresh, ck)
+    assert torch.equal(fresh.norm_mean, same.norm_mean)
+
+
+def test_config_errors_list_valid_keys():
+    with pytest.raises(ConfigError, match="Key 'maxsteps' not in 'TrainerConfig'.*'max_steps'.*valid keys of trainer"):
+        compose(["trainer.maxsteps=3"])
+    with pytest.raises(ConfigError, match="model=huge: no .*model/huge.yaml; valid: \\['paper', 'small', 'tiny'\\]"):
+        compose(["model=huge"])
+    with pytest.raises(ConfigError, match="could not be converted to Integer"):
+        compose(["trainer.max_steps=lots"])
+
+
+def test_sample_command_uses_the_checkpoint_alone(tmp_path):
+    run = run_pretrain(_cfg(tmp_path, "trainer.max_steps=5", "trainer.val_check_interval=5", "logger=none",
+                            "run.num_samples=0", "run.name=s"))
+    out = tmp_path / "samples"
+    r = subprocess.run([sys.executable, "-m", "mofusion", "sample", "--ckpt", str(run / "checkpoints" / "last.ckpt"),
+                        "--num", "3", "--frames", "30", "--steps", "10", "--out", str(out)],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert len(list(out.glob("*.bvh"))) == 3 and len(list(out.glob("*.npz"))) == 3
+    z = np.load(out / "sample_00.npz")
+    assert z["features"].shape == (30, 204) and z["positions"].shape == (30, 22, 3)
+    r = subprocess.run([sys.executable, "-m", "mofusion", "sample", "--ckpt", str(tmp_path / "none.ckpt"),
+                        "--out", str(out)], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 2 and "no such checkpoint" in r.stderr
+
+
+@pytest.mark.slow
+def test_two_process_ddp_on_cpu(tmp_path):
+    """2-process DDP over gloo: Lightning's ddp relaunches the command, so it runs as a subprocess with a
+    timeout (under pytest a ddp child was seen to hang on); the checkpoint then loads in one process."""
+    args = [*TINY, f"data.cache_dir={tmp_path / 'cache'}", f"run.out_dir={tmp_path / 'runs'}", "run.name=ddp",
+            "trainer.strategy=ddp", "trainer.devices=2", "trainer.max_steps=6", "trainer.val_check_interval=3",
+            "logger=csv", "run.threads=1"]
+    r = subprocess.run([sys.executable, "-m", "mofusion", "pretrain", *args], capture_output=True, text=True,
+                       timeout=420)
+    assert r.returncode == 0, r.stderr[-3000:]
+    ck = tmp_path / "runs" / "ddp" / "checkpoints" / "last.ckpt"
+    m = PretrainModule.load_from_checkpoint(ck, map_location="cpu", weights_only=False)
+    assert torch.load(ck, map_location="cpu", weights_only=False)["global_step"] == 6
+    x = m.sample(1, 12, steps=4, generator=torch.Generator().manual_seed(0))
+    assert torch.isfinite(x).all()
