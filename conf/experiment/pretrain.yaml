@@ -7,12 +7,12 @@ defaults:
   logger: default
 stage: pretrain
 trainer:
-  max_steps: 2000
-  val_check_interval: 250
+  max_steps: 600        # about 3 minutes on 2 CPU cores with the tiny preset
+  val_check_interval: 200
 optim:
   lr: 1.0e-3
   min_lr: 1.0e-6
-  warmup_steps: 100
+  warmup_steps: 50
 data:
   fps: 12.5
   batch_size: 32

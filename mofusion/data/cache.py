@@ -186,8 +186,9 @@ def _lock(path: Path):
 _W: dict = {}
 
 
-def _init_worker(source: MotionSource, plans: dict, opts: PrepareOptions):
-    torch.set_num_threads(1)
+def _init_worker(source: MotionSource, plans: dict, opts: PrepareOptions, pool: bool = False):
+    if pool:  # one thread per worker process; never change the main process's threads
+        torch.set_num_threads(1)
     _W.update(source=source, plans=dict(plans), opts=opts)
 
 
@@ -332,7 +333,7 @@ def _run_pass(source, plans, opts, items: list[Item], bar) -> list:
     workers = int(opts.workers) if len(items) >= 16 else 0
     results = []
     if workers > 1:
-        with ProcessPoolExecutor(workers, initializer=_init_worker, initargs=(source, plans, opts)) as ex:
+        with ProcessPoolExecutor(workers, initializer=_init_worker, initargs=(source, plans, opts, True)) as ex:
             for r in ex.map(_process, items, chunksize=max(1, min(16, len(items) // (4 * workers) or 1))):
                 results.append(r)
                 bar.update(1)

@@ -69,6 +69,8 @@ def run_pretrain(cfg: ExperimentConfig) -> Path:
     module.set_normalizer(dm.normalizer)
     if cfg.run.init_from:
         load_init(module, cfg.run.init_from)
+        # the hand-off keeps the checkpoint's normaliser: the data is normalised as the model was trained
+        dm.load_state_dict({"normalizer": module.normalizer.state_dict()})
     trainer, history = build_trainer(cfg, run_dir)
     if trainer.is_global_zero:
         corpora = ", ".join(f"{n}: {len(c)} clips, {c.features.shape[0]} frames" for n, c in dm.corpora.items())

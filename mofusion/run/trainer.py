@@ -104,6 +104,10 @@ def build_loggers(cfg: ExperimentConfig, run_dir: Path) -> list:
         out.append(WandbLogger(project=lc.project, name=run_dir.name, save_dir=str(run_dir), offline=mode == "offline",
                                mode=mode, id=run_dir.name.replace("/", "_")))
     if lc.tensorboard:
+        import importlib.util
+
+        if not (importlib.util.find_spec("tensorboard") or importlib.util.find_spec("tensorboardX")):
+            raise ConfigError("logger.tensorboard=true needs the tensorboard package: pip install 'mofusion[tensorboard]'")
         out.append(TensorBoardLogger(save_dir=str(run_dir), name="tensorboard", version=""))
     return out
 
