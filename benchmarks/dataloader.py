@@ -2,13 +2,9 @@
 
 Prints windows/s with 0 and 2 DataLoader workers (batches of 32 windows of
 8-512 frames at 12.5 fps, drawn as in training), and the demand of training
-steps of a tiny-preset-sized Transformer on the same batches (forward,
-backward, AdamW). Target: the loader delivers at least 10x what the step uses.
-
-The step model is a stand-in of the tiny preset's shape (4 pre-norm layers,
-width 256, 4 heads, FFN 1024, about 3.3M parameters) built from
-``torch.nn.TransformerEncoder`` until the denoiser of issue 4 exists; then this
-script uses the real one.
+steps of the tiny preset on the same batches (the pretraining x0 loss: forward,
+backward, fused AdamW; fp32). Target: the loader delivers at least 10x what the
+step uses.
 
 Usage: python benchmarks/dataloader.py [--batches 200] [--steps 20] [--cache DIR]
 """
@@ -33,29 +29,32 @@ def _rate(loader, batches: int) -> float:
 
 
 def _step_rate(dm, steps: int) -> tuple[float, float]:
+    from mofusion.diffusion import CosineSchedule
+    from mofusion.nn import Denoiser, preset
+    from mofusion.stages.common import diffusion_inputs, masked_mse, step_generator
+
     D = dm.corpora["bandai"].spec.dim
-    width = 256
-    layer = torch.nn.TransformerEncoderLayer(width, 4, 1024, dropout=0.0, batch_first=True, norm_first=True)
-    model = torch.nn.Sequential(torch.nn.Linear(D, width), torch.nn.TransformerEncoder(layer, 4, enable_nested_tensor=False),
-                                torch.nn.Linear(width, D))
-    opt = torch.optim.AdamW(model.parameters(), lr=1e-4)
-    params = sum(p.numel() for p in model.parameters())
+    model = Denoiser(preset("tiny"), D)
+    sched = CosineSchedule(200)
+    opt = torch.optim.AdamW(model.parameters(), lr=1e-4, fused=True)
     ds = dm.train_dataset()
     batches = [ds[k] for k in range(steps + 2)]
-    for b in batches[:2]:
-        loss = (model(b.features) - b.features).pow(2).mean()
+
+    def one(k, b):
+        t, _, x_t = diffusion_inputs(sched, b.features, step_generator(0, k, 0))
+        loss = masked_mse(model(x_t, t, b.mask), b.features, b.mask).mean()
         loss.backward()
         opt.step()
         opt.zero_grad()
+
+    for k, b in enumerate(batches[:2]):
+        one(k, b)
     t0 = time.perf_counter()
     windows = 0
-    for b in batches[2:]:
-        loss = (model(b.features) - b.features).pow(2).mean()
-        loss.backward()
-        opt.step()
-        opt.zero_grad()
+    for k, b in enumerate(batches[2:]):
+        one(k, b)
         windows += b.batch_size
-    return windows / (time.perf_counter() - t0), params
+    return windows / (time.perf_counter() - t0), model.num_parameters()
 
 
 def main():
@@ -79,7 +78,7 @@ def main():
         rates[workers] = _rate(dm.train_dataloader(), args.batches)
         print(f"loader, {workers} workers: {rates[workers]:,.0f} windows/s")
     demand, params = _step_rate(dm, args.steps)
-    print(f"training step (tiny-preset stand-in, {params / 1e6:.1f}M params, fp32, "
+    print(f"training step (tiny preset, {params / 1e6:.1f}M params, fp32, "
           f"{torch.get_num_threads()} threads): {demand:,.1f} windows/s")
     for workers, r in rates.items():
         print(f"ratio with {workers} workers: {r / demand:,.0f}x the step's demand (target: >= 10x)")

@@ -27,6 +27,26 @@ class Conditions:
     def empty(self) -> bool:
         return self.text is None and self.music is None
 
+    def has(self, kind: str) -> torch.Tensor:
+        """(B,) bool: which samples carry a condition of ``kind`` ("text" or "music")."""
+        if kind == "text":
+            n = len(self.text) if self.text is not None else (0 if self.music is None else self.music.shape[0])
+            return torch.tensor([t is not None for t in self.text] if self.text is not None else [False] * n)
+        if kind == "music":
+            if self.music is None:
+                return torch.zeros(len(self.text or []), dtype=torch.bool)
+            return self.music_mask.any(1).cpu()
+        raise ValueError(f"unknown condition kind {kind!r}")
+
+    def select(self, idx: list[int]) -> "Conditions":
+        """The conditions of samples ``idx`` (so an encoder runs only where a condition is kept)."""
+        ix = torch.as_tensor(idx, dtype=torch.long)
+        return Conditions(
+            text=None if self.text is None else [self.text[i] for i in idx],
+            music=None if self.music is None else self.music.index_select(0, ix.to(self.music.device)),
+            music_mask=None if self.music_mask is None else self.music_mask.index_select(0, ix.to(self.music_mask.device)),
+            sample_rate=self.sample_rate)
+
     def to(self, device) -> "Conditions":
         mv = lambda t: None if t is None else t.to(device, non_blocking=True)  # noqa: E731
         return replace(self, music=mv(self.music), music_mask=mv(self.music_mask))

@@ -1,5 +1,5 @@
 """Neural networks: the Transformer denoiser and its presets."""
 
-from mofusion.nn.denoiser import ConditionTokens, Denoiser, DenoiserConfig, PRESETS, preset
+from mofusion.nn.denoiser import ConditionEncoder, ConditionTokens, Denoiser, DenoiserConfig, PRESETS, preset
 
-__all__ = ["ConditionTokens", "Denoiser", "DenoiserConfig", "PRESETS", "preset"]
+__all__ = ["ConditionEncoder", "ConditionTokens", "Denoiser", "DenoiserConfig", "PRESETS", "preset"]

@@ -74,6 +74,18 @@ class ConditionTokens:
     keep: torch.Tensor
 
 
+class ConditionEncoder(nn.Module):
+    """The typed interface of a frozen condition encoder (text: a Hugging Face model; music: audio
+    features). ``kind`` names the :class:`~mofusion.data.batch.Conditions` field it reads;
+    ``forward(conditions)`` returns ``(tokens (B, M, dim), mask (B, M) bool)`` for those samples."""
+
+    kind: str = ""
+    dim: int = 0
+
+    def forward(self, conditions) -> tuple[torch.Tensor, torch.Tensor]:
+        raise NotImplementedError
+
+
 def sinusoid(n: int, width: int, device=None, dtype=torch.float32) -> torch.Tensor:
     """(n, width) sinusoidal position code (Vaswani et al. 2017, sec. 3.5)."""
     pos = torch.arange(n, device=device, dtype=torch.float32)[:, None]

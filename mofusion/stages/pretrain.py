@@ -23,7 +23,7 @@ from mofusion.data.batch import Conditions, MotionBatch
 from mofusion.diffusion import CosineSchedule
 from mofusion.diffusion.samplers import SAMPLERS
 from mofusion.motion.features import CODEC_VERSION, FeatureSpec, Normalizer
-from mofusion.nn import ConditionTokens, Denoiser, DenoiserConfig
+from mofusion.nn import ConditionEncoder, ConditionTokens, Denoiser, DenoiserConfig
 from mofusion.skeleton.skeleton import Skeleton
 from mofusion.stages.common import (EMA, DiffusionConfig, OptimConfig, build_optimizer, diffusion_inputs,
                                     masked_mse, per_source, step_generator, warmup_cosine)
@@ -79,18 +79,38 @@ class PretrainModule(L.LightningModule):
         return Skeleton.from_dict(self.meta["skeleton"])
 
     # ------------------------------------------------------------------ conditions
+    def add_encoder(self, encoder: ConditionEncoder) -> None:
+        """Attach a frozen encoder for one condition kind; its width must be ``model.cond_dim``."""
+        if encoder.dim != self.model_cfg.cond_dim:
+            raise ValueError(f"{encoder.kind} encoder gives {encoder.dim}-d tokens; model.cond_dim is "
+                             f"{self.model_cfg.cond_dim}")
+        encoder.requires_grad_(False).eval()
+        self.encoders[encoder.kind] = encoder
+
     def encode_conditions(self, cond: Conditions, keep: torch.Tensor) -> ConditionTokens | None:
-        """Condition tokens, or None when the batch has no condition an encoder can read, or all are dropped."""
-        if cond is None or cond.empty or not bool(keep.any()):
+        """Condition tokens for the kept samples that have a condition an encoder reads; None (and no
+        encoder call) when there are none. Encoders run only on those samples."""
+        if cond is None or cond.empty or not self.encoders or not bool(keep.any()):
             return None
+        B = keep.shape[0]
         parts = []
-        for kind in ("text", "music"):
-            if getattr(cond, kind) is not None and kind in self.encoders:
-                parts.append(self.encoders[kind](cond))
+        for kind, enc in self.encoders.items():
+            if getattr(cond, kind, None) is None:
+                continue
+            use = (cond.has(kind).to(keep.device) & keep).nonzero().flatten().tolist()
+            if not use:
+                continue
+            with torch.no_grad():
+                tok, m = enc(cond.select(use))
+            tokens = tok.new_zeros(B, tok.shape[1], tok.shape[2])
+            mask = torch.zeros(B, tok.shape[1], dtype=torch.bool, device=tok.device)
+            idx = torch.as_tensor(use, device=tok.device)
+            tokens[idx], mask[idx] = tok, m.to(tok.device)
+            parts.append((tokens, mask))
         if not parts:
             return None
-        tokens = torch.cat([p.tokens for p in parts], 1)
-        mask = torch.cat([p.mask for p in parts], 1)
+        tokens = torch.cat([p[0] for p in parts], 1)
+        mask = torch.cat([p[1] for p in parts], 1)
         return ConditionTokens(tokens, mask, keep & mask.any(1))
 
     def _rank(self) -> int:

@@ -9,18 +9,7 @@ diffusers = pytest.importorskip("diffusers")
 
 from mofusion.diffusion import CosineSchedule  # noqa: E402
 
-T = 200
-
-
-def f64(sched):
-    """diffusers keeps float32 tables; the same betas in float64, so agreement is tested to 1e-5, not to
-    float32 round-off (about 1e-4 where 1 - alpha_bar is tiny)."""
-    sched.betas = sched.betas.double()
-    sched.alphas = 1.0 - sched.betas
-    sched.alphas_cumprod = torch.cumprod(sched.alphas, 0)
-    if hasattr(sched, "final_alpha_cumprod"):
-        sched.final_alpha_cumprod = torch.tensor(1.0, dtype=torch.float64)
-    return sched
+from tests.diffusion.reference import T, f64  # noqa: E402
 
 
 def _ddpm():

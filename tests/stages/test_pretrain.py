@@ -31,6 +31,11 @@ def test_pretrain_leaves_checkpoint_logs_samples_and_plot(tmp_path):
     assert "last.ckpt" in ckpts and len(ckpts) >= 2
     metrics = (run / "csv" / "metrics.csv").read_text()
     assert "train/loss" in metrics and "val/loss" in metrics and "train/grad_norm" in metrics
+    import csv
+
+    rows = [r for r in csv.DictReader(open(run / "csv" / "metrics.csv")) if r.get("train/loss")]
+    losses = [float(r["train/loss"]) for r in rows]
+    assert len(losses) >= 3 and np.mean(losses[-2:]) < 0.9 * losses[0]  # it learns
     assert "train/loss_builtin" in metrics and "train/tokens_per_s" in metrics
     assert (run / "loss.png").stat().st_size > 5000
     bvhs = sorted((run / "samples").glob("*.bvh"))
@@ -115,3 +120,36 @@ def test_two_process_ddp_on_cpu(tmp_path):
     assert torch.load(ck, map_location="cpu", weights_only=False)["global_step"] == 6
     x = m.sample(1, 12, steps=4, generator=torch.Generator().manual_seed(0))
     assert torch.isfinite(x).all()
+
+
+def test_condition_dropout_and_encoder_skipping():
+    """Encoders run only on kept samples that have a condition; a batch without any skips them."""
+    from mofusion.data.batch import Conditions, MotionBatch
+    from mofusion.nn import ConditionEncoder
+
+    calls = []
+
+    class Words(ConditionEncoder):
+        kind, dim = "text", 16
+
+        def forward(self, cond):
+            calls.append(list(cond.text))
+            n = max(len(t.split()) for t in cond.text)
+            return torch.ones(len(cond.text), n, 16), torch.ones(len(cond.text), n, dtype=torch.bool)
+
+    m = PretrainModule(model={"layers": 1, "width": 32, "heads": 2, "ffn": 64, "cond_dim": 16}, diffusion={},
+                       optim={}, data_meta={"feature_dim": 204, "num_joints": 22, "skeleton": {}, "fps": 12.5})
+    m.add_encoder(Words())
+    assert not any(p.requires_grad for p in m.encoders.parameters())
+    cond = Conditions(text=["a person walks", None, "a person waves", "a person jumps"])
+    keep = torch.tensor([True, True, False, True])
+    tok = m.encode_conditions(cond, keep)
+    assert calls == [["a person walks", "a person jumps"]]
+    assert tok.keep.tolist() == [True, False, False, True] and tok.tokens.shape == (4, 3, 16)
+    assert m.encode_conditions(Conditions(), keep) is None and len(calls) == 1
+    assert m.encode_conditions(cond, torch.zeros(4, dtype=torch.bool)) is None and len(calls) == 1
+    # about half the samples are dropped over many steps (p = 0.5)
+    from mofusion.stages.common import step_generator
+
+    kept = [float((torch.rand(64, generator=step_generator(0, s, 0)) >= 0.5).float().mean()) for s in range(50)]
+    assert 0.45 < sum(kept) / len(kept) < 0.55
