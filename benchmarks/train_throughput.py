@@ -1,8 +1,11 @@
 """Training throughput and model FLOP utilisation (MFU) of the denoiser presets.
 
 A step is forward + backward + fused AdamW on a batch of 32 windows of 256 frames
-(D from the canonical feature spec). Its FLOPs are fixed as
-``6 x parameters x tokens + 12 x layers x width x N x tokens`` (N = 256, tokens = 32 x 256).
+(D from the canonical feature spec), unconditioned as in pretraining batches without
+text. Its FLOPs are fixed as ``6 x parameters x tokens + 12 x layers x width x N x tokens``
+(N = 256, tokens = 32 x 256), counting only the parameters a step runs: the
+cross-attention and condition projection (about 25 % of ``small``) are skipped
+without conditions, so they are left out rather than credited.
 MFU divides the achieved rate by the best of five 4096 x 4096 matmuls in the same
 dtype, measured in the same run. fp32, and bf16 autocast (AMX on this CPU).
 
@@ -65,7 +68,7 @@ def step_rate(preset_name: str, precision: str, device, steps: int, B: int = 32,
     for _ in range(steps):
         one()
     dt = (time.perf_counter() - t0) / steps
-    P = model.num_parameters()
+    P = sum(p.numel() for n, p in model.named_parameters() if not any(k in n for k in (".cross.", ".norm2.", "cond_proj")))
     tokens = B * N
     flops = 6 * P * tokens + 12 * cfg.layers * cfg.width * N * tokens
     return P, tokens / dt, flops / dt, dt
@@ -84,6 +87,7 @@ def main():
     peaks = {p: matmul_peak(torch.float32 if p == "fp32" else torch.bfloat16, device) for p in ("fp32", "bf16")}
     for p, v in peaks.items():
         print(f"peak {p} (best of 5 4096^3 matmuls): {v / 1e12:.3f} TFLOP/s")
+    print("params: those a step runs (cross-attention excluded)")
     print(f"{'preset':8s} {'params':>8s} {'prec':5s} {'s/step':>8s} {'tokens/s':>10s} {'TFLOP/s':>8s} {'MFU':>6s}")
     for name in presets:
         for prec in ("fp32", "bf16"):

@@ -194,6 +194,8 @@ class Denoiser(nn.Module):
             t = t[:, None].expand(B, N)
         if self.training:
             self.known_step_trained.logical_or_((t == 0).any())  # no host sync
+        if mask is not None and bool(mask.all()):
+            mask = None  # no padding: SDPA may then pick its fastest (flash) kernel
         h = self.in_proj(x_t) + self.step_embedding(t) + sinusoid(N, self.cfg.width, x_t.device, x_t.dtype)
         ctx = ctx_mask = gate = None
         if cond is not None:

@@ -35,14 +35,15 @@ class ConfigError(MoFusionError):
 @dataclass
 class TrainerConfig:
     """Lightning Trainer options. ``strategy``: auto, ddp, ddp_spawn, fsdp (blocks auto-wrapped);
-    ``precision``: 32-true, bf16-mixed, 16-mixed; ``num_nodes`` with torchrun or SLURM;
+    ``precision``: auto (bf16-mixed on a GPU that has it, else 32-true), 32-true, bf16-mixed, 16-mixed;
+    ``num_nodes`` with torchrun or SLURM;
     ``max_time``: a wall-clock budget "DD:HH:MM:SS" (training stops at whichever limit comes first)."""
 
     accelerator: str = "auto"
     devices: Any = "auto"
     num_nodes: int = 1
     strategy: str = "auto"
-    precision: str = "32-true"
+    precision: str = "auto"
     max_steps: int = 2000
     max_time: Optional[str] = None
     val_check_interval: int = 250

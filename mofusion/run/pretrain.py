@@ -64,8 +64,11 @@ def run_pretrain(cfg: ExperimentConfig) -> Path:
     L.seed_everything(cfg.run.seed, workers=True, verbose=False)
     dm = MotionDataModule(cfg.data)
     dm.open()
+    total = cfg.optim.total_steps or cfg.trainer.max_steps
+    if total <= 0:
+        raise ConfigError("trainer.max_steps=-1 (a time budget) needs optim.total_steps for the LR anneal")
     module = PretrainModule(**module_config(cfg), data_meta=data_meta(dm), seed=cfg.run.seed,
-                            total_steps=cfg.optim.total_steps or cfg.trainer.max_steps, run_config=to_dict(cfg))
+                            total_steps=total, run_config=to_dict(cfg))
     module.set_normalizer(dm.normalizer)
     if cfg.run.init_from:
         load_init(module, cfg.run.init_from)
@@ -79,10 +82,12 @@ def run_pretrain(cfg: ExperimentConfig) -> Path:
     trainer.fit(module, datamodule=dm, ckpt_path=resume_path(cfg, run_dir))
     if trainer.is_global_zero:
         steps = cfg.run.sample_steps if cfg.run.sample_steps < module.schedule.T else None
-        if cfg.run.num_samples > 0:
-            module.eval()
-            paths = write_samples(module, run_dir / "samples", cfg.run.num_samples, cfg.run.sample_frames, steps)
-            print(f"samples: {len(paths)} BVH + npz in {run_dir / 'samples'}")
+        last = run_dir / "checkpoints" / "last.ckpt"
+        if cfg.run.num_samples > 0 and last.exists():
+            # from the saved checkpoint, as `mofusion sample` would: it is whole even after FSDP sharding
+            saved = PretrainModule.load_from_checkpoint(last, map_location="cpu", weights_only=False).eval()
+            paths = write_samples(saved, run_dir / "samples", cfg.run.num_samples, cfg.run.sample_frames, steps)
+            print(f"samples: {len(paths)} BVH + npz in {run_dir / 'samples'} (from {last.name})")
         ck = run_dir / "checkpoints"
         print(f"checkpoints: {ck} ({', '.join(sorted(p.name for p in ck.glob('*.ckpt')))})")
         if cfg.logger.csv:

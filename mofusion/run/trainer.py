@@ -59,6 +59,18 @@ class LossHistory(Callback):
             plot_losses(self.train, self.val, self.path)
 
 
+class FinalCheckpoint(Callback):
+    """Save ``last.ckpt`` at the final step: reaching ``max_steps`` between validations would otherwise
+    leave it ``val_check_interval - 1`` steps behind (runs on every rank: saving is collective under FSDP)."""
+
+    def __init__(self, ckpt: ModelCheckpoint):
+        self.ckpt = ckpt
+
+    def on_train_end(self, trainer, pl_module):
+        if trainer.global_step > 0 and self.ckpt._last_global_step_saved < trainer.global_step:
+            self.ckpt._save_last_checkpoint(trainer, self.ckpt._monitor_candidates(trainer))
+
+
 def plot_losses(train, val, path: Path) -> None:
     import matplotlib
 
@@ -101,8 +113,12 @@ def build_loggers(cfg: ExperimentConfig, run_dir: Path) -> list:
         os.environ.setdefault("WANDB_SILENT", "true")
         from lightning.pytorch.loggers import WandbLogger
 
+        import hashlib
+
+        # the id names this folder on this machine: same-named runs elsewhere stay separate runs
+        rid = f"{run_dir.name}-{hashlib.sha1(str(run_dir.resolve()).encode()).hexdigest()[:8]}"
         out.append(WandbLogger(project=lc.project, name=run_dir.name, save_dir=str(run_dir), offline=mode == "offline",
-                               mode=mode, id=run_dir.name.replace("/", "_")))
+                               mode=mode, id=rid))
     if lc.tensorboard:
         import importlib.util
 
@@ -119,7 +135,15 @@ def build_strategy(cfg: ExperimentConfig):
 
         from mofusion.nn.denoiser import Block
 
-        return FSDPStrategy(auto_wrap_policy={Block}, state_dict_type="full")
+        kwargs = {}
+        if str(cfg.trainer.precision).startswith("bf16"):
+            from torch.distributed.fsdp import MixedPrecision
+
+            # bf16 compute and communication, but buffers keep their dtype: the float64 noise-schedule
+            # tables and the normaliser must not be cast (alpha_bar[1..4] == 1 in bf16)
+            kwargs["mixed_precision"] = MixedPrecision(param_dtype=torch.bfloat16, reduce_dtype=torch.float32,
+                                                       buffer_dtype=None)
+        return FSDPStrategy(auto_wrap_policy={Block}, state_dict_type="full", **kwargs)
     if s in ("ddp", "ddp_spawn"):
         from lightning.pytorch.strategies import DDPStrategy
 
@@ -130,23 +154,36 @@ def build_strategy(cfg: ExperimentConfig):
     raise ConfigError(f"trainer.strategy={s!r}; valid: auto, ddp, ddp_spawn, fsdp, single_device")
 
 
+def resolve_precision(t) -> str:
+    """``auto``: bf16-mixed on a GPU that supports it, else 32-true (CPU runs ask for bf16 with trainer=cpu)."""
+    if t.precision != "auto":
+        return t.precision
+    gpu = t.accelerator in ("gpu", "cuda") or (t.accelerator == "auto" and torch.cuda.is_available())
+    return "bf16-mixed" if gpu and torch.cuda.is_available() and torch.cuda.is_bf16_supported() else "32-true"
+
+
 def build_trainer(cfg: ExperimentConfig, run_dir: Path, extra_callbacks=()) -> tuple[L.Trainer, LossHistory]:
     t = cfg.trainer
     loggers = build_loggers(cfg, run_dir)
     history = LossHistory(run_dir / "loss.png", enabled=cfg.run.plot)
     ckpt = ModelCheckpoint(dirpath=str(run_dir / "checkpoints"), filename="step{step:06d}",
                            auto_insert_metric_name=False, monitor="val/loss", mode="min",
-                           save_top_k=cfg.checkpoint.save_top_k, save_last=True, save_on_train_epoch_end=False)
-    callbacks = [ckpt, history, *extra_callbacks]
+                           save_top_k=cfg.checkpoint.save_top_k, save_last=True, save_on_train_epoch_end=False,
+                           # a run folder copied or moved and resumed overwrites its last.ckpt (no last-v1)
+                           enable_version_counter=False)
+    callbacks = [ckpt, FinalCheckpoint(ckpt), history, *extra_callbacks]
     if t.enable_progress_bar:
         callbacks.append(TQDMProgressBar(refresh_rate=10))
     if loggers:
         callbacks.append(LearningRateMonitor(logging_interval="step"))
     strategy = build_strategy(cfg)
+    # FSDP writes through its own checkpoint path (full state dict on rank 0), not this atomic one
     plugins = [AtomicCheckpointIO()] if cfg.trainer.strategy != "fsdp" else []
+    precision = resolve_precision(t)
+    val_every = min(t.val_check_interval, t.max_steps) if t.max_steps > 0 else t.val_check_interval
     trainer = L.Trainer(
         accelerator=t.accelerator, devices=t.devices, num_nodes=t.num_nodes, strategy=strategy,
-        precision=t.precision, max_steps=t.max_steps, max_time=t.max_time, val_check_interval=min(t.val_check_interval, t.max_steps),
+        precision=precision, max_steps=t.max_steps, max_time=t.max_time, val_check_interval=val_every,
         check_val_every_n_epoch=None, log_every_n_steps=t.log_every_n_steps,
         gradient_clip_val=t.gradient_clip_val or None, enable_progress_bar=t.enable_progress_bar,
         deterministic=t.deterministic, logger=loggers or False, callbacks=callbacks, plugins=plugins,
@@ -157,11 +194,17 @@ def build_trainer(cfg: ExperimentConfig, run_dir: Path, extra_callbacks=()) -> t
 
 
 def launch_rank() -> int:
-    """This process's global rank as the launcher tells it (Lightning's ddp children, torchrun, SLURM)."""
-    for var in ("RANK", "SLURM_PROCID", "LOCAL_RANK"):
-        if var in os.environ:
-            return int(os.environ[var])
-    return 0
+    """Nonzero in every process but the launching rank 0: Lightning's ddp children (LOCAL_RANK only,
+    possibly inside a one-task SLURM allocation), torchrun (RANK) and SLURM (SLURM_PROCID)."""
+    ranks = [int(os.environ[v]) for v in ("RANK", "SLURM_PROCID", "LOCAL_RANK") if os.environ.get(v, "").isdigit()]
+    return max(ranks) if ranks else 0
+
+
+def _external_world() -> int:
+    for v in ("WORLD_SIZE", "SLURM_NTASKS"):
+        if os.environ.get(v, "").isdigit():
+            return int(os.environ[v])
+    return 1
 
 
 def resolve_run_dir(cfg: ExperimentConfig) -> Path:
@@ -173,6 +216,8 @@ def resolve_run_dir(cfg: ExperimentConfig) -> Path:
     path = base / name
     if launch_rank() > 0:
         return Path(os.environ.get("MOFUSION_RUN_DIR", path))
+    if _external_world() > 1 and not cfg.run.name:
+        raise ConfigError("a multi-process launch (torchrun or SLURM) needs run.name, so every rank writes to one folder")
     os.environ.pop("MOFUSION_RUN_DIR", None)
     if cfg.run.resume:
         return path

@@ -35,7 +35,7 @@ def data_meta(datamodule) -> dict:
     return {
         "feature_dim": FeatureSpec(skel.num_joints).dim, "num_joints": skel.num_joints,
         "skeleton": skel.to_dict(), "skeleton_id": datamodule.skeleton_id, "fps": float(datamodule.cfg.fps),
-        "codec_version": CODEC_VERSION,
+        "codec_version": CODEC_VERSION, "sources": sorted(datamodule.cfg.sources),
     }
 
 
@@ -132,6 +132,10 @@ class PretrainModule(L.LightningModule):
         self._tokens = int(batch.mask.sum())
         return loss
 
+    def on_train_batch_start(self, batch, batch_idx):
+        # dropout (if configured) draws from the global RNG: seed it per step too, so resume stays exact
+        torch.manual_seed(int(step_generator(self.seed, self.global_step, self._rank(), salt=2).initial_seed()))
+
     def on_train_batch_end(self, outputs, batch, batch_idx):
         if self.ema is not None:
             self.ema.update(self.denoiser)
@@ -141,9 +145,14 @@ class PretrainModule(L.LightningModule):
         self._t_last = now
 
     def on_before_optimizer_step(self, optimizer):
-        norms = [p.grad.detach().float().norm() for p in self.parameters() if p.grad is not None]
-        if norms:
-            self.log("train/grad_norm", torch.stack(norms).norm())
+        sq = [p.grad.detach().float().pow(2).sum() for p in self.parameters() if p.grad is not None]
+        if not sq:
+            return
+        total = torch.stack(sq).sum()
+        strategy = self._trainer.strategy if self._trainer is not None else None
+        if strategy is not None and type(strategy).__name__.startswith("FSDP"):
+            total = strategy.reduce(total, reduce_op="sum")  # each rank holds a shard of the gradients
+        self.log("train/grad_norm", total.sqrt())
 
     def eval_denoiser(self) -> Denoiser:
         return self.ema.module if self.ema is not None else self.denoiser
@@ -158,17 +167,60 @@ class PretrainModule(L.LightningModule):
         pred = self.eval_denoiser()(x_t, t, batch.mask, None)
         per = masked_mse(pred, x0, batch.mask)
         self.log("val/loss", per.mean(), prog_bar=True, batch_size=B, sync_dist=True)
-        for name, v in per_source(per, batch.source).items():
-            self.log(f"val/loss_{name}", v, batch_size=B, sync_dist=True)
+        # per source: sums and counts of every configured source, reduced once per epoch on every rank
+        # (a rank's shard may miss a source: logging only the ones it saw would mismatch the all-reduce)
+        names = self.meta.get("sources", [])
+        for k, name in enumerate(names):
+            sel = torch.tensor([s == name for s in batch.source], device=per.device)
+            self._val_acc[k, 0] += per[sel].sum()
+            self._val_acc[k, 1] += sel.sum()
+
+    def on_validation_epoch_start(self):
+        self._val_acc = torch.zeros(len(self.meta.get("sources", [])), 2, device=self.device)
+
+    def on_validation_epoch_end(self):
+        acc = self._val_acc
+        if self._trainer is not None and self._trainer.world_size > 1:
+            acc = self._trainer.strategy.reduce(acc, reduce_op="sum")
+        for k, name in enumerate(self.meta.get("sources", [])):
+            if acc[k, 1] > 0:
+                self.log(f"val/loss_{name}", acc[k, 0] / acc[k, 1], sync_dist=False)
 
     # ------------------------------------------------------------------ optimisation
+    def configure_gradient_clipping(self, optimizer, gradient_clip_val=None, gradient_clip_algorithm=None):
+        """Clip by global norm. Without a gradient scaler (fp32, bf16) the gradients are real, so clip them
+        directly: Lightning's AMP plugin refuses to clip for a fused optimizer, which is 8x faster."""
+        if not gradient_clip_val:
+            return
+        trainer = self._trainer
+        scaler = getattr(trainer.precision_plugin, "scaler", None) if trainer is not None else None
+        fsdp = trainer is not None and type(trainer.strategy).__name__.startswith("FSDP")
+        if scaler is None and not fsdp:
+            torch.nn.utils.clip_grad_norm_(self.parameters(), float(gradient_clip_val))
+        else:
+            self.clip_gradients(optimizer, gradient_clip_val, gradient_clip_algorithm)
+
     def configure_optimizers(self):
-        opt = build_optimizer(self.denoiser, self.optim_cfg, self.device.type)
+        cfg = self.optim_cfg
+        if self._trainer is not None and "16-mixed" in str(self._trainer.precision) and cfg.fused is None:
+            from dataclasses import replace
+
+            cfg = replace(cfg, fused=False)  # fp16 uses a gradient scaler, which needs an unfused optimizer
+        opt = build_optimizer(self.denoiser, cfg, self.device.type)
         c = self.optim_cfg
         total = int(self.hparams.total_steps)
         sched = torch.optim.lr_scheduler.LambdaLR(
             opt, lambda s: warmup_cosine(s, c.warmup_steps, total, c.lr, c.min_lr))
         return {"optimizer": opt, "lr_scheduler": {"scheduler": sched, "interval": "step"}}
+
+    def on_load_checkpoint(self, checkpoint: dict) -> None:
+        meta = checkpoint.get("mofusion", {})
+        v = meta.get("codec_version", CODEC_VERSION)
+        if v != CODEC_VERSION:
+            from mofusion.errors import MoFusionError
+
+            raise MoFusionError(f"checkpoint features use codec version {v}, this MoFusion reads {CODEC_VERSION}; "
+                                "re-prepare the data and retrain, or use the MoFusion release that wrote it")
 
     def on_save_checkpoint(self, checkpoint: dict) -> None:
         checkpoint["mofusion"] = {"stage": "pretrain", "codec_version": CODEC_VERSION,

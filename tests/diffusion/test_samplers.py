@@ -72,22 +72,36 @@ def test_ancestral_step_equals_scheduler_step_with_its_noise():
         assert torch.allclose(ours, theirs, atol=1e-5), tt
 
 
+class Record(SamplerHooks):
+    """Keeps every next x, for step-by-step comparisons."""
+
+    def __init__(self):
+        self.xs = []
+
+    def after_model(self, ctx, x_t, x0, transition):
+        nxt = transition(x0)
+        self.xs.append(nxt.clone())
+        return x0, nxt
+
+
 @pytest.mark.parametrize("eta,cls", [(1.0, RespacedSampler), (0.0, DDIMSampler)])
 @pytest.mark.parametrize("K", [50, 20])
-def test_respaced_and_ddim_match_ddim_scheduler(eta, cls, K):
+def test_respaced_and_ddim_match_ddim_scheduler_step_by_step(eta, cls, K):
     shape = (2, 6, 4)
     noises = _noise_seq(shape, K, seed=K)
+    rec = Record()
     sampler = cls(CosineSchedule(T), K)
-    ours = _run_ours(sampler, None, shape, noises)
+    sampler.sample(dummy_model, shape, hooks=rec, noise_fn=lambda i, shp: noises[i + 1])
     d = f64(diffusers.DDIMScheduler(beta_schedule="squaredcos_cap_v2", prediction_type="sample",
                                     num_train_timesteps=T, clip_sample=False, set_alpha_to_one=True,
                                     timestep_spacing="trailing"))
     d.set_timesteps(K)
     x = noises[0].clone()
+    assert len(rec.xs) == K
     for i, tt in enumerate(d.timesteps):
         pred = dummy_model(x, torch.full(shape[:2], int(tt) + 1), None)
         x = d.step(pred, tt, x, eta=eta, variance_noise=noises[i + 1]).prev_sample
-    assert torch.allclose(ours, x, atol=1e-5)
+        assert torch.allclose(rec.xs[i], x, atol=1e-5), (i, int(tt))
 
 
 def test_hooks_replace_prediction_and_pick_steps():
@@ -95,7 +109,7 @@ def test_hooks_replace_prediction_and_pick_steps():
     known = torch.randn(1, 8, 3)
     keep = torch.zeros(1, 8, dtype=torch.bool)
     keep[:, :2] = True
-    seen = []
+    seen, got = [], []
 
     class Inpaint(SamplerHooks):
         def before_model(self, ctx, x_t, t, cond):
@@ -103,14 +117,37 @@ def test_hooks_replace_prediction_and_pick_steps():
             return torch.where(keep, torch.zeros_like(t), t), "c"
 
         def after_model(self, ctx, x_t, x0, transition):
-            x0 = torch.where(keep[..., None], known, x0)
-            return x0, transition(x0)
+            x0 = torch.where(keep[..., None], known, torch.full_like(x0, 0.25))  # replace the prediction
+            return x0, torch.where(keep[..., None], known, transition(x0))
 
-    x_T = torch.where(keep[..., None], known, torch.randn(1, 8, 3))
-    out = RespacedSampler(s, 10).sample(dummy_model, (1, 8, 3), cond="orig", hooks=Inpaint(), x_T=x_T,
+    def model(x, t, c):
+        got.append(c)
+        return dummy_model(x, t, c)
+
+    out = RespacedSampler(s, 10).sample(model, (1, 8, 3), cond="orig", hooks=Inpaint(),
                                         generator=torch.Generator().manual_seed(0))
-    assert torch.equal(out[:, :2], known[:, :2])  # step-0 tokens pass through every posterior untouched
+    assert torch.equal(out[:, :2], known[:, :2])  # the after-hook's replacement is what comes out
     assert [t for t, _, _ in seen] == s.timesteps(10) and seen[-1][1] == 0 and seen[0][2] == "orig"
+    assert got == ["c"] * 10  # the before-hook's condition reaches the model
+    # the transition used the replaced prediction: the last step (to 0) returns it exactly
+    assert torch.allclose(out[:, 2:], torch.full_like(out[:, 2:], 0.25))
+
+
+def test_jump_up_keeps_known_tokens_clean():
+    s = CosineSchedule(T)
+    known = torch.randn(1, 6, 2)
+    keep = torch.zeros(1, 6, dtype=torch.bool)
+    keep[:, :3] = True
+
+    class Known(SamplerHooks):
+        def before_model(self, ctx, x_t, t, cond):
+            assert torch.equal(x_t[:, :3], known[:, :3])  # never noised, not even by a jump back up
+            return torch.where(keep, torch.zeros_like(t), t), cond
+
+    x_T = torch.where(keep[..., None], known, torch.randn(1, 6, 2))
+    out = AncestralSampler(s).sample(dummy_model, (1, 6, 2), steps=[6, 5, 6, 5, 4, 3, 2, 1], hooks=Known(), x_T=x_T,
+                                     generator=torch.Generator().manual_seed(1))
+    assert torch.equal(out[:, :3], known[:, :3])
 
 
 def test_repaint_step_list_jumps_back_up():

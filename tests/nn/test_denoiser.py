@@ -76,7 +76,7 @@ def test_dropped_condition_is_gated_and_never_nan():
     m.train()
     tok = tokens.clone().requires_grad_(True)
     m(x, t, mask, ConditionTokens(tok, cmask, keep)).sum().backward()
-    assert tok.grad[0].abs().sum() > 0 and tok.grad[1].abs().sum() == 0
+    assert tok.grad[0].abs().sum() > 0 and tok.grad[1].abs().sum() == 0 and tok.grad[2].abs().sum() == 0
 
 
 def test_known_step_row_initialisation():

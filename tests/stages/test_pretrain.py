@@ -24,9 +24,10 @@ def _cfg(tmp_path, *extra):
 
 
 def test_pretrain_leaves_checkpoint_logs_samples_and_plot(tmp_path):
-    cfg = _cfg(tmp_path, "trainer.max_steps=30", "trainer.val_check_interval=15", "logger=csv", "run.name=a")
+    cfg = _cfg(tmp_path, "trainer.max_steps=40", "trainer.val_check_interval=20", "trainer.log_every_n_steps=1",
+               "logger=default", "run.name=a")
     run = run_pretrain(cfg)
-    assert (run / "config.yaml").exists() and "max_steps: 30" in (run / "config.yaml").read_text()
+    assert (run / "config.yaml").exists() and "max_steps: 40" in (run / "config.yaml").read_text()
     ckpts = sorted(p.name for p in (run / "checkpoints").glob("*.ckpt"))
     assert "last.ckpt" in ckpts and len(ckpts) >= 2
     metrics = (run / "csv" / "metrics.csv").read_text()
@@ -35,9 +36,10 @@ def test_pretrain_leaves_checkpoint_logs_samples_and_plot(tmp_path):
 
     rows = [r for r in csv.DictReader(open(run / "csv" / "metrics.csv")) if r.get("train/loss")]
     losses = [float(r["train/loss"]) for r in rows]
-    assert len(losses) >= 3 and np.mean(losses[-2:]) < 0.9 * losses[0]  # it learns
+    assert len(losses) == 40 and np.mean(losses[-10:]) < 0.9 * np.mean(losses[:10])  # it learns
     assert "train/loss_builtin" in metrics and "train/tokens_per_s" in metrics
     assert (run / "loss.png").stat().st_size > 5000
+    assert list((run / "wandb").glob("offline-run-*"))  # wandb, offline by default
     bvhs = sorted((run / "samples").glob("*.bvh"))
     assert len(bvhs) == 2
     b = read_bvh(bvhs[0])
@@ -46,23 +48,49 @@ def test_pretrain_leaves_checkpoint_logs_samples_and_plot(tmp_path):
     meta = ck["mofusion"]
     assert meta["codec_version"] >= 1 and meta["feature_spec"]["num_joints"] == 22
     assert len(meta["skeleton"]["joint_names"]) == 22 and meta["normalizer"]["mean"].shape == (204,)
-    assert ck["hyper_parameters"]["run_config"]["trainer"]["max_steps"] == 30
+    assert ck["hyper_parameters"]["run_config"]["trainer"]["max_steps"] == 40 and ck["global_step"] == 40
     # the checkpoint alone rebuilds the module
     m = PretrainModule.load_from_checkpoint(run / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=False)
     assert torch.equal(m.norm_std, meta["normalizer"]["std"])
 
 
 def test_resume_continues_exactly(tmp_path):
+    """20 steps in one go == 13 steps, a resume, 7 more (13 is between validations, so the final
+    checkpoint must be written at the last step); and the resume really starts from the checkpoint."""
+    import shutil
+
     common = ["trainer.val_check_interval=5", "logger=none", "optim.total_steps=20", "optim.warmup_steps=4",
               "run.num_samples=0", "run.plot=false"]
     run_pretrain(_cfg(tmp_path, *common, "trainer.max_steps=20", "run.name=full"))
-    run_pretrain(_cfg(tmp_path, *common, "trainer.max_steps=10", "run.name=split"))
+    run_pretrain(_cfg(tmp_path, *common, "trainer.max_steps=13", "run.name=split"))
+    runs = tmp_path / "runs"
+    half = torch.load(runs / "split" / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=False)
+    assert half["global_step"] == 13
+    shutil.copytree(runs / "split", runs / "poked")
     run_pretrain(_cfg(tmp_path, *common, "trainer.max_steps=20", "run.name=split", "run.resume=last"))
-    a = torch.load(tmp_path / "runs" / "full" / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=False)
-    b = torch.load(tmp_path / "runs" / "split" / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=False)
+    a = torch.load(runs / "full" / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=False)
+    b = torch.load(runs / "split" / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=False)
     assert a["global_step"] == b["global_step"] == 20
     for k, v in a["state_dict"].items():
         assert torch.equal(v, b["state_dict"][k]), k  # bitwise on CPU
+    # a perturbed checkpoint resumes to different weights: the resume reads it, it does not start afresh
+    poked = runs / "poked" / "checkpoints" / "last.ckpt"
+    ck = torch.load(poked, map_location="cpu", weights_only=False)
+    ck["state_dict"]["denoiser.out_proj.bias"] += 0.5
+    torch.save(ck, poked)
+    run_pretrain(_cfg(tmp_path, *common, "trainer.max_steps=20", "run.name=poked", "run.resume=last"))
+    c = torch.load(poked, map_location="cpu", weights_only=False)
+    assert c["global_step"] == 20
+    assert not torch.equal(c["state_dict"]["denoiser.out_proj.bias"], a["state_dict"]["denoiser.out_proj.bias"])
+
+
+def test_bf16_autocast_trains_on_cpu(tmp_path):
+    run = run_pretrain(_cfg(tmp_path, "trainer=cpu", "trainer.max_steps=6", "trainer.val_check_interval=3",
+                            "logger=none", "run.num_samples=1", "run.name=bf16"))
+    ck = torch.load(run / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=False)
+    assert ck["hyper_parameters"]["run_config"]["trainer"]["precision"] == "bf16-mixed"
+    assert all(torch.isfinite(v).all() for v in ck["state_dict"].values() if v.is_floating_point())
+    assert ck["state_dict"]["denoiser.in_proj.weight"].dtype == torch.float32  # master weights stay fp32
 
 
 def test_init_from_fails_loudly_on_a_mismatched_model(tmp_path):

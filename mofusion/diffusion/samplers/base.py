@@ -75,24 +75,30 @@ class Sampler:
         normal from ``generator``); ``x_T`` the start (default: noise).
         """
         steps = tuple(int(v) for v in (self.default_steps() if steps is None else steps))
-        if not steps or steps[0] > self.schedule.T or min(steps) < 1:
+        if not steps or max(steps) > self.schedule.T or min(steps) < 1:
             raise ValueError(f"steps must lie in 1..{self.schedule.T}, got {steps[:5]}...")
         hooks = hooks or SamplerHooks()
         shape = tuple(shape)
         if noise_fn is None:
             def noise_fn(i, shp):
-                return torch.randn(shp, generator=generator, device=device, dtype=dtype)
+                # draw where the generator lives, then move: a CPU generator works for a GPU model
+                gdev = generator.device if generator is not None else device
+                return torch.randn(shp, generator=generator, device=gdev, dtype=dtype).to(device)
         x = noise_fn(-1, shape) if x_T is None else x_T
         B, N = shape[0], shape[1]
+        known = torch.zeros((B, N), dtype=torch.bool, device=x.device)  # tokens the last model call held at step 0
         for i, t in enumerate(steps):
             s = steps[i + 1] if i + 1 < len(steps) else 0
             ctx = StepContext(i, t, s, steps)
             if s > t:
-                x = self.schedule.renoise(x, torch.full((B, N), t, device=x.device),
-                                          torch.full((B, N), s, device=x.device), noise_fn(i, shape))
+                # a jump back up noises the unknown tokens only; known (step 0) tokens stay clean
+                up = self.schedule.renoise(x, torch.full((B, N), t, device=x.device),
+                                           torch.full((B, N), s, device=x.device), noise_fn(i, shape))
+                x = torch.where(known[..., None], x, up)
                 continue
             t_tok = torch.full((B, N), t, dtype=torch.long, device=x.device)
             t_tok, c = hooks.before_model(ctx, x, t_tok, cond)
+            known = t_tok == 0
             x0 = model(x, t_tok, c)
             # a token the hook marked known (step 0) stays put; others go to s (never above their own step)
             s_tok = torch.where(t_tok == 0, torch.zeros_like(t_tok), torch.clamp(torch.full_like(t_tok, s), max=t_tok - 1))
