@@ -21,7 +21,7 @@ def main():
     ap.add_argument("--preset", default="tiny")
     ap.add_argument("--batch", type=int, default=16)
     ap.add_argument("--frames", type=int, default=120)
-    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--repeats", type=int, default=5)
     args = ap.parse_args()
     from mofusion.diffusion import CosineSchedule
     from mofusion.diffusion.samplers import AncestralSampler, RespacedSampler

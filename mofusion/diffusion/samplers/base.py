@@ -103,6 +103,9 @@ class Sampler:
             # a token the hook marked known (step 0) stays put; others go to s (never above their own step)
             s_tok = torch.where(t_tok == 0, torch.zeros_like(t_tok), torch.clamp(torch.full_like(t_tok, s), max=t_tok - 1))
             s_tok = s_tok.clamp_min(0)
+            if not bool(known.any()) and bool((t_tok == t).all()):
+                # every token at the same step: 0-d steps make the transition's coefficients scalars
+                t_tok, s_tok = torch.tensor(t, device=x.device), torch.tensor(s, device=x.device)
             xt = x
             z = noise_fn(i, shape) if s > 0 else None
 
