@@ -1,0 +1,1 @@
+"""Benchmark protocols (in-betweening, text-to-motion), reusable from code; scripts live in benchmarks/."""

@@ -1,0 +1,287 @@
+"""The LaFAN1 in-betweening protocol (Harvey et al. 2020), reusable from code.
+
+* **Clips.** Local rotations as quaternions (w, x, y, z), made continuous over the whole clip
+  before windowing; root positions and offsets in file units (cm for LaFAN1 and Bandai-Namco).
+* **Windows.** Test: 65 frames every 40; statistics: 50 frames every 20, from the training clips;
+  windows are taken ``while i + window < len(clip)``.
+* **Normalisation.** Each window's root X and Z are centred on their mean over the window, then the
+  window is rotated about Y so that the forward direction at frame 9 (the last context frame) faces
+  +X. ``facing="lafan1"`` uses the reference rule (the root's local +Y axis, projected on the floor);
+  ``facing="skeleton"`` uses :meth:`Skeleton.forward` (hips and shoulders).
+* **Layout.** Context frames 0-9, n transition frames, the target keyframe at 10 + n; only the n
+  transition frames are scored, for n in {5, 15, 30, 45}.
+* **Metrics.** L2Q and NPSS on global quaternions (quaternion FK of the continuous local ones, so
+  signs propagate as in the reference), L2P on global positions normalised by the statistics
+  windows' per-dimension mean and std (ddof = 0).
+* **Methods.** A method is a callable ``method(query) -> (local quats (B, n, J, 4), root (B, n, 3))``;
+  each method's output is made continuous from the ground truth's frame 9 before FK.
+"""
+
+from __future__ import annotations
+
+import fnmatch
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+import torch
+
+from mofusion.geometry import matrix_to_quat, quat_multiply, quat_rotate
+from mofusion.skeleton.skeleton import Skeleton
+
+N_PAST = 10
+LENGTHS = (5, 15, 30, 45)
+
+
+# ----------------------------------------------------------------------------- quaternion helpers (numpy, float64)
+def continuous(q: np.ndarray, axis: int = 0) -> np.ndarray:
+    """Flip quaternion signs along ``axis`` so consecutive ones have a non-negative dot product."""
+    q = np.moveaxis(q.copy(), axis, 0)
+    for i in range(1, q.shape[0]):
+        flip = (q[i] * q[i - 1]).sum(-1) < 0
+        q[i][flip] *= -1
+    return np.moveaxis(q, 0, axis)
+
+
+def lafan1_slerp(x: np.ndarray, y: np.ndarray, a: float) -> np.ndarray:
+    """The reference slerp: flip y where the dot product is negative, linear when 1 - dot < 0.01."""
+    x, y = x.copy(), y.copy()
+    d = (x * y).sum(-1)
+    neg = d < 0
+    d[neg] = -d[neg]
+    y[neg] = -y[neg]
+    linear = (1.0 - d) < 0.01
+    om = np.arccos(np.clip(d, -1, 1))
+    so = np.where(linear, 1.0, np.sin(om))
+    a0 = np.where(linear, 1.0 - a, np.sin((1.0 - a) * om) / so)
+    a1 = np.where(linear, a, np.sin(a * om) / so)
+    return a0[..., None] * x + a1[..., None] * y
+
+
+def quat_fk(q: np.ndarray, x: np.ndarray, parents) -> tuple[np.ndarray, np.ndarray]:
+    """Quaternion FK: local quats (..., J, 4) and local translations (..., J, 3) -> global (quats, positions)."""
+    qt, xt = torch.as_tensor(q), torch.as_tensor(x)
+    gq, gx = [qt[..., 0, :]], [xt[..., 0, :]]
+    for j in range(1, len(parents)):
+        p = parents[j]
+        gx.append(quat_rotate(gq[p], xt[..., j, :]) + gx[p])
+        gq.append(quat_multiply(gq[p], qt[..., j, :]))
+    return torch.stack(gq, -2).numpy(), torch.stack(gx, -2).numpy()
+
+
+def _yaw_quat(angle: np.ndarray) -> np.ndarray:
+    """Quaternion of a rotation by ``angle`` about +Y, (..., 4)."""
+    return np.stack([np.cos(angle / 2), np.zeros_like(angle), np.sin(angle / 2), np.zeros_like(angle)], -1)
+
+
+# ----------------------------------------------------------------------------- data
+@dataclass
+class ClipArrays:
+    """A clip: continuous local quats (N, J, 4), local translations (N, J, 3) (root: its position)."""
+
+    name: str
+    quats: np.ndarray
+    trans: np.ndarray
+
+
+def clip_arrays(motion, name: str = "") -> ClipArrays:
+    q = matrix_to_quat(motion.rotations.double()).numpy()
+    return ClipArrays(name or motion.name, continuous(q, 0), motion.translations.double().numpy())
+
+
+def windows(clips: list[ClipArrays], window: int, offset: int) -> tuple[np.ndarray, np.ndarray]:
+    """(quats (W, window, J, 4), trans (W, window, J, 3)) of every ``while i + window < len`` window."""
+    Q, X = [], []
+    for c in clips:
+        i = 0
+        while i + window < c.quats.shape[0]:
+            Q.append(c.quats[i: i + window])
+            X.append(c.trans[i: i + window])
+            i += offset
+    if not Q:
+        raise ValueError(f"no clip is longer than {window} frames")
+    return np.stack(Q), np.stack(X)
+
+
+def normalise(Q: np.ndarray, X: np.ndarray, skeleton: Skeleton, facing: str = "skeleton",
+              n_past: int = N_PAST) -> tuple[np.ndarray, np.ndarray]:
+    """Centre root X, Z on each window's mean; turn each window about Y so frame ``n_past - 1`` faces +X."""
+    X = X.copy()
+    xz = X[:, :, 0, [0, 2]].mean(1, keepdims=True)
+    X[:, :, 0, 0] -= xz[..., 0]
+    X[:, :, 0, 2] -= xz[..., 1]
+    gq, gx = quat_fk(Q, X, skeleton.parents)
+    k = n_past - 1
+    if facing == "lafan1":
+        fwd = quat_rotate(torch.as_tensor(gq[:, k, 0]), torch.tensor([0.0, 1.0, 0.0]).expand(len(gq), 3)).numpy()
+    elif facing == "skeleton":
+        fwd = skeleton.forward(torch.as_tensor(gx[:, k])).numpy()
+    else:
+        raise ValueError(f"facing must be 'lafan1' or 'skeleton', got {facing!r}")
+    # yaw that takes the projected forward to +X: a rotation by -atan2(-z, x) about +Y
+    ang = np.arctan2(-fwd[:, 2], fwd[:, 0])  # angle of fwd from +X, counterclockwise about +Y
+    inv = _yaw_quat(-ang)[:, None]  # (W, 1, 4)
+    Q = Q.copy()
+    Q[:, :, 0] = quat_multiply(torch.as_tensor(inv), torch.as_tensor(Q[:, :, 0])).numpy()
+    X[:, :, 0] = quat_rotate(torch.as_tensor(inv).expand(X.shape[0], X.shape[1], 4), torch.as_tensor(X[:, :, 0])).numpy()
+    return Q, X
+
+
+# ----------------------------------------------------------------------------- methods
+@dataclass
+class InbetweenQuery:
+    """A transition to fill. ``context_*``: frames 0..9; ``target_*``: frame 10 + n (all normalised).
+
+    quats: local (B, F, J, 4); root: (B, F, 3); offsets: local translations of the context (B, 10, J, 3).
+    """
+
+    context_quats: np.ndarray
+    context_root: np.ndarray
+    target_quats: np.ndarray
+    target_root: np.ndarray
+    offsets: np.ndarray
+    n: int
+    skeleton: Skeleton
+    fps: float
+
+
+Method = Callable[[InbetweenQuery], tuple[np.ndarray, np.ndarray]]
+
+
+def zero_velocity(q: InbetweenQuery):
+    """Zero-Vel: hold the last context frame."""
+    return (np.repeat(q.context_quats[:, -1:], q.n, 1), np.repeat(q.context_root[:, -1:], q.n, 1))
+
+
+def interpolation(q: InbetweenQuery):
+    """Interp: lerp the root, slerp (the reference's) the local quaternions, frame 9 to frame 10 + n."""
+    ws = np.linspace(0.0, 1.0, q.n + 2)[1:-1]
+    a, b = q.context_quats[:, -1], q.target_quats[:, 0]
+    quats = np.stack([lafan1_slerp(a, b, w) for w in ws], 1)
+    quats /= np.linalg.norm(quats, axis=-1, keepdims=True)
+    ra, rb = q.context_root[:, -1], q.target_root[:, 0]
+    root = np.stack([ra + (rb - ra) * w for w in ws], 1)
+    return quats, root
+
+
+METHODS: dict[str, Method] = {"zero_vel": zero_velocity, "interp": interpolation}
+
+
+# ----------------------------------------------------------------------------- the protocol
+@dataclass
+class Benchmark:
+    """Prepared test windows and L2P statistics; :meth:`evaluate` scores methods."""
+
+    skeleton: Skeleton
+    fps: float
+    test_q: np.ndarray
+    test_x: np.ndarray
+    x_mean: np.ndarray
+    x_std: np.ndarray
+
+    @classmethod
+    def build(cls, train: list[ClipArrays], test: list[ClipArrays], skeleton: Skeleton, fps: float,
+              facing: str = "skeleton") -> "Benchmark":
+        sq, sx = normalise(*windows(train, 50, 20), skeleton, facing)
+        _, gx = quat_fk(sq, sx, skeleton.parents)
+        flat = gx.reshape(gx.shape[0], gx.shape[1], -1)
+        mean, std = flat.mean(axis=(0, 1)), flat.std(axis=(0, 1))  # per dimension, ddof = 0
+        tq, tx = normalise(*windows(test, 65, 40), skeleton, facing)
+        return cls(skeleton, fps, tq, tx, mean, std)
+
+    @property
+    def num_windows(self) -> int:
+        return int(self.test_q.shape[0])
+
+    def query(self, n: int) -> InbetweenQuery:
+        return InbetweenQuery(self.test_q[:, :N_PAST], self.test_x[:, :N_PAST, 0], self.test_q[:, N_PAST + n: N_PAST + n + 1],
+                              self.test_x[:, N_PAST + n: N_PAST + n + 1, 0], self.test_x[:, :N_PAST], n,
+                              self.skeleton, self.fps)
+
+    def evaluate(self, methods: dict[str, Method], lengths=LENGTHS) -> dict:
+        from mofusion.metrics import L2P, L2Q, NPSS
+
+        parents = self.skeleton.parents
+        out: dict = {}
+        for name, method in methods.items():
+            res = {"L2Q": {}, "L2P": {}, "NPSS": {}}
+            for n in lengths:
+                sl = slice(N_PAST, N_PAST + n)
+                quats, root = method(self.query(n))
+                # continuous from the ground truth's frame 9, so a sign flip of one joint cannot flip its descendants
+                seq = np.concatenate([self.test_q[:, N_PAST - 1: N_PAST], quats], 1)
+                seq = continuous(seq, 1)[:, 1:]
+                trans = self.test_x[:, sl].copy()
+                trans[:, :, 0] = root
+                pq, px = quat_fk(seq, trans, parents)
+                tq, tx = quat_fk(self.test_q[:, sl], self.test_x[:, sl], parents)
+                l2q, l2p, npss = L2Q(), L2P(self.x_mean, self.x_std), NPSS()
+                l2q.update(torch.as_tensor(pq), torch.as_tensor(tq))
+                l2p.update(torch.as_tensor(px), torch.as_tensor(tx))
+                npss.update(torch.as_tensor(pq), torch.as_tensor(tq))
+                res["L2Q"][n], res["L2P"][n], res["NPSS"][n] = (float(m.compute()) for m in (l2q, l2p, npss))
+            out[name] = res
+        out["n_test_windows"] = self.num_windows
+        return out
+
+
+def markdown_table(results: dict, lengths=LENGTHS) -> str:
+    methods = [k for k in results if k != "n_test_windows"]
+    head = "| method | " + " | ".join(f"{m} n={n}" for m in ("L2Q", "L2P", "NPSS") for n in lengths) + " |"
+    sep = "| --- |" + " --- |" * (3 * len(lengths))
+    rows = [head, sep]
+    for name in methods:
+        r = results[name]
+        rows.append(f"| {name} | " + " | ".join(f"{r[m][n]:.4f}" for m in ("L2Q", "L2P", "NPSS") for n in lengths) + " |")
+    return "\n".join(rows) + f"\n\n{results['n_test_windows']} test windows"
+
+
+# ----------------------------------------------------------------------------- datasets
+def bandai_clips(root: Path, split_file: str = "bandai") -> tuple[list[ClipArrays], list[ClipArrays], Skeleton, float]:
+    """Bandai-Namco at 30 fps on its native skeleton (redundant root collapsed): (train, test, skeleton, fps)."""
+    from mofusion.data.splits import load_split_file
+    from mofusion.skeleton.motion import load_bvh
+
+    rules = load_split_file(split_file)
+    train, test, skel, fps = [], [], None, 30.0
+    for f in sorted(Path(root).glob("dataset-*/data/*.bvh")):
+        stem = f.stem
+        if any(fnmatch.fnmatchcase(stem, g) for g in rules["val"]):
+            continue
+        m = load_bvh(f, unit="cm")
+        if skel is None:  # one topology for every clip; offsets travel with each clip's translations
+            skel, fps = m.skeleton, m.fps
+        (test if any(fnmatch.fnmatchcase(stem, g) for g in rules["test"]) else train).append(clip_arrays(m, stem))
+    if not test:
+        raise FileNotFoundError(f"no Bandai-Namco test clips under {root}")
+    return train, test, skel, fps
+
+
+def lafan1_clips(root: Path, test_subjects=(5,)) -> tuple[list[ClipArrays], list[ClipArrays], Skeleton, float]:
+    """Any folder in the LaFAN1 layout (``<name>_subjectK.bvh``): subjects in ``test_subjects`` test, the rest stats."""
+    import re
+
+    from mofusion.skeleton.motion import load_bvh
+
+    train, test, skel, fps = [], [], None, 30.0
+    for f in sorted(Path(root).rglob("*.bvh")):
+        m = re.search(r"_subject(\d+)$", f.stem)
+        if not m:
+            continue
+        mo = load_bvh(f, unit="cm", collapse_root=False)
+        skel, fps = mo.skeleton, mo.fps
+        (test if int(m.group(1)) in test_subjects else train).append(clip_arrays(mo, f.stem))
+    if not test or not train:
+        raise FileNotFoundError(f"{root}: need <name>_subjectK.bvh files with test subjects {test_subjects} and others")
+    return train, test, skel, fps
+
+
+def save_results(results: dict, json_path: str | None, md_path: str | None) -> None:
+    if json_path:
+        Path(json_path).parent.mkdir(parents=True, exist_ok=True)
+        Path(json_path).write_text(json.dumps(results, indent=1))
+    if md_path:
+        Path(md_path).parent.mkdir(parents=True, exist_ok=True)
+        Path(md_path).write_text(markdown_table(results) + "\n")

@@ -1,0 +1,167 @@
+"""The in-betweening protocol: helpers against scipy, normalisation, exact cases, and an independent
+numpy re-implementation of the LaFAN1 reference benchmark on a LaFAN1-layout fixture."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import torch
+from scipy.spatial.transform import Rotation, Slerp
+
+from mofusion.evaluation import inbetween as ib
+from tests.conftest import write_lafan1_like
+
+
+def _wxyz(r: Rotation) -> np.ndarray:
+    return np.roll(r.as_quat(), 1, axis=-1)
+
+
+def test_slerp_and_continuity_against_scipy():
+    rng = np.random.default_rng(0)
+    r0, r1 = Rotation.random(50, random_state=1), Rotation.random(50, random_state=2)
+    a, b = _wxyz(r0), _wxyz(r1)
+    for w in (0.0, 0.3, 0.77, 1.0):
+        ours = Rotation.from_quat(np.roll(ib.lafan1_slerp(a, b, w), -1, axis=-1))
+        ref = Rotation.concatenate([Slerp([0, 1], Rotation.concatenate([r0[i], r1[i]]))([w]) for i in range(50)])
+        assert np.allclose((ours * ref.inv()).magnitude(), 0, atol=1e-6)
+    q = np.tile(a[:1], (6, 1)) * np.array([1, -1, 1, -1, -1, 1])[:, None]
+    c = ib.continuous(q)
+    assert np.all((c[1:] * c[:-1]).sum(-1) > 0) and np.allclose(np.abs(c), np.abs(q))
+    del rng
+
+
+def _fixture(tmp_path, n_clips=3):
+    for s in (1, 2, 5):
+        for k in range(n_clips):
+            write_lafan1_like(tmp_path / f"walk{k}_subject{s}.bvh", frames=150, seed=10 * s + k)
+    return tmp_path
+
+
+def test_normalisation_centres_and_faces_plus_x(tmp_path):
+    train, test, skel, fps = ib.lafan1_clips(_fixture(tmp_path))
+    Q, X = ib.windows(test, 65, 40)
+    for facing in ("skeleton", "lafan1"):
+        nq, nx = ib.normalise(Q, X, skel, facing)
+        assert np.allclose(nx[:, :, 0, [0, 2]].mean(1), 0, atol=1e-9)  # a turn about Y keeps the centring
+        gq, gx = ib.quat_fk(nq, nx, skel.parents)
+        if facing == "skeleton":
+            f = skel.forward(torch.as_tensor(gx[:, 9])).numpy()
+        else:
+            f = ib.quat_rotate(torch.as_tensor(gq[:, 9, 0]), torch.tensor([0.0, 1, 0]).expand(len(gq), 3)).numpy()
+        f = f[:, [0, 2]] / np.linalg.norm(f[:, [0, 2]], axis=1, keepdims=True)
+        assert np.allclose(f, [1, 0], atol=1e-6), facing
+
+
+def test_windows_follow_the_reference_loop():
+    c = ib.ClipArrays("c", np.zeros((130, 2, 4)), np.zeros((130, 2, 3)))
+    Q, _ = ib.windows([c], 65, 40)
+    assert Q.shape[0] == 2  # i = 0, 40 (80 + 65 = 145 >= 130)
+    c = ib.ClipArrays("c", np.zeros((106, 2, 4)), np.zeros((106, 2, 3)))
+    assert ib.windows([c], 65, 40)[0].shape[0] == 2  # 40 + 65 = 105 < 106
+
+
+def test_interp_is_exact_on_an_interpolated_transition(tmp_path):
+    train, test, skel, fps = ib.lafan1_clips(_fixture(tmp_path))
+    bench = ib.Benchmark.build(train, test, skel, fps)
+    n = 15
+    q = bench.query(n)
+    quats, root = ib.interpolation(q)
+    bench.test_q[:, 10:10 + n] = quats  # make the truth an interpolation
+    bench.test_x[:, 10:10 + n, 0] = root
+    res = bench.evaluate({"interp": ib.interpolation}, lengths=(n,))
+    assert res["interp"]["L2Q"][n] < 1e-9 and res["interp"]["L2P"][n] < 1e-9 and res["interp"]["NPSS"][n] < 1e-9
+
+
+# ----------------------------------------------------------------------------- the reference, independently
+def _ref_qmul(a, b):
+    aw, ax, ay, az = np.moveaxis(a, -1, 0)
+    bw, bx, by, bz = np.moveaxis(b, -1, 0)
+    return np.stack([aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
+                     aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw], -1)
+
+
+def _ref_qrot(q, v):
+    t = 2.0 * np.cross(q[..., 1:], v)
+    return v + q[..., :1] * t + np.cross(q[..., 1:], t)
+
+
+def _ref_fk(lq, lx, parents):
+    gq, gx = [lq[..., :1, :]], [lx[..., :1, :]]
+    for i in range(1, len(parents)):
+        gx.append(_ref_qrot(gq[parents[i]], lx[..., i:i + 1, :]) + gx[parents[i]])
+        gq.append(_ref_qmul(gq[parents[i]], lq[..., i:i + 1, :]))
+    return np.concatenate(gq, -2), np.concatenate(gx, -2)
+
+
+def _ref_benchmark(train, test, parents, n):
+    """LaFAN1's benchmarks.py for Zero-Vel, written from the reference: windows, centring, facing on
+    the root's local +Y at frame 9, quaternion FK, stats over (windows, time), L2Q / L2P."""
+    def load(clips, window, offset):
+        X, Q = [], []
+        for c in clips:
+            i = 0
+            while i + window < len(c.quats):
+                X.append(c.trans[i:i + window])
+                Q.append(c.quats[i:i + window])
+                i += offset
+        X, Q = np.asarray(X), np.asarray(Q)
+        xzs = np.mean(X[:, :, 0, ::2], axis=1, keepdims=True)
+        X[:, :, 0, 0] -= xzs[..., 0]
+        X[:, :, 0, 2] -= xzs[..., 1]
+        gq, gx = _ref_fk(Q, X, parents)
+        key = gq[:, 9:10, 0:1, :]
+        fwd = np.array([1, 0, 1]) * _ref_qrot(key, np.array([0.0, 1.0, 0.0]))
+        fwd /= np.linalg.norm(fwd, axis=-1, keepdims=True)
+        # yrot = quat_between([1, 0, 0], fwd); apply its inverse to the global root
+        half = fwd + np.array([1.0, 0, 0])
+        half /= np.linalg.norm(half, axis=-1, keepdims=True)
+        yrot = np.concatenate([np.sum(np.array([1.0, 0, 0]) * half, -1, keepdims=True),
+                               np.cross(np.array([1.0, 0, 0]), half)], -1)
+        inv = yrot * np.array([1, -1, -1, -1])
+        Q[:, :, 0:1] = _ref_qmul(inv, Q[:, :, 0:1])
+        X[:, :, 0:1] = _ref_qrot(inv, X[:, :, 0:1])
+        return X, Q
+
+    sx, sq = load(train, 50, 20)
+    _, sgx = _ref_fk(sq, sx, parents)
+    flat = sgx.reshape(sgx.shape[0], sgx.shape[1], -1).transpose(0, 2, 1)
+    mean = flat.mean(axis=(0, 2), keepdims=True)
+    std = flat.std(axis=(0, 2), keepdims=True)
+    X, Q = load(test, 65, 40)
+    gq, gx = _ref_fk(Q, X, parents)
+    gt_q, gt_x = gq[:, 10:10 + n], gx[:, 10:10 + n]
+    zq = np.repeat(Q[:, 9:10], n, 1)
+    zx = X[:, 10:10 + n].copy()
+    zx[:, :, 0] = X[:, 9:10, 0]
+    pq, px = _ref_fk(zq, zx, parents)
+    l2q = np.mean(np.sqrt(np.sum((pq - gt_q) ** 2, axis=(2, 3))))
+    norm = lambda x: (x.reshape(x.shape[0], x.shape[1], -1).transpose(0, 2, 1) - mean) / std  # noqa: E731
+    l2p = np.mean(np.sqrt(np.sum((norm(px) - norm(gt_x)) ** 2, axis=1)))
+    return l2q, l2p
+
+
+def test_zero_vel_equals_an_independent_reference(tmp_path):
+    train, test, skel, fps = ib.lafan1_clips(_fixture(tmp_path))
+    bench = ib.Benchmark.build(train, test, skel, fps, facing="lafan1")
+    res = bench.evaluate({"zero_vel": ib.zero_velocity}, lengths=(5, 30))
+    for n in (5, 30):
+        l2q, l2p = _ref_benchmark(train, test, skel.parents, n)
+        assert res["zero_vel"]["L2Q"][n] == pytest.approx(l2q, rel=1e-5)
+        assert res["zero_vel"]["L2P"][n] == pytest.approx(l2p, rel=1e-5)
+
+
+def test_command_line_on_a_lafan1_layout_folder(tmp_path):
+    root = _fixture(tmp_path / "lafan", n_clips=1)
+    out = tmp_path / "r.json"
+    r = subprocess.run([sys.executable, "benchmarks/inbetween.py", "--data", "lafan1", "--root", str(root),
+                        "--methods", "zero_vel,interp", "--json", str(out), "--out", str(tmp_path / "t.md")],
+                       capture_output=True, text=True, timeout=300, cwd=str(ib.Path(__file__).resolve().parents[2]))
+    assert r.returncode == 0, r.stderr
+    d = json.loads(out.read_text())
+    assert set(d) == {"zero_vel", "interp", "n_test_windows"} and d["n_test_windows"] == 3  # 150 frames: windows at 0, 40, 80
+    assert set(d["interp"]) == {"L2Q", "L2P", "NPSS"} and set(d["interp"]["L2Q"]) == {"5", "15", "30", "45"}
+    assert "| zero_vel |" in r.stdout and (tmp_path / "t.md").exists()
