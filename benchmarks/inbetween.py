@@ -26,6 +26,8 @@ def main():
     ap.add_argument("--facing", choices=["lafan1", "skeleton"], default=None)
     ap.add_argument("--json", default=None, help="write {method: {metric: {n: value}}, n_test_windows}")
     ap.add_argument("--out", default="outputs/inbetween.md", help="markdown table path")
+    ap.add_argument("--loggers", default="csv", help="comma list of csv, wandb (offline unless WANDB_MODE), none")
+    ap.add_argument("--log-dir", default="outputs/inbetween_logs")
     args = ap.parse_args()
     from mofusion.data.source import default_data_root
     from mofusion.evaluation import inbetween as ib
@@ -49,6 +51,29 @@ def main():
           f"{fps:g} fps, facing={facing}")
     print(table)
     ib.save_results(results, args.json, args.out)
+    flat = {f"inbetween/{m}/{k}_n{n}": v for m, r in results.items() if m != "n_test_windows"
+            for k, per_n in r.items() for n, v in per_n.items()}
+    for name in [x for x in args.loggers.split(",") if x and x != "none"]:
+        if name == "csv":
+            from lightning.pytorch.loggers import CSVLogger
+
+            lg = CSVLogger(args.log_dir, name="csv", version="")
+        elif name == "wandb":
+            import os
+
+            from lightning.pytorch.loggers import WandbLogger
+
+            mode = os.environ.get("WANDB_MODE", "offline")
+            lg = WandbLogger(project="mofusion", name=f"inbetween-{args.data}", save_dir=args.log_dir, mode=mode,
+                             offline=mode == "offline")
+        else:
+            raise SystemExit(f"unknown logger {name!r}; valid: csv, wandb, none")
+        lg.log_hyperparams({"data": args.data, "facing": facing, "n_test_windows": results["n_test_windows"]})
+        lg.log_metrics(flat, step=0)
+        lg.save()
+        if hasattr(lg, "finalize"):
+            lg.finalize("success")
+        print(f"logged to {name} in {args.log_dir}")
     print(f"table: {args.out}" + (f", json: {args.json}" if args.json else "") + f" ({time.perf_counter() - t0:.1f} s)")
 
 

@@ -144,8 +144,30 @@ def bandai_text_clips(cache_dir: str | None = None, fps: float = 30.0) -> tuple[
     return train, test, corpus.skeleton
 
 
+#: TEMOS's 21 MMM joints ("mmm" joint type), named as on the folded MMM model of mofusion.formats.mmm
+TEMOS_MMM_JOINTS = ("root", "BP", "BT", "BLN", "BUN", "L_S", "L_E", "L_W", "R_S", "R_E", "R_W",
+                    "L_H", "L_K", "L_A", "L_Mrot", "L_Fx", "R_H", "R_K", "R_A", "R_Mrot", "R_Fx")  # fmt: skip
+
+
+def joint_subset(skeleton: Skeleton, names) -> tuple[Skeleton, list[int]]:
+    """The skeleton restricted to ``names`` (parents: nearest kept ancestor), and their indices."""
+    idx = [skeleton.index(n) for n in names]
+    keep = {j: k for k, j in enumerate(idx)}
+    parents = []
+    for j in idx:
+        p = skeleton.parents[j]
+        while p >= 0 and p not in keep:
+            p = skeleton.parents[p]
+        parents.append(keep[p] if p >= 0 else -1)
+    rest = skeleton.rest_positions()
+    offsets = [rest[j] - (rest[idx[parents[k]]] if parents[k] >= 0 else rest[j]) for k, j in enumerate(idx)]
+    sub = Skeleton(tuple(names), tuple(parents), np.asarray(offsets), unit=skeleton.unit, name=f"{skeleton.name}-subset")
+    return sub, idx
+
+
 def kit_text_clips(root: str | None = None, annotations: str | None = None) -> tuple[list[TextClip], list[TextClip], Skeleton]:
-    """KIT-ML on the folded MMM skeleton at 100 Hz, split by its split files: (train, test, skeleton)."""
+    """KIT-ML at 100 Hz on TEMOS's 21 MMM joints (of the folded MMM model), split by its split files:
+    (train, test, skeleton)."""
     from mofusion.data.config import source_config
     from mofusion.data.source import source_class
 
@@ -154,8 +176,8 @@ def kit_text_clips(root: str | None = None, annotations: str | None = None) -> t
     train, test, skel = [], [], None
     for it in src.items():
         c = src.load(it)
-        skel = c.motion.skeleton
-        tc = TextClip(c.id, c.texts, c.motion.positions().numpy(), c.motion.fps)
+        skel, idx = joint_subset(c.motion.skeleton, TEMOS_MMM_JOINTS)
+        tc = TextClip(c.id, c.texts, c.motion.positions().numpy()[:, idx], c.motion.fps)
         if c.split == "test":
             test.append(tc)
         elif c.split == "train":

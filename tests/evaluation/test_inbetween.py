@@ -134,24 +134,45 @@ def _ref_benchmark(train, test, parents, n):
     X, Q = load(test, 65, 40)
     gq, gx = _ref_fk(Q, X, parents)
     gt_q, gt_x = gq[:, 10:10 + n], gx[:, 10:10 + n]
+    norm = lambda x: (x.reshape(x.shape[0], x.shape[1], -1).transpose(0, 2, 1) - mean) / std  # noqa: E731
+    out = {}
+    # Zero-Vel
     zq = np.repeat(Q[:, 9:10], n, 1)
     zx = X[:, 10:10 + n].copy()
     zx[:, :, 0] = X[:, 9:10, 0]
-    pq, px = _ref_fk(zq, zx, parents)
-    l2q = np.mean(np.sqrt(np.sum((pq - gt_q) ** 2, axis=(2, 3))))
-    norm = lambda x: (x.reshape(x.shape[0], x.shape[1], -1).transpose(0, 2, 1) - mean) / std  # noqa: E731
-    l2p = np.mean(np.sqrt(np.sum((norm(px) - norm(gt_x)) ** 2, axis=1)))
-    return l2q, l2p
+    # Interp: the reference's interpolate_local (lerp root, its quat_slerp on local quats)
+    ws = np.linspace(0.0, 1.0, n + 2)[1:-1]
+    a, b = Q[:, 9], Q[:, 10 + n]
+    iq = []
+    for w in ws:
+        d = np.sum(a * b, -1)
+        bb = np.where((d < 0)[..., None], -b, b)
+        d = np.abs(d)
+        lin = (1.0 - d) < 0.01
+        om = np.arccos(np.clip(d, -1, 1))
+        s0 = np.where(lin, 1 - w, np.sin((1 - w) * om) / np.where(lin, 1, np.sin(om)))
+        s1 = np.where(lin, w, np.sin(w * om) / np.where(lin, 1, np.sin(om)))
+        q = s0[..., None] * a + s1[..., None] * bb
+        iq.append(q / np.linalg.norm(q, axis=-1, keepdims=True))
+    ix = X[:, 10:10 + n].copy()
+    ix[:, :, 0] = np.stack([X[:, 9, 0] + (X[:, 10 + n, 0] - X[:, 9, 0]) * w for w in ws], 1)
+    for name, (mq, mx) in {"zero_vel": (zq, zx), "interp": (np.stack(iq, 1), ix)}.items():
+        pq, px = _ref_fk(mq, mx, parents)
+        out[name] = (np.mean(np.sqrt(np.sum((pq - gt_q) ** 2, axis=(2, 3)))),
+                     np.mean(np.sqrt(np.sum((norm(px) - norm(gt_x)) ** 2, axis=1))))
+    return out
 
 
-def test_zero_vel_equals_an_independent_reference(tmp_path):
+def test_baselines_equal_an_independent_reference(tmp_path):
     train, test, skel, fps = ib.lafan1_clips(_fixture(tmp_path))
     bench = ib.Benchmark.build(train, test, skel, fps, facing="lafan1")
-    res = bench.evaluate({"zero_vel": ib.zero_velocity}, lengths=(5, 30))
+    res = bench.evaluate(ib.METHODS, lengths=(5, 30))
     for n in (5, 30):
-        l2q, l2p = _ref_benchmark(train, test, skel.parents, n)
-        assert res["zero_vel"]["L2Q"][n] == pytest.approx(l2q, rel=1e-5)
-        assert res["zero_vel"]["L2P"][n] == pytest.approx(l2p, rel=1e-5)
+        ref = _ref_benchmark(train, test, skel.parents, n)
+        for method in ("zero_vel", "interp"):
+            l2q, l2p = ref[method]
+            assert res[method]["L2Q"][n] == pytest.approx(l2q, rel=1e-5), (method, n)
+            assert res[method]["L2P"][n] == pytest.approx(l2p, rel=1e-5), (method, n)
 
 
 def test_command_line_on_a_lafan1_layout_folder(tmp_path):

@@ -58,3 +58,16 @@ def test_mean_motion_of_one_clip_is_that_clip():
     r = t2m.evaluate(mm, [clip], SK, k=1)
     # the mean track is resampled through 64 knots: exact for linear motion
     assert r["@1"]["APE_joints"] == pytest.approx(0.0, abs=1e-6)
+
+
+@pytest.mark.shared_data
+def test_kit_clips_use_temos_joints():
+    from tests.conftest import shared_path
+
+    shared_path("kit-ml", "mmm-sample")
+    train, test, skel = t2m.kit_text_clips()
+    assert [c.id for c in train] == ["00001"] and test == []  # the shared sample: one training motion
+    assert skel.num_joints == 21 and train[0].joints.shape == (378, 21, 3) and train[0].fps == pytest.approx(100.0)
+    g = skel.groups
+    assert [skel.joint_names[j] for j in g["left_leg"]][-2:] == ["L_Mrot", "L_Fx"]  # TEMOS's floor joints
+    assert train[0].texts[0] == "A person is walking forwards."
