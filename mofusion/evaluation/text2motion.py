@@ -54,6 +54,16 @@ def upsample(x: np.ndarray, fps_in: float, fps_out: float) -> np.ndarray:
     return x[i0] * (1 - a) + x[i1] * a
 
 
+def resample_frames(x: np.ndarray, M: int) -> np.ndarray:
+    """Linear resampling of (L, J, 3) to M frames spanning the same duration."""
+    L = x.shape[0]
+    t = np.linspace(0, L - 1, M)
+    i0 = np.floor(t).astype(int)
+    i1 = np.minimum(i0 + 1, L - 1)
+    a = (t - i0)[:, None, None]
+    return x[i0] * (1 - a) + x[i1] * a
+
+
 def _first_frame_frame(joints: np.ndarray, skeleton: Skeleton) -> np.ndarray:
     """Joints expressed with frame 0's root at the origin (in the plane) and frame 0 facing +Z."""
     f = skeleton.forward(torch.as_tensor(joints[:1])).numpy()[0]
@@ -70,28 +80,13 @@ class MeanMotion:
     over its duration, averaged; a query of L frames gets that mean resampled to L frames."""
 
     def __init__(self, train: list[TextClip], skeleton: Skeleton, knots: int = 64):
-        tracks = []
-        for c in train:
-            x = _first_frame_frame(c.joints, skeleton)
-            t = np.linspace(0, x.shape[0] - 1, knots)
-            i0 = np.floor(t).astype(int)
-            i1 = np.minimum(i0 + 1, x.shape[0] - 1)
-            a = (t - i0)[:, None, None]
-            tracks.append(x[i0] * (1 - a) + x[i1] * a)
+        tracks = [resample_frames(_first_frame_frame(c.joints, skeleton), knots) for c in train]
         if not tracks:
             raise ValueError("MeanMotion needs training clips")
         self.mean = np.mean(tracks, axis=0)
 
     def __call__(self, texts: list[str], lengths: list[int]) -> list[np.ndarray]:
-        out = []
-        K = self.mean.shape[0]
-        for L in lengths:
-            t = np.linspace(0, K - 1, L)
-            i0 = np.floor(t).astype(int)
-            i1 = np.minimum(i0 + 1, K - 1)
-            a = (t - i0)[:, None, None]
-            out.append(self.mean[i0] * (1 - a) + self.mean[i1] * a)
-        return out
+        return [resample_frames(self.mean, L) for L in lengths]
 
 
 def evaluate(method: Method, test: list[TextClip], skeleton: Skeleton, k: int = 10, floor_unit: float = 1.0,
