@@ -22,6 +22,10 @@ def main():
     ap.add_argument("--root", default=None)
     ap.add_argument("--annotations", default=None)
     ap.add_argument("--k", type=int, default=10)
+    ap.add_argument("--test-ids", default=None, help="KIT: a file of test ids (TEMOS's kit-splits/test)")
+    ap.add_argument("--temos-literal", action="store_true",
+                    help="KIT: copy TEMOS's published code exactly (heading from the joints after hips and "
+                    "shoulders; best of k by APE root) to reproduce its tables")
     ap.add_argument("--out", default="outputs/text2motion.md")
     args = ap.parse_args()
     from pathlib import Path
@@ -33,12 +37,14 @@ def main():
         train, test, skel = t2m.bandai_text_clips()
         floor_unit = 0.01  # the soft-min floor in Bandai-Namco's native unit (cm)
     else:
-        train, test, skel = t2m.kit_text_clips(args.root, args.annotations)
+        train, test, skel = t2m.kit_text_clips(args.root, args.annotations, args.test_ids)
         floor_unit = 0.001  # millimetres, as TEMOS on KIT
     if not test or not train:
         raise SystemExit(f"{args.data}: {len(train)} training and {len(test)} test clips; both are needed "
                          "(the shared KIT sample has one training motion: point --root at the KIT-ML release)")
-    res = t2m.evaluate(t2m.MeanMotion(train, skel), test, skel, k=args.k, floor_unit=floor_unit)
+    literal = args.temos_literal and args.data == "kit"
+    res = t2m.evaluate(t2m.MeanMotion(train, skel), test, skel, k=args.k, floor_unit=floor_unit,
+                       heading="temos" if literal else "hips_shoulders", select="APE_root" if literal else None)
     table = t2m.markdown(res, "mean motion")
     print(f"{args.data}: {len(train)} training clips, {len(test)} test clips")
     print(table)

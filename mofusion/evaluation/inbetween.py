@@ -150,6 +150,21 @@ class InbetweenQuery:
 Method = Callable[[InbetweenQuery], tuple[np.ndarray, np.ndarray]]
 
 
+def as_quats(rot) -> np.ndarray:
+    """A method's local rotations as quaternions (w, x, y, z): from quaternions (..., 4), matrices
+    (..., 3, 3) or 6D (..., 6) (signs are then fixed by the continuity pass)."""
+    from mofusion.geometry import sixd_to_matrix
+
+    r = torch.as_tensor(np.asarray(rot), dtype=torch.float64)
+    if r.shape[-1] == 4:
+        return r.numpy()
+    if r.shape[-1] == 6:
+        r = sixd_to_matrix(r)
+    if r.shape[-2:] == (3, 3):
+        return matrix_to_quat(r).numpy()
+    raise ValueError(f"rotations of shape {tuple(r.shape)}: expected (..., 4), (..., 3, 3) or (..., 6)")
+
+
 def zero_velocity(q: InbetweenQuery):
     """Zero-Vel: hold the last context frame."""
     return (np.repeat(q.context_quats[:, -1:], q.n, 1), np.repeat(q.context_root[:, -1:], q.n, 1))
@@ -209,7 +224,8 @@ class Benchmark:
             res = {"L2Q": {}, "L2P": {}, "NPSS": {}}
             for n in lengths:
                 sl = slice(N_PAST, N_PAST + n)
-                quats, root = method(self.query(n))
+                rot, root = method(self.query(n))
+                quats = as_quats(rot)
                 # continuous from the ground truth's frame 9, so a sign flip of one joint cannot flip its descendants
                 seq = np.concatenate([self.test_q[:, N_PAST - 1: N_PAST], quats], 1)
                 seq = continuous(seq, 1)[:, 1:]

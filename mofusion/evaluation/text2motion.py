@@ -39,8 +39,9 @@ Method = Callable[[list[str], list[int]], list[np.ndarray]]
 
 
 def generation_length(clip: TextClip, gen_fps: float = GEN_FPS) -> int:
-    """Frames at ``gen_fps`` spanning the clip's duration ((N - 1) / fps seconds)."""
-    return int(round((clip.joints.shape[0] - 1) / clip.fps * gen_fps)) + 1
+    """Frames at ``gen_fps`` within the clip's span: ``floor((N - 1) gen_fps / fps) + 1``, which is TEMOS's
+    ``len(arange(0, N, 8))`` = ceil(N / 8) for 100 Hz -> 12.5 fps."""
+    return int(np.floor((clip.joints.shape[0] - 1) / clip.fps * gen_fps + 1e-9)) + 1
 
 
 def upsample(x: np.ndarray, fps_in: float, fps_out: float) -> np.ndarray:
@@ -90,7 +91,7 @@ class MeanMotion:
 
 
 def evaluate(method: Method, test: list[TextClip], skeleton: Skeleton, k: int = 10, floor_unit: float = 1.0,
-             gen_fps: float = GEN_FPS, seed_fn=None) -> dict:
+             gen_fps: float = GEN_FPS, seed_fn=None, heading: str = "hips_shoulders", select: str | None = None) -> dict:
     """{"@1": {APE_*, AVE_*}, f"@{k}": {...}} over the test clips; sample i of k calls ``method`` once more
     (``seed_fn(i)``, if given, runs before each call, so stochastic methods can be seeded)."""
     results = {}
@@ -102,7 +103,8 @@ def evaluate(method: Method, test: list[TextClip], skeleton: Skeleton, k: int = 
             seed_fn(i)
         samples.append(method(texts, lengths))
     for kk in sorted({1, k}):
-        ape, ave = BestOfK(APE(skeleton, floor_unit)), BestOfK(AVE(skeleton, floor_unit))
+        ape = BestOfK(APE(skeleton, floor_unit, heading), select)
+        ave = BestOfK(AVE(skeleton, floor_unit, heading), select)
         for j, c in enumerate(test):
             preds = [upsample(np.asarray(s[j]), gen_fps, c.fps) for s in samples[:kk]]
             n = min(min(p.shape[0] for p in preds), c.joints.shape[0])
@@ -160,9 +162,14 @@ def joint_subset(skeleton: Skeleton, names) -> tuple[Skeleton, list[int]]:
     return sub, idx
 
 
-def kit_text_clips(root: str | None = None, annotations: str | None = None) -> tuple[list[TextClip], list[TextClip], Skeleton]:
-    """KIT-ML at 100 Hz on TEMOS's 21 MMM joints (of the folded MMM model), split by its split files:
-    (train, test, skeleton)."""
+def kit_text_clips(root: str | None = None, annotations: str | None = None,
+                   test_ids: str | None = None) -> tuple[list[TextClip], list[TextClip], Skeleton]:
+    """KIT-ML at 100 Hz on TEMOS's 21 MMM joints (of the folded MMM model): (train, test, skeleton).
+
+    The split comes from the annotations' split files (the TMR / HumanML3D split), or ``test_ids``:
+    a file of test ids, e.g. TEMOS's ``datasets/kit-splits/test`` (then everything else trains).
+    """
+    ids = set(open(test_ids).read().split()) if test_ids else None
     from mofusion.data.config import source_config
     from mofusion.data.source import source_class
 
@@ -173,9 +180,10 @@ def kit_text_clips(root: str | None = None, annotations: str | None = None) -> t
         c = src.load(it)
         skel, idx = joint_subset(c.motion.skeleton, TEMOS_MMM_JOINTS)
         tc = TextClip(c.id, c.texts, c.motion.positions().numpy()[:, idx], c.motion.fps)
-        if c.split == "test":
+        split = ("test" if c.id in ids else "train") if ids is not None else c.split
+        if split == "test":
             test.append(tc)
-        elif c.split == "train":
+        elif split == "train":
             train.append(tc)
     return train, test, skel
 

@@ -27,17 +27,22 @@ class FootSkating(Metric):
             self.add_state(name, default=torch.tensor(0.0, dtype=torch.float64), dist_reduce_fx="sum")
 
     def update(self, positions: torch.Tensor, mask: torch.Tensor | None = None) -> None:
+        """positions (B, N, J, 3); mask (B, N) bool with the real frames first (padding at the end):
+        each clip's floor and speeds use its real frames only, so padding changes nothing."""
         B, N = positions.shape[:2]
-        p = positions.double()
-        near = foot_contacts(p, self.fps, self.feet, self.height, float("inf"))  # (B, N, F)
-        f = p[..., self.feet, :][..., [0, 2]]
-        v = torch.gradient(f, dim=1)[0].norm(dim=-1) * self.fps if N > 1 else torch.zeros(B, N, len(self.feet))
-        m = torch.ones(B, N, dtype=torch.bool, device=p.device) if mask is None else mask.bool()
-        skate = near & (v > self.speed) & m[..., None]
-        self.skating += skate.any(-1).sum()
-        self.frames += m.sum()
-        self.skid += v[skate].sum()
-        self.skid_count += skate.sum()
+        lengths = [N] * B if mask is None else mask.sum(1).tolist()
+        for b, L in enumerate(lengths):
+            p = positions[b, : int(L)].double()
+            if p.shape[0] == 0:
+                continue
+            near = foot_contacts(p, self.fps, self.feet, self.height, float("inf"))  # (L, F)
+            f = p[:, self.feet][..., [0, 2]]
+            v = torch.gradient(f, dim=0)[0].norm(dim=-1) * self.fps if p.shape[0] > 1 else torch.zeros_like(near, dtype=p.dtype)
+            skate = near & (v > self.speed)
+            self.skating += skate.any(-1).sum()
+            self.frames += p.shape[0]
+            self.skid += v[skate].sum()
+            self.skid_count += skate.sum()
 
     def compute(self) -> dict[str, torch.Tensor]:
         ratio = self.skating / self.frames.clamp_min(1)

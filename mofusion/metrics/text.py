@@ -38,8 +38,15 @@ def temos_floor(y_low: torch.Tensor, softness: float = 0.5) -> torch.Tensor:
     return m - torch.log(softness + torch.exp(m - M))
 
 
-def _heading_joints(skeleton: Skeleton) -> tuple[int, int, int, int]:
+def _heading_joints(skeleton: Skeleton, heading: str = "hips_shoulders") -> tuple[int, int, int, int]:
+    """(LH, RH, LS, RS) indices. ``heading="temos"`` copies TEMOS's published code, which looks the
+    joints up after dropping the root, so it reads the next joint of its MMM list: the knees and
+    elbows (LK, RK, LE, RE) on TEMOS's 21-joint MMM layout."""
     lh, rh, ls, rs = skeleton.heading_joints()
+    if heading == "temos":
+        return lh + 1, rh + 1, ls + 1, rs + 1
+    if heading != "hips_shoulders":
+        raise ValueError(f"heading must be 'hips_shoulders' or 'temos', got {heading!r}")
     return lh, rh, ls, rs
 
 
@@ -52,9 +59,9 @@ def _feet(skeleton: Skeleton) -> list[int]:
     return feet
 
 
-def temos_transform(joints: torch.Tensor, skeleton: Skeleton, floor_unit: float = 1.0):
+def temos_transform(joints: torch.Tensor, skeleton: Skeleton, floor_unit: float = 1.0, heading: str = "hips_shoulders"):
     """One sequence (N, J, 3) in metres -> (joints (N, J, 3), poses (N, J-1, 3), root (N, 3), traj (N, 2))."""
-    lh, rh, ls, rs = _heading_joints(skeleton)
+    lh, rh, ls, rs = _heading_joints(skeleton, heading)
     feet = _feet(skeleton)
     x = joints.double().clone()
     low = x[:, feet, 1].min(-1).values / floor_unit
@@ -94,14 +101,15 @@ def _variance(x: torch.Tensor) -> torch.Tensor:
     return ((x - x.mean(0)) ** 2).sum(0) / max(L - 1, 1)
 
 
-def sequence_errors(pred: torch.Tensor, true: torch.Tensor, lengths, skeleton: Skeleton, floor_unit: float = 1.0):
+def sequence_errors(pred: torch.Tensor, true: torch.Tensor, lengths, skeleton: Skeleton, floor_unit: float = 1.0,
+                    heading: str = "hips_shoulders"):
     """Per sequence: APE sums over frames {variant: (B,)} (joint-averaged for pose/joints), AVE {variant: (B,)}
     and lengths (B,)."""
     ape = {v: [] for v in VARIANTS}
     ave = {v: [] for v in VARIANTS}
     for b, L in enumerate(torch.as_tensor(lengths).tolist()):
-        P = temos_transform(pred[b, :L], skeleton, floor_unit)
-        T = temos_transform(true[b, :L], skeleton, floor_unit)
+        P = temos_transform(pred[b, :L], skeleton, floor_unit, heading)
+        T = temos_transform(true[b, :L], skeleton, floor_unit, heading)
         (pj, pp, pr, pt), (tj, tp, tr, tt) = P, T
         ape["root"].append((pr - tr).norm(dim=-1).sum())
         ape["traj"].append((pt - tt).norm(dim=-1).sum())
@@ -119,9 +127,9 @@ class _TemosMetric(Metric):
     full_state_update = False
     kind = ""
 
-    def __init__(self, skeleton: Skeleton, floor_unit: float = 1.0, **kwargs):
+    def __init__(self, skeleton: Skeleton, floor_unit: float = 1.0, heading: str = "hips_shoulders", **kwargs):
         super().__init__(**kwargs)
-        self.skeleton, self.floor_unit = skeleton, float(floor_unit)
+        self.skeleton, self.floor_unit, self.heading = skeleton, float(floor_unit), heading
         for v in VARIANTS:
             self.add_state(v, default=torch.tensor(0.0, dtype=torch.float64), dist_reduce_fx="sum")
         self.add_state("frames", default=torch.tensor(0.0, dtype=torch.float64), dist_reduce_fx="sum")
@@ -129,10 +137,13 @@ class _TemosMetric(Metric):
 
     def per_sequence(self, pred, true, lengths) -> tuple[dict[str, torch.Tensor], torch.Tensor]:
         """{variant: (B,)} the per-sequence terms this metric sums, and the lengths (for best of k)."""
-        ape, ave, L = sequence_errors(pred, true, lengths, self.skeleton, self.floor_unit)
+        ape, ave, L = sequence_errors(pred, true, lengths, self.skeleton, self.floor_unit, self.heading)
         return (ape if self.kind == "APE" else ave), L
 
     def update_terms(self, terms: dict[str, torch.Tensor], lengths: torch.Tensor) -> None:
+        """Add per-sequence terms (what ``update`` does after :meth:`per_sequence`); clears the cached result."""
+        self._computed = None
+        self._update_count += 1
         for v in VARIANTS:
             setattr(self, v, getattr(self, v) + terms[v].sum().to(self.frames))
         self.frames += lengths.sum().to(self.frames)
@@ -160,19 +171,32 @@ class AVE(_TemosMetric):
 
 
 class BestOfK:
-    """Best of k samples per sequence, for any :class:`APE` / :class:`AVE` metric: the minimum over the
-    k samples is taken per sequence and separately per variant (TEMOS's ``compute_best``).
+    """Best of k samples per sequence, for any :class:`APE` / :class:`AVE` metric.
 
+    ``select=None`` (default): the minimum over the k samples per sequence, separately per variant.
+    ``select="APE_root"``: TEMOS's ``compute_best`` as published, one sample per sequence (the lowest
+    APE root) gives every variant.
     ``update(preds (k, B, N, J, 3), true, lengths)``; ``compute()`` is the wrapped metric's.
     """
 
-    def __init__(self, metric: _TemosMetric):
-        self.metric = metric
+    def __init__(self, metric: _TemosMetric, select: str | None = None):
+        if select not in (None, "APE_root"):
+            raise ValueError(f"select must be None or 'APE_root', got {select!r}")
+        self.metric, self.select = metric, select
 
     def update(self, preds: torch.Tensor, true: torch.Tensor, lengths) -> None:
-        terms = [self.metric.per_sequence(p, true, lengths) for p in preds]
-        best = {v: torch.stack([t[0][v] for t in terms]).min(0).values for v in VARIANTS}
-        self.metric.update_terms(best, terms[0][1])
+        m = self.metric
+        if self.select is None:
+            terms = [m.per_sequence(p, true, lengths) for p in preds]
+            best = {v: torch.stack([t[0][v] for t in terms]).min(0).values for v in VARIANTS}
+            m.update_terms(best, terms[0][1])
+            return
+        full = [sequence_errors(p, true, lengths, m.skeleton, m.floor_unit, m.heading) for p in preds]
+        pick = torch.stack([f[0]["root"] for f in full]).argmin(0)  # (B,) by APE root
+        mine = 0 if m.kind == "APE" else 1
+        stacked = {v: torch.stack([f[mine][v] for f in full]) for v in VARIANTS}
+        best = {v: stacked[v].gather(0, pick[None]).squeeze(0) for v in VARIANTS}
+        m.update_terms(best, full[0][2])
 
     def compute(self):
         return self.metric.compute()

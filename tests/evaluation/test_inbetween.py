@@ -175,6 +175,34 @@ def test_baselines_equal_an_independent_reference(tmp_path):
             assert res[method]["L2P"][n] == pytest.approx(l2p, rel=1e-5), (method, n)
 
 
+def test_sign_flips_and_rotation_formats_do_not_change_scores(tmp_path):
+    """A method's quaternion signs are arbitrary (continuity from frame 9 fixes them), and matrices or
+    6D work as well as quaternions."""
+    from mofusion.geometry import matrix_to_6d, quat_to_matrix
+
+    train, test, skel, fps = ib.lafan1_clips(_fixture(tmp_path))
+    bench = ib.Benchmark.build(train, test, skel, fps)
+
+    def flipped(q):
+        quats, root = ib.interpolation(q)
+        signs = np.where(np.random.default_rng(0).random(quats.shape[:-1]) < 0.5, -1.0, 1.0)
+        return quats * signs[..., None], root
+
+    def as_matrix(q):
+        quats, root = ib.interpolation(q)
+        return quat_to_matrix(torch.as_tensor(quats)).numpy(), root
+
+    def as_6d(q):
+        quats, root = ib.interpolation(q)
+        return matrix_to_6d(quat_to_matrix(torch.as_tensor(quats))).numpy(), root
+
+    res = bench.evaluate({"interp": ib.interpolation, "flipped": flipped, "matrix": as_matrix, "sixd": as_6d},
+                         lengths=(15,))
+    for m in ("flipped", "matrix", "sixd"):
+        for k in ("L2Q", "L2P", "NPSS"):
+            assert res[m][k][15] == pytest.approx(res["interp"][k][15], rel=1e-6, abs=1e-9), (m, k)
+
+
 def test_command_line_on_a_lafan1_layout_folder(tmp_path):
     root = _fixture(tmp_path / "lafan", n_clips=1)
     out = tmp_path / "r.json"

@@ -122,6 +122,15 @@ def test_ape_is_frame_weighted_and_ave_sequence_weighted():
     assert float(ave.compute()["AVE_traj"]) == pytest.approx((v0 + v1) / 2, rel=1e-3)
 
 
+def test_temos_literal_heading_reads_the_next_joints():
+    from mofusion.metrics.text import _heading_joints
+
+    lh, rh, ls, rs = _heading_joints(SK)
+    assert _heading_joints(SK, "temos") == (lh + 1, rh + 1, ls + 1, rs + 1)
+    with pytest.raises(ValueError, match="heading must be"):
+        _heading_joints(SK, "nose")
+
+
 def test_floor_is_temos_softmin_in_native_units():
     from mofusion.metrics.text import temos_floor
 
@@ -145,6 +154,14 @@ def test_best_of_k_takes_the_minimum_per_variant():
     only_a = APE(SK)
     only_a.update(a, true, [10])
     assert float(only_a.compute()["APE_traj"]) > 0.1
+    # TEMOS's published compute_best: one sample (the lowest APE root) gives every variant
+    temos = BestOfK(APE(SK), select="APE_root")
+    temos.update(torch.stack([a, b]), true, [10])
+    r2 = temos.compute()
+    assert float(r2["APE_root"]) == pytest.approx(0.0, abs=1e-6) and float(r2["APE_pose"]) > 0.05  # b was picked
+    # compute() follows later updates (no stale cached result)
+    best.update(torch.stack([a, a]), true, [10])
+    assert float(best.compute()["APE_traj"]) > 0.0
 
 
 def test_foot_skating_by_hand():
@@ -159,12 +176,25 @@ def test_foot_skating_by_hand():
     m.update(slide)
     r = m.compute()
     assert float(r["skate_ratio"]) == pytest.approx(1.0) and float(r["skid_speed"]) == pytest.approx(1.0)
-    lifted = slide.clone()
-    lifted[..., 1] += 0.5
-    lifted[..., 1] -= lifted[..., feet, 1].min()  # the floor follows the clip's lowest foot
     m = FootSkating(feet, fps=10.0, speed=2.0)
     m.update(slide)
     assert float(m.compute()["skate_ratio"]) == 0.0  # under the speed threshold
+    # feet above the height threshold do not skate: lift the right foot 0.2 m, slide only it
+    one = pos.clone()
+    one[:, :, [8, 11], 1] += 0.2
+    one[:, :, [8, 11], 0] += 0.1 * torch.arange(20.0)[:, None]
+    m = FootSkating(feet, fps=10.0)
+    m.update(one)
+    assert float(m.compute()["skate_ratio"]) == 0.0
+    # padding changes nothing: the same sliding clip, padded with zeros and masked
+    half = slide.clone()
+    half[:, 10:] = 0.0
+    mask = torch.zeros(1, 20, dtype=torch.bool)
+    mask[:, :10] = True
+    a, b = FootSkating(feet, fps=10.0), FootSkating(feet, fps=10.0)
+    a.update(slide[:, :10])
+    b.update(half, mask)
+    assert {k: float(v) for k, v in a.compute().items()} == {k: float(v) for k, v in b.compute().items()}
 
 
 def _ddp_worker(rank, world, port, out):
