@@ -13,7 +13,6 @@ Usage: python benchmarks/inbetween.py [--data bandai|lafan1] [--root DIR] [--met
 from __future__ import annotations
 
 import argparse
-import json
 import time
 from pathlib import Path
 

@@ -155,13 +155,13 @@ class ClipBatches(Dataset):
         D = batch[0][1].corpus.features.shape[1]
         x = torch.zeros(len(batch), n, D)
         mask = torch.zeros(len(batch), n, dtype=torch.bool)
-        for b, (L, p, ci) in enumerate(batch):
+        for b, (real, p, ci) in enumerate(batch):
             rec = p.corpus.clips[ci]
-            x[b, :L] = self.norm.normalize(torch.from_numpy(np.array(p.corpus.features[rec.start: rec.start + L])))
-            mask[b, :L] = True
+            x[b, :real] = self.norm.normalize(torch.from_numpy(np.array(p.corpus.features[rec.start: rec.start + real])))
+            mask[b, :real] = True
         rng = np.random.default_rng([self.cfg.seed, 2, i])
         cond = _conditions([(p, ci, 0) for _, p, ci in batch], n, self.cfg.fps, rng, self.cfg.music_sr,
-                           lengths=[L for L, _, _ in batch])
+                           lengths=[real for real, _, _ in batch])
         return MotionBatch(features=x, mask=mask, skeleton=self.skeleton_id, fps=self.cfg.fps, conditions=cond,
                            source=[p.name for _, p, _ in batch], clip_id=[p.corpus.clips[ci].id for _, p, ci in batch],
                            start=torch.zeros(len(batch), dtype=torch.long))

@@ -24,7 +24,6 @@ the arms reach their widest; ``labels["beats"]`` lists the beat times (s).
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 import numpy as np

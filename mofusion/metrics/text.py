@@ -22,7 +22,6 @@ temporal variances (divide by L - 1), averaged over sequences and joints.
 
 from __future__ import annotations
 
-import math
 
 import torch
 from torchmetrics import Metric

@@ -20,7 +20,7 @@ from typing import Any, Optional
 from omegaconf import OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
-from mofusion.data.config import DataConfig, compose_data, conf_dir
+from mofusion.data.config import compose_data, conf_dir
 from mofusion.errors import MoFusionError
 from mofusion.nn.denoiser import DenoiserConfig
 from mofusion.stages.common import DiffusionConfig, OptimConfig

@@ -6,7 +6,6 @@ import math
 
 import numpy as np
 import pytest
-import torch
 
 from mofusion.formats.mmm import MmmError, mmm_motion, read_mmm_model, read_mmm_motion
 from tests.conftest import shared_path

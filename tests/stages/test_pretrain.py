@@ -152,7 +152,7 @@ def test_two_process_ddp_on_cpu(tmp_path):
 
 def test_condition_dropout_and_encoder_skipping():
     """Encoders run only on kept samples that have a condition; a batch without any skips them."""
-    from mofusion.data.batch import Conditions, MotionBatch
+    from mofusion.data.batch import Conditions
     from mofusion.nn import ConditionEncoder
 
     calls = []

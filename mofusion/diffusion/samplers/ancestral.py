@@ -7,7 +7,6 @@ x0-predicting model (diffusers' DDPMScheduler with ``prediction_type="sample"`` 
 
 from __future__ import annotations
 
-import torch
 
 from mofusion.diffusion.samplers.base import Sampler
 
