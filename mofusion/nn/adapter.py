@@ -1,0 +1,155 @@
+"""Skeleton adapters: a dataset's native features <-> the canonical features the backbone was trained on.
+
+:class:`SkeletonAdapter` (the paper's, eq. for R Q): features are denormalised, then per native
+joint j the rotation R_j becomes ``R_j Q_j`` (a learnable rest offset, 6D parameters, identity at
+start or the retargeting's rest alignment), then each topology group (root, legs, spine, arms,
+head) maps its joints' parameters: the identity where both skeletons have the group at the same
+size, else a learnable ``M`` (n_canonical x n_native) applied as ``M P`` on the way in and through
+its pseudo-inverse on the way out. On rotations M acts on ``6D - identity 6D``, so padded joints
+come out as the identity; joint positions map through the same M. The root position and velocity
+pass through. On the way out ``R'_j`` becomes ``R'_j Q_j^-1``.
+
+:class:`MLPAdapter`: the ablation's baseline, one linear layer in and one out.
+
+Shapes: native features (..., N, D_native), canonical (..., N, D_canonical), both Z-normalised with
+their own statistics (buffers of the adapter).
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from mofusion.geometry import matrix_to_6d, sixd_to_matrix
+from mofusion.geometry.rotations import IDENTITY_6D as _IDENTITY_6D
+
+IDENTITY_6D = torch.tensor(_IDENTITY_6D)
+from mofusion.motion.features import FeatureSpec, Normalizer
+from mofusion.skeleton.skeleton import GROUP_NAMES, Skeleton
+
+
+def _norm_buffers(module: nn.Module, prefix: str, norm: Normalizer | None, dim: int) -> None:
+    mean = norm.mean.clone().float() if norm is not None else torch.zeros(dim)
+    std = norm.std.clone().float() if norm is not None else torch.ones(dim)
+    module.register_buffer(f"{prefix}_mean", mean)
+    module.register_buffer(f"{prefix}_std", std)
+
+
+class SkeletonAdapter(nn.Module):
+    """Native skeleton ``source`` <-> canonical skeleton ``target`` (see the module docstring).
+
+    ``offset_init``: "identity" or "retarget" (Q_j from ``plan``, a fitted
+    :class:`~mofusion.skeleton.retarget.RetargetPlan`: the rest alignment of the canonical joint each
+    native joint maps to). ``mapping_init``: "alias" (M[i, k] = 1 where the alias table maps canonical
+    joint i to native joint k of the group, needs ``plan``) or "identity" (the top-left block).
+    """
+
+    def __init__(self, source: Skeleton, target: Skeleton, source_norm: Normalizer | None = None,
+                 target_norm: Normalizer | None = None, offset_init: str = "identity",
+                 mapping_init: str = "identity", plan=None):
+        super().__init__()
+        self.source, self.target = source, target
+        self.src_spec, self.tgt_spec = FeatureSpec(source.num_joints), FeatureSpec(target.num_joints)
+        _norm_buffers(self, "src", source_norm, self.src_spec.dim)
+        _norm_buffers(self, "tgt", target_norm, self.tgt_spec.dim)
+        offsets = IDENTITY_6D.expand(source.num_joints, 6).clone().float()
+        if offset_init == "retarget":
+            if plan is None:
+                raise ValueError("offset_init='retarget' needs the fitted retargeting plan")
+            for t, s in plan.mapping.items():
+                offsets[s] = matrix_to_6d(plan.alignment[t].float())
+        elif offset_init != "identity":
+            raise ValueError(f"offset_init must be 'identity' or 'retarget', got {offset_init!r}")
+        self.rest_offset = nn.Parameter(offsets)
+        self.groups: list[tuple[str, list[int], list[int]]] = []
+        self.mappings = nn.ParameterDict()
+        sg, tg = source.groups, target.groups
+        for name in GROUP_NAMES:
+            s_idx, t_idx = list(sg[name]), list(tg[name])
+            if not s_idx and not t_idx:
+                continue
+            self.groups.append((name, s_idx, t_idx))
+            if len(s_idx) == len(t_idx):
+                continue
+            M = torch.zeros(len(t_idx), len(s_idx))
+            if mapping_init == "alias" and plan is not None:
+                for i, t in enumerate(t_idx):
+                    s = plan.mapping.get(t)
+                    if s in s_idx:
+                        M[i, s_idx.index(s)] = 1.0
+            elif mapping_init in ("identity", "alias"):
+                k = min(M.shape)
+                M[:k, :k] = torch.eye(k)
+            else:
+                raise ValueError(f"mapping_init must be 'identity' or 'alias', got {mapping_init!r}")
+            self.mappings[name] = nn.Parameter(M)
+
+    def adapter_params(self) -> dict[str, nn.Parameter]:
+        """The trainable parameters by name: ``rest_offset`` and ``mappings.<group>``."""
+        return dict(self.named_parameters())
+
+    # ------------------------------------------------------------------ group mapping
+    def _map(self, P: torch.Tensor, inverse: bool) -> torch.Tensor:
+        """(..., J_from, C) -> (..., J_to, C) group by group (M or its pseudo-inverse, or the identity)."""
+        J_to = self.source.num_joints if inverse else self.target.num_joints
+        out = P.new_zeros(*P.shape[:-2], J_to, P.shape[-1])
+        for name, s_idx, t_idx in self.groups:
+            src, dst = (t_idx, s_idx) if inverse else (s_idx, t_idx)
+            block = P[..., src, :]
+            if name in self.mappings:
+                M = self.mappings[name]
+                W = torch.linalg.pinv(M) if inverse else M
+                block = torch.einsum("ij,...jc->...ic", W.to(P.dtype), block)
+            out[..., dst, :] = block
+        return out
+
+    def _rotations_to(self, x: torch.Tensor, spec_from: FeatureSpec, inverse: bool) -> torch.Tensor:
+        lead = x.shape[:-1]
+        rot6 = x[..., spec_from.rotations].reshape(*lead, spec_from.num_joints, 6)
+        ident = IDENTITY_6D.to(x)
+        Q = sixd_to_matrix(self.rest_offset.to(x.dtype))
+        if not inverse:
+            R = sixd_to_matrix(rot6) @ Q
+            return self._map(matrix_to_6d(R) - ident, inverse=False) + ident
+        mapped = self._map(rot6 - ident, inverse=True) + ident
+        return matrix_to_6d(sixd_to_matrix(mapped) @ Q.transpose(-1, -2))
+
+    def _convert(self, x: torch.Tensor, inverse: bool) -> torch.Tensor:
+        sf, st = (self.tgt_spec, self.src_spec) if inverse else (self.src_spec, self.tgt_spec)
+        lead = x.shape[:-1]
+        rot = self._rotations_to(x, sf, inverse)
+        pos = self._map(x[..., sf.positions].reshape(*lead, sf.num_joints, 3), inverse)
+        out = x.new_zeros(*lead, st.dim)
+        out[..., st.root_position] = x[..., sf.root_position]
+        out[..., st.rotations] = rot.reshape(*lead, -1)
+        out[..., st.positions] = pos.reshape(*lead, -1)
+        out[..., st.root_velocity] = x[..., sf.root_velocity]
+        return out
+
+    def encode(self, x: torch.Tensor) -> torch.Tensor:
+        """Native normalised features (..., N, D_native) -> canonical normalised (..., N, D_canonical)."""
+        raw = x * self.src_std + self.src_mean
+        return (self._convert(raw, inverse=False) - self.tgt_mean) / self.tgt_std
+
+    def decode(self, x: torch.Tensor) -> torch.Tensor:
+        """Canonical normalised features (the x0 prediction) -> native normalised features."""
+        raw = x * self.tgt_std + self.tgt_mean
+        return (self._convert(raw, inverse=True) - self.src_mean) / self.src_std
+
+
+class MLPAdapter(nn.Module):
+    """The ablation baseline: one linear layer native -> canonical, one canonical -> native."""
+
+    def __init__(self, source: Skeleton, target: Skeleton):
+        super().__init__()
+        ds, dt = FeatureSpec(source.num_joints).dim, FeatureSpec(target.num_joints).dim
+        self.inp, self.out = nn.Linear(ds, dt), nn.Linear(dt, ds)
+
+    def adapter_params(self) -> dict[str, nn.Parameter]:
+        return dict(self.named_parameters())
+
+    def encode(self, x: torch.Tensor) -> torch.Tensor:
+        return self.inp(x)
+
+    def decode(self, x: torch.Tensor) -> torch.Tensor:
+        return self.out(x)
