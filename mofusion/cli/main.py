@@ -129,6 +129,17 @@ def _cmd_pretrain(args) -> int:
     return 0
 
 
+def _cmd_adapt(args) -> int:
+    import logging
+
+    from mofusion.run.config import compose
+    from mofusion.run.pretrain import run_adapter_warmup
+
+    logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    run_adapter_warmup(compose(args.overrides, stage="adapter_warmup"))
+    return 0
+
+
 def _cmd_sample(args) -> int:
     from pathlib import Path
 
@@ -181,6 +192,11 @@ def build_parser() -> argparse.ArgumentParser:
     pre.add_argument("overrides", nargs="*", help="group=name or key=value")
     pre.add_argument("--print-config", action="store_true", help="print the composed config and exit")
     pre.set_defaults(func=_cmd_pretrain)
+    ad = sub.add_parser("adapt", help="adapter warm-up: the pretrained backbone frozen, the skeleton adapter trained",
+                        description="e.g. mofusion adapt init_from=PRETRAIN_CKPT data=bandai data.skeleton=native "
+                        "adapter=skeleton")
+    ad.add_argument("overrides", nargs="*", help="group=name or key=value")
+    ad.set_defaults(func=_cmd_adapt)
     sm = sub.add_parser("sample", help="sample clips from a checkpoint, as BVH (canonical skeleton, FK) and .npz")
     sm.add_argument("--ckpt", required=True)
     sm.add_argument("--num", type=int, default=4)

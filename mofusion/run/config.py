@@ -25,7 +25,7 @@ from mofusion.errors import MoFusionError
 from mofusion.nn.denoiser import DenoiserConfig
 from mofusion.stages.common import DiffusionConfig, OptimConfig
 
-GROUPS = ("experiment", "data", "model", "trainer", "logger")
+GROUPS = ("experiment", "data", "model", "trainer", "logger", "adapter")
 
 
 class ConfigError(MoFusionError):
@@ -91,6 +91,16 @@ class RunConfig:
 
 
 @dataclass
+class AdapterConfig:
+    """The skeleton adapter of warm-up and fine-tuning: ``kind`` "skeleton" or "mlp"; the rest offsets
+    start at the identity or the retargeting's rest alignment; M at the identity block or the alias table."""
+
+    kind: str = "skeleton"
+    offset_init: str = "retarget"
+    mapping_init: str = "alias"
+
+
+@dataclass
 class ExperimentConfig:
     stage: str = "pretrain"
     preset: str = "tiny"
@@ -102,6 +112,7 @@ class ExperimentConfig:
     logger: LoggerConfig = field(default_factory=LoggerConfig)
     checkpoint: CheckpointConfig = field(default_factory=CheckpointConfig)
     run: RunConfig = field(default_factory=RunConfig)
+    adapter: AdapterConfig = field(default_factory=AdapterConfig)
 
 
 def _load_group(group: str, name: str) -> dict:
@@ -132,6 +143,9 @@ def compose(argv: list[str], stage: str = "pretrain") -> ExperimentConfig:
         if "=" not in a:
             raise ConfigError(f"argument {a!r} is not key=value")
         k, v = a.split("=", 1)
+        if k == "init_from":  # the stage hand-off, as the commands spell it
+            dotted.append(f"run.init_from={v}")
+            continue
         if k in GROUPS:
             picks[k] = v
         else:
@@ -144,7 +158,7 @@ def compose(argv: list[str], stage: str = "pretrain") -> ExperimentConfig:
     cfg = _merge(schema, {k: v for k, v in exp.items()}, f"experiment={picks.get('experiment', stage)}")
     model_name = defaults.get("model", "tiny")
     cfg = _merge(cfg, {"model": _load_group("model", model_name), "preset": model_name}, f"model={model_name}")
-    for g in ("trainer", "logger"):
+    for g in ("trainer", "logger", "adapter"):
         if g in defaults:
             cfg = _merge(cfg, {g: _load_group(g, defaults[g])}, f"{g}={defaults[g]}")
     data_over = [d for d in dotted if d.startswith("data.")]

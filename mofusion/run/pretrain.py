@@ -100,3 +100,33 @@ def run_pretrain(cfg: ExperimentConfig) -> Path:
             last = np.mean([v for _, v in history.train[-20:]])
             print(f"train loss: {first:.4f} (first 20 steps) -> {last:.4f} (last 20), x{last / first:.2f}")
     return run_dir
+
+
+def run_adapter_warmup(cfg: ExperimentConfig) -> Path:
+    """``mofusion adapt init_from=PRETRAIN_CKPT data=... data.skeleton=native adapter=skeleton``."""
+    from dataclasses import asdict
+
+    from mofusion.stages.adapter_warmup import AdapterWarmupModule
+
+    if not cfg.run.init_from:
+        raise ConfigError("adapter warm-up starts from a pretraining checkpoint: pass init_from=PATH")
+    if not Path(cfg.run.init_from).exists():
+        raise ConfigError(f"init_from: no checkpoint at {cfg.run.init_from}")
+    run_dir = resolve_run_dir(cfg)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    (run_dir / "config.yaml").write_text(to_yaml(cfg))
+    L.seed_everything(cfg.run.seed, workers=True, verbose=False)
+    dm = MotionDataModule(cfg.data)
+    dm.open()
+    ck = torch.load(cfg.run.init_from, map_location="cpu", weights_only=False)
+    hp = ck["hyper_parameters"]
+    module = AdapterWarmupModule(backbone={k: hp[k] for k in ("model", "diffusion", "optim", "data_meta")},
+                                 adapter=asdict(cfg.adapter), native_meta=data_meta(dm), optim=asdict(cfg.optim),
+                                 seed=cfg.run.seed, total_steps=cfg.optim.total_steps or cfg.trainer.max_steps)
+    load_init(module.backbone, cfg.run.init_from)  # fails loudly on missing or unexpected backbone keys
+    module.set_normalizers(dm.normalizer)
+    trainer, _ = build_trainer(cfg, run_dir)
+    trainer.fit(module, datamodule=dm, ckpt_path=resume_path(cfg, run_dir))
+    if trainer.is_global_zero:
+        print(f"checkpoints: {run_dir / 'checkpoints'}")
+    return run_dir

@@ -1,0 +1,2 @@
+# The ablation baseline: one linear layer in, one out
+kind: mlp
