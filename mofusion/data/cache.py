@@ -391,12 +391,17 @@ def _build(name, source, items, opts, key, root: Path, final: Path) -> PreparedC
         raise DataError(f"{name}: none of the {len(items)} clips could be read"
                         + (f"; first error: {skipped[0][2]}" if skipped else ""))
     sigs = Counter(r["signature"] for r in ok)
-    if len(sigs) > 1:
-        if opts.skeleton == "native":
-            raise DataError(f"{name}: skeleton=native needs one rig per source, found {len(sigs)} "
-                            f"({dict(sigs)}); use skeleton=canonical or split the folder")
-    skeleton = ok[0]["skeleton"]
-    sig = ok[0]["signature"]
+    if opts.skeleton == "native":
+        # one topology (joint names and parents) per source; bone lengths may differ per clip (performers),
+        # the features carry each clip's own positions, and the corpus skeleton is the most common rig
+        topo = Counter((tuple(r["skeleton"]["joint_names"]), tuple(r["skeleton"]["parents"])) for r in ok)
+        if len(topo) > 1:
+            raise DataError(f"{name}: skeleton=native needs one joint hierarchy per source, found {len(topo)}; "
+                            "use skeleton=canonical or split the folder")
+    common = sigs.most_common(1)[0][0]
+    first = next(r for r in ok if r["signature"] == common)
+    skeleton = first["skeleton"]
+    sig = common
     skeleton_id = "canonical" if opts.skeleton == "canonical" else f"{name}-{sig}"
 
     tmp = root / f".tmp-{name}-{key}-{os.getpid()}"

@@ -56,8 +56,14 @@ class SkeletonAdapter(nn.Module):
         if offset_init == "retarget":
             if plan is None:
                 raise ValueError("offset_init='retarget' needs the fitted retargeting plan")
+            # the plan aligns global frames, G_t = G_s W_t, so a local rotation maps as
+            # R_t = W_parent^T R_s W_t; at the native rest pose (R_s = I) that is W_parent^T W_t, the offset
+            # a right-multiplied Q can hold exactly there (and approximately around it)
+            W = plan.alignment.float()
             for t, s in plan.mapping.items():
-                offsets[s] = matrix_to_6d(plan.alignment[t].float())
+                p = target.parents[t]
+                Q = W[t] if p < 0 else W[p].T @ W[t]
+                offsets[s] = matrix_to_6d(Q)
         elif offset_init != "identity":
             raise ValueError(f"offset_init must be 'identity' or 'retarget', got {offset_init!r}")
         self.rest_offset = nn.Parameter(offsets)

@@ -175,3 +175,15 @@ def test_shared_music_is_stored_once(tmp_path):
     c = prepare("aistpp", source_config("aistpp", {"root": str(tmp_path / "a")}), _opts(tmp_path))
     starts = {r.music_start for r in c.clips}
     assert len(c.clips) == 3 and starts == {0} and c.music.shape[0] == c.clips[0].music_length
+
+
+def test_native_accepts_one_hierarchy_with_per_clip_bone_lengths(tmp_path):
+    """Bandai-Namco's performers differ in bone lengths (8 rigs), not in joints: native mode takes them."""
+    root = tmp_path / "clips"
+    for i in range(3):
+        write_lafan1_like(root / f"a{i}.bvh", seed=i, frames=40)
+        p = write_lafan1_like(root / f"b{i}.bvh", seed=10 + i, frames=40)
+        p.write_text(p.read_text().replace("OFFSET 0.000000 -42.000000 0.000000", "OFFSET 0.000000 -47.000000 0.000000"))
+    c = prepare("bvh_folder", source_config("bvh_folder", {"root": str(root)}), _opts(tmp_path, skeleton="native"))
+    assert c.summary["clips"] == 6 and c.summary["rigs"] == 2 and c.skeleton.num_joints == 22
+    assert c.skeleton_id.startswith("bvh_folder-")
