@@ -121,6 +121,15 @@ class MotionSource:
                             f"(set data.{self.name}.root=/path or $MOFUSION_DATA)")
         return root
 
+    def find_files(self, pattern: str, expected: str, keep=None) -> tuple[Path, list[Path]]:
+        """(root, sorted files under it matching ``pattern``, recursively, passing ``keep``), or a
+        :class:`DataError` naming the folder and the ``expected`` layout when there are none."""
+        root = self.require_root(expected)
+        files = sorted(p for p in root.rglob(pattern) if keep is None or keep(p))
+        if not files:
+            raise DataError(f"{self.name}: no {pattern} files under {root}; expected {expected}")
+        return root, files
+
     def items(self) -> list[Item]:
         raise NotImplementedError
 

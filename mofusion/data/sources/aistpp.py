@@ -58,10 +58,7 @@ class AistppSource(MotionSource):
         raise DataError(f"AIST++ clip {name!r}: no music {mid}{{{','.join(AUDIO_SUFFIXES)}}} in {self.music_root}")
 
     def items(self) -> list[Item]:
-        root = self.require_root("motions/<name>.pkl and wav/<music>.wav")
-        files = sorted(root.rglob("*.pkl"))
-        if not files:
-            raise DataError(f"aistpp: no .pkl motion files under {root}")
+        _, files = self.find_files("*.pkl", "motions/<name>.pkl and wav/<music>.wav")
         out = []
         for f in files:
             try:

@@ -56,10 +56,8 @@ class AmassSource(MotionSource):
     convention = "smpl"
 
     def items(self) -> list[Item]:
-        root = self.require_root("<dataset>/<subject>/<clip>.npz files with poses, trans, mocap_framerate")
-        files = sorted(p for p in root.rglob("*.npz") if p.name != "shape.npz")
-        if not files:
-            raise DataError(f"amass: no .npz motion files under {root}")
+        root, files = self.find_files("*.npz", "<dataset>/<subject>/<clip>.npz files with poses, trans, "
+                                      "mocap_framerate", keep=lambda p: p.name != "shape.npz")
         return self.limit([Item(p.relative_to(root).with_suffix("").as_posix(), (str(p),), str(p)) for p in files])
 
     def load(self, item: Item) -> Clip:

@@ -85,10 +85,7 @@ class KitSource(MotionSource):
         return {"files": [(str(f), f.stat().st_size, f.stat().st_mtime_ns) for f in files if f.exists()]}
 
     def items(self) -> list[Item]:
-        root = self.require_root("<id>_mmm.xml motions and the MMM model")
-        files = sorted(root.rglob("*_mmm.xml"))
-        if not files:
-            raise DataError(f"kit: no <id>_mmm.xml files under {root}")
+        _, files = self.find_files("*_mmm.xml", "<id>_mmm.xml motions and the MMM model")
         out = []
         for f in files:
             kid = f.name[: -len("_mmm.xml")]

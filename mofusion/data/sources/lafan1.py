@@ -34,10 +34,7 @@ class Lafan1Source(MotionSource):
     convention = "lafan1"
 
     def items(self) -> list[Item]:
-        root = self.require_root("LaFAN1's <action><take>_subject<k>.bvh files")
-        files = sorted(root.rglob("*.bvh"))
-        if not files:
-            raise DataError(f"lafan1: no .bvh files under {root}; expected <action><take>_subject<k>.bvh")
+        _, files = self.find_files("*.bvh", "LaFAN1's <action><take>_subject<k>.bvh files")
         return self.limit([Item(f.stem, (str(f),), str(f)) for f in files])
 
     def load(self, item: Item) -> Clip:

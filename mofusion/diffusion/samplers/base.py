@@ -54,11 +54,18 @@ class SamplerHooks:
 class Sampler:
     """Base sampler over a :class:`CosineSchedule`; subclasses implement :meth:`transition`."""
 
-    def __init__(self, schedule: CosineSchedule):
+    #: model calls of the default chain; None runs every step T..1
+    default_num_steps: int | None = None
+
+    def __init__(self, schedule: CosineSchedule, num_steps: int | None = None):
         self.schedule = schedule
+        self.num_steps = self.default_num_steps if num_steps is None else int(num_steps)
 
     def default_steps(self) -> list[int]:
-        return list(range(self.schedule.T, 0, -1))
+        """T..1, or the trailing-spaced K-step chain when ``num_steps`` is set."""
+        if self.num_steps is None:
+            return list(range(self.schedule.T, 0, -1))
+        return self.schedule.timesteps(self.num_steps)
 
     def transition(self, x_t: torch.Tensor, x0: torch.Tensor, t: torch.Tensor, s: torch.Tensor,
                    noise: torch.Tensor) -> torch.Tensor:

@@ -13,12 +13,7 @@ from mofusion.diffusion.schedule import _expand
 
 
 class DDIMSampler(Sampler):
-    def __init__(self, schedule, num_steps: int = 50):
-        super().__init__(schedule)
-        self.num_steps = int(num_steps)
-
-    def default_steps(self) -> list[int]:
-        return self.schedule.timesteps(self.num_steps)
+    default_num_steps = 50
 
     def transition(self, x_t, x0, t, s, noise):
         eps = self.schedule.predict_noise(x_t, x0, t)

@@ -12,9 +12,4 @@ from mofusion.diffusion.samplers.ancestral import AncestralSampler
 
 
 class RespacedSampler(AncestralSampler):
-    def __init__(self, schedule, num_steps: int = 50):
-        super().__init__(schedule)
-        self.num_steps = int(num_steps)
-
-    def default_steps(self) -> list[int]:
-        return self.schedule.timesteps(self.num_steps)
+    default_num_steps = 50
