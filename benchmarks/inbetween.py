@@ -6,7 +6,16 @@ the skeleton's hips and shoulders. ``--data lafan1 --root DIR`` reads any folder
 layout (``<name>_subjectK.bvh``; subject 5 test, the others statistics) and follows the
 reference code's facing rule. See mofusion/evaluation/inbetween.py and benchmarks/README.md.
 
+Fine-tuned models (``mofusion finetune`` or ``mofusion row``) join the table with ``--ckpt``:
+``--ckpt runs/inbetween_skeleton_finetune/checkpoints/last.ckpt --post vanilla,repaint,delta``
+scores each post-processor with the same model, sampler (``--steps``, default the checkpoint's)
+and seeds (``--seeds``, scores averaged), then prints the improvement over Interp with a
+bootstrap 95% interval over test windows, and the boundary discontinuity. A checkpoint without
+an adapter (the manual-retargeting baseline) is scored through retargeting and back.
+``--ckpt LABEL=PATH`` names the rows ``LABEL/post``.
+
 Usage: python benchmarks/inbetween.py [--data bandai|lafan1] [--root DIR] [--methods zero_vel,interp]
+       [--ckpt [LABEL=]PATH ...] [--post delta] [--seeds 0,1,2] [--lengths 5,15,30,45]
        [--json PATH] [--out table.md]
 """
 
@@ -27,6 +36,11 @@ def main():
     ap.add_argument("--out", default="outputs/inbetween.md", help="markdown table path")
     ap.add_argument("--loggers", default="csv", help="comma list of csv, wandb (offline unless WANDB_MODE), none")
     ap.add_argument("--log-dir", default="outputs/inbetween_logs")
+    ap.add_argument("--ckpt", action="append", default=[], help="[LABEL=]PATH of a fine-tuned checkpoint (repeatable)")
+    ap.add_argument("--post", default="delta", help="post-processors for --ckpt: vanilla,repaint,delta")
+    ap.add_argument("--seeds", default="0,1,2", help="sampling seeds, scores averaged")
+    ap.add_argument("--steps", type=int, default=None, help="respaced sampling steps (default: the checkpoint's)")
+    ap.add_argument("--lengths", default="5,15,30,45")
     args = ap.parse_args()
     from mofusion.data.source import default_data_root
     from mofusion.evaluation import inbetween as ib
@@ -44,14 +58,25 @@ def main():
     unknown = [m for m in args.methods.split(",") if m not in ib.METHODS]
     if unknown:
         raise SystemExit(f"unknown methods {unknown}; valid: {sorted(ib.METHODS)}")
-    results = bench.evaluate({m: ib.METHODS[m] for m in args.methods.split(",")})
-    table = ib.markdown_table(results)
+    lengths = tuple(int(v) for v in args.lengths.split(","))
+    detail = bool(args.ckpt)
+    results = bench.evaluate({m: ib.METHODS[m] for m in args.methods.split(",")}, lengths, detail=detail)
+    rows = []
+    for spec in args.ckpt:
+        label, _, path = spec.rpartition("=")
+        rows += _score_checkpoint(bench, results, label, path, args, lengths)
+    table = ib.markdown_table(results, lengths)
     print(f"{args.data}: {len(train)} statistics clips, {len(test)} test clips, {bench.num_windows} test windows, "
           f"{fps:g} fps, facing={facing}")
     print(table)
+    if rows:
+        print(ib.improvement_lines(results, rows, [n for n in (15, 30) if n in lengths]))
+        print("boundary discontinuity (m/s, jump in joint velocity at the gap's borders vs the truth's): " + "; ".join(
+            f"{m} " + ", ".join(f"n={n} {results[m]['discontinuity'][n]:.3f}" for n in lengths)
+            for m in ["interp", *rows]))
     ib.save_results(results, args.json, args.out)
     flat = {f"inbetween/{m}/{k}_n{n}": v for m, r in results.items() if m != "n_test_windows"
-            for k, per_n in r.items() for n, v in per_n.items()}
+            for k, per_n in r.items() if k in ("L2Q", "L2P", "NPSS", "discontinuity") for n, v in per_n.items()}
     for name in [x for x in args.loggers.split(",") if x and x != "none"]:
         if name == "csv":
             from lightning.pytorch.loggers import CSVLogger
@@ -74,6 +99,34 @@ def main():
             lg.finalize("success")
         print(f"logged to {name} in {args.log_dir}")
     print(f"table: {args.out}" + (f", json: {args.json}" if args.json else "") + f" ({time.perf_counter() - t0:.1f} s)")
+
+
+def _score_checkpoint(bench, results, label, path, args, lengths) -> list[str]:
+    """Score one fine-tuned checkpoint with each post-processor (mean of the seeds) into ``results``."""
+    from mofusion.evaluation import inbetween as ib
+    from mofusion.run.inbetween import load_finetuned
+
+    t0 = time.perf_counter()
+    module = load_finetuned(path)
+    plans = None
+    if module.adapter is None and module.skeleton.num_joints != bench.skeleton.num_joints:
+        # the manual baseline: a model on the canonical skeleton, scored through retargeting and back
+        from mofusion.data.config import compose_data
+
+        plans = ib.manual_plans(compose_data("bandai", [f"data.root={args.root}"] if args.root else []))
+    names = []
+    for post in args.post.split(","):
+        runs = []
+        for seed in (int(s) for s in args.seeds.split(",")):
+            method = (ib.manual_method(module, plans, post, seed, args.steps) if plans is not None
+                      else ib.model_method(module, post, seed, args.steps))
+            runs.append(bench.evaluate({post: method}, lengths, detail=True))
+        name = f"{label}/{post}" if label else post
+        results[name] = ib.mean_over_seeds(runs)[post]
+        names.append(name)
+    print(f"{label or path}: {len(names)} post-processors x {len(args.seeds.split(','))} seeds in "
+          f"{time.perf_counter() - t0:.0f} s")
+    return names
 
 
 if __name__ == "__main__":

@@ -112,31 +112,54 @@ def _cmd_data_list(args) -> int:
     return 0
 
 
-def _cmd_pretrain(args) -> int:
+def _run_stage(args, stage: str, run) -> int:
+    """Compose the config of ``stage`` from the arguments, print it (``--print-config``) or run it."""
     import logging
 
-    from mofusion.run.config import compose
-    from mofusion.run.pretrain import run_pretrain
+    from mofusion.run.config import compose, to_yaml
 
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
-    cfg = compose(args.overrides, stage="pretrain")
-    if args.print_config:
-        from mofusion.run.config import to_yaml
-
+    cfg = compose(args.overrides, stage=stage)
+    if getattr(args, "print_config", False):
         print(to_yaml(cfg))
         return 0
-    run_pretrain(cfg)
+    run(cfg)
     return 0
 
 
-def _cmd_adapt(args) -> int:
-    import logging
+def _cmd_pretrain(args) -> int:
+    from mofusion.run.pretrain import run_pretrain
 
-    from mofusion.run.config import compose
+    return _run_stage(args, "pretrain", run_pretrain)
+
+
+def _cmd_adapt(args) -> int:
     from mofusion.run.pretrain import run_adapter_warmup
 
-    logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
-    run_adapter_warmup(compose(args.overrides, stage="adapter_warmup"))
+    return _run_stage(args, "adapter_warmup", run_adapter_warmup)
+
+
+def _cmd_finetune(args) -> int:
+    from mofusion.run.inbetween import run_finetune_inbetween
+
+    return _run_stage(args, "finetune_inbetween", run_finetune_inbetween)
+
+
+def _cmd_row(args) -> int:
+    from mofusion.run.inbetween import run_row
+
+    return _run_stage(args, "finetune_inbetween", run_row)
+
+
+def _cmd_inbetween(args) -> int:
+    from pathlib import Path
+
+    from mofusion.run.inbetween import fill_bvh
+
+    if not Path(args.ckpt).exists():
+        raise MoFusionError(f"--ckpt {args.ckpt}: no such checkpoint")
+    info = fill_bvh(args.ckpt, args.bvh, args.keep, args.out, postprocessor=args.post, steps=args.steps, seed=args.seed)
+    print(info)
     return 0
 
 
@@ -197,6 +220,24 @@ def build_parser() -> argparse.ArgumentParser:
                         "adapter=skeleton")
     ad.add_argument("overrides", nargs="*", help="group=name or key=value")
     ad.set_defaults(func=_cmd_adapt)
+    ft = sub.add_parser("finetune", help="in-betweening fine-tuning from a warm-up (or pretraining) checkpoint",
+                        description="e.g. mofusion finetune experiment=inbetween_finetune init_from=WARMUP_CKPT")
+    ft.add_argument("overrides", nargs="*", help="group=name or key=value")
+    ft.add_argument("--print-config", action="store_true", help="print the composed config and exit")
+    ft.set_defaults(func=_cmd_finetune)
+    rw = sub.add_parser("row", help="one ablation row end to end: warm-up, fine-tune, benchmark",
+                        description="e.g. mofusion row experiment=row_skeleton init_from=PRETRAIN_CKPT")
+    rw.add_argument("overrides", nargs="*", help="group=name or key=value")
+    rw.set_defaults(func=_cmd_row)
+    ib = sub.add_parser("inbetween", help="fill the frames of a BVH that are not kept, with a fine-tuned model")
+    ib.add_argument("--ckpt", required=True, help="a fine-tuning checkpoint (mofusion finetune or row)")
+    ib.add_argument("--bvh", required=True, help="input clip on the model's skeleton, at the model's fps")
+    ib.add_argument("--keep", required=True, help="kept frames, 0-based, e.g. 0-9,40")
+    ib.add_argument("--out", required=True, help="output BVH (the input's skeleton; kept frames unchanged)")
+    ib.add_argument("--post", default=None, help="vanilla, repaint or delta (default: the checkpoint's)")
+    ib.add_argument("--steps", type=int, default=None, help="respaced sampling steps (default: the checkpoint's)")
+    ib.add_argument("--seed", type=int, default=0)
+    ib.set_defaults(func=_cmd_inbetween)
     sm = sub.add_parser("sample", help="sample clips from a checkpoint, as BVH (canonical skeleton, FK) and .npz")
     sm.add_argument("--ckpt", required=True)
     sm.add_argument("--num", type=int, default=4)

@@ -215,13 +215,19 @@ class Benchmark:
                               self.test_x[:, N_PAST + n: N_PAST + n + 1, 0], self.test_x[:, :N_PAST], n,
                               self.skeleton, self.fps)
 
-    def evaluate(self, methods: dict[str, Method], lengths=LENGTHS) -> dict:
+    def evaluate(self, methods: dict[str, Method], lengths=LENGTHS, detail: bool = False) -> dict:
+        """``{method: {"L2Q"|"L2P"|"NPSS": {n: value}}, "n_test_windows": W}``. With ``detail``, each method
+        also gets ``per_window`` (L2Q and L2P per test window, {n: (W,) list}, whose mean is the score) and
+        ``discontinuity`` ({n: m/s}, see :func:`boundary_discontinuity`)."""
         from mofusion.metrics import L2P, L2Q, NPSS
 
         parents = self.skeleton.parents
         out: dict = {}
         for name, method in methods.items():
             res = {"L2Q": {}, "L2P": {}, "NPSS": {}}
+            if detail:
+                res["per_window"] = {"L2Q": {}, "L2P": {}}
+                res["discontinuity"] = {}
             for n in lengths:
                 sl = slice(N_PAST, N_PAST + n)
                 rot, root = method(self.query(n))
@@ -238,13 +244,80 @@ class Benchmark:
                 l2p.update(torch.as_tensor(px), torch.as_tensor(tx))
                 npss.update(torch.as_tensor(pq), torch.as_tensor(tq))
                 res["L2Q"][n], res["L2P"][n], res["NPSS"][n] = (float(m.compute()) for m in (l2q, l2p, npss))
+                if detail:
+                    # per window, as the metrics compute them (every window has n frames, so their mean is the score)
+                    res["per_window"]["L2Q"][n] = np.linalg.norm((pq - tq).reshape(*pq.shape[:2], -1), axis=-1).mean(1).tolist()
+                    pn = (px.reshape(*px.shape[:2], -1) - self.x_mean) / self.x_std
+                    tn = (tx.reshape(*tx.shape[:2], -1) - self.x_mean) / self.x_std
+                    res["per_window"]["L2P"][n] = np.linalg.norm(pn - tn, axis=-1).mean(1).tolist()
+                    res["discontinuity"][n] = boundary_discontinuity(self, seq, root, n)
             out[name] = res
         out["n_test_windows"] = self.num_windows
         return out
 
 
+def boundary_discontinuity(bench: "Benchmark", quats: np.ndarray, root: np.ndarray, n: int) -> float:
+    """The jump in joint velocity at the two borders of the gap, against the ground truth's (m/s).
+
+    With global positions P (frames 8 .. 10 + n, the gap filled by the method), the velocity jump at
+    the left border is ``(P10 - P9) - (P9 - P8)`` and at the right border
+    ``(P[10+n] - P[9+n]) - (P[9+n] - P[8+n])``; the score is the mean over windows, joints and both
+    borders of ``|jump_method - jump_truth|``, times fps and the skeleton's unit (metres).
+    """
+    lo, hi = N_PAST - 2, N_PAST + n + 1
+    q_gt, x_gt = bench.test_q[:, lo:hi], bench.test_x[:, lo:hi]
+    q_m, x_m = q_gt.copy(), x_gt.copy()
+    q_m[:, 2: 2 + n] = quats
+    x_m[:, 2: 2 + n, 0] = root
+    _, P_gt = quat_fk(q_gt, x_gt, bench.skeleton.parents)
+    _, P_m = quat_fk(continuous(q_m, 1), x_m, bench.skeleton.parents)
+
+    def jumps(P):
+        v = P[:, 1:] - P[:, :-1]  # frames lo+1 .. hi-1 minus their predecessors
+        left = v[:, 1] - v[:, 0]  # (P10 - P9) - (P9 - P8)
+        right = v[:, -1] - v[:, -2]  # (P[10+n] - P[9+n]) - (P[9+n] - P[8+n])
+        return np.stack([left, right], 1)
+
+    d = np.linalg.norm(jumps(P_m) - jumps(P_gt), axis=-1)
+    return float(d.mean() * bench.fps * bench.skeleton.unit)
+
+
+def mean_over_seeds(runs: list[dict]) -> dict:
+    """Average :meth:`Benchmark.evaluate` results (with ``detail``) of the same methods over sampling seeds:
+    scores and discontinuities by their mean, per-window errors window by window."""
+    out: dict = {"n_test_windows": runs[0]["n_test_windows"]}
+    for name in [k for k in runs[0] if k != "n_test_windows"]:
+        r0 = runs[0][name]
+        res: dict = {}
+        for m in ("L2Q", "L2P", "NPSS"):
+            res[m] = {n: float(np.mean([r[name][m][n] for r in runs])) for n in r0[m]}
+        if "per_window" in r0:
+            res["per_window"] = {m: {n: np.mean([r[name]["per_window"][m][n] for r in runs], 0).tolist()
+                                     for n in r0["per_window"][m]} for m in ("L2Q", "L2P")}
+            res["discontinuity"] = {n: float(np.mean([r[name]["discontinuity"][n] for r in runs]))
+                                    for n in r0["discontinuity"]}
+        res["seeds"] = len(runs)
+        out[name] = res
+    return out
+
+
+def bootstrap_improvement(model: list[float], baseline: list[float], num: int = 2000, seed: int = 0,
+                          level: float = 0.95) -> tuple[float, float, float]:
+    """Relative improvement ``1 - mean(model) / mean(baseline)`` over paired per-window errors, and its
+    bootstrap interval (windows resampled with replacement): (estimate, low, high)."""
+    a, b = np.asarray(model, dtype=np.float64), np.asarray(baseline, dtype=np.float64)
+    if a.shape != b.shape:
+        raise ValueError(f"paired errors differ in shape: {a.shape} vs {b.shape}")
+    rng = np.random.default_rng(seed)
+    idx = rng.integers(0, len(a), size=(num, len(a)))
+    boot = 1.0 - a[idx].mean(1) / b[idx].mean(1)
+    lo, hi = np.quantile(boot, [(1 - level) / 2, 1 - (1 - level) / 2])
+    return float(1.0 - a.mean() / b.mean()), float(lo), float(hi)
+
+
 def markdown_table(results: dict, lengths=LENGTHS) -> str:
     methods = [k for k in results if k != "n_test_windows"]
+    lengths = [n for n in lengths if n in results[methods[0]]["L2Q"]] if methods else lengths
     head = "| method | " + " | ".join(f"{m} n={n}" for m in ("L2Q", "L2P", "NPSS") for n in lengths) + " |"
     sep = "| --- |" + " --- |" * (3 * len(lengths))
     rows = [head, sep]
@@ -301,3 +374,137 @@ def save_results(results: dict, json_path: str | None, md_path: str | None) -> N
     if md_path:
         Path(md_path).parent.mkdir(parents=True, exist_ok=True)
         Path(md_path).write_text(markdown_table(results) + "\n")
+
+
+# ----------------------------------------------------------------------------- a fine-tuned model as a method
+def query_features(q: InbetweenQuery) -> tuple[torch.Tensor, torch.Tensor]:
+    """The query as denormalised native features (B, 10 + n + 1, D) and its known mask (B, 10 + n + 1).
+
+    The gap frames are filled with Interp only so the codec has a whole clip to encode; they are
+    unknown to the model (only the known frames' values are used).
+    """
+    from mofusion.geometry import quat_to_matrix
+    from mofusion.motion.features import encode
+    from mofusion.skeleton.motion import Motion
+
+    gq, groot = interpolation(q)
+    quats = np.concatenate([q.context_quats, gq, q.target_quats], 1)
+    root = np.concatenate([q.context_root, groot, q.target_root], 1)
+    B, L = quats.shape[:2]
+    R = quat_to_matrix(torch.as_tensor(quats, dtype=torch.float64))
+    feats = []
+    for b in range(B):
+        trans = torch.as_tensor(q.offsets[b, 0], dtype=torch.float64).expand(L, -1, -1).clone()
+        trans[:, 0] = torch.as_tensor(root[b])
+        feats.append(encode(Motion(q.skeleton, R[b], trans, fps=q.fps)))
+    known = torch.ones(B, L, dtype=torch.bool)
+    known[:, N_PAST: N_PAST + q.n] = False
+    return torch.stack(feats).double(), known
+
+
+def model_method(module, postprocessor: str, seed: int, steps: int | None = None, batch_size: int = 256) -> Method:
+    """A fine-tuned :class:`~mofusion.stages.finetune_inbetween.InbetweenFinetuneModule` as a protocol method:
+    the query's known frames in, ``postprocessor`` in-painting, the gap's local quats and root (file units) out.
+    Noise comes from a generator seeded with ``seed`` (per gap length), so rows differ only in the post-processor."""
+    from mofusion.motion.features import FeatureSpec
+
+    def method(q: InbetweenQuery):
+        raw, known = query_features(q)
+        spec = FeatureSpec(q.skeleton.num_joints)
+        g = torch.Generator().manual_seed(int(seed) * 1000 + q.n)
+        outs = []
+        for i in range(0, raw.shape[0], batch_size):
+            outs.append(module.fill(raw[i: i + batch_size], known[i: i + batch_size], postprocessor, steps, g).cpu())
+        out = torch.cat(outs)[:, N_PAST: N_PAST + q.n]
+        J = q.skeleton.num_joints
+        rot6 = out[..., spec.rotations].reshape(*out.shape[:2], J, 6)
+        root = out[..., spec.root_position] / q.skeleton.unit  # metres -> file units
+        return as_quats(rot6.numpy()), root.numpy()
+
+    return method
+
+
+def evaluate_baselines(bench: Benchmark, lengths=LENGTHS) -> dict:
+    """Zero-Vel and Interp with per-window errors and discontinuities (the rows every table compares to)."""
+    return bench.evaluate(dict(METHODS), lengths, detail=True)
+
+
+def improvement_lines(results: dict, methods, lengths=(15, 30), baseline: str = "interp") -> str:
+    """``method n=15 L2Q: +31.2% [27.0, 35.1] over interp`` lines: the relative improvement of the
+    (seed-averaged) per-window errors and its bootstrap 95% interval over test windows."""
+    lines = []
+    for m in methods:
+        for n in lengths:
+            for metric in ("L2Q", "L2P"):
+                pw = results[m]["per_window"][metric]
+                if n not in pw:
+                    continue
+                est, lo, hi = bootstrap_improvement(pw[n], results[baseline]["per_window"][metric][n])
+                lines.append(f"{m} n={n} {metric}: {100 * est:+.1f}% [{100 * lo:.1f}, {100 * hi:.1f}] over {baseline}")
+    return "\n".join(lines)
+
+
+# ----------------------------------------------------------------------------- the manual-retargeting baseline
+def manual_plans(data_cfg) -> dict:
+    """Retargeting plans of the one source in ``data_cfg``, per rig signature, fitted as the prepared
+    canonical corpus fits them (the same clips), so a manually retargeted model is scored through the
+    same retargeting it was trained on."""
+    from mofusion.data.cache import PrepareOptions, _fit_plans
+    from mofusion.data.source import source_class
+
+    (name, scfg), = data_cfg.sources.items()
+    source = source_class(name)(scfg)
+    return _fit_plans(source, source.items(), PrepareOptions(skeleton="canonical"))
+
+
+def manual_method(module, plans: dict, postprocessor: str, seed: int, steps: int | None = None,
+                  batch_size: int = 256) -> Method:
+    """The manual baseline as a protocol method: each native query is retargeted to the canonical skeleton
+    (the rig's plan), filled by a model fine-tuned on retargeted clips (no adapter), and inverse-retargeted
+    to the native skeleton. The inverse takes unmapped joints and segment corrections from the native
+    Interp clip (known frames only), so nothing of the ground-truth gap is used."""
+    from dataclasses import replace as dc_replace
+
+    from mofusion.geometry import quat_to_matrix
+    from mofusion.motion.features import decode, encode
+    from mofusion.skeleton.canonical import canonical_skeleton
+    from mofusion.skeleton.motion import Motion
+    from mofusion.skeleton.retarget import RetargetPlan, inverse_retarget, retarget
+
+    canon = canonical_skeleton()
+
+    def method(q: InbetweenQuery):
+        gq, groot = interpolation(q)
+        quats = np.concatenate([q.context_quats, gq, q.target_quats], 1)
+        root = np.concatenate([q.context_root, groot, q.target_root], 1)
+        B, L = quats.shape[:2]
+        R = quat_to_matrix(torch.as_tensor(quats, dtype=torch.float64))
+        natives, feats, used = [], [], []
+        for b in range(B):
+            skel = dc_replace(q.skeleton, offsets=np.asarray(q.offsets[b, 0], dtype=np.float64))
+            skel.offsets[0] = q.skeleton.offsets[0]
+            plan = plans.get(skel.signature())
+            if plan is None:  # a rig the fitting clips missed: its rest pose alone fixes the plan
+                plan = plans[skel.signature()] = RetargetPlan.fit(skel)
+            trans = torch.as_tensor(q.offsets[b, 0], dtype=torch.float64).expand(L, -1, -1).clone()
+            trans[:, 0] = torch.as_tensor(root[b])
+            nat = Motion(skel, R[b], trans, fps=q.fps)
+            natives.append(nat)
+            used.append(plan)
+            feats.append(encode(retarget(nat, plan)))
+        raw = torch.stack(feats).double()
+        known = torch.ones(B, L, dtype=torch.bool)
+        known[:, N_PAST: N_PAST + q.n] = False
+        g = torch.Generator().manual_seed(int(seed) * 1000 + q.n)
+        outs = [module.fill(raw[i: i + batch_size], known[i: i + batch_size], postprocessor, steps, g).cpu()
+                for i in range(0, B, batch_size)]
+        out = torch.cat(outs)
+        rots, roots = [], []
+        for b in range(B):
+            mc = decode(out[b], canon, q.fps)
+            back = inverse_retarget(mc, used[b], reference=natives[b])
+            rots.append(back.rotations[N_PAST: N_PAST + q.n])
+            roots.append(back.translations[N_PAST: N_PAST + q.n, 0])
+        return as_quats(torch.stack(rots).numpy()), torch.stack(roots).numpy()
+
+    return method

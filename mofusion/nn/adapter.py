@@ -90,6 +90,9 @@ class SkeletonAdapter(nn.Module):
                 raise ValueError(f"mapping_init must be 'identity' or 'alias', got {mapping_init!r}")
             self.mappings[name] = nn.Parameter(M)
 
+    #: decode(encode(x)) = x (M has full column rank), so encode(decode(.)) projects onto the adapter's image
+    projects = True
+
     def adapter_params(self) -> dict[str, nn.Parameter]:
         """The trainable parameters by name: ``rest_offset`` and ``mappings.<group>``."""
         return dict(self.named_parameters())
@@ -133,18 +136,25 @@ class SkeletonAdapter(nn.Module):
         return out
 
     def encode(self, x: torch.Tensor) -> torch.Tensor:
-        """Native normalised features (..., N, D_native) -> canonical normalised (..., N, D_canonical)."""
-        raw = x * self.src_std + self.src_mean
-        return (self._convert(raw, inverse=False) - self.tgt_mean) / self.tgt_std
+        """Native normalised features (..., N, D_native) -> canonical normalised (..., N, D_canonical).
+
+        Runs in float32 even under autocast: 6D rotations and the pseudo-inverse need the precision."""
+        with torch.autocast(device_type=x.device.type, enabled=False):
+            raw = x.float() * self.src_std + self.src_mean
+            return (self._convert(raw, inverse=False) - self.tgt_mean) / self.tgt_std
 
     def decode(self, x: torch.Tensor) -> torch.Tensor:
-        """Canonical normalised features (the x0 prediction) -> native normalised features."""
-        raw = x * self.tgt_std + self.tgt_mean
-        return (self._convert(raw, inverse=True) - self.src_mean) / self.src_std
+        """Canonical normalised features (the x0 prediction) -> native normalised features (float32)."""
+        with torch.autocast(device_type=x.device.type, enabled=False):
+            raw = x.float() * self.tgt_std + self.tgt_mean
+            return (self._convert(raw, inverse=True) - self.src_mean) / self.src_std
 
 
 class MLPAdapter(nn.Module):
     """The ablation baseline: one linear layer native -> canonical, one canonical -> native."""
+
+    #: two independent layers: encode(decode(.)) is not a projection
+    projects = False
 
     def __init__(self, source: Skeleton, target: Skeleton):
         super().__init__()

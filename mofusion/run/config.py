@@ -15,7 +15,7 @@ resolved config is saved in the run folder and in every checkpoint.
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field, fields
-from typing import Any, Optional
+from typing import Any, List, Optional
 
 from omegaconf import OmegaConf
 from omegaconf.errors import OmegaConfBaseException
@@ -24,6 +24,7 @@ from mofusion.data.config import compose_data, conf_dir
 from mofusion.errors import MoFusionError
 from mofusion.nn.denoiser import DenoiserConfig
 from mofusion.stages.common import DiffusionConfig, OptimConfig
+from mofusion.stages.finetune_inbetween import InbetweenConfig
 
 GROUPS = ("experiment", "data", "model", "trainer", "logger", "adapter")
 
@@ -95,9 +96,22 @@ class AdapterConfig:
     """The skeleton adapter of warm-up and fine-tuning: ``kind`` "skeleton" or "mlp"; the rest offsets
     start at the identity or the retargeting's rest alignment; M at the identity block or the alias table."""
 
-    kind: str = "skeleton"
+    kind: str = "skeleton"  # skeleton | mlp | none (fine-tuning only: the manual-retargeting baseline)
     offset_init: str = "retarget"
     mapping_init: str = "alias"
+
+
+@dataclass
+class PipelineConfig:
+    """``mofusion row``: one row of an ablation table end to end, from a pretraining checkpoint: adapter
+    warm-up (``warmup_*``; skipped without an adapter), in-betweening fine-tuning (this experiment's
+    trainer and optim), then the Bandai-Namco benchmark for each of ``postprocessors``, ``lengths``."""
+
+    warmup_steps: int = 300
+    warmup_lr: float = 1.0e-3
+    warmup_max_time: Optional[str] = "00:00:03:00"
+    postprocessors: List[str] = field(default_factory=lambda: ["delta"])
+    lengths: List[int] = field(default_factory=lambda: [5, 15, 30])
 
 
 @dataclass
@@ -113,6 +127,8 @@ class ExperimentConfig:
     checkpoint: CheckpointConfig = field(default_factory=CheckpointConfig)
     run: RunConfig = field(default_factory=RunConfig)
     adapter: AdapterConfig = field(default_factory=AdapterConfig)
+    inbetween: InbetweenConfig = field(default_factory=InbetweenConfig)
+    pipeline: PipelineConfig = field(default_factory=PipelineConfig)
 
 
 def _load_group(group: str, name: str) -> dict:
@@ -121,6 +137,25 @@ def _load_group(group: str, name: str) -> dict:
         have = sorted(p.stem for p in (conf_dir() / group).glob("*.yaml"))
         raise ConfigError(f"{group}={name}: no {path}; valid: {have}")
     return OmegaConf.to_container(OmegaConf.load(path)) or {}
+
+
+def _load_experiment(name: str, seen: tuple = ()) -> dict:
+    """An experiment YAML; ``extends: other`` first loads ``conf/experiment/other.yaml`` and merges this one
+    onto it (dicts key by key, anything else replaced), so ablation rows state only what they change."""
+    if name in seen:
+        raise ConfigError(f"experiment={name}: 'extends' loops through {list(seen)}")
+    exp = _load_group("experiment", name)
+    parent = exp.pop("extends", None)
+    if not parent:
+        return exp
+    return _deep_merge(_load_experiment(parent, seen + (name,)), exp)
+
+
+def _deep_merge(a: dict, b: dict) -> dict:
+    out = dict(a)
+    for k, v in b.items():
+        out[k] = _deep_merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out
 
 
 def _merge(base, other, where: str):
@@ -150,7 +185,7 @@ def compose(argv: list[str], stage: str = "pretrain") -> ExperimentConfig:
             picks[k] = v
         else:
             dotted.append(a)
-    exp = _load_group("experiment", picks.get("experiment", stage))
+    exp = _load_experiment(picks.get("experiment", stage))
     defaults = {**exp.pop("defaults", {}), **picks}
     exp_data = exp.pop("data", {}) or {}
     schema = OmegaConf.structured(ExperimentConfig)

@@ -128,5 +128,15 @@ def run_adapter_warmup(cfg: ExperimentConfig) -> Path:
     trainer, _ = build_trainer(cfg, run_dir)
     trainer.fit(module, datamodule=dm, ckpt_path=resume_path(cfg, run_dir))
     if trainer.is_global_zero:
+        mark_finished(run_dir, int(trainer.global_step))
         print(f"checkpoints: {run_dir / 'checkpoints'}")
     return run_dir
+
+
+def mark_finished(run_dir: Path, global_step: int) -> None:
+    """``finished.json``: the run ended (step or time budget); a pipeline reuses it instead of resuming."""
+    import json
+
+    tmp = run_dir / f".finished.json.tmp{os.getpid()}"
+    tmp.write_text(json.dumps({"global_step": global_step}))
+    os.replace(tmp, run_dir / "finished.json")

@@ -9,16 +9,22 @@ are seeded from (seed, step, rank) as in pretraining.
 
 from __future__ import annotations
 
-import torch
-
 import lightning as L
+import torch
 
 from mofusion.data.batch import MotionBatch
 from mofusion.motion.features import Normalizer
 from mofusion.nn.adapter import MLPAdapter, SkeletonAdapter
 from mofusion.skeleton.canonical import canonical_skeleton
 from mofusion.skeleton.skeleton import Skeleton
-from mofusion.stages.common import OptimConfig, build_optimizer, diffusion_inputs, masked_mse, step_generator, warmup_cosine
+from mofusion.stages.common import (
+    OptimConfig,
+    adamw_warmup_cosine,
+    clip_gradients,
+    diffusion_inputs,
+    masked_mse,
+    step_generator,
+)
 from mofusion.stages.pretrain import PretrainModule
 
 
@@ -100,9 +106,8 @@ class AdapterWarmupModule(L.LightningModule):
         g = step_generator(self.seed, batch_idx, 0, batch.features.device, salt=1)
         self.log("val/loss", self._loss(batch, g).mean(), prog_bar=True, batch_size=batch.batch_size, sync_dist=True)
 
+    def configure_gradient_clipping(self, optimizer, gradient_clip_val=None, gradient_clip_algorithm=None):
+        clip_gradients(self, optimizer, gradient_clip_val, gradient_clip_algorithm)
+
     def configure_optimizers(self):
-        c = self.optim_cfg
-        opt = build_optimizer(self.adapter, c, self.device.type)
-        total = int(self.hparams.total_steps)
-        sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda s: warmup_cosine(s, c.warmup_steps, total, c.lr, c.min_lr))
-        return {"optimizer": opt, "lr_scheduler": {"scheduler": sched, "interval": "step"}}
+        return adamw_warmup_cosine(self.adapter, self.optim_cfg, int(self.hparams.total_steps), self.device.type)

@@ -126,3 +126,26 @@ class EMA(nn.Module):
         super().train(mode)
         self.module.eval()  # always in eval mode
         return self
+
+
+def clip_gradients(module, optimizer, gradient_clip_val=None, gradient_clip_algorithm=None) -> None:
+    """A LightningModule's ``configure_gradient_clipping``: clip by global norm. Without a gradient scaler
+    (fp32, bf16) the gradients are real, so clip them directly: Lightning's AMP plugin refuses to clip
+    for a fused optimizer, which is 8x faster on CPU."""
+    if not gradient_clip_val:
+        return
+    trainer = module._trainer
+    scaler = getattr(trainer.precision_plugin, "scaler", None) if trainer is not None else None
+    fsdp = trainer is not None and type(trainer.strategy).__name__.startswith("FSDP")
+    if scaler is None and not fsdp:
+        torch.nn.utils.clip_grad_norm_([p for p in module.parameters() if p.grad is not None], float(gradient_clip_val))
+    else:
+        module.clip_gradients(optimizer, gradient_clip_val, gradient_clip_algorithm)
+
+
+def adamw_warmup_cosine(module: nn.Module, cfg: OptimConfig, total_steps: int, device_type: str) -> dict:
+    """``configure_optimizers``' answer: AdamW on ``module``'s trainable parameters, stepped LR schedule."""
+    opt = build_optimizer(module, cfg, device_type)
+    sched = torch.optim.lr_scheduler.LambdaLR(
+        opt, lambda s: warmup_cosine(s, cfg.warmup_steps, int(total_steps), cfg.lr, cfg.min_lr))
+    return {"optimizer": opt, "lr_scheduler": {"scheduler": sched, "interval": "step"}}

@@ -26,7 +26,7 @@ from mofusion.motion.features import CODEC_VERSION, FeatureSpec, Normalizer
 from mofusion.nn import ConditionEncoder, ConditionTokens, Denoiser, DenoiserConfig
 from mofusion.skeleton.skeleton import Skeleton
 from mofusion.stages.common import (EMA, DiffusionConfig, OptimConfig, build_optimizer, diffusion_inputs,
-                                    masked_mse, per_source, step_generator, warmup_cosine)
+                                    masked_mse, per_source, step_generator, warmup_cosine, clip_gradients)
 
 
 def data_meta(datamodule) -> dict:
@@ -188,17 +188,7 @@ class PretrainModule(L.LightningModule):
 
     # ------------------------------------------------------------------ optimisation
     def configure_gradient_clipping(self, optimizer, gradient_clip_val=None, gradient_clip_algorithm=None):
-        """Clip by global norm. Without a gradient scaler (fp32, bf16) the gradients are real, so clip them
-        directly: Lightning's AMP plugin refuses to clip for a fused optimizer, which is 8x faster."""
-        if not gradient_clip_val:
-            return
-        trainer = self._trainer
-        scaler = getattr(trainer.precision_plugin, "scaler", None) if trainer is not None else None
-        fsdp = trainer is not None and type(trainer.strategy).__name__.startswith("FSDP")
-        if scaler is None and not fsdp:
-            torch.nn.utils.clip_grad_norm_(self.parameters(), float(gradient_clip_val))
-        else:
-            self.clip_gradients(optimizer, gradient_clip_val, gradient_clip_algorithm)
+        clip_gradients(self, optimizer, gradient_clip_val, gradient_clip_algorithm)
 
     def configure_optimizers(self):
         cfg = self.optim_cfg

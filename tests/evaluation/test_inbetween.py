@@ -214,3 +214,78 @@ def test_command_line_on_a_lafan1_layout_folder(tmp_path):
     assert set(d) == {"zero_vel", "interp", "n_test_windows"} and d["n_test_windows"] == 3  # 150 frames: windows at 0, 40, 80
     assert set(d["interp"]) == {"L2Q", "L2P", "NPSS"} and set(d["interp"]["L2Q"]) == {"5", "15", "30", "45"}
     assert "| zero_vel |" in r.stdout and (tmp_path / "t.md").exists()
+
+
+def _truth(bench):
+    def method(q):
+        sl = slice(ib.N_PAST, ib.N_PAST + q.n)
+        return bench.test_q[:, sl], bench.test_x[:, sl, 0]
+    return method
+
+
+def test_detail_scores_average_to_the_metrics_and_truth_has_no_discontinuity(tmp_path):
+    train, test, skel, fps = ib.lafan1_clips(_fixture(tmp_path))
+    bench = ib.Benchmark.build(train, test, skel, fps, facing="lafan1")
+    res = bench.evaluate({"truth": _truth(bench), "zero_vel": ib.zero_velocity}, (5, 15), detail=True)
+    for m in ("truth", "zero_vel"):
+        for n in (5, 15):
+            for k in ("L2Q", "L2P"):
+                assert np.isclose(np.mean(res[m]["per_window"][k][n]), res[m][k][n], rtol=1e-5)
+    assert res["truth"]["discontinuity"][5] < 1e-9 and res["truth"]["L2Q"][15] < 1e-9
+    # Zero-Vel stops dead at frame 10: its left-border jump is minus the truth's velocity there (by hand)
+    assert res["zero_vel"]["discontinuity"][5] > 0
+
+
+def test_discontinuity_by_hand():
+    """One joint moving at constant velocity v; a method that holds frame 9 for the gap: the jump at the
+    left border is -v (velocity drops to 0), at the right border the gap's end jumps to the target."""
+    from mofusion.skeleton.skeleton import Skeleton
+
+    skel = Skeleton(["root"], [-1], np.zeros((1, 3)), unit=0.01)
+    W, F, n = 1, 30, 5
+    q = np.zeros((W, F, 1, 4))
+    q[..., 0] = 1.0
+    x = np.zeros((W, F, 1, 3))
+    x[:, :, 0, 0] = np.arange(F) * 2.0  # 2 cm per frame
+    bench = ib.Benchmark(skel, 30.0, q, x, np.zeros(3), np.ones(3))
+    held = np.repeat(x[:, ib.N_PAST - 1: ib.N_PAST, 0], n, 1)
+    d = ib.boundary_discontinuity(bench, q[:, ib.N_PAST: ib.N_PAST + n], held, n)
+    # left: (P10 - P9) - (P9 - P8) = 0 - 2 = -2 (truth 0); right: (P15 - P14) - (P14 - P13) = 12 - 0 (truth 0)
+    expect = (2.0 + 12.0) / 2 * 30.0 * 0.01
+    assert np.isclose(d, expect)
+
+
+def test_bootstrap_and_seed_mean():
+    base = np.linspace(1.0, 2.0, 50)
+    est, lo, hi = ib.bootstrap_improvement(0.5 * base, base)
+    assert np.isclose(est, 0.5) and np.isclose(lo, 0.5) and np.isclose(hi, 0.5)
+    rng = np.random.default_rng(0)
+    noisy = base * (1 + 0.3 * rng.standard_normal(50))
+    est, lo, hi = ib.bootstrap_improvement(noisy, base)
+    assert lo < est < hi and lo < 0.1
+    runs = [{"m": {"L2Q": {5: a}, "L2P": {5: a}, "NPSS": {5: a}, "per_window": {"L2Q": {5: [a, 2 * a]}, "L2P": {5: [a, a]}},
+                   "discontinuity": {5: a}}, "n_test_windows": 2} for a in (1.0, 3.0)]
+    m = ib.mean_over_seeds(runs)
+    assert m["m"]["L2Q"][5] == 2.0 and m["m"]["per_window"]["L2Q"][5] == [2.0, 4.0] and m["m"]["seeds"] == 2
+
+
+class _KeepInput:
+    """A stand-in model whose fill returns its input: the gap then holds the query's Interp filling."""
+
+    adapter = None
+
+    def fill(self, raw, known, post, steps, g):
+        return raw
+
+
+def test_model_and_manual_paths_reproduce_interp_with_an_identity_model(tmp_path):
+    """The model method's encode -> features -> quats/root path, and the manual baseline's retarget ->
+    inverse-retarget path, are lossless: an identity model scores exactly as Interp."""
+    train, test, skel, fps = ib.lafan1_clips(_fixture(tmp_path))
+    bench = ib.Benchmark.build(train, test, skel, fps, facing="lafan1")
+    res = bench.evaluate({"interp": ib.interpolation, "model": ib.model_method(_KeepInput(), "delta", 0),
+                          "manual": ib.manual_method(_KeepInput(), {}, "delta", 0)}, (5, 15))
+    for m in ("model", "manual"):
+        for k in ("L2Q", "L2P", "NPSS"):
+            for n in (5, 15):
+                assert np.isclose(res[m][k][n], res["interp"][k][n], rtol=1e-4, atol=1e-6), (m, k, n)

@@ -1,0 +1,13 @@
+# Adapter table, row "manual retargeting": no adapter. Fine-tune on Bandai-Namco retargeted to the
+# canonical skeleton by the heuristic rules, score after inverse retargeting to the native skeleton
+# (the same plans), so every row is measured on the same skeleton. No warm-up (nothing to warm up).
+# mofusion row experiment=row_adapter_manual init_from=PRETRAIN_CKPT
+extends: finetune_inbetween
+defaults:
+  adapter: none
+data:
+  skeleton: canonical
+pipeline:
+  postprocessors: [delta]
+run:
+  name: inbetween_manual

@@ -1,0 +1,10 @@
+# Adapter table, row "MLP": one linear layer in and one out instead of the skeleton adapter; the same
+# warm-up, fine-tuning budget and delta in-painting.
+# mofusion row experiment=row_adapter_mlp init_from=PRETRAIN_CKPT
+extends: finetune_inbetween
+defaults:
+  adapter: mlp
+pipeline:
+  postprocessors: [delta]
+run:
+  name: inbetween_mlp

@@ -1,0 +1,8 @@
+# Adapter table, row "skeleton adapter": rest offsets Q and group mappings M, warm-up then fine-tune,
+# scored with delta in-painting. Same runs as row_post_delta.
+# mofusion row experiment=row_adapter_skeleton init_from=PRETRAIN_CKPT
+extends: finetune_inbetween
+defaults:
+  adapter: skeleton
+pipeline:
+  postprocessors: [delta]

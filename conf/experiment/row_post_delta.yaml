@@ -1,0 +1,6 @@
+# Post-processor table, row "delta": the skeleton-adapter pipeline (shared fine-tuned run
+# inbetween_skeleton, reused when finished), scored with delta in-painting, 50 respaced steps, seeds 0-2.
+# mofusion row experiment=row_post_delta init_from=PRETRAIN_CKPT
+extends: finetune_inbetween
+pipeline:
+  postprocessors: [delta]

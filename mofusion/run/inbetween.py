@@ -1,0 +1,225 @@
+"""``mofusion finetune`` (in-betweening fine-tuning) and ``mofusion row`` (one ablation row end to end)."""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from dataclasses import asdict, replace
+from pathlib import Path
+
+import lightning as L
+import torch
+
+from mofusion.data.datamodule import MotionDataModule
+from mofusion.run.config import ConfigError, ExperimentConfig, to_dict, to_yaml
+from mofusion.run.trainer import build_trainer, resolve_run_dir, resume_path
+from mofusion.stages.pretrain import data_meta
+
+
+def _write_config(cfg: ExperimentConfig, run_dir: Path) -> None:
+    run_dir.mkdir(parents=True, exist_ok=True)
+    tmp = run_dir / f".config.yaml.tmp{os.getpid()}"
+    tmp.write_text(to_yaml(cfg))
+    os.replace(tmp, run_dir / "config.yaml")
+
+
+def _backbone_hparams(path: str) -> dict:
+    """The pretraining hyperparameters (model, diffusion, optim, data_meta) of a pretraining or warm-up checkpoint."""
+    if not Path(path).exists():
+        raise ConfigError(f"init_from: no checkpoint at {path}")
+    hp = torch.load(path, map_location="cpu", weights_only=False)["hyper_parameters"]
+    if "backbone" in hp:  # an adapter warm-up checkpoint
+        hp = hp["backbone"]
+    missing = [k for k in ("model", "diffusion", "data_meta") if k not in hp]
+    if missing:
+        raise ConfigError(f"init_from={path}: not a MoFusion pretraining or warm-up checkpoint (no {missing})")
+    return {k: hp[k] for k in ("model", "diffusion", "optim", "data_meta")}
+
+
+def run_finetune_inbetween(cfg: ExperimentConfig) -> Path:
+    """Fine-tune for in-betweening from ``init_from`` (a warm-up checkpoint, or a pretraining one for
+    ``adapter.kind=none``); writes ``finished.json`` when training completes."""
+    from mofusion.run.pretrain import mark_finished
+    from mofusion.stages.finetune_inbetween import InbetweenFinetuneModule, load_finetune_init
+
+    if cfg.run.threads:
+        torch.set_num_threads(int(cfg.run.threads))
+    if not cfg.run.init_from:
+        raise ConfigError("in-betweening fine-tuning starts from a warm-up (or pretraining) checkpoint: init_from=PATH")
+    need = cfg.inbetween.context + cfg.inbetween.max_gap + cfg.inbetween.target_frames
+    if cfg.data.min_frames < need:
+        raise ConfigError(f"data.min_frames={cfg.data.min_frames}: in-betweening windows need context + max_gap + "
+                          f"target_frames = {need} frames")
+    run_dir = resolve_run_dir(cfg)
+    _write_config(cfg, run_dir)
+    L.seed_everything(cfg.run.seed, workers=True, verbose=False)
+    dm = MotionDataModule(cfg.data)
+    dm.open()
+    backbone = _backbone_hparams(cfg.run.init_from)
+    total = cfg.optim.total_steps or cfg.trainer.max_steps
+    module = InbetweenFinetuneModule(backbone=backbone, adapter=asdict(cfg.adapter), native_meta=data_meta(dm),
+                                     inbetween=asdict(cfg.inbetween), optim=asdict(cfg.optim), seed=cfg.run.seed,
+                                     total_steps=total, run_config=to_dict(cfg))
+    stage = load_finetune_init(module, cfg.run.init_from)
+    module.set_native_normalizer(dm.normalizer)
+    if module.ema is not None:
+        module.ema.module.load_state_dict(module.net.state_dict())
+    trainer, history = build_trainer(cfg, run_dir)
+    if trainer.is_global_zero:
+        n = sum(p.numel() for p in module.net.parameters())
+        print(f"run folder: {run_dir}\nfine-tuning from a {stage} checkpoint ({cfg.run.init_from}), adapter "
+              f"{cfg.adapter.kind}, {n / 1e6:.2f}M trainable parameters, data {', '.join(cfg.data.sources)} "
+              f"({cfg.data.skeleton}) at {cfg.data.fps:g} fps")
+    trainer.fit(module, datamodule=dm, ckpt_path=resume_path(cfg, run_dir))
+    if trainer.is_global_zero:
+        mark_finished(run_dir, int(trainer.global_step))
+        print(f"checkpoints: {run_dir / 'checkpoints'}")
+    return run_dir
+
+
+def load_finetuned(path: str | Path):
+    from mofusion.stages.finetune_inbetween import InbetweenFinetuneModule
+
+    return InbetweenFinetuneModule.load_from_checkpoint(str(path), map_location="cpu", weights_only=False).eval()
+
+
+def benchmark_module(module, postprocessors, seeds, lengths, root: Path | None = None, manual_plans=None,
+                     steps: int | None = None) -> dict:
+    """Bandai-Namco protocol scores of a fine-tuned module: per post-processor, the mean of ``seeds``, plus
+    Zero-Vel and Interp; with per-window errors and boundary discontinuities."""
+    from mofusion.data.source import default_data_root
+    from mofusion.evaluation import inbetween as ib
+
+    root = Path(root) if root else default_data_root() / "bandai-namco"
+    train, test, skel, fps = ib.bandai_clips(root)
+    bench = ib.Benchmark.build(train, test, skel, fps, facing="skeleton")
+    lengths = tuple(lengths)
+    results = ib.evaluate_baselines(bench, lengths)
+    for post in postprocessors:
+        runs = []
+        for seed in seeds:
+            if manual_plans is not None:
+                method = ib.manual_method(module, manual_plans, post, seed, steps)
+            else:
+                method = ib.model_method(module, post, seed, steps)
+            t0 = time.perf_counter()
+            runs.append(bench.evaluate({post: method}, lengths, detail=True))
+            r = runs[-1][post]
+            print(f"benchmark {post} seed {seed}: " + ", ".join(f"n={n} L2Q {r['L2Q'][n]:.3f} L2P {r['L2P'][n]:.3f}"
+                                                              for n in lengths) + f" ({time.perf_counter() - t0:.0f} s)",
+                  flush=True)
+        results.update({k: v for k, v in ib.mean_over_seeds(runs).items() if k != "n_test_windows"})
+    return results
+
+
+def run_row(cfg: ExperimentConfig) -> Path:
+    """Warm-up (with an adapter), fine-tune, benchmark: each step reuses a finished run of the same name."""
+    from mofusion.evaluation import inbetween as ib
+    from mofusion.run.pretrain import run_adapter_warmup
+
+    if not cfg.run.init_from:
+        raise ConfigError("mofusion row starts from a pretraining checkpoint: init_from=PATH")
+    name = cfg.run.name or f"row_{cfg.adapter.kind}"
+    out = Path(cfg.run.out_dir)
+    pretrain_ckpt = cfg.run.init_from
+    t0 = time.perf_counter()
+    init = pretrain_ckpt
+    if cfg.adapter.kind != "none":
+        wdir = out / f"{name}_warmup"
+        last = wdir / "checkpoints" / "last.ckpt"
+        if not (wdir / "finished.json").exists():
+            wcfg = replace(cfg, stage="adapter_warmup",
+                           trainer=replace(cfg.trainer, max_steps=cfg.pipeline.warmup_steps,
+                                           max_time=cfg.pipeline.warmup_max_time,
+                                           val_check_interval=min(cfg.trainer.val_check_interval, cfg.pipeline.warmup_steps)),
+                           optim=replace(cfg.optim, lr=cfg.pipeline.warmup_lr, total_steps=cfg.pipeline.warmup_steps,
+                                         warmup_steps=min(cfg.optim.warmup_steps, cfg.pipeline.warmup_steps // 10)),
+                           run=replace(cfg.run, name=wdir.name, resume="last" if last.exists() else None,
+                                       num_samples=0))
+            run_adapter_warmup(wcfg)
+        else:
+            print(f"warm-up: reusing {wdir}")
+        init = str(wdir / "checkpoints" / "last.ckpt")
+    fdir = out / f"{name}_finetune"
+    if not (fdir / "finished.json").exists():
+        fcfg = replace(cfg, stage="finetune_inbetween",
+                       run=replace(cfg.run, name=fdir.name, init_from=init,
+                                   resume="last" if (fdir / "checkpoints" / "last.ckpt").exists() else None))
+        run_finetune_inbetween(fcfg)
+    else:
+        print(f"fine-tuning: reusing {fdir}")
+    module = load_finetuned(fdir / "checkpoints" / "last.ckpt")
+    # sampling options are the row's (a reused fine-tuning run may have been trained under other ones)
+    ib_cfg = cfg.inbetween
+    module.task = replace(module.task, sample_steps=ib_cfg.sample_steps, repaint_jump=ib_cfg.repaint_jump,
+                          repaint_repeats=ib_cfg.repaint_repeats, bf16_sampling=ib_cfg.bf16_sampling)
+    plans = ib.manual_plans(cfg.data) if cfg.adapter.kind == "none" else None
+    results = benchmark_module(module, cfg.pipeline.postprocessors, cfg.inbetween.seeds, cfg.pipeline.lengths,
+                               manual_plans=plans)
+    bdir = out / f"{name}_bench"
+    bdir.mkdir(parents=True, exist_ok=True)
+    tag = "+".join(cfg.pipeline.postprocessors)
+    (bdir / f"{tag}.json").write_text(json.dumps(results))
+    table = ib.markdown_table(results, tuple(cfg.pipeline.lengths))
+    (bdir / f"{tag}.md").write_text(table + "\n")
+    print(table)
+    print(ib.improvement_lines(results, cfg.pipeline.postprocessors))
+    _log_row(cfg, bdir, results)
+    print(f"row {name}: {time.perf_counter() - t0:.0f} s; results in {bdir}")
+    return bdir
+
+
+def _log_row(cfg: ExperimentConfig, bdir: Path, results: dict) -> None:
+    """The row's scores to the configured loggers, so rows compare side by side in a dashboard."""
+    from mofusion.run.trainer import build_loggers
+
+    flat = {}
+    for m, r in results.items():
+        if m == "n_test_windows":
+            continue
+        for k in ("L2Q", "L2P", "NPSS", "discontinuity"):
+            for n, v in r.get(k, {}).items():
+                flat[f"inbetween/{m}/{k}_n{n}"] = float(v)
+    for lg in build_loggers(replace(cfg, run=replace(cfg.run, name=bdir.name)), bdir):
+        lg.log_hyperparams({"row": cfg.run.name, "adapter": cfg.adapter.kind,
+                            "postprocessors": ",".join(cfg.pipeline.postprocessors)})
+        lg.log_metrics(flat, step=0)
+        lg.save()
+        if hasattr(lg, "finalize"):
+            lg.finalize("success")
+
+
+def fill_bvh(ckpt: str, bvh: str, keep: str, out: str, postprocessor: str | None = None, steps: int | None = None,
+             seed: int = 0) -> str:
+    """``mofusion inbetween``: read ``bvh`` on the model's skeleton, fill the frames ``keep`` leaves out,
+    write ``out`` on the input's skeleton with the kept frames copied unchanged."""
+    from mofusion.errors import MoFusionError
+    from mofusion.geometry import sixd_to_matrix
+    from mofusion.motion.features import FeatureSpec, encode
+    from mofusion.skeleton.motion import Motion, load_bvh, save_bvh
+    from mofusion.tasks.inbetween import parse_keep
+
+    module = load_finetuned(ckpt)
+    skel = module.skeleton
+    m = load_bvh(bvh)
+    if list(m.skeleton.joint_names) != list(skel.joint_names):
+        raise MoFusionError(f"{bvh}: joints {list(m.skeleton.joint_names)[:6]}... do not match the model's skeleton "
+                            f"{list(skel.joint_names)[:6]}... ({skel.num_joints} joints)")
+    fps = float(module.native_meta["fps"])
+    if abs(m.fps - fps) > 1e-3:
+        raise MoFusionError(f"{bvh}: {m.fps:g} fps, the model runs at {fps:g} fps; resample the clip first")
+    known = parse_keep(keep, m.num_frames)
+    raw = encode(m).double()[None]
+    g = torch.Generator().manual_seed(int(seed))
+    filled = module.fill(raw, known[None], postprocessor, steps, g)[0].cpu()
+    spec = FeatureSpec(skel.num_joints)
+    R = sixd_to_matrix(filled[:, spec.rotations].reshape(-1, skel.num_joints, 6)).double()
+    trans = m.translations.double().clone()
+    trans[:, 0] = filled[:, spec.root_position] / m.skeleton.unit
+    k = known[:, None, None]
+    R = torch.where(k[..., None], m.rotations.double(), R)
+    trans = torch.where(k, m.translations.double(), trans)
+    save_bvh(out, Motion(m.skeleton, R, trans, fps=m.fps, name=m.name))
+    return (f"wrote {out}: {m.num_frames} frames, {int(known.sum())} kept, {int((~known).sum())} filled "
+            f"({postprocessor or module.task.postprocessor}, {steps or module.task.sample_steps} steps)")

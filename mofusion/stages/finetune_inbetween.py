@@ -1,0 +1,340 @@
+"""In-betweening fine-tuning (stage 3): the whole model, denoiser and skeleton adapter, on [x0; x_t; x0].
+
+A training window (native normalised features, cropped per batch to ``context + n + target``
+frames, n drawn per batch) is faced (:func:`mofusion.tasks.inbetween.face_frame`), its known
+frames lose the velocities that would leak the gap, and the adapter maps it to canonical space.
+The gap tokens are noised to a step t drawn per sample; the known tokens stay clean with step 0
+(the paper's per-token steps ``[0; t; 0]``). The denoiser's x0 prediction is mapped back by the
+adapter and the loss is taken in the native feature space:
+
+* ``l1``: L1 on the normalised features of the whole window;
+* ``fk``: L1 on global joint positions (metres) through FK on the native skeleton;
+* ``foot``: foot-velocity consistency (Duan et al. 2021): predicted foot displacement (metres per
+  frame) where the ground truth is in contact (:func:`mofusion.motion.features.foot_contacts`);
+  plus the L1 between predicted and true foot velocities everywhere.
+
+Without an adapter (``adapter.kind=none``, the manual-retargeting baseline) the data is already
+canonical and the maps are identities. The hand-off (:func:`load_finetune_init`) takes the denoiser
+(the EMA weights where the checkpoint kept them), the canonical normaliser and the adapter from an
+adapter warm-up checkpoint, or the denoiser and normaliser from a pretraining one.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import List
+
+import lightning as L
+import torch
+
+from mofusion.data.batch import MotionBatch
+from mofusion.diffusion import CosineSchedule
+from mofusion.diffusion.samplers import SAMPLERS
+from mofusion.motion.features import FeatureSpec, Normalizer, foot_contacts
+from mofusion.nn import Denoiser, DenoiserConfig
+from mofusion.nn.adapter import SkeletonAdapter
+from mofusion.skeleton.skeleton import Skeleton
+from mofusion.stages.common import (
+    EMA,
+    DiffusionConfig,
+    OptimConfig,
+    adamw_warmup_cosine,
+    clip_gradients,
+    step_generator,
+)
+from mofusion.tasks.inbetween import (
+    InbetweenLayout,
+    blank_unknowable,
+    face_frame,
+    global_positions,
+    known_mask,
+    unface,
+)
+from mofusion.tasks.inpainting import FeatureLayout, KnownFrames, inpaint
+
+
+@dataclass
+class InbetweenConfig:
+    """The stage's task options: the layout, the losses, and the sampling used by validation and the
+    benchmark (``postprocessor`` vanilla|repaint|delta, ``sample_steps`` respaced steps, RePaint's
+    ``repaint_jump`` and ``repaint_repeats``, ``seeds`` whose scores are averaged). ``bf16_sampling``
+    runs the denoiser's calls under bf16 autocast (2-3x faster on AMX CPUs and on GPUs); the sampler's
+    arithmetic, the adapter and the post-processors stay in float32."""
+
+    context: int = 10
+    min_gap: int = 5
+    max_gap: int = 45
+    target_frames: int = 1
+    l1: float = 1.0
+    fk: float = 1.0
+    foot: float = 1.0
+    postprocessor: str = "delta"
+    sample_steps: int = 50
+    repaint_jump: int = 5
+    repaint_repeats: int = 2
+    bf16_sampling: bool = True
+    seeds: List[int] = field(default_factory=lambda: [0, 1, 2])
+
+    def layout(self) -> InbetweenLayout:
+        return InbetweenLayout(self.context, self.min_gap, self.max_gap, self.target_frames)
+
+
+class InbetweenFinetuneModule(L.LightningModule):
+    """``backbone``: the pretraining hyperparameters (model, diffusion, data_meta); ``adapter``: kind
+    skeleton|mlp|none, offset_init, mapping_init; ``native_meta``: the fine-tuning data's meta;
+    ``inbetween``: :class:`InbetweenConfig` fields; ``optim``: :class:`OptimConfig` fields."""
+
+    def __init__(self, backbone: dict, adapter: dict, native_meta: dict, inbetween: dict, optim: dict, seed: int = 0,
+                 total_steps: int = 1000, run_config: dict | None = None):
+        super().__init__()
+        self.save_hyperparameters()
+        self.task = InbetweenConfig(**{**inbetween, "seeds": list(inbetween.get("seeds", [0, 1, 2]))})
+        self.layout = self.task.layout()
+        self.optim_cfg = OptimConfig(**optim)
+        dcfg = DiffusionConfig(**backbone["diffusion"])
+        self.model_cfg = DenoiserConfig(**{**backbone["model"], "num_steps": dcfg.num_steps})
+        D = int(backbone["data_meta"]["feature_dim"])
+        self.denoiser = Denoiser(self.model_cfg, in_dim=D)
+        self.schedule = CosineSchedule(dcfg.num_steps)
+        self.canonical_spec = FeatureSpec(int(backbone["data_meta"]["num_joints"]))
+        self.register_buffer("norm_mean", torch.zeros(D))  # canonical (the backbone's) statistics
+        self.register_buffer("norm_std", torch.ones(D))
+        self.native_meta = dict(native_meta)
+        self.skeleton = Skeleton.from_dict(native_meta["skeleton"])
+        self.spec = FeatureSpec(self.skeleton.num_joints)
+        self.register_buffer("native_mean", torch.zeros(self.spec.dim))
+        self.register_buffer("native_std", torch.ones(self.spec.dim))
+        kind = adapter.get("kind", "skeleton")
+        if kind == "none":
+            if self.spec.dim != D:
+                raise ValueError(f"adapter.kind=none needs the data on the backbone's skeleton (D={D}); the data has "
+                                 f"D={self.spec.dim}: use data.skeleton=canonical, or an adapter")
+            self.adapter = None
+        else:
+            from mofusion.stages.adapter_warmup import build_adapter
+
+            plan = None
+            if kind == "skeleton" and (adapter.get("offset_init") == "retarget" or adapter.get("mapping_init") == "alias"):
+                from mofusion.skeleton.retarget import RetargetPlan
+
+                plan = RetargetPlan.fit(self.skeleton)
+            self.adapter = build_adapter(kind, self.skeleton, adapter.get("offset_init", "identity"),
+                                         adapter.get("mapping_init", "identity"), plan)
+        self.ema = EMA(self.net, self.optim_cfg.ema_decay) if self.optim_cfg.ema_decay else None
+        self.seed = int(seed)
+        self.feet = self._feet()
+
+    # ------------------------------------------------------------------ parts
+    @property
+    def net(self) -> torch.nn.ModuleDict:
+        d = torch.nn.ModuleDict({"denoiser": self.denoiser})
+        if self.adapter is not None:
+            d["adapter"] = self.adapter
+        return d
+
+    def _feet(self) -> list[int]:
+        g = self.skeleton.groups
+        return [j for side in ("left_leg", "right_leg") for j in g[side][-2:]]
+
+    def set_native_normalizer(self, norm: Normalizer) -> None:
+        self.native_mean.copy_(norm.mean)
+        self.native_std.copy_(norm.std)
+        if isinstance(self.adapter, SkeletonAdapter):
+            self.adapter.src_mean.copy_(norm.mean)
+            self.adapter.src_std.copy_(norm.std)
+            self.adapter.tgt_mean.copy_(self.norm_mean)
+            self.adapter.tgt_std.copy_(self.norm_std)
+
+    @property
+    def native_normalizer(self) -> Normalizer:
+        n = Normalizer(self.spec.dim)
+        n.mean, n.std = self.native_mean.detach().cpu().float(), self.native_std.detach().cpu().float()
+        return n
+
+    def _parts(self, use_ema: bool):
+        if use_ema and self.ema is not None:
+            m = self.ema.module
+            return m["denoiser"], (m["adapter"] if "adapter" in m else None)
+        return self.denoiser, self.adapter
+
+    @staticmethod
+    def _enc(adapter, x):
+        return x if adapter is None else adapter.encode(x)
+
+    @staticmethod
+    def _dec(adapter, x):
+        return x if adapter is None else adapter.decode(x)
+
+    # ------------------------------------------------------------------ data layout
+    def _prepare(self, x: torch.Tensor, known: torch.Tensor):
+        """Normalised native window (B, L, D) -> (faced normalised target, known values, facing)."""
+        raw = x.double() * self.native_std.double() + self.native_mean.double()
+        raw, facing = face_frame(raw, self.skeleton, self.layout.context - 1)
+        xf = ((raw - self.native_mean.double()) / self.native_std.double()).to(x.dtype)
+        return xf, blank_unknowable(xf, known, self.spec), facing
+
+    def _loss(self, batch: MotionBatch, g: torch.Generator, use_ema: bool = False):
+        c, k = self.layout.context, self.layout.target_frames
+        n = int(torch.randint(self.layout.min_gap, self.layout.max_gap + 1, (1,), generator=g, device=g.device))
+        L_ = c + n + k
+        x = batch.features[:, :L_]
+        if x.shape[1] < L_:
+            raise ValueError(f"in-betweening windows need {L_} frames, the batch has {x.shape[1]}: set data.min_frames "
+                             f"= data.max_frames >= {self.layout.max_frames}")
+        B = x.shape[0]
+        known = known_mask(B, c, n, k, x.device)
+        target, given, _ = self._prepare(x, known)
+        denoiser, adapter = self._parts(use_ema)
+        xc = self._enc(adapter, given)
+        t = torch.randint(1, self.schedule.T + 1, (B,), generator=g, device=x.device)
+        t_tok = torch.where(known, torch.zeros_like(t)[:, None], t[:, None])
+        noise = torch.randn(xc.shape, generator=g, device=x.device, dtype=xc.dtype)
+        x_t = self.schedule.q_sample(xc, t_tok, noise)  # exact x0 at step 0: the known tokens stay clean
+        pred = self._dec(adapter, denoiser(x_t, t_tok, None, None))
+        with torch.autocast(device_type=x.device.type, enabled=False):
+            pred, target = pred.float(), target.float()
+            terms = {"l1": (pred - target).abs().mean()}
+            raw_p = pred * self.native_std + self.native_mean
+            raw_t = target * self.native_std + self.native_mean
+            Pp, Pt = global_positions(raw_p, self.skeleton), global_positions(raw_t, self.skeleton)
+            terms["fk"] = (Pp - Pt).abs().mean()
+            fps = float(self.native_meta["fps"])
+            contact = foot_contacts(Pt.detach(), fps, self.feet).float()  # (B, L, F)
+            vp = Pp[:, 1:, self.feet] - Pp[:, :-1, self.feet]
+            vt = Pt[:, 1:, self.feet] - Pt[:, :-1, self.feet]
+            slide = (vp.norm(dim=-1) * contact[:, 1:]).sum() / contact[:, 1:].sum().clamp_min(1.0)
+            terms["foot"] = slide + (vp - vt).abs().mean()
+            w = self.task
+            loss = w.l1 * terms["l1"] + w.fk * terms["fk"] + w.foot * terms["foot"]
+        return loss, terms
+
+    # ------------------------------------------------------------------ Lightning
+    def training_step(self, batch: MotionBatch, batch_idx: int):
+        g = step_generator(self.seed, self.global_step, int(self.global_rank), batch.features.device)
+        loss, terms = self._loss(batch, g)
+        B = batch.batch_size
+        self.log("train/loss", loss, prog_bar=True, batch_size=B)
+        for k, v in terms.items():
+            self.log(f"train/{k}", v, batch_size=B)
+        return loss
+
+    def on_train_batch_end(self, outputs, batch, batch_idx):
+        if self.ema is not None:
+            self.ema.update(self.net)
+
+    def validation_step(self, batch: MotionBatch, batch_idx: int):
+        g = step_generator(self.seed, batch_idx, 0, batch.features.device, salt=1)
+        loss, terms = self._loss(batch, g, use_ema=True)
+        B = batch.batch_size
+        self.log("val/loss", loss, prog_bar=True, batch_size=B, sync_dist=True)
+        for k, v in terms.items():
+            self.log(f"val/{k}", v, batch_size=B, sync_dist=True)
+
+    def configure_gradient_clipping(self, optimizer, gradient_clip_val=None, gradient_clip_algorithm=None):
+        clip_gradients(self, optimizer, gradient_clip_val, gradient_clip_algorithm)
+
+    def configure_optimizers(self):
+        return adamw_warmup_cosine(self.net, self.optim_cfg, int(self.hparams.total_steps), self.device.type)
+
+    def on_save_checkpoint(self, checkpoint: dict) -> None:
+        from mofusion.motion.features import CODEC_VERSION
+
+        checkpoint["mofusion"] = {"stage": "finetune_inbetween", "codec_version": CODEC_VERSION,
+                                  "skeleton": self.native_meta["skeleton"], "fps": self.native_meta["fps"]}
+
+    # ------------------------------------------------------------------ inference
+    @torch.no_grad()
+    def fill(self, raw: torch.Tensor, known: torch.Tensor, postprocessor: str | None = None, steps: int | None = None,
+             generator: torch.Generator | None = None) -> torch.Tensor:
+        """Fill the unknown frames of denormalised native features (B, N, D) (values at unknown frames are
+        ignored). ``known`` (B, N) bool; the first known frame run is the context, whose last frame sets
+        the facing. Returns denormalised native features (B, N, D) with the known frames as given."""
+        task = self.task
+        post = postprocessor or task.postprocessor
+        dev = self.native_mean.device
+        raw = raw.to(dev).double()
+        known = known.to(dev).bool()
+        # the facing frame: the last frame of the first run of known frames
+        first_gap = int((~known[0]).float().argmax()) if bool((~known[0]).any()) else known.shape[1]
+        frame = max(first_gap - 1, 0)
+        faced, facing = face_frame(raw, self.skeleton, frame)
+        x = ((faced - self.native_mean.double()) / self.native_std.double()).float()
+        given = blank_unknowable(x, known, self.spec)
+        denoiser, adapter = self._parts(use_ema=True)
+        xc = self._enc(adapter, given)
+        sampler = SAMPLERS["respaced"](self.schedule, steps or task.sample_steps)
+        # root velocities of the border frames are blanked (unknowable), so delta must not pull towards them
+        layout = FeatureLayout(self.canonical_spec.rotations, self.norm_mean.float(), self.norm_std.float(),
+                               keep=(self.canonical_spec.root_velocity,))
+        use_bf16 = bool(task.bf16_sampling) and dev.type in ("cpu", "cuda")
+
+        def model(x_t, t, c):
+            with torch.autocast(device_type=dev.type, dtype=torch.bfloat16, enabled=use_bf16):
+                pred = denoiser(x_t, t, None, None).float()
+            # the chain stays where training put it: clean canonical data is always encode(native), but the
+            # loss (taken after decode) leaves the canonical features decode ignores unsupervised, and fed back
+            # through the posterior they drift out of distribution (vanilla's error tripled from 1 to 20 steps
+            # on Bandai-Namco). Re-encoding the decoded prediction keeps every x0 on the adapter's image
+            # (a projection for the skeleton adapter, decode(encode(x)) = x); the native output is unchanged.
+            # The MLP's encode(decode(.)) is no projection and re-encoding through it made things worse (L2Q 3.2
+            # at n=5), so only adapters that declare ``projects`` are re-encoded.
+            if adapter is None or not getattr(adapter, "projects", False):
+                return pred
+            return adapter.encode(adapter.decode(pred))
+
+        out_c = inpaint(model, sampler, KnownFrames(xc, known), post,
+                        layout=layout, repaint_jump=task.repaint_jump, repaint_repeats=task.repaint_repeats,
+                        generator=generator)
+        out = self._dec(adapter, out_c).double() * self.native_std.double() + self.native_mean.double()
+        out = unface(out, self.skeleton, facing)
+        return torch.where(known[..., None], raw, out)
+
+
+def _source_state(state: dict, prefixes: tuple[str, ...]) -> dict:
+    for p in prefixes:
+        sub = {k[len(p):]: v for k, v in state.items() if k.startswith(p)}
+        if sub:
+            return sub
+    return {}
+
+
+def load_finetune_init(module: InbetweenFinetuneModule, path: str) -> str:
+    """The stage hand-off into fine-tuning. From an adapter warm-up checkpoint: the denoiser (the warm-up's
+    frozen backbone, its EMA weights where kept), the canonical normaliser and the adapter; from a
+    pretraining checkpoint (adapter.kind=none, or an adapter starting fresh): the denoiser and normaliser.
+    Missing or unexpected keys are an error. Returns the checkpoint's stage."""
+    from mofusion.run.config import ConfigError
+
+    ck = torch.load(path, map_location="cpu", weights_only=False)
+    state = ck["state_dict"]
+    stage = ck.get("mofusion", {}).get("stage") or ("adapter_warmup" if any(k.startswith("adapter.") for k in state)
+                                                   else "pretrain")
+    pre = "backbone." if stage == "adapter_warmup" else ""
+    den = _source_state(state, (f"{pre}ema.module.", f"{pre}denoiser."))
+    if not den:
+        raise ConfigError(f"init_from={path}: no denoiser weights (keys {list(state)[:5]}...)")
+    r = module.denoiser.load_state_dict(den, strict=False)
+    if r.missing_keys or r.unexpected_keys:
+        raise ConfigError(f"init_from={path}: the denoiser does not fit: missing {r.missing_keys[:8]}, unexpected "
+                          f"{r.unexpected_keys[:8]}")
+    for name in ("norm_mean", "norm_std"):
+        if f"{pre}{name}" not in state:
+            raise ConfigError(f"init_from={path}: no {pre}{name} (the backbone's normaliser)")
+        getattr(module, name).copy_(state[f"{pre}{name}"])
+    if module.adapter is not None:
+        ad = _source_state(state, ("adapter.",))
+        if ad:
+            r = module.adapter.load_state_dict(ad, strict=False)
+            if r.missing_keys or r.unexpected_keys:
+                raise ConfigError(f"init_from={path}: the adapter does not fit (another adapter kind or skeleton?): "
+                                  f"missing {r.missing_keys[:8]}, unexpected {r.unexpected_keys[:8]}")
+        elif stage != "pretrain":
+            raise ConfigError(f"init_from={path}: a {stage} checkpoint without adapter weights")
+    elif any(k.startswith("adapter.") for k in state):
+        raise ConfigError(f"init_from={path} holds an adapter, but adapter.kind=none: start from the pretraining "
+                          "checkpoint for the manual-retargeting baseline")
+    # the known-frame step (0) may never have trained: start it from step 1, the nearest
+    module.denoiser.init_known_step_from_first()
+    if module.ema is not None:
+        module.ema = EMA(module.net, module.optim_cfg.ema_decay)
+    return stage

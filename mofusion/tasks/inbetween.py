@@ -1,0 +1,132 @@
+"""In-betweening on features: the [x0^(a); x_t^(b); x0^(c)] layout, and what keeps train and test alike.
+
+A window is ``context`` known frames, a gap of ``n`` frames to fill, and ``target`` known keyframes
+(the protocol: 10 frames, n in 5..45, one keyframe). Two rules apply to training and inference alike:
+
+* **Facing.** Each window is moved so that the last context frame's root is at the origin of the
+  floor and faces +X (heading from hips and shoulders, :meth:`Skeleton.forward`), using known frames
+  only; the result is moved back afterwards. Only the root position and the root's global rotation
+  change: the other slices are heading-invariant.
+* **Unknowable features.** A frame's root velocity is a forward difference to the next frame, so a
+  known frame whose next frame is unknown (the last context frame, the last keyframe) would carry a
+  piece of the gap. Those velocities are set to the normaliser's mean (0 normalised) in the known
+  values the model is given.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+
+from mofusion.geometry import matrix_to_6d, sixd_to_matrix
+from mofusion.motion.features import FeatureSpec, yaw_matrix
+from mofusion.skeleton.kinematics import forward_kinematics
+from mofusion.skeleton.skeleton import Skeleton
+
+
+@dataclass
+class InbetweenLayout:
+    """``context`` known frames, a gap of ``min_gap``..``max_gap`` frames (drawn per batch in training),
+    ``target_frames`` known keyframes after it."""
+
+    context: int = 10
+    min_gap: int = 5
+    max_gap: int = 45
+    target_frames: int = 1
+
+    def __post_init__(self):
+        if not (1 <= self.context and 1 <= self.min_gap <= self.max_gap and self.target_frames >= 1):
+            raise ValueError(f"bad in-betweening layout {self}")
+
+    @property
+    def max_frames(self) -> int:
+        return self.context + self.max_gap + self.target_frames
+
+
+def known_mask(batch: int, context: int, gap: int, target: int, device=None) -> torch.Tensor:
+    """(B, context + gap + target) bool: True on the context and the keyframes."""
+    m = torch.ones(batch, context + gap + target, dtype=torch.bool, device=device)
+    m[:, context: context + gap] = False
+    return m
+
+
+def parse_keep(spec: str, num_frames: int) -> torch.Tensor:
+    """``"0-9,40"`` -> (num_frames,) bool mask of kept frames (inclusive ranges, 0-based)."""
+    keep = torch.zeros(num_frames, dtype=torch.bool)
+    for part in [p.strip() for p in spec.split(",") if p.strip()]:
+        try:
+            if "-" in part:
+                a, b = (int(v) for v in part.split("-", 1))
+            else:
+                a = b = int(part)
+        except ValueError:
+            raise ValueError(f"--keep {spec!r}: {part!r} is not a frame or a range a-b") from None
+        if not (0 <= a <= b < num_frames):
+            raise ValueError(f"--keep {spec!r}: {part!r} is outside frames 0-{num_frames - 1}")
+        keep[a: b + 1] = True
+    if not bool(keep.any()):
+        raise ValueError(f"--keep {spec!r} keeps no frame")
+    return keep
+
+
+def blank_unknowable(x: torch.Tensor, known: torch.Tensor, spec: FeatureSpec) -> torch.Tensor:
+    """Normalised features (B, N, D): zero the root velocity of known frames whose next frame is unknown
+    (or past the end), which would otherwise carry part of the gap."""
+    nxt = torch.cat([known[:, 1:], torch.zeros_like(known[:, :1])], 1)
+    blank = known & ~nxt
+    out = x.clone()
+    v = out[..., spec.root_velocity]
+    out[..., spec.root_velocity] = torch.where(blank[..., None], torch.zeros_like(v), v)
+    return out
+
+
+def global_positions(raw: torch.Tensor, skeleton: Skeleton) -> torch.Tensor:
+    """Denormalised features (..., N, D) -> global joint positions (..., N, J, 3) in metres, by FK with
+    the skeleton's offsets (metres) and the root position slice."""
+    spec = FeatureSpec(skeleton.num_joints)
+    lead = raw.shape[:-1]
+    R = sixd_to_matrix(raw[..., spec.rotations].reshape(*lead, skeleton.num_joints, 6))
+    off = torch.as_tensor(skeleton.offsets * skeleton.unit, dtype=raw.dtype, device=raw.device)
+    trans = off.expand(*lead, skeleton.num_joints, 3).clone()
+    trans[..., 0, :] = raw[..., spec.root_position]
+    return forward_kinematics(R, trans, skeleton.parents)[1]
+
+
+@dataclass
+class Facing:
+    """The move applied by :func:`face_frame`: yaw angle (B,) and floor offset (B, 3), to undo it."""
+
+    yaw: torch.Tensor
+    offset: torch.Tensor
+
+
+def _apply(raw: torch.Tensor, spec: FeatureSpec, R: torch.Tensor, shift: torch.Tensor) -> torch.Tensor:
+    out = raw.clone()
+    root = raw[..., spec.root_position] - shift[:, None]
+    out[..., spec.root_position] = torch.einsum("bij,bnj->bni", R, root)
+    rot0 = sixd_to_matrix(raw[..., spec.rotations][..., :6])
+    out[..., spec.rotations.start: spec.rotations.start + 6] = matrix_to_6d(R[:, None] @ rot0)
+    return out
+
+
+def face_frame(raw: torch.Tensor, skeleton: Skeleton, frame: int) -> tuple[torch.Tensor, Facing]:
+    """Denormalised features (B, N, D): put ``frame``'s root at the floor origin, facing +X."""
+    spec = FeatureSpec(skeleton.num_joints)
+    P = global_positions(raw[:, frame: frame + 1].double(), skeleton)[:, 0]  # (B, J, 3)
+    fwd = skeleton.forward(P)
+    yaw = torch.atan2(-fwd[:, 2], fwd[:, 0])  # heading of fwd from +X, counterclockwise about +Y
+    shift = raw[:, frame, spec.root_position].double().clone()
+    shift[:, 1] = 0.0
+    R = yaw_matrix(-yaw)
+    out = _apply(raw.double(), spec, R, shift).to(raw.dtype)
+    return out, Facing(yaw, shift)
+
+
+def unface(raw: torch.Tensor, skeleton: Skeleton, facing: Facing) -> torch.Tensor:
+    """Undo :func:`face_frame` on denormalised features (B, N, D)."""
+    spec = FeatureSpec(skeleton.num_joints)
+    R = yaw_matrix(facing.yaw)
+    out = _apply(raw.double(), spec, R, torch.zeros_like(facing.offset))
+    out[..., spec.root_position] += facing.offset[:, None]
+    return out.to(raw.dtype)
