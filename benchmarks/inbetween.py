@@ -114,16 +114,10 @@ def _score_checkpoint(bench, results, label, path, args, lengths) -> list[str]:
         from mofusion.data.config import compose_data
 
         plans = ib.manual_plans(compose_data("bandai", [f"data.root={args.root}"] if args.root else []))
-    names = []
-    for post in args.post.split(","):
-        runs = []
-        for seed in (int(s) for s in args.seeds.split(",")):
-            method = (ib.manual_method(module, plans, post, seed, args.steps) if plans is not None
-                      else ib.model_method(module, post, seed, args.steps))
-            runs.append(bench.evaluate({post: method}, lengths, detail=True))
-        name = f"{label}/{post}" if label else post
-        results[name] = ib.mean_over_seeds(runs)[post]
-        names.append(name)
+    rows = ib.score_model(bench, module, args.post.split(","), [int(v) for v in args.seeds.split(",")], lengths,
+                          args.steps, plans, label)
+    results.update(rows)
+    names = list(rows)
     print(f"{label or path}: {len(names)} post-processors x {len(args.seeds.split(','))} seeds in "
           f"{time.perf_counter() - t0:.0f} s")
     return names

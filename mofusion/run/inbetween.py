@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import os
 import time
 from dataclasses import asdict, replace
 from pathlib import Path
@@ -12,16 +11,9 @@ import lightning as L
 import torch
 
 from mofusion.data.datamodule import MotionDataModule
-from mofusion.run.config import ConfigError, ExperimentConfig, to_dict, to_yaml
-from mofusion.run.trainer import build_trainer, resolve_run_dir, resume_path
+from mofusion.run.config import ConfigError, ExperimentConfig, to_dict
+from mofusion.run.trainer import build_trainer, resolve_run_dir, resume_path, write_config
 from mofusion.stages.pretrain import data_meta
-
-
-def _write_config(cfg: ExperimentConfig, run_dir: Path) -> None:
-    run_dir.mkdir(parents=True, exist_ok=True)
-    tmp = run_dir / f".config.yaml.tmp{os.getpid()}"
-    tmp.write_text(to_yaml(cfg))
-    os.replace(tmp, run_dir / "config.yaml")
 
 
 def _backbone_hparams(path: str) -> dict:
@@ -52,7 +44,7 @@ def run_finetune_inbetween(cfg: ExperimentConfig) -> Path:
         raise ConfigError(f"data.min_frames={cfg.data.min_frames}: in-betweening windows need context + max_gap + "
                           f"target_frames = {need} frames")
     run_dir = resolve_run_dir(cfg)
-    _write_config(cfg, run_dir)
+    write_config(cfg, run_dir)
     L.seed_everything(cfg.run.seed, workers=True, verbose=False)
     dm = MotionDataModule(cfg.data)
     dm.open()
@@ -96,20 +88,7 @@ def benchmark_module(module, postprocessors, seeds, lengths, root: Path | None =
     bench = ib.Benchmark.build(train, test, skel, fps, facing="skeleton")
     lengths = tuple(lengths)
     results = ib.evaluate_baselines(bench, lengths)
-    for post in postprocessors:
-        runs = []
-        for seed in seeds:
-            if manual_plans is not None:
-                method = ib.manual_method(module, manual_plans, post, seed, steps)
-            else:
-                method = ib.model_method(module, post, seed, steps)
-            t0 = time.perf_counter()
-            runs.append(bench.evaluate({post: method}, lengths, detail=True))
-            r = runs[-1][post]
-            print(f"benchmark {post} seed {seed}: " + ", ".join(f"n={n} L2Q {r['L2Q'][n]:.3f} L2P {r['L2P'][n]:.3f}"
-                                                              for n in lengths) + f" ({time.perf_counter() - t0:.0f} s)",
-                  flush=True)
-        results.update({k: v for k, v in ib.mean_over_seeds(runs).items() if k != "n_test_windows"})
+    results.update(ib.score_model(bench, module, postprocessors, seeds, lengths, steps, manual_plans))
     return results
 
 

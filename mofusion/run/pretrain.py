@@ -11,8 +11,8 @@ import numpy as np
 import torch
 
 from mofusion.data.datamodule import MotionDataModule
-from mofusion.run.config import ConfigError, ExperimentConfig, to_dict, to_yaml
-from mofusion.run.trainer import build_trainer, resolve_run_dir, resume_path
+from mofusion.run.config import ConfigError, ExperimentConfig, to_dict
+from mofusion.run.trainer import build_trainer, resolve_run_dir, resume_path, write_config
 from mofusion.stages.pretrain import PretrainModule, data_meta, module_config
 
 log = logging.getLogger("mofusion.run")
@@ -58,9 +58,7 @@ def run_pretrain(cfg: ExperimentConfig) -> Path:
     run_dir.mkdir(parents=True, exist_ok=True)
     if launch_rank() == 0:
         os.environ["MOFUSION_RUN_DIR"] = str(run_dir)  # for the child ranks Lightning's ddp launches
-        tmp = run_dir / f".config.yaml.tmp{os.getpid()}"
-        tmp.write_text(to_yaml(cfg))
-        os.replace(tmp, run_dir / "config.yaml")
+        write_config(cfg, run_dir)
     L.seed_everything(cfg.run.seed, workers=True, verbose=False)
     dm = MotionDataModule(cfg.data)
     dm.open()
@@ -114,7 +112,7 @@ def run_adapter_warmup(cfg: ExperimentConfig) -> Path:
         raise ConfigError(f"init_from: no checkpoint at {cfg.run.init_from}")
     run_dir = resolve_run_dir(cfg)
     run_dir.mkdir(parents=True, exist_ok=True)
-    (run_dir / "config.yaml").write_text(to_yaml(cfg))
+    write_config(cfg, run_dir)
     L.seed_everything(cfg.run.seed, workers=True, verbose=False)
     dm = MotionDataModule(cfg.data)
     dm.open()

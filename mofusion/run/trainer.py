@@ -239,3 +239,13 @@ def resume_path(cfg: ExperimentConfig, run_dir: Path) -> str | None:
     if not p.exists():
         raise ConfigError(f"run.resume={r}: no checkpoint at {p}")
     return str(p)
+
+
+def write_config(cfg, run_dir: Path) -> None:
+    """The resolved config as ``run_dir/config.yaml``, written atomically (a crash never leaves half a file)."""
+    from mofusion.run.config import to_yaml
+
+    run_dir.mkdir(parents=True, exist_ok=True)
+    tmp = run_dir / f".config.yaml.tmp{os.getpid()}"
+    tmp.write_text(to_yaml(cfg))
+    os.replace(tmp, run_dir / "config.yaml")
