@@ -322,6 +322,19 @@ class MotionDataModule(L.LightningDataModule):
             raise DataError("no training frames to fit the normaliser")
         return norm
 
+    def train_frames(self, max_frames: int = 200_000) -> torch.Tensor:
+        """Normalised features (F, D) of the training clips of every source, in clip order, at most
+        ``max_frames`` (clips evenly spaced over the list when there are more): statistics that must see
+        the same frames as the normaliser (the skeleton adapter's canonical side)."""
+        self.open()
+        clips = [(self.corpora[name], int(i)) for name, sel in self._selection().items() for i in sel["train"]]
+        if not clips:
+            raise DataError("no training clips")
+        total = sum(int(c.lengths[i]) for c, i in clips)
+        stride = max(1, -(-total // max_frames))
+        feats = [torch.from_numpy(np.array(c.clip_features(i))) for c, i in clips[::stride]]
+        return self.normalizer.normalize(torch.cat(feats)[:max_frames])
+
     # ------------------------------------------------------------------ loaders
     def _loader(self, ds: Dataset, sampler: Sampler | None = None) -> DataLoader:
         nw = int(self.cfg.num_workers)

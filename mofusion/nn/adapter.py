@@ -135,6 +135,22 @@ class SkeletonAdapter(nn.Module):
         out[..., st.root_velocity] = x[..., sf.root_velocity]
         return out
 
+    @torch.no_grad()
+    def fit_target_stats(self, x: torch.Tensor, std_floor: float = 1e-2) -> None:
+        """Fit the canonical-side statistics to native data mapped in: ``x`` native normalised features
+        (..., D_native), any number of frames.
+
+        The backbone's own statistics describe the canonical corpus. Native rotations mapped through rest
+        offsets that cannot absorb an axis change (a right-multiplied Q leaves the parent's frame as it is)
+        land far outside them: Bandai-Namco's canonical inputs reached |z| = 155. The backbone's input layer
+        then sees a few features at 100x their trained scale, and the loss, taken after decode, reaches them
+        through a 1/100 gradient. Z-normalising the mapped features with their own statistics keeps every
+        input near unit scale; the backbone still reads each feature in the slot it was trained on."""
+        with torch.autocast(device_type=x.device.type, enabled=False):
+            raw = self._convert(x.float().reshape(-1, x.shape[-1]) * self.src_std + self.src_mean, inverse=False)
+            self.tgt_mean.copy_(raw.double().mean(0).float())
+            self.tgt_std.copy_(raw.double().std(0, unbiased=False).clamp_min(std_floor).float())
+
     def encode(self, x: torch.Tensor) -> torch.Tensor:
         """Native normalised features (..., N, D_native) -> canonical normalised (..., N, D_canonical).
 

@@ -99,6 +99,9 @@ class AdapterConfig:
     kind: str = "skeleton"  # skeleton | mlp | none (fine-tuning only: the manual-retargeting baseline)
     offset_init: str = "retarget"
     mapping_init: str = "alias"
+    # the canonical side's Z-normalisation: "data" fits it to the native training frames mapped in, "backbone"
+    # keeps the pretraining corpus's (see SkeletonAdapter.fit_target_stats)
+    canonical_stats: str = "data"
 
 
 @dataclass

@@ -54,7 +54,9 @@ def run_finetune_inbetween(cfg: ExperimentConfig) -> Path:
                                      inbetween=asdict(cfg.inbetween), optim=asdict(cfg.optim), seed=cfg.run.seed,
                                      total_steps=total, run_config=to_dict(cfg))
     stage = load_finetune_init(module, cfg.run.init_from)
-    module.set_native_normalizer(dm.normalizer)
+    fresh_stats = stage != "adapter_warmup" and cfg.adapter.kind == "skeleton" and cfg.adapter.canonical_stats == "data"
+    module.set_native_normalizer(dm.normalizer, dm.train_frames() if fresh_stats else None,
+                                 keep_canonical=stage == "adapter_warmup")
     if module.ema is not None:
         module.ema.module.load_state_dict(module.net.state_dict())
     trainer, history = build_trainer(cfg, run_dir)

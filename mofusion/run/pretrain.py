@@ -122,7 +122,7 @@ def run_adapter_warmup(cfg: ExperimentConfig) -> Path:
                                  adapter=asdict(cfg.adapter), native_meta=data_meta(dm), optim=asdict(cfg.optim),
                                  seed=cfg.run.seed, total_steps=cfg.optim.total_steps or cfg.trainer.max_steps)
     load_init(module.backbone, cfg.run.init_from)  # fails loudly on missing or unexpected backbone keys
-    module.set_normalizers(dm.normalizer)
+    module.set_normalizers(dm.normalizer, dm.train_frames() if cfg.adapter.canonical_stats == "data" else None)
     trainer, _ = build_trainer(cfg, run_dir)
     trainer.fit(module, datamodule=dm, ckpt_path=resume_path(cfg, run_dir))
     if trainer.is_global_zero:

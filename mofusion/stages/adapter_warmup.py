@@ -37,6 +37,23 @@ def build_adapter(kind: str, source: Skeleton, offset_init: str = "identity", ma
     raise ValueError(f"adapter.kind must be 'skeleton' or 'mlp', got {kind!r}")
 
 
+def set_adapter_stats(adapter: SkeletonAdapter, native: Normalizer, backbone_mean: torch.Tensor,
+                      backbone_std: torch.Tensor, canonical_stats: str, frames: torch.Tensor | None) -> None:
+    """The skeleton adapter's normalisers: native ones from ``native``; canonical ones the backbone's
+    (``canonical_stats="backbone"``) or fitted to ``frames`` mapped in (``"data"``)."""
+    adapter.src_mean.copy_(native.mean)
+    adapter.src_std.copy_(native.std)
+    if canonical_stats == "backbone":
+        adapter.tgt_mean.copy_(backbone_mean)
+        adapter.tgt_std.copy_(backbone_std)
+    elif canonical_stats == "data":
+        if frames is None:
+            raise ValueError("adapter.canonical_stats=data needs the native training frames")
+        adapter.fit_target_stats(frames)
+    else:
+        raise ValueError(f"adapter.canonical_stats must be 'data' or 'backbone', got {canonical_stats!r}")
+
+
 class AdapterWarmupModule(L.LightningModule):
     """``backbone``: the pretraining module's hyperparameters (model, diffusion, optim, data_meta);
     ``adapter``: kind, offset_init, mapping_init; ``native_meta``: the native data's meta
@@ -64,13 +81,12 @@ class AdapterWarmupModule(L.LightningModule):
 
         return RetargetPlan.fit(self.native_skeleton)
 
-    def set_normalizers(self, native: Normalizer) -> None:
-        """Native statistics from the data; canonical ones are the backbone's (trained with them)."""
+    def set_normalizers(self, native: Normalizer, frames: torch.Tensor | None = None) -> None:
+        """Native statistics from the data. The canonical ones (``adapter.canonical_stats``) are the
+        backbone's, or fitted to ``frames`` (native normalised training frames (F, D)) mapped in."""
         if isinstance(self.adapter, SkeletonAdapter):
-            self.adapter.src_mean.copy_(native.mean)
-            self.adapter.src_std.copy_(native.std)
-            self.adapter.tgt_mean.copy_(self.backbone.norm_mean)
-            self.adapter.tgt_std.copy_(self.backbone.norm_std)
+            set_adapter_stats(self.adapter, native, self.backbone.norm_mean, self.backbone.norm_std,
+                              self.hparams.adapter.get("canonical_stats", "backbone"), frames)
 
     def trainable(self) -> dict[str, torch.nn.Parameter]:
         return {f"adapter.{k}": v for k, v in self.adapter.adapter_params().items()}

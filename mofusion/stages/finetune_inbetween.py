@@ -136,14 +136,22 @@ class InbetweenFinetuneModule(L.LightningModule):
         g = self.skeleton.groups
         return [j for side in ("left_leg", "right_leg") for j in g[side][-2:]]
 
-    def set_native_normalizer(self, norm: Normalizer) -> None:
+    def set_native_normalizer(self, norm: Normalizer, frames: torch.Tensor | None = None,
+                              keep_canonical: bool = False) -> None:
+        """The native statistics (the data's). A skeleton adapter that comes from a warm-up keeps the
+        canonical statistics it was warmed up with (``keep_canonical``); a fresh one gets them per
+        ``adapter.canonical_stats``, from ``frames`` (native normalised training frames (F, D))."""
         self.native_mean.copy_(norm.mean)
         self.native_std.copy_(norm.std)
         if isinstance(self.adapter, SkeletonAdapter):
-            self.adapter.src_mean.copy_(norm.mean)
-            self.adapter.src_std.copy_(norm.std)
-            self.adapter.tgt_mean.copy_(self.norm_mean)
-            self.adapter.tgt_std.copy_(self.norm_std)
+            from mofusion.stages.adapter_warmup import set_adapter_stats
+
+            if keep_canonical:
+                self.adapter.src_mean.copy_(norm.mean)
+                self.adapter.src_std.copy_(norm.std)
+            else:
+                set_adapter_stats(self.adapter, norm, self.norm_mean, self.norm_std,
+                                  self.hparams.adapter.get("canonical_stats", "backbone"), frames)
 
     @property
     def native_normalizer(self) -> Normalizer:
@@ -264,7 +272,11 @@ class InbetweenFinetuneModule(L.LightningModule):
         xc = self._enc(adapter, given)
         sampler = SAMPLERS["respaced"](self.schedule, steps or task.sample_steps)
         # root velocities of the border frames are blanked (unknowable), so delta must not pull towards them
-        layout = FeatureLayout(self.canonical_spec.rotations, self.norm_mean.float(), self.norm_std.float(),
+        # the chain's features are normalised with the adapter's canonical statistics (fitted to the native
+        # data, or the backbone's), which delta needs to slerp actual rotations
+        mean, std = ((adapter.tgt_mean, adapter.tgt_std) if isinstance(adapter, SkeletonAdapter)
+                     else (self.norm_mean, self.norm_std))
+        layout = FeatureLayout(self.canonical_spec.rotations, mean.float(), std.float(),
                                keep=(self.canonical_spec.root_velocity,))
         use_bf16 = bool(task.bf16_sampling) and dev.type in ("cpu", "cuda")
 

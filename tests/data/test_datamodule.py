@@ -74,6 +74,16 @@ def test_normaliser_is_fitted_on_training_clips(builtin_dm):
     assert torch.equal(dm2.normalizer.mean, dm.normalizer.mean)
 
 
+def test_train_frames_are_the_normalised_training_clips(builtin_dm):
+    dm = builtin_dm
+    x = torch.cat([torch.from_numpy(np.array(p.corpus.clip_features(i))) for p in dm.pools["train"] for i in p.clips])
+    z = dm.train_frames()
+    assert z.shape == x.shape and dm.normalizer.count == x.shape[0]  # every training frame (1 shard here)
+    assert torch.allclose(z.mean(0), dm.normalizer.normalize(x).mean(0), atol=1e-4)
+    few = dm.train_frames(max_frames=100)  # clips evenly spaced over the list, at most 100 frames
+    assert 0 < few.shape[0] <= 100 and few.shape[1] == x.shape[1]
+
+
 def test_splits_hold_out_whole_clips(builtin_dm):
     ids = {s: {p.corpus.clips[i].id for p in builtin_dm.pools[s] for i in p.clips} for s in ("train", "val", "test")}
     assert ids["test"] and ids["val"] and not (ids["train"] & ids["test"]) and not (ids["train"] & ids["val"])

@@ -110,3 +110,31 @@ def test_bandai_groups_and_alias_initialisation():
     assert not torch.allclose(ad.rest_offset, torch.tensor([1.0, 0, 0, 0, 1, 0]).expand_as(ad.rest_offset))
     mlp = MLPAdapter(m.skeleton, canonical_skeleton())
     assert mlp.encode(torch.randn(2, FeatureSpec(m.skeleton.num_joints).dim)).shape == (2, 204)
+
+
+def test_fitted_canonical_stats_standardise_the_mapped_frames_and_keep_the_round_trip():
+    from mofusion.stages.adapter_warmup import set_adapter_stats
+
+    native = _spine_skeleton()
+    x = torch.cat([_native_features(native, seed=s) for s in range(4)])
+    norm = Normalizer.fit([x])
+    canon = Normalizer.fit([_canonical_features()])
+    ad = SkeletonAdapter(native, canonical_skeleton(), norm, canon)
+    with torch.no_grad():  # offsets an axis change away from the canonical rest pose, as on Bandai-Namco
+        Q = euler_to_matrix(torch.tensor([[90.0, 0.0, 0.0]]).expand(native.num_joints, 3), "XYZ")
+        ad.rest_offset.copy_(Q[..., :, :2].transpose(-1, -2).reshape(native.num_joints, 6))
+    z = norm.normalize(x)
+    set_adapter_stats(ad, norm, canon.mean, canon.std, "backbone", None)
+    assert torch.equal(ad.tgt_mean, canon.mean)
+    far = ad.encode(z).abs().max()
+    set_adapter_stats(ad, norm, canon.mean, canon.std, "data", z)
+    y = ad.encode(z)
+    live = ad.tgt_std > 1e-2  # features that vary once mapped (the padding joint's do not)
+    assert torch.allclose(y.mean(0), torch.zeros(y.shape[-1]), atol=1e-4)
+    assert torch.allclose(y[:, live].std(0, unbiased=False), torch.ones(int(live.sum())), atol=1e-3)
+    assert y.abs().max() < far  # with the backbone's statistics the mapped frames land far outside them
+    assert torch.allclose(ad.decode(y), z, atol=1e-4)
+    with pytest.raises(ValueError, match="canonical_stats"):
+        set_adapter_stats(ad, norm, canon.mean, canon.std, "corpus", z)
+    with pytest.raises(ValueError, match="native training frames"):
+        set_adapter_stats(ad, norm, canon.mean, canon.std, "data", None)

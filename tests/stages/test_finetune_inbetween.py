@@ -51,6 +51,10 @@ def test_finetune_trains_denoiser_and_adapter(runs):
     assert not torch.equal(s["denoiser.in_proj.weight"], start)
     assert not torch.equal(s["adapter.rest_offset"], w["adapter.rest_offset"])
     assert torch.equal(s["norm_mean"], w["backbone.norm_mean"])
+    # the warm-up fitted the adapter's canonical statistics to the native frames (adapter.canonical_stats=data),
+    # and fine-tuning kept them rather than the backbone's
+    assert not torch.allclose(w["adapter.tgt_mean"], w["backbone.norm_mean"])
+    assert torch.equal(s["adapter.tgt_mean"], w["adapter.tgt_mean"]) and torch.equal(s["adapter.tgt_std"], w["adapter.tgt_std"])
     # the known-frame step (0) is now trained
     assert bool(s["denoiser.known_step_trained"])
 
