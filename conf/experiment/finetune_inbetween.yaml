@@ -2,7 +2,8 @@
 # adapter) on [x0; x_t; x0] windows of Bandai-Namco's native skeleton at 30 fps: 10 context frames,
 # a gap of 5-45 frames drawn per batch, one keyframe. Needs init_from=WARMUP_CKPT (mofusion finetune)
 # or a pretraining checkpoint (mofusion row runs the warm-up first). The Bandai test takes never
-# enter training (data.holdout_test). Budget: 25 minutes on 2 CPU cores.
+# enter training (data.holdout_test). Budget: 25 minutes on 2 CPU cores (1,900 steps took 21 minutes,
+# so the cosine anneal ends inside the budget; trainer.max_time is the guard).
 # lr: the paper anneals from 1e-5 for its 250M model over many GPU epochs; the tiny preset on a
 # 25-minute CPU budget needs 1e-3 (at 1e-4 the validation loss after 3,500 steps was 0.318; at 1e-3
 # it was 0.225 by step 1,000; optim.lr=1e-5 gives the paper's value).
@@ -14,14 +15,14 @@ defaults:
   adapter: skeleton
 stage: finetune_inbetween
 trainer:
-  max_steps: 3500
+  max_steps: 1900
   max_time: "00:00:25:00"
   val_check_interval: 500
 optim:
   lr: 1.0e-3
   min_lr: 1.0e-5
   warmup_steps: 100
-  total_steps: 3500
+  total_steps: 1900
   ema_decay: 0.995
 data:
   skeleton: native
