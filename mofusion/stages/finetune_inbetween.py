@@ -271,9 +271,9 @@ class InbetweenFinetuneModule(L.LightningModule):
         denoiser, adapter = self._parts(use_ema=True)
         xc = self._enc(adapter, given)
         sampler = SAMPLERS["respaced"](self.schedule, steps or task.sample_steps)
-        # root velocities of the border frames are blanked (unknowable), so delta must not pull towards them
         # the chain's features are normalised with the adapter's canonical statistics (fitted to the native
-        # data, or the backbone's), which delta needs to slerp actual rotations
+        # data, or the backbone's), which delta needs to slerp actual rotations; root velocities of the border
+        # frames are blanked (unknowable), so delta must not pull towards them
         mean, std = ((adapter.tgt_mean, adapter.tgt_std) if isinstance(adapter, SkeletonAdapter)
                      else (self.norm_mean, self.norm_std))
         layout = FeatureLayout(self.canonical_spec.rotations, mean.float(), std.float(),
