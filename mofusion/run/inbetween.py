@@ -33,6 +33,7 @@ def run_finetune_inbetween(cfg: ExperimentConfig) -> Path:
     """Fine-tune for in-betweening from ``init_from`` (a warm-up checkpoint, or a pretraining one for
     ``adapter.kind=none``); writes ``finished.json`` when training completes."""
     from mofusion.run.pretrain import mark_finished
+    from mofusion.stages.adapter_warmup import canonical_frames
     from mofusion.stages.finetune_inbetween import InbetweenFinetuneModule, load_finetune_init
 
     if cfg.run.threads:
@@ -54,9 +55,9 @@ def run_finetune_inbetween(cfg: ExperimentConfig) -> Path:
                                      inbetween=asdict(cfg.inbetween), optim=asdict(cfg.optim), seed=cfg.run.seed,
                                      total_steps=total, run_config=to_dict(cfg))
     stage = load_finetune_init(module, cfg.run.init_from)
-    fresh_stats = stage != "adapter_warmup" and cfg.adapter.kind == "skeleton" and cfg.adapter.canonical_stats == "data"
-    module.set_native_normalizer(dm.normalizer, dm.train_frames() if fresh_stats else None,
-                                 keep_canonical=stage == "adapter_warmup")
+    warmed = stage == "adapter_warmup"  # the adapter keeps the canonical statistics it was warmed up with
+    module.set_native_normalizer(dm.normalizer, None if warmed else canonical_frames(dm, cfg.adapter),
+                                 keep_canonical=warmed)
     if module.ema is not None:
         module.ema.module.load_state_dict(module.net.state_dict())
     trainer, history = build_trainer(cfg, run_dir)

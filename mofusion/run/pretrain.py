@@ -104,7 +104,7 @@ def run_adapter_warmup(cfg: ExperimentConfig) -> Path:
     """``mofusion adapt init_from=PRETRAIN_CKPT data=... data.skeleton=native adapter=skeleton``."""
     from dataclasses import asdict
 
-    from mofusion.stages.adapter_warmup import AdapterWarmupModule
+    from mofusion.stages.adapter_warmup import AdapterWarmupModule, canonical_frames
 
     if not cfg.run.init_from:
         raise ConfigError("adapter warm-up starts from a pretraining checkpoint: pass init_from=PATH")
@@ -122,7 +122,7 @@ def run_adapter_warmup(cfg: ExperimentConfig) -> Path:
                                  adapter=asdict(cfg.adapter), native_meta=data_meta(dm), optim=asdict(cfg.optim),
                                  seed=cfg.run.seed, total_steps=cfg.optim.total_steps or cfg.trainer.max_steps)
     load_init(module.backbone, cfg.run.init_from)  # fails loudly on missing or unexpected backbone keys
-    module.set_normalizers(dm.normalizer, dm.train_frames() if cfg.adapter.canonical_stats == "data" else None)
+    module.set_normalizers(dm.normalizer, canonical_frames(dm, cfg.adapter))
     trainer, _ = build_trainer(cfg, run_dir)
     trainer.fit(module, datamodule=dm, ckpt_path=resume_path(cfg, run_dir))
     if trainer.is_global_zero:

@@ -37,6 +37,14 @@ def build_adapter(kind: str, source: Skeleton, offset_init: str = "identity", ma
     raise ValueError(f"adapter.kind must be 'skeleton' or 'mlp', got {kind!r}")
 
 
+def canonical_frames(dm, adapter_cfg) -> torch.Tensor | None:
+    """The native training frames a skeleton adapter fits its canonical statistics to
+    (``adapter.canonical_stats=data``), else None: other adapters never read them."""
+    if adapter_cfg.kind == "skeleton" and adapter_cfg.canonical_stats == "data":
+        return dm.train_frames()
+    return None
+
+
 def set_adapter_stats(adapter: SkeletonAdapter, native: Normalizer, backbone_mean: torch.Tensor,
                       backbone_std: torch.Tensor, canonical_stats: str, frames: torch.Tensor | None) -> None:
     """The skeleton adapter's normalisers: native ones from ``native``; canonical ones the backbone's
