@@ -2,7 +2,8 @@
 
 ``mofusion bvh info FILE``, ``mofusion bvh positions FILE --out F.npy`` and
 ``mofusion bvh retarget FILE --out OUT.bvh``. Every failure prints one line
-``mofusion: error: ...`` and exits with status 2 (1 for unexpected errors).
+``mofusion: error: ...`` and exits with status 2 (1 for unexpected errors); a ``--check`` that
+fails exits with 3.
 """
 
 from __future__ import annotations
@@ -11,6 +12,11 @@ import argparse
 import sys
 
 from mofusion.errors import MoFusionError
+
+#: exit statuses: 0 success, 1 an unexpected error (a bug: please report it), 2 bad input (a file,
+#: option or config; the message names it), 3 a ``--check`` that the output failed
+EXIT_BAD_INPUT = 2
+EXIT_CHECK_FAILED = 3
 
 
 def _cmd_bvh_info(args) -> int:
@@ -60,19 +66,19 @@ def _cmd_bvh_positions(args) -> int:
 
 
 def _cmd_bvh_retarget(args) -> int:
-    from mofusion.skeleton.motion import load_bvh, save_bvh
-    from mofusion.skeleton.retarget import RetargetPlan, retarget
+    from mofusion.run.retarget import retarget_file
 
-    motion = load_bvh(args.file, unit=args.unit)
-    plan = RetargetPlan.fit(motion.skeleton, [motion])
-    print(plan.summary())
-    out = retarget(motion, plan)
-    if args.fps:
-        from mofusion.motion.features import resample
-
-        out = resample(out, args.fps)
-    save_bvh(args.out, out)
+    res = retarget_file(args.file, args.out, unit=args.unit, fps=args.fps)
+    rep, out = res.report, res.written
+    print(res.plan.summary())
     print(f"wrote {args.out}: {out.num_frames} frames at {out.fps:g} fps on the canonical skeleton (metres)")
+    worst = rep.per_bone_angle.get(rep.worst_bone, 0.0)
+    print(f"bone directions of {args.out} (read back) against {args.file}: mean {rep.mean_angle:.2f} deg over "
+          f"{len(rep.bones)} bones, worst {rep.worst_bone} {worst:.2f} deg; floor error {rep.floor_error * 100:.2f} cm")
+    if args.check is not None and rep.mean_angle > args.check:
+        print(f"mofusion: check failed: mean bone-direction error {rep.mean_angle:.2f} deg > --check "
+              f"{args.check:g} deg", file=sys.stderr)
+        return EXIT_CHECK_FAILED
     return 0
 
 
@@ -169,6 +175,9 @@ def _cmd_sample(args) -> int:
     from mofusion.run.pretrain import write_samples
     from mofusion.stages.pretrain import PretrainModule
 
+    for flag, v in (("--num", args.num), ("--frames", args.frames), ("--steps", args.steps)):
+        if v < 1:
+            raise MoFusionError(f"{flag} {v}: must be at least 1")
     if not Path(args.ckpt).exists():
         raise MoFusionError(f"--ckpt {args.ckpt}: no such checkpoint")
     module = PretrainModule.load_from_checkpoint(args.ckpt, map_location="cpu", weights_only=False)
@@ -197,6 +206,8 @@ def build_parser() -> argparse.ArgumentParser:
     rt.add_argument("--out", required=True)
     rt.add_argument("--unit", default=None, help="source unit: m, cm, mm, inch, cmu (default: guessed)")
     rt.add_argument("--fps", type=float, default=None, help="resample to this frame rate")
+    rt.add_argument("--check", type=float, default=None, metavar="DEG",
+                    help=f"exit with status {EXIT_CHECK_FAILED} when the written file's mean bone-direction error exceeds DEG degrees")
     rt.set_defaults(func=_cmd_bvh_retarget)
     data = sub.add_parser("data", help="list motion sources and prepare their caches")
     dsub = data.add_subparsers(dest="data_command", required=True)

@@ -32,7 +32,8 @@ class BvhData:
     """The content of one BVH file, channels as written.
 
     Attributes:
-        names: joint names (J,), in file (depth-first, topological) order.
+        names: joint names (J,). Read from a file: in file (depth-first) order. Built in memory: any
+            order with parents before children; the writer nests and writes them depth first.
         parents: parent index per joint, -1 for the root (J,).
         offsets: OFFSET per joint in file units, (J, 3) float64.
         channels: channel names per joint, e.g. ``("Xposition", ..., "Yrotation")``.
@@ -329,8 +330,64 @@ def _parse_motion(buf: bytes, path: str, first_line: int, n_channels: int):
 
 
 # ----------------------------------------------------------------------------- writing
-def format_bvh(data: BvhData, precision: int = 6) -> str:
-    """Serialise to BVH text (tab-indented, one frame per line)."""
+def depth_first_order(parents: list[int] | tuple[int, ...]) -> list[int]:
+    """Joint indices in the order a BVH HIERARCHY nests them: depth first from the root, children in
+    index order. The writer emits joints, and so their MOTION columns, in this order; the reader returns
+    joints in it. Equal to ``range(J)`` only for skeletons already stored depth first."""
+    children: dict[int, list[int]] = {j: [] for j in range(-1, len(parents))}
+    for j, p in enumerate(parents):
+        children[int(p)].append(j)
+    order: list[int] = []
+    stack = list(reversed(children[-1]))
+    while stack:
+        j = stack.pop()
+        order.append(j)
+        stack.extend(reversed(children[j]))
+    return order
+
+
+def check_writable(data: BvhData, path: str = "<memory>") -> None:
+    """Refuse, before anything is written, what :func:`parse_bvh` would reject on reading it back:
+    no frames, a frame time that is not finite and positive, non-finite offsets or channel values, or a
+    hierarchy that is not one tree. Raises :class:`BvhError` naming ``path``."""
+    J = data.num_joints
+    if J == 0:
+        raise BvhError(path, None, "cannot write a BVH without joints")
+    roots = [j for j, p in enumerate(data.parents) if p < 0]
+    if len(roots) != 1:
+        raise BvhError(path, None, f"cannot write: a BVH needs exactly one root, got {len(roots)}")
+    if len(depth_first_order(data.parents)) != J:
+        raise BvhError(path, None, "cannot write: the parents do not form one tree (a cycle?)")
+    if len(set(data.names)) != J:
+        dup = sorted({n for n in data.names if data.names.count(n) > 1})
+        raise BvhError(path, None, f"cannot write: duplicate joint names {dup}")
+    bad = [n for n in data.names if not n or any(c.isspace() for c in n) or n in ("{", "}")]
+    if bad:
+        raise BvhError(path, None, f"cannot write: joint names must be non-empty words without spaces, got {bad}")
+    if data.num_frames < 1:
+        raise BvhError(path, None, f"cannot write a BVH with {data.num_frames} frames (at least one is needed)")
+    ft = float(data.frame_time)
+    if not (np.isfinite(ft) and ft > 0):
+        raise BvhError(path, None, f"cannot write: frame time must be finite and positive, got {ft}")
+    n_ch = sum(len(c) for c in data.channels)
+    if data.motion.shape != (data.num_frames, n_ch):
+        raise BvhError(path, None, f"cannot write: motion is {data.motion.shape}, the channels need "
+                       f"({data.num_frames}, {n_ch})")
+    if not np.all(np.isfinite(data.offsets)) or not all(np.all(np.isfinite(v)) for v in data.end_sites.values()):
+        raise BvhError(path, None, "cannot write: non-finite OFFSET values")
+    if not np.all(np.isfinite(data.motion)):
+        f, c = np.argwhere(~np.isfinite(data.motion))[0]
+        raise BvhError(path, None, f"cannot write: non-finite channel value at frame {f}, column {c}")
+
+
+def format_bvh(data: BvhData, precision: int = 6, path: str = "<memory>") -> str:
+    """Serialise to BVH text (tab-indented, one frame per line).
+
+    The HIERARCHY nests joints depth first (:func:`depth_first_order`), whatever order ``data`` holds
+    them in, and each frame's values are written in that same order, which is the order every reader
+    assigns them in. ``data`` is checked first (:func:`check_writable`), so the text always parses.
+    """
+    check_writable(data, path)
     out = io.StringIO()
     w = out.write
     w("HIERARCHY\n")
@@ -357,14 +414,15 @@ def format_bvh(data: BvhData, precision: int = 6) -> str:
             w(f"{ind}\tEnd Site\n{ind}\t{{\n{ind}\t\tOFFSET 0.0 0.0 0.0\n{ind}\t}}\n")
         w(f"{ind}}}\n")
 
-    roots = children[-1]
-    if len(roots) != 1:
-        raise ValueError(f"a BVH needs exactly one root, got {len(roots)}")
-    emit(roots[0], 0)
-    w(f"MOTION\nFrames: {data.num_frames}\nFrame Time: {data.frame_time:.8f}\n")
+    emit(children[-1][0], 0)
+    # 17 significant digits: the frame time reads back as the same double (1e-300 included)
+    w(f"MOTION\nFrames: {data.num_frames}\nFrame Time: {float(data.frame_time):.17g}\n")
     if data.motion.shape[1]:
+        order = depth_first_order(data.parents)
+        cols = np.concatenate([np.arange(data.channel_start[j], data.channel_start[j] + len(data.channels[j]),
+                                         dtype=np.int64) for j in order])
         buf = io.StringIO()
-        np.savetxt(buf, data.motion, fmt=f"%.{precision}f", delimiter=" ")
+        np.savetxt(buf, data.motion[:, cols], fmt=f"%.{precision}f", delimiter=" ")
         w(buf.getvalue())
     else:
         w("\n" * data.num_frames)
@@ -372,9 +430,10 @@ def format_bvh(data: BvhData, precision: int = 6) -> str:
 
 
 def write_bvh(path: str | os.PathLike, data: BvhData, precision: int = 6) -> None:
-    """Write atomically (temporary file, then rename); ``.gz`` compresses."""
+    """Write atomically (temporary file, then rename); ``.gz`` compresses. Nothing is written, and an
+    existing file is kept, when ``data`` fails :func:`check_writable`."""
     path = Path(path)
-    text = format_bvh(data, precision).encode("utf-8")
+    text = format_bvh(data, precision, str(path)).encode("utf-8")
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
     try:

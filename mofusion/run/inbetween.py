@@ -184,10 +184,8 @@ def fill_bvh(ckpt: str, bvh: str, keep: str, out: str, postprocessor: str | None
 
     module = load_finetuned(ckpt)
     skel = module.skeleton
-    m = load_bvh(bvh)
-    if list(m.skeleton.joint_names) != list(skel.joint_names):
-        raise MoFusionError(f"{bvh}: joints {list(m.skeleton.joint_names)[:6]}... do not match the model's skeleton "
-                            f"{list(skel.joint_names)[:6]}... ({skel.num_joints} joints)")
+    # matched by name: a file holds its joints depth first, the model's skeleton may not
+    m = load_bvh(bvh).conformed(skel, what=f"{bvh} (against the model's skeleton)")
     fps = float(module.native_meta["fps"])
     if abs(m.fps - fps) > 1e-3:
         raise MoFusionError(f"{bvh}: {m.fps:g} fps, the model runs at {fps:g} fps; resample the clip first")

@@ -58,6 +58,32 @@ class Motion:
     def to(self, dtype: torch.dtype) -> "Motion":
         return replace(self, rotations=self.rotations.to(dtype), translations=self.translations.to(dtype))
 
+    def reordered(self, names) -> "Motion":
+        """The clip with its joints in the order ``names`` (see :meth:`Skeleton.reordered`)."""
+        skel, perm = self.skeleton.reordered(names)
+        return Motion(skel, self.rotations[:, perm], self.translations[:, perm], fps=self.fps, name=self.name)
+
+    def conformed(self, skeleton: Skeleton, what: str = "clip") -> "Motion":
+        """The clip with its joints matched by name to ``skeleton``'s order and tree.
+
+        A BVH read back arrives in file (depth-first) order, whatever order the skeleton it was written
+        from used; this is the one place that puts it back. Raises :class:`SkeletonError` naming
+        ``what`` when the joint names or the parent of any joint differ.
+        """
+        mine, theirs = self.skeleton.joint_names, skeleton.joint_names
+        if set(mine) != set(theirs) or len(mine) != len(theirs):
+            missing = [n for n in theirs if n not in mine]
+            extra = [n for n in mine if n not in theirs]
+            raise SkeletonError(f"{what}: its joints do not match skeleton {skeleton.name!r} ({skeleton.num_joints} "
+                                f"joints): missing {missing[:8]}, unexpected {extra[:8]}")
+        out = self if mine == theirs else self.reordered(theirs)
+        for j, (p, q) in enumerate(zip(out.skeleton.parents, skeleton.parents)):
+            if p != q:
+                pn = lambda k: theirs[k] if k >= 0 else None  # noqa: E731
+                raise SkeletonError(f"{what}: joint {theirs[j]!r} has parent {pn(p)!r}, skeleton "
+                                    f"{skeleton.name!r} gives it {pn(q)!r}")
+        return out
+
 
 def guess_unit(height: float) -> tuple[str, float]:
     """Pick the unit whose scale turns a foot-to-head bone-length sum into ~1.65 m.

@@ -47,7 +47,7 @@ import torch
 
 from mofusion.errors import RetargetError
 from mofusion.geometry import best_fit_rotation, minimal_rotation, rotation_about_axis, twist_angle
-from mofusion.skeleton.aliases import DEFAULT_ALIASES, strip_namespace
+from mofusion.skeleton.aliases import DEFAULT_ALIASES, candidates, strip_namespace
 from mofusion.skeleton.canonical import canonical_skeleton
 from mofusion.skeleton.motion import UNIT_CANDIDATES, Motion
 from mofusion.skeleton.skeleton import Skeleton
@@ -72,10 +72,15 @@ def map_joints(
     src_names = {strip_namespace(n): i for i, n in enumerate(source.joint_names)}
     best: tuple[int, str, dict[int, int]] = (-1, "", {})
     for conv, table in tables.items():
-        m = {}
-        for tname, sname in table.items():
-            if tname in target.joint_names and sname in src_names:
+        m, used = {}, set()
+        for tname, value in table.items():
+            if tname not in target.joint_names:
+                continue
+            # the first candidate the rig has that no earlier entry took
+            sname = next((c for c in candidates(value) if c in src_names and c not in used), None)
+            if sname is not None:
                 m[target.index(tname)] = src_names[sname]
+                used.add(sname)
         if len(m) > best[0]:
             best = (len(m), conv, m)
     n, conv, mapping = best

@@ -155,6 +155,34 @@ class Skeleton:
         L[0] = 0.0
         return L
 
+    def reordered(self, names) -> tuple["Skeleton", list[int]]:
+        """The same tree with its joints in the order ``names`` (parents before children).
+
+        Returns (skeleton, perm) with ``perm[k]`` the index in ``self`` of new joint k, so per-joint
+        arrays ``x[..., perm, :]`` follow the new order. Raises :class:`SkeletonError` naming the joints
+        that are missing or extra, or the first joint that would come before its parent.
+        """
+        names = tuple(names)
+        missing = [n for n in self.joint_names if n not in names]
+        extra = [n for n in names if n not in self.joint_names]
+        if missing or extra or len(names) != self.num_joints:
+            raise SkeletonError(f"skeleton {self.name!r}: cannot reorder its joints to the given names "
+                                f"(missing {missing[:8]}, not in the skeleton {extra[:8]})")
+        perm = [self.joint_names.index(n) for n in names]
+        new_of = {old: k for k, old in enumerate(perm)}
+        parents = tuple(-1 if self.parents[old] < 0 else new_of[self.parents[old]] for old in perm)
+        for k, p in enumerate(parents):
+            if (k == 0) != (p < 0) or p >= k:
+                raise SkeletonError(f"skeleton {self.name!r}: in the order given, joint {names[k]!r} does not "
+                                    "follow its parent (the root must be first and parents before children)")
+        skel = Skeleton(
+            joint_names=names, parents=parents, offsets=self.offsets[perm],
+            end_sites={new_of[k]: v for k, v in self.end_sites.items()},
+            translated=tuple(self.translated[o] for o in perm), channels=tuple(self.channels[o] for o in perm),
+            unit=self.unit, name=self.name, collapsed_root=self.collapsed_root,
+        )
+        return skel, perm
+
     def path_to_root(self, j: int) -> list[int]:
         out = [j]
         while self.parents[out[-1]] >= 0:
@@ -226,8 +254,8 @@ class Skeleton:
         """
         g = self.groups
         L = self.bone_lengths()
-        foot = g["left_leg"][-1]
-        top = g["head"][-1] if g["head"] else g["spine"][-1]
+        foot = _main_chain_end(self, g["left_leg"])
+        top = _main_chain_end(self, g["head"]) if g["head"] else g["spine"][-1]
         up_path = set(self.path_to_root(foot)) ^ set(self.path_to_root(top))
         return float(sum(L[j] for j in up_path))
 
@@ -259,35 +287,56 @@ def side_from_name(name: str) -> int:
 def topology_groups(skel: Skeleton) -> dict[str, list[int]]:
     """Group joints from the tree alone: root, legs, spine, arms, head.
 
-    * Joints above the first branching joint (the pelvis) are the ``root`` group,
-      with the pelvis itself.
-    * Among the pelvis's children the spine is the largest subtree; the legs are
-      the symmetric pair (equal subtree sizes) among the others.
-    * The spine runs up to the first branching joint (the chest, included); the
-      chest's symmetric pair of subtrees are the arms, what remains is the head.
-    * Left and right come from joint names where they say so, else from the
-      rest-pose x coordinate (+x is the body's left, as on the canonical skeleton).
+    * The pelvis is the first branching joint below the root that carries a pair of legs; the joints
+      on the way to it are the ``root`` group, with the pelvis itself.
+    * Legs are a symmetric pair (equal subtree sizes, at least :data:`MIN_LEG_JOINTS` joints each:
+      hip, knee, ankle) among the pelvis's children, or among the children of a joint one or two
+      levels below it that carries both thighs apart from the spine (Reallusion CC's
+      ``CC_Base_Hip -> CC_Base_Pelvis -> thighs`` beside ``CC_Base_Hip -> CC_Base_Waist -> spine``).
+      Such carrier joints join the ``root`` group. A first branching joint whose other children are
+      no legs (Unreal's ``root`` carrying ``pelvis`` and IK bones) hands over to its largest child.
+    * Among the pelvis's children the spine is the largest subtree (the legs' carrier excluded).
+    * The spine runs up to the first branching joint (the chest, included); the chest's symmetric
+      pair of subtrees are the arms, what remains is the head.
+    * Left and right come from joint names where they say so, else from the rest-pose x coordinate
+      (+x is the body's left, as on the canonical skeleton).
 
-    Returns a dict with keys :data:`GROUP_NAMES`, each a list of joint indices in
-    tree order (``head`` may be empty).
+    Returns a dict with keys :data:`GROUP_NAMES`, each a list of joint indices in tree order (``head``
+    may be empty). Raises :class:`SkeletonError` naming the joint where grouping failed and what it
+    found there.
     """
     ch = skel.children
     size = [len(skel.subtree(j)) for j in range(skel.num_joints)]
+    nm = skel.joint_names
+
+    def describe(joints) -> str:
+        return ", ".join(f"{nm[k]!r} ({size[k]} joints)" for k in joints) or "none"
+
     root_chain = [0]
-    while len(ch[root_chain[-1]]) == 1:
-        root_chain.append(ch[root_chain[-1]][0])
-    pelvis = root_chain[-1]
-    kids = ch[pelvis]
-    if len(kids) < 3:
-        raise SkeletonError(
-            f"skeleton {skel.name!r}: pelvis {skel.joint_names[pelvis]!r} has {len(kids)} children; "
-            "topology grouping needs two legs and a spine"
-        )
-    spine_root = max(kids, key=lambda k: size[k])
-    others = [k for k in kids if k != spine_root]
-    legs = _symmetric_pair(others, size)
-    if legs is None:
-        raise SkeletonError(f"skeleton {skel.name!r}: no symmetric pair of legs under {skel.joint_names[pelvis]!r}")
+    tried: list[str] = []
+    while True:
+        while len(ch[root_chain[-1]]) == 1:
+            root_chain.append(ch[root_chain[-1]][0])
+        pelvis = root_chain[-1]
+        kids = ch[pelvis]
+        if not kids:
+            raise SkeletonError(f"skeleton {skel.name!r}: cannot find the legs" + "".join(tried) +
+                                f"; no joint below {nm[0]!r} has two or more children (a pelvis)")
+        found = _find_legs(skel, pelvis, size)
+        if found is not None:
+            legs, carriers = found
+            break
+        tried.append(f"; {nm[pelvis]!r} carries {describe(kids)}, and no pair of legs (two equal subtrees of "
+                     f"at least {MIN_LEG_JOINTS} joints) among them or up to two joints below them")
+        if len(kids) < 2 or len(tried) > 1:  # hand over once, past helper bones beside the pelvis
+            raise SkeletonError(f"skeleton {skel.name!r}: cannot find the legs" + "".join(tried))
+        root_chain.append(max(kids, key=lambda k: size[k]))  # IK or helper bones beside the real pelvis
+    leg_branch = carriers[0] if carriers else None
+    spine_cands = [k for k in kids if k not in legs and k != leg_branch]
+    if not spine_cands:
+        raise SkeletonError(f"skeleton {skel.name!r}: pelvis {nm[pelvis]!r} carries the legs {describe(legs)} but "
+                            "no spine beside them")
+    spine_root = max(spine_cands, key=lambda k: size[k])
     spine = [spine_root]
     while len(ch[spine[-1]]) == 1:
         spine.append(ch[spine[-1]][0])
@@ -295,30 +344,33 @@ def topology_groups(skel: Skeleton) -> dict[str, list[int]]:
     ckids = ch[chest]
     arms = _symmetric_pair(ckids, size) if len(ckids) >= 2 else None
     if arms is None:
-        raise SkeletonError(f"skeleton {skel.name!r}: no symmetric pair of arms under {skel.joint_names[chest]!r}")
+        raise SkeletonError(f"skeleton {skel.name!r}: no symmetric pair of arms under the chest {nm[chest]!r}, "
+                            f"which carries {describe(ckids)}")
     head: list[int] = []
     for k in ckids:
         if k not in arms:
             head.extend(skel.subtree(k))
-    # pelvis children that are neither legs nor spine (a tail...) join the root group
-    extra = [j for k in others if k not in legs for j in skel.subtree(k)]
+    # joints beside the legs and the spine (a tail, IK bones, the legs' carrier and its other children)
+    side_roots = [k for j in root_chain for k in ch[j] if k not in root_chain and k not in legs and k != spine_root]
+    side_roots += [k for c in carriers for k in ch[c] if k not in carriers and k not in legs]
+    extra = [j for k in side_roots if k not in carriers for j in skel.subtree(k)] + list(carriers)
     rest = skel.rest_positions()
 
     def side(chain_root: int) -> float:
-        votes = sum(side_from_name(skel.joint_names[j]) for j in skel.subtree(chain_root))
+        votes = sum(side_from_name(nm[j]) for j in skel.subtree(chain_root))
         return votes if votes != 0 else float(np.sign(rest[skel.subtree(chain_root)][:, 0].mean() - rest[pelvis, 0]))
 
     def order(pair):
         a, b = pair
         sa, sb = side(a), side(b)
         if sa == sb:
-            raise SkeletonError(f"skeleton {skel.name!r}: cannot tell left from right for {skel.joint_names[a]!r}")
+            raise SkeletonError(f"skeleton {skel.name!r}: cannot tell left from right for {nm[a]!r} and {nm[b]!r}")
         return (a, b) if sa > sb else (b, a)
 
     ll, rl = order(legs)
     la, ra = order(arms)
     return {
-        "root": sorted(root_chain + extra),
+        "root": sorted(set(root_chain + extra)),
         "left_leg": skel.subtree(ll),
         "right_leg": skel.subtree(rl),
         "spine": spine,
@@ -326,6 +378,47 @@ def topology_groups(skel: Skeleton) -> dict[str, list[int]]:
         "right_arm": skel.subtree(ra),
         "head": sorted(head),
     }
+
+
+#: a leg has at least a hip, a knee and an ankle
+MIN_LEG_JOINTS = 3
+
+
+def _find_legs(skel: Skeleton, pelvis: int, size: list[int]) -> tuple[tuple[int, int], list[int]] | None:
+    """((left-or-right leg, other leg), carriers): the legs directly under ``pelvis``, or under a chain
+    of at most two carrier joints below one of its children; None when there are none."""
+    ch = skel.children
+
+    def legs_among(cands):
+        return _symmetric_pair([k for k in cands if size[k] >= MIN_LEG_JOINTS], size)
+
+    direct = legs_among(ch[pelvis])
+    if direct is not None:
+        return direct, []
+    spine_side = max(ch[pelvis], key=lambda k: size[k])  # the spine, arms and head outweigh the legs
+    for k in ch[pelvis]:
+        if k == spine_side:
+            continue
+        chain = [k]
+        for _ in range(2):
+            pair = legs_among(ch[chain[-1]])
+            if pair is not None:
+                return pair, chain
+            if len(ch[chain[-1]]) != 1:
+                break
+            chain.append(ch[chain[-1]][0])
+    return None
+
+
+def _main_chain_end(skel: Skeleton, group: list[int]) -> int:
+    """The last joint of a group's chain from its first joint, following the largest subtree (a head's
+    chain ends at the head, not at an eye or a jaw that happens to have a larger index)."""
+    j = group[0]
+    while True:
+        kids = [k for k in skel.children[j] if k in group]
+        if not kids:
+            return j
+        j = max(kids, key=lambda k: len(skel.subtree(k)))
 
 
 def _symmetric_pair(cands: list[int], size: list[int]) -> tuple[int, int] | None:

@@ -133,16 +133,6 @@ def test_written_files_read_by_bvhio_same_world_positions(tmp_path):
             assert np.abs(theirs - ours[f]).max() < 1e-3, src
 
 
-@pytest.mark.skipif(shutil.which("blender") is None, reason="blender is not installed")
-def test_blender_imports_written_file(tmp_path):
-    m = load_bvh(cmu_files()[-1])
-    out = tmp_path / "b.bvh"
-    save_bvh(out, m.slice(0, 10))
-    script = f"import bpy; bpy.ops.import_anim.bvh(filepath={str(out)!r}); print('IMPORTED', len(bpy.data.objects))"
-    r = subprocess.run(["blender", "-b", "--python-expr", script], capture_output=True, text=True, timeout=300)
-    assert "IMPORTED" in r.stdout, r.stdout + r.stderr
-
-
 def test_every_shared_bvh_parses():
     files = bandai_files() + cmu_files()
     assert len([f for f in files if "bandai" in str(f)]) == 594

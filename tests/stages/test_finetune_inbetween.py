@@ -4,6 +4,9 @@ A LaFAN1-like rig (22 joints, its own rest pose and axes) stands in for a native
 
 from __future__ import annotations
 
+import shutil
+
+import numpy as np
 import pytest
 import torch
 
@@ -69,7 +72,8 @@ def test_fill_keeps_known_frames_and_writes_a_readable_bvh(runs, tmp_path):
     assert "15 kept" in info
     a, b = bvhio.readAsHierarchy(str(src)), bvhio.readAsHierarchy(str(out))
     assert [j.Name for j, _, _ in a.layout()] == [j.Name for j, _, _ in b.layout()]
-    from mofusion.skeleton.motion import load_bvh
+    from mofusion.skeleton.motion import load_bvh, save_bvh
+    from tests.bvh_oracle import names_in_file
 
     ma, mb = load_bvh(src), load_bvh(out)
     assert mb.num_frames == ma.num_frames
@@ -79,6 +83,33 @@ def test_fill_keeps_known_frames_and_writes_a_readable_bvh(runs, tmp_path):
     assert not torch.allclose(mb.rotations[10:20], ma.rotations[10:20], atol=1e-3)
     for post in ("vanilla", "repaint"):
         fill_bvh(str(ckpt), str(src), "0-9,20-24", str(tmp_path / f"{post}.bvh"), postprocessor=post, steps=3)
+    # on the file, by name (bvhio): the kept frames are the input's; the filled ones are the model's
+    from tests.bvh_oracle import blender_world, world_by_name
+
+    ws, wo = world_by_name(src), world_by_name(out)
+    assert set(ws) == set(wo)
+    assert max(np.abs(wo[n][kept] - ws[n][kept]).max() for n in ws) < 1e-3
+    mem = {n: p for n, p in zip(mb.skeleton.joint_names, mb.positions().numpy().transpose(1, 0, 2))}
+    assert max(np.abs(wo[n] - mem[n]).max() for n in ws) < 1e-3
+    # an input that nests its joints in another order (right leg first) is matched by name
+    sk = ma.skeleton
+
+    def right_first(j):
+        yield sk.joint_names[j]
+        for c in sorted(sk.children[j], key=lambda c: "Right" not in sk.joint_names[c]):
+            yield from right_first(c)
+
+    swapped = ma.reordered(list(right_first(0)))
+    src2 = tmp_path / "right_first.bvh"
+    save_bvh(src2, swapped)
+    assert names_in_file(src2) != names_in_file(src)
+    out2 = tmp_path / "filled2.bvh"
+    fill_bvh(str(ckpt), str(src2), "0-9,20-24", str(out2), postprocessor="delta", steps=3)
+    w2 = world_by_name(out2)
+    assert max(np.abs(w2[n] - wo[n]).max() for n in ws) < 1e-3  # the same fill, whatever the file's order
+    if shutil.which("blender"):
+        seen = blender_world([out], [0, 12], tmp_path)[str(out)]
+        assert max(np.abs(seen[n] - wo[n][[0, 12]]).max() for n in ws) < 1e-2
 
 
 def test_fill_is_seeded_and_batched_equals_unbatched(runs):

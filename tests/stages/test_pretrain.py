@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import shutil
 import subprocess
 import sys
 
@@ -128,6 +129,23 @@ def test_sample_command_uses_the_checkpoint_alone(tmp_path):
     assert len(list(out.glob("*.bvh"))) == 3 and len(list(out.glob("*.npz"))) == 3
     z = np.load(out / "sample_00.npz")
     assert z["features"].shape == (30, 204) and z["positions"].shape == (30, 22, 3)
+    # the BVH as written, read by bvhio and matched by name, holds the sampled motion (the npz's FK)
+    from mofusion.skeleton import canonical_skeleton
+    from tests.bvh_oracle import blender_world, world_by_name
+
+    names = canonical_skeleton().joint_names
+    for i in range(3):
+        P = np.load(out / f"sample_{i:02d}.npz")["positions"]
+        seen = world_by_name(out / f"sample_{i:02d}.bvh")
+        assert max(np.abs(seen[n] - P[:, k]).max() for k, n in enumerate(names)) < 1e-4
+    if shutil.which("blender"):
+        seen = blender_world([out / "sample_00.bvh"], [0, 29], tmp_path)[str(out / "sample_00.bvh")]
+        assert max(np.abs(seen[n] - z["positions"][[0, 29], k]).max() for k, n in enumerate(names)) < 1e-3
+    for bad in (["--frames", "0"], ["--frames", "-3"], ["--num", "0"], ["--steps", "0"]):
+        r = subprocess.run([sys.executable, "-m", "mofusion", "sample", "--ckpt", str(run / "checkpoints" / "last.ckpt"),
+                            "--out", str(tmp_path / "bad"), *bad], capture_output=True, text=True, timeout=300)
+        assert r.returncode == 2 and r.stderr.count("\n") == 1 and bad[0] in r.stderr, r.stderr
+        assert not (tmp_path / "bad").exists()
     r = subprocess.run([sys.executable, "-m", "mofusion", "sample", "--ckpt", str(tmp_path / "none.ckpt"),
                         "--out", str(out)], capture_output=True, text=True, timeout=300)
     assert r.returncode == 2 and "no such checkpoint" in r.stderr
