@@ -171,15 +171,103 @@ def cache_key(name: str, source: MotionSource, items: list[Item], opts: PrepareO
     return hashlib.sha256(json.dumps(payload, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 
+#: seconds between "still waiting" messages while another live prepare holds the lock
+LOCK_REPORT_EVERY = 30.0
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def lock_holder(path: Path) -> int | None:
+    """The PID of the live process holding the lock file ``path``, or None when it is free.
+
+    POSIX record locks (``fcntl.lockf``) belong to one process: forked workers do not inherit them,
+    and the kernel drops them when their holder dies, however it dies (SIGKILL included), so a
+    lock whose holder is gone never blocks. (``flock`` locks were shared with the forked prepare
+    workers, which outlived a killed parent and held the lock forever.)
+    """
+    if not path.exists():
+        return None
+    with open(path, "a+") as f:
+        try:
+            fcntl.lockf(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            f.seek(0)
+            try:
+                return int(f.read().split()[0])
+            except (ValueError, IndexError):
+                return -1  # held, by a process that has not written its PID yet
+        fcntl.lockf(f, fcntl.LOCK_UN)
+    return None
+
+
 @contextmanager
 def _lock(path: Path):
+    """Hold ``path`` exclusively; while another live process holds it, say which, every
+    :data:`LOCK_REPORT_EVERY` seconds."""
     path.parent.mkdir(parents=True, exist_ok=True)
     with open(path, "a+") as f:
-        fcntl.flock(f, fcntl.LOCK_EX)
+        t0 = time.monotonic()
+        next_report = 0.0
+        while True:
+            try:
+                fcntl.lockf(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                break
+            except OSError:
+                waited = time.monotonic() - t0
+                if waited >= next_report:
+                    f.seek(0)
+                    holder = (f.read().split() or ["?"])[0]
+                    log.warning("waiting for the prepare lock %s, held by live process %s (waited %.0f s); "
+                                "it is released when that process ends", path, holder, waited)
+                    next_report = waited + LOCK_REPORT_EVERY
+                time.sleep(0.2)
         try:
+            f.seek(0)
+            f.truncate()
+            f.write(f"{os.getpid()}\n")
+            f.flush()
             yield
         finally:
-            fcntl.flock(f, fcntl.LOCK_UN)
+            f.seek(0)
+            f.truncate()
+            f.flush()
+            fcntl.lockf(f, fcntl.LOCK_UN)
+
+
+def _clean_stale(root: Path, name: str, key: str) -> list[str]:
+    """Remove temporary build folders of this corpus left by prepares that died (their PID is in the
+    folder name); return what was removed."""
+    removed = []
+    for tmp in root.glob(f".tmp-{name}-{key}-*"):
+        try:
+            pid = int(tmp.name.rsplit("-", 1)[1])
+        except ValueError:
+            continue
+        if pid != os.getpid() and not _pid_alive(pid):
+            shutil.rmtree(tmp, ignore_errors=True)
+            removed.append(tmp.name)
+    return removed
+
+
+def _die_with_parent() -> None:
+    """Linux: the kernel sends this process SIGKILL when its parent dies, so pool workers never outlive
+    a killed prepare (PR_SET_PDEATHSIG)."""
+    try:
+        import ctypes
+        import signal
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, int(signal.SIGKILL), 0, 0, 0)  # PR_SET_PDEATHSIG = 1
+    except (OSError, AttributeError):
+        pass  # not Linux: the POSIX lock above still never blocks on a dead holder
 
 
 # ----------------------------------------------------------------------------- workers
@@ -189,6 +277,7 @@ _W: dict = {}
 def _init_worker(source: MotionSource, plans: dict, opts: PrepareOptions, pool: bool = False):
     if pool:  # one thread per worker process; never change the main process's threads
         torch.set_num_threads(1)
+        _die_with_parent()
     _W.update(source=source, plans=dict(plans), opts=opts)
 
 
@@ -302,6 +391,10 @@ def prepare(name: str, source_cfg, opts: PrepareOptions | None = None, force: bo
         stale = [p.name for p in root.glob(f"{name}-*") if p.is_dir() and p != final]
         if stale:
             log.info("%s: inputs changed; not using older caches %s", name, stale)
+        cleaned = _clean_stale(root, name, key)
+        if cleaned:
+            log.warning("%s: removed %d unfinished build folder(s) of prepares that died: %s", name, len(cleaned),
+                        ", ".join(cleaned))
         corpus = _build(name, source, items, opts, key, root, final)
     return corpus
 

@@ -12,7 +12,7 @@ import torch
 
 from mofusion.data.datamodule import MotionDataModule
 from mofusion.run.config import ConfigError, ExperimentConfig, to_dict
-from mofusion.run.trainer import build_trainer, resolve_run_dir, resume_path, write_config
+from mofusion.run.trainer import build_trainer, resume_path, run_folder
 from mofusion.stages.pretrain import data_meta
 
 
@@ -32,10 +32,6 @@ def _backbone_hparams(path: str) -> dict:
 def run_finetune_inbetween(cfg: ExperimentConfig) -> Path:
     """Fine-tune for in-betweening from ``init_from`` (a warm-up checkpoint, or a pretraining one for
     ``adapter.kind=none``); writes ``finished.json`` when training completes."""
-    from mofusion.run.pretrain import mark_finished
-    from mofusion.stages.adapter_warmup import canonical_frames
-    from mofusion.stages.finetune_inbetween import InbetweenFinetuneModule, load_finetune_init
-
     if cfg.run.threads:
         torch.set_num_threads(int(cfg.run.threads))
     if not cfg.run.init_from:
@@ -44,12 +40,19 @@ def run_finetune_inbetween(cfg: ExperimentConfig) -> Path:
     if cfg.data.min_frames < need:
         raise ConfigError(f"data.min_frames={cfg.data.min_frames}: in-betweening windows need context + max_gap + "
                           f"target_frames = {need} frames")
-    run_dir = resolve_run_dir(cfg)
-    write_config(cfg, run_dir)
+    backbone = _backbone_hparams(cfg.run.init_from)
+    with run_folder(cfg) as run_dir:
+        return _finetune_inbetween(cfg, run_dir, backbone)
+
+
+def _finetune_inbetween(cfg: ExperimentConfig, run_dir: Path, backbone: dict) -> Path:
+    from mofusion.run.pretrain import mark_finished
+    from mofusion.stages.adapter_warmup import canonical_frames
+    from mofusion.stages.finetune_inbetween import InbetweenFinetuneModule, load_finetune_init
+
     L.seed_everything(cfg.run.seed, workers=True, verbose=False)
     dm = MotionDataModule(cfg.data)
     dm.open()
-    backbone = _backbone_hparams(cfg.run.init_from)
     total = cfg.optim.total_steps or cfg.trainer.max_steps
     module = InbetweenFinetuneModule(backbone=backbone, adapter=asdict(cfg.adapter), native_meta=data_meta(dm),
                                      inbetween=asdict(cfg.inbetween), optim=asdict(cfg.optim), seed=cfg.run.seed,

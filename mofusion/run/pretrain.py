@@ -12,7 +12,7 @@ import torch
 
 from mofusion.data.datamodule import MotionDataModule
 from mofusion.run.config import ConfigError, ExperimentConfig, to_dict
-from mofusion.run.trainer import build_trainer, resolve_run_dir, resume_path, write_config
+from mofusion.run.trainer import build_trainer, resume_path, run_folder
 from mofusion.stages.pretrain import PretrainModule, data_meta, module_config
 
 log = logging.getLogger("mofusion.run")
@@ -54,11 +54,13 @@ def run_pretrain(cfg: ExperimentConfig) -> Path:
         torch.set_num_threads(int(cfg.run.threads))
     from mofusion.run.trainer import launch_rank
 
-    run_dir = resolve_run_dir(cfg)
-    run_dir.mkdir(parents=True, exist_ok=True)
-    if launch_rank() == 0:
-        os.environ["MOFUSION_RUN_DIR"] = str(run_dir)  # for the child ranks Lightning's ddp launches
-        write_config(cfg, run_dir)
+    with run_folder(cfg) as run_dir:
+        if launch_rank() == 0:
+            os.environ["MOFUSION_RUN_DIR"] = str(run_dir)  # for the child ranks Lightning's ddp launches
+        return _pretrain(cfg, run_dir)
+
+
+def _pretrain(cfg: ExperimentConfig, run_dir: Path) -> Path:
     L.seed_everything(cfg.run.seed, workers=True, verbose=False)
     dm = MotionDataModule(cfg.data)
     dm.open()
@@ -102,17 +104,19 @@ def run_pretrain(cfg: ExperimentConfig) -> Path:
 
 def run_adapter_warmup(cfg: ExperimentConfig) -> Path:
     """``mofusion adapt init_from=PRETRAIN_CKPT data=... data.skeleton=native adapter=skeleton``."""
-    from dataclasses import asdict
-
-    from mofusion.stages.adapter_warmup import AdapterWarmupModule, canonical_frames
-
     if not cfg.run.init_from:
         raise ConfigError("adapter warm-up starts from a pretraining checkpoint: pass init_from=PATH")
     if not Path(cfg.run.init_from).exists():
         raise ConfigError(f"init_from: no checkpoint at {cfg.run.init_from}")
-    run_dir = resolve_run_dir(cfg)
-    run_dir.mkdir(parents=True, exist_ok=True)
-    write_config(cfg, run_dir)
+    with run_folder(cfg) as run_dir:
+        return _adapter_warmup(cfg, run_dir)
+
+
+def _adapter_warmup(cfg: ExperimentConfig, run_dir: Path) -> Path:
+    from dataclasses import asdict
+
+    from mofusion.stages.adapter_warmup import AdapterWarmupModule, canonical_frames
+
     L.seed_everything(cfg.run.seed, workers=True, verbose=False)
     dm = MotionDataModule(cfg.data)
     dm.open()

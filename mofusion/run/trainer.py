@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import logging
 import os
+import shutil
+from contextlib import contextmanager
 from pathlib import Path
 
 import lightning as L
@@ -101,13 +103,63 @@ def plot_losses(train, val, path: Path) -> None:
     os.replace(tmp, path)
 
 
+def _resume_step(cfg: ExperimentConfig, run_dir: Path) -> int | None:
+    """The global step a resumed run continues from (None for a fresh run)."""
+    if not cfg.run.resume:
+        return None
+    p = Path(resume_path(cfg, run_dir))
+    return int(torch.load(p, map_location="cpu", weights_only=False, mmap=True).get("global_step", 0))
+
+
+def _resumable_csv_logger(run_dir: Path, resume_step: int | None):
+    """Lightning's CSVLogger deletes ``metrics.csv`` when its folder exists; a resumed run must keep
+    its history. This one keeps the rows logged before ``resume_step`` (the checkpoint's step; rows
+    past it were logged by the interrupted run after its last checkpoint, and the resumed run logs
+    those steps again) and appends, so every step appears exactly once."""
+    import csv
+
+    from lightning.pytorch.loggers import CSVLogger
+    from lightning.pytorch.loggers.csv_logs import ExperimentWriter
+
+    class _KeepingWriter(ExperimentWriter):
+        def _check_log_dir_exists(self) -> None:
+            path = Path(self.metrics_file_path)
+            if resume_step is None or not path.is_file():
+                return super()._check_log_dir_exists()
+            with open(path, newline="") as f:
+                reader = csv.DictReader(f)
+                header = list(reader.fieldnames or [])
+                rows = [r for r in reader if r.get("step", "") == "" or int(float(r["step"])) < resume_step]
+            tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+            with open(tmp, "w", newline="") as f:
+                w = csv.DictWriter(f, fieldnames=header)
+                w.writeheader()
+                w.writerows(rows)
+            os.replace(tmp, path)
+            self.metrics_keys = sorted(header)
+
+    class ResumableCSVLogger(CSVLogger):
+        @property
+        def experiment(self):
+            if self._experiment is None:
+                self._fs.makedirs(self.root_dir, exist_ok=True)
+                self._experiment = _KeepingWriter(log_dir=self.log_dir)
+            return self._experiment
+
+    return ResumableCSVLogger(save_dir=str(run_dir), name="csv", version="")
+
+
 def build_loggers(cfg: ExperimentConfig, run_dir: Path) -> list:
-    from lightning.pytorch.loggers import CSVLogger, TensorBoardLogger
+    """The configured loggers. A resumed run (``run.resume``) continues each one's history: the CSV
+    file keeps its earlier rows, TensorBoard drops events past the checkpoint's step (``purge_step``),
+    and wandb resumes the same run id."""
+    from lightning.pytorch.loggers import TensorBoardLogger
 
     lc = cfg.logger
     out = []
+    step = _resume_step(cfg, run_dir)
     if lc.csv:
-        out.append(CSVLogger(save_dir=str(run_dir), name="csv", version=""))
+        out.append(_resumable_csv_logger(run_dir, step))
     if lc.wandb:
         mode = lc.wandb_mode or os.environ.get("WANDB_MODE") or "offline"
         os.environ.setdefault("WANDB_SILENT", "true")
@@ -118,13 +170,14 @@ def build_loggers(cfg: ExperimentConfig, run_dir: Path) -> list:
         # the id names this folder on this machine: same-named runs elsewhere stay separate runs
         rid = f"{run_dir.name}-{hashlib.sha1(str(run_dir.resolve()).encode()).hexdigest()[:8]}"
         out.append(WandbLogger(project=lc.project, name=run_dir.name, save_dir=str(run_dir), offline=mode == "offline",
-                               mode=mode, id=rid))
+                               mode=mode, id=rid, resume="allow" if step is not None else None))
     if lc.tensorboard:
         import importlib.util
 
         if not (importlib.util.find_spec("tensorboard") or importlib.util.find_spec("tensorboardX")):
             raise ConfigError("logger.tensorboard=true needs the tensorboard package: pip install 'mofusion[tensorboard]'")
-        out.append(TensorBoardLogger(save_dir=str(run_dir), name="tensorboard", version=""))
+        out.append(TensorBoardLogger(save_dir=str(run_dir), name="tensorboard", version="",
+                                     **({"purge_step": step} if step is not None else {})))
     return out
 
 
@@ -239,6 +292,31 @@ def resume_path(cfg: ExperimentConfig, run_dir: Path) -> str | None:
     if not p.exists():
         raise ConfigError(f"run.resume={r}: no checkpoint at {p}")
     return str(p)
+
+
+@contextmanager
+def run_folder(cfg: ExperimentConfig):
+    """Resolve the run folder, check a resume before anything is written or prepared, write the
+    config (rank 0), and yield the folder. A run that fails while its fresh folder still holds
+    nothing but ``config.yaml`` removes it, so a failed start never blocks its own ``run.name``."""
+    if cfg.trainer.max_steps == 0 or cfg.trainer.max_steps < -1:
+        raise ConfigError(f"trainer.max_steps={cfg.trainer.max_steps}: give a positive step count, or -1 to train "
+                          "until trainer.max_time")
+    run_dir = resolve_run_dir(cfg)
+    if cfg.run.resume:
+        resume_path(cfg, run_dir)  # raises now, not after the data prepare
+    fresh = not run_dir.exists() or not any(run_dir.iterdir())
+    rank0 = launch_rank() == 0
+    if rank0:
+        write_config(cfg, run_dir)
+    try:
+        yield run_dir
+    except BaseException:
+        if fresh and rank0 and run_dir.exists():
+            left = [q for q in run_dir.rglob("*") if q.is_file() and q.name != "config.yaml"]
+            if not left:
+                shutil.rmtree(run_dir, ignore_errors=True)
+        raise
 
 
 def write_config(cfg, run_dir: Path) -> None:

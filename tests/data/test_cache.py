@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -187,3 +188,52 @@ def test_native_accepts_one_hierarchy_with_per_clip_bone_lengths(tmp_path):
     c = prepare("bvh_folder", source_config("bvh_folder", {"root": str(root)}), _opts(tmp_path, skeleton="native"))
     assert c.summary["clips"] == 6 and c.summary["rigs"] == 2 and c.skeleton.num_joints == 22
     assert c.skeleton_id.startswith("bvh_folder-")
+
+
+def _children(pid: int) -> list[int]:
+    out = []
+    for task in Path(f"/proc/{pid}/task").glob("*"):
+        try:
+            out += [int(c) for c in (task / "children").read_text().split()]
+        except OSError:
+            pass
+    return out
+
+
+def test_killed_prepare_never_blocks_the_next_one(tmp_path):
+    """SIGKILL a prepare while its worker pool runs: the workers die with it, the lock is free, the next
+    prepare finishes in time and reports the unfinished build folder of the dead one it removed."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    root = tmp_path / "clips"
+    for i in range(40):
+        write_lafan1_like(root / f"walk{i}_subject1.bvh", seed=i, frames=400)
+    cache = tmp_path / "cache"
+    cmd = [sys.executable, "-m", "mofusion", "data", "prepare", "bvh_folder", f"root={root}",
+           f"cache_dir={cache}", "prepare_workers=2"]
+    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    deadline = time.monotonic() + 60
+    workers: list[int] = []
+    while time.monotonic() < deadline and len(workers) < 2 and p.poll() is None:
+        workers = [c for c in _children(p.pid)]
+        time.sleep(0.05)
+    assert len(workers) >= 2, "the worker pool never started"
+    locks = list(cache.glob(".bvh_folder-*.lock"))
+    assert locks and cache_mod.lock_holder(locks[0]) == p.pid  # the holder is named, and it is the parent
+    os.kill(p.pid, signal.SIGKILL)
+    p.wait(timeout=10)
+    time.sleep(1.0)
+    assert not [w for w in workers if Path(f"/proc/{w}").exists() and "zombie" not in
+                Path(f"/proc/{w}/status").read_text().lower()], "workers outlived their parent"
+    assert cache_mod.lock_holder(locks[0]) is None
+    # a build folder left by a dead prepare (its PID is gone) is removed and reported
+    key = locks[0].name[len(".bvh_folder-"):-len(".lock")]
+    (cache / f".tmp-bvh_folder-{key}-999999999").mkdir()
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert "removed 1 unfinished build folder" in r.stderr and "999999999" in r.stderr
+    assert not (cache / f".tmp-bvh_folder-{key}-999999999").exists()
+    assert (cache / f"bvh_folder-{key}" / "index.json").exists()

@@ -1,8 +1,6 @@
 """BVH reader and writer: round trips, a second reader (bvhio), malformed files, real data."""
 
 import gzip
-import shutil
-import subprocess
 
 import numpy as np
 import pytest

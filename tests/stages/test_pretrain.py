@@ -199,3 +199,36 @@ def test_condition_dropout_and_encoder_skipping():
 
     kept = [float((torch.rand(64, generator=step_generator(0, s, 0)) >= 0.5).float().mean()) for s in range(50)]
     assert 0.45 < sum(kept) / len(kept) < 0.55
+
+
+def test_resume_keeps_every_logger_history(tmp_path):
+    """Two resumes: the CSV log holds every step exactly once, TensorBoard's events too (where installed),
+    wandb continues the same run id; a failed start leaves no folder that blocks its name."""
+    import csv
+    import importlib.util
+
+    tb = importlib.util.find_spec("tensorboard") is not None
+    common = ["trainer.val_check_interval=4", "trainer.log_every_n_steps=1", "logger=default", "optim.total_steps=12",
+              "run.num_samples=0", "run.plot=false", "run.name=x"] + (["logger.tensorboard=true"] if tb else [])
+    for steps, resume in ((4, []), (8, ["run.resume=last"]), (12, ["run.resume=last"])):
+        run = run_pretrain(_cfg(tmp_path, *common, f"trainer.max_steps={steps}", *resume))
+    rows = [r for r in csv.DictReader(open(run / "csv" / "metrics.csv")) if r.get("train/loss")]
+    steps = [int(r["step"]) for r in rows]
+    assert sorted(steps) == list(range(12)), steps  # each step once, none lost to a resume
+    vals = [int(r["step"]) for r in csv.DictReader(open(run / "csv" / "metrics.csv")) if r.get("val/loss")]
+    assert len(vals) == len(set(vals)) == 3
+    runs = sorted((run / "wandb").glob("offline-run-*"))
+    assert runs and len({p.name.rsplit("-", 1)[-1] for p in runs}) == 1  # one wandb run id, resumed
+    if tb:
+        from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+        acc = EventAccumulator(str(run / "tensorboard"))
+        acc.Reload()
+        assert sorted({e.step for e in acc.Scalars("train/loss")}) == list(range(12))
+    # a failed start: resume with no checkpoint fails before any data work, and leaves nothing behind
+    with pytest.raises(ConfigError, match="no checkpoint"):
+        run_pretrain(_cfg(tmp_path, *common[:-1], "run.name=fresh", "run.resume=last", "trainer.max_steps=4"))
+    assert not (tmp_path / "runs" / "fresh").exists()
+    with pytest.raises(ConfigError, match=r"trainer.max_steps=-5: give a positive step count"):
+        run_pretrain(_cfg(tmp_path, *common[:-1], "run.name=neg", "trainer.max_steps=-5"))
+    assert not (tmp_path / "runs" / "neg").exists()
