@@ -9,6 +9,7 @@ fails exits with 3.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 
 from mofusion.errors import MoFusionError
@@ -65,8 +66,17 @@ def _cmd_bvh_positions(args) -> int:
     return 0
 
 
+#: the highest frame rate ``bvh retarget --fps`` resamples to (mocap runs at up to 480 Hz)
+MAX_FPS = 1000.0
+
+
 def _cmd_bvh_retarget(args) -> int:
+    import math
+
     from mofusion.run.retarget import retarget_file
+
+    if args.fps is not None and not (math.isfinite(args.fps) and 0 < args.fps <= MAX_FPS):
+        raise MoFusionError(f"--fps {args.fps:g}: give a frame rate above 0 and at most {MAX_FPS:g}")
 
     res = retarget_file(args.file, args.out, unit=args.unit, fps=args.fps)
     rep, out = res.report, res.written
@@ -164,9 +174,41 @@ def _cmd_inbetween(args) -> int:
 
     if not Path(args.ckpt).exists():
         raise MoFusionError(f"--ckpt {args.ckpt}: no such checkpoint")
+    _check_checkpoint(args.ckpt, "finetune_inbetween",
+                      "mofusion inbetween needs an in-betweening fine-tuned checkpoint (mofusion finetune or row)")
     info = fill_bvh(args.ckpt, args.bvh, args.keep, args.out, postprocessor=args.post, steps=args.steps, seed=args.seed)
     print(info)
     return 0
+
+
+def _checkpoint_stage(hp: dict) -> str:
+    """Which stage wrote a checkpoint, from its hyperparameters."""
+    if "inbetween" in hp:
+        return "finetune_inbetween"
+    if "backbone" in hp:
+        return "adapter_warmup"
+    if "model" in hp and "diffusion" in hp:
+        return "pretrain"
+    return "unknown"
+
+
+def _check_checkpoint(path: str, expect: str, need: str) -> None:
+    """A readable MoFusion checkpoint of stage ``expect``, or a one-line error naming the file and what it is."""
+    import pickle
+    import zipfile
+
+    import torch
+
+    try:
+        ck = torch.load(path, map_location="cpu", weights_only=False, mmap=True)
+    except (RuntimeError, pickle.UnpicklingError, EOFError, zipfile.BadZipFile, ValueError, OSError) as e:
+        raise MoFusionError(f"--ckpt {path}: not a readable checkpoint ({str(e).splitlines()[0][:120]})") from None
+    hp = ck.get("hyper_parameters") if isinstance(ck, dict) else None
+    if not isinstance(hp, dict):
+        raise MoFusionError(f"--ckpt {path}: not a MoFusion checkpoint (no hyper_parameters)")
+    stage = _checkpoint_stage(hp)
+    if stage != expect:
+        raise MoFusionError(f"--ckpt {path}: a {stage} checkpoint; {need}")
 
 
 def _cmd_sample(args) -> int:
@@ -180,6 +222,7 @@ def _cmd_sample(args) -> int:
             raise MoFusionError(f"{flag} {v}: must be at least 1")
     if not Path(args.ckpt).exists():
         raise MoFusionError(f"--ckpt {args.ckpt}: no such checkpoint")
+    _check_checkpoint(args.ckpt, "pretrain", "mofusion sample needs a pretraining checkpoint (mofusion pretrain)")
     module = PretrainModule.load_from_checkpoint(args.ckpt, map_location="cpu", weights_only=False)
     module.eval()
     steps = args.steps if args.steps < module.schedule.T else None
@@ -205,7 +248,7 @@ def build_parser() -> argparse.ArgumentParser:
     rt.add_argument("file")
     rt.add_argument("--out", required=True)
     rt.add_argument("--unit", default=None, help="source unit: m, cm, mm, inch, cmu (default: guessed)")
-    rt.add_argument("--fps", type=float, default=None, help="resample to this frame rate")
+    rt.add_argument("--fps", type=float, default=None, help=f"resample to this frame rate (0 < F <= {MAX_FPS:g})")
     rt.add_argument("--check", type=float, default=None, metavar="DEG",
                     help=f"exit with status {EXIT_CHECK_FAILED} when the written file's mean bone-direction error exceeds DEG degrees")
     rt.set_defaults(func=_cmd_bvh_retarget)
@@ -267,10 +310,21 @@ def main(argv: list[str] | None = None) -> int:
         return int(args.func(args) or 0)
     except MoFusionError as e:
         print(f"mofusion: error: {e}", file=sys.stderr)
-        return 2
-    except (OSError, ValueError, KeyError) as e:
-        print(f"mofusion: error: {type(e).__name__}: {e}", file=sys.stderr)
-        return 2
+        return EXIT_BAD_INPUT
+    except BrokenPipeError:
+        # the reader went away (`mofusion bvh info F | head`): stop quietly, as shell tools do
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 128 + 13
+    except KeyboardInterrupt:
+        print("mofusion: interrupted", file=sys.stderr)
+        return 130
+    except OSError as e:
+        where = f"{e.filename}: " if e.filename else ""
+        print(f"mofusion: error: {where}{e.strerror or e}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except ValueError as e:
+        print(f"mofusion: error: {e}", file=sys.stderr)
+        return EXIT_BAD_INPUT
 
 
 if __name__ == "__main__":

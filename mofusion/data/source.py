@@ -116,6 +116,8 @@ class MotionSource:
     def require_root(self, expected: str) -> Path:
         """The root folder, or a :class:`DataError` naming it and the expected layout."""
         root = self.root
+        if root.exists() and not root.is_dir():
+            raise DataError(f"{self.name}: data.{self.name}.root={root} is a file; expected a folder holding {expected}")
         if not root.is_dir():
             raise DataError(f"{self.name}: data folder {root} does not exist; expected {expected} "
                             f"(set data.{self.name}.root=/path or $MOFUSION_DATA)")

@@ -15,6 +15,7 @@ from __future__ import annotations
 import gzip
 import io
 import os
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -86,14 +87,25 @@ class BvhData:
 
 # ----------------------------------------------------------------------------- reading
 def _open_bytes(path: Path) -> bytes:
+    import stat
+    import zlib
+
+    try:
+        mode = path.stat().st_mode
+    except FileNotFoundError:
+        raise BvhError(str(path), None, "file not found") from None
+    except OSError as e:
+        raise BvhError(str(path), None, f"cannot read file: {e.strerror or e}") from None
+    if stat.S_ISDIR(mode):
+        raise BvhError(str(path), None, "is a folder, not a BVH file")
+    if not stat.S_ISREG(mode):  # a FIFO or a device would block the read forever
+        raise BvhError(str(path), None, "not a regular file (a pipe or a device?)")
     try:
         if path.name.endswith(".gz"):
             with gzip.open(path, "rb") as f:
                 return f.read()
         return path.read_bytes()
-    except FileNotFoundError:
-        raise BvhError(str(path), None, "file not found") from None
-    except (OSError, EOFError) as e:  # gzip.BadGzipFile is an OSError
+    except (OSError, EOFError, zlib.error) as e:  # gzip.BadGzipFile is an OSError
         raise BvhError(str(path), None, f"cannot read file: {e}") from None
 
 
@@ -106,12 +118,15 @@ def read_bvh(path: str | os.PathLike) -> BvhData:
 
 def parse_bvh(raw: bytes, path: str = "<bytes>") -> BvhData:
     """Parse BVH content given as bytes; ``path`` only labels error messages."""
+    if raw.startswith(b"\xef\xbb\xbf"):  # a UTF-8 byte-order mark, as some Windows tools write
+        raw = raw[3:]
     if b"\x00" in raw[:4096]:
         raise BvhError(path, None, "binary data, not a BVH text file")
-    try:
-        key = raw.index(b"MOTION")
-    except ValueError:
-        key = -1
+    # MOTION as a whole word on a line of its own, not inside a joint name ("MOTIONHead")
+    m = re.search(rb"(?m)^[ \t]*MOTION[ \t]*\r?$", raw)
+    key = m.start() if m else -1
+    if key >= 0:
+        key = raw.index(b"MOTION", key)
     head_bytes = raw if key < 0 else raw[:key]
     try:
         head = head_bytes.decode("utf-8")
@@ -161,9 +176,12 @@ def _parse_hierarchy(text: str, path: str, has_motion: bool):
     def take_float():
         t, ln = take(what="a number")
         try:
-            return float(t)
+            v = float(t)
         except ValueError:
             err(f"non-numeric value {t!r} in OFFSET", ln)
+        if not np.isfinite(v):
+            err(f"non-finite value {t!r} in OFFSET", ln)
+        return v
 
     if n == 0 or toks[0][0] != "HIERARCHY":
         err("file does not start with HIERARCHY", toks[0][1] if toks else 1)
@@ -190,6 +208,8 @@ def _parse_hierarchy(text: str, path: str, has_motion: bool):
             if parent == -2:
                 err("JOINT inside an End Site", ln)
             _, bln = take("{")
+            if name in names:
+                err(f"duplicate joint name {name!r} (first at joint {names.index(name)})", nln)
             idx = len(names)
             names.append(name)
             parents.append(parent)
@@ -250,7 +270,7 @@ def _parse_motion(buf: bytes, path: str, first_line: int, n_channels: int):
     def header(k, label):
         if len(lines) <= k:
             raise BvhError(path, first_line + k, f"truncated MOTION: missing '{label}' line")
-        s = lines[k].decode("latin-1").strip()
+        s = " ".join(lines[k].decode("latin-1").split())  # any run of spaces or tabs is one space
         if not s.startswith(label):
             raise BvhError(path, first_line + k, f"expected '{label}', found {s[:40]!r}")
         return s[len(label) :].strip()
@@ -267,8 +287,8 @@ def _parse_motion(buf: bytes, path: str, first_line: int, n_channels: int):
         frame_time = float(ft_s)
     except ValueError:
         raise BvhError(path, first_line + 2, f"frame time {ft_s!r} is not a number") from None
-    if not frame_time > 0:
-        raise BvhError(path, first_line + 2, f"frame time must be positive, got {frame_time}")
+    if not (np.isfinite(frame_time) and frame_time > 0):
+        raise BvhError(path, first_line + 2, f"frame time must be finite and positive, got {ft_s!r}")
     if n_frames <= 0:
         raise BvhError(path, first_line + 1, f"zero frames: 'Frames: {n_frames}'")
     data = lines[3] if len(lines) > 3 else b""

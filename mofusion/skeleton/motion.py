@@ -190,7 +190,11 @@ def motion_from_bvh(
         except SkeletonError:
             unit = 1.0  # not a humanoid the grouping understands: keep file units
     elif isinstance(unit, str):
+        if unit not in UNIT_CANDIDATES:
+            raise SkeletonError(f"unknown unit {unit!r}; valid: {', '.join(UNIT_CANDIDATES)}")
         unit = UNIT_CANDIDATES[unit]
+    if not (np.isfinite(float(unit)) and float(unit) > 0):
+        raise SkeletonError(f"unit must be a positive number of metres per file unit, got {unit!r}")
     skel.unit = float(unit)
     return Motion(skel, rotations, translations, fps=bvh.fps, name=name or os.path.basename(bvh.path))
 

@@ -62,6 +62,8 @@ def parse_keep(spec: str, num_frames: int) -> torch.Tensor:
                 a = b = int(part)
         except ValueError:
             raise ValueError(f"--keep {spec!r}: {part!r} is not a frame or a range a-b") from None
+        if a > b:
+            raise ValueError(f"--keep {spec!r}: {part!r} is a reversed range (write {b}-{a})")
         if not (0 <= a <= b < num_frames):
             raise ValueError(f"--keep {spec!r}: {part!r} is outside frames 0-{num_frames - 1}")
         keep[a: b + 1] = True

@@ -24,6 +24,8 @@ from mofusion.skeleton.motion import load_bvh
 
 #: sidecar and note files that sit beside clips and are not clips
 SIDECAR_SUFFIXES = {".txt", ".json", ".csv", ".md", ".yml", ".yaml"}
+#: notes that sit in data folders (any extension, any case); neither clips nor skipped clips
+NOTE_STEMS = {"license", "licence", "readme", "copying", "notice", "authors", "changelog", "citation"}
 BVH_SUFFIXES = (".bvh", ".bvh.gz")
 
 
@@ -83,7 +85,8 @@ class BvhFolderSource(MotionSource):
     def items(self) -> list[Item]:
         root = self.require_root("a folder of .bvh files (searched recursively)")
         csv_labels = self._csv_labels()
-        files = sorted(p for p in root.rglob("*") if p.is_file() and p.suffix.lower() not in SIDECAR_SUFFIXES)
+        files = sorted(p for p in root.rglob("*") if p.is_file() and p.suffix.lower() not in SIDECAR_SUFFIXES
+                       and not p.name.startswith(".") and p.name.split(".")[0].lower() not in NOTE_STEMS)
         if not any(is_bvh(p) for p in files):
             raise DataError(f"{self.name}: no .bvh files under {root}; expected a folder of .bvh files "
                             "(searched recursively), with optional .txt/.json sidecars")
