@@ -66,13 +66,10 @@ def _cmd_bvh_positions(args) -> int:
     return 0
 
 
-#: the highest frame rate ``bvh retarget --fps`` resamples to (mocap runs at up to 480 Hz)
-MAX_FPS = 1000.0
-
-
 def _cmd_bvh_retarget(args) -> int:
     import math
 
+    from mofusion.motion.features import MAX_FPS
     from mofusion.run.retarget import retarget_file
 
     if args.fps is not None and not (math.isfinite(args.fps) and 0 < args.fps <= MAX_FPS):
@@ -113,6 +110,7 @@ def _cmd_data_prepare(args) -> int:
     for name, scfg in cfg.sources.items():
         corpus = prepare(name, scfg, opts, force=args.force)
         print(format_summary(corpus.summary))
+        print(corpus.describe())
         print(f"cache: {corpus.path}")
     return 0
 
@@ -126,6 +124,61 @@ def _cmd_data_list(args) -> int:
         doc = (cls.__module__ and __import__(cls.__module__, fromlist=["_"]).__doc__ or "").strip().splitlines()
         print(f"{n:12s} {doc[0] if doc else ''}  [{conf_dir() / 'data' / (n + '.yaml')}]")
     return 0
+
+
+def _mib(n: int) -> str:
+    return f"{n / 2**20:.1f} MiB"
+
+
+def _cmd_cache_list(args) -> int:
+    from mofusion.data.cache import cache_entries, default_cache_dir
+
+    root = args.cache_dir or default_cache_dir()
+    entries = cache_entries(root)
+    print(f"cache folder: {root}")
+    for e in entries:
+        print(f"  {e.kind:7s} {_mib(e.size):>11s} {e.age_days:7.1f} days  {e.path.name}  ({e.detail})")
+    print(f"{len(entries)} entries, {_mib(sum(e.size for e in entries))}")
+    return 0
+
+
+def _cmd_cache_clean(args) -> int:
+    from mofusion.data.cache import clean_cache, default_cache_dir
+
+    if args.older_than is not None and not args.older_than >= 0:
+        raise MoFusionError(f"--older-than {args.older_than:g}: give a number of days, 0 or more")
+    root = args.cache_dir or default_cache_dir()
+    done = clean_cache(root, everything=args.all, older_than=args.older_than, dry_run=args.dry_run)
+    verb = "would remove" if args.dry_run else "removed"
+    for e, why in done:
+        print(f"{verb} {e.path.name} ({_mib(e.size)}): {why}")
+    print(f"{verb} {len(done)} entries, {_mib(sum(e.size for e, _ in done))}, in {root}")
+    return 0
+
+
+def _cmd_bvh_validate(args) -> int:
+    from pathlib import Path
+
+    from mofusion.errors import MoFusionError as Bad
+    from mofusion.formats.bvh import read_bvh
+    from mofusion.skeleton.motion import motion_from_bvh
+
+    root = Path(args.dir)
+    if root.is_file():
+        files = [root]
+    elif root.is_dir():
+        files = sorted(p for p in root.rglob("*") if p.is_file() and p.name.lower().endswith((".bvh", ".bvh.gz")))
+    else:
+        raise MoFusionError(f"{root}: no such file or folder")
+    bad = 0
+    for f in files:
+        try:
+            motion_from_bvh(read_bvh(f))
+        except Bad as e:
+            bad += 1
+            print(f"bad: {e}")
+    print(f"{len(files)} BVH files under {root}: {len(files) - bad} good, {bad} bad")
+    return EXIT_BAD_INPUT if bad else 0
 
 
 def _run_stage(args, stage: str, run) -> int:
@@ -176,7 +229,8 @@ def _cmd_inbetween(args) -> int:
         raise MoFusionError(f"--ckpt {args.ckpt}: no such checkpoint")
     _check_checkpoint(args.ckpt, "finetune_inbetween",
                       "mofusion inbetween needs an in-betweening fine-tuned checkpoint (mofusion finetune or row)")
-    info = fill_bvh(args.ckpt, args.bvh, args.keep, args.out, postprocessor=args.post, steps=args.steps, seed=args.seed)
+    info = fill_bvh(args.ckpt, args.bvh, args.keep, args.out, postprocessor=args.post, steps=args.steps, seed=args.seed,
+                    progress=not args.no_progress)
     print(info)
     return 0
 
@@ -226,7 +280,8 @@ def _cmd_sample(args) -> int:
     module = PretrainModule.load_from_checkpoint(args.ckpt, map_location="cpu", weights_only=False)
     module.eval()
     steps = args.steps if args.steps < module.schedule.T else None
-    paths = write_samples(module, Path(args.out), args.num, args.frames, steps, seed=args.seed)
+    paths = write_samples(module, Path(args.out), args.num, args.frames, steps, seed=args.seed,
+                          progress=not args.no_progress)
     print(f"wrote {len(paths)} samples ({args.frames} frames at {module.meta['fps']:g} fps, "
           f"{args.steps} steps) to {args.out}: " + ", ".join(p.name for p in paths))
     return 0
@@ -244,11 +299,14 @@ def build_parser() -> argparse.ArgumentParser:
     pos.add_argument("file")
     pos.add_argument("--out", required=True)
     pos.set_defaults(func=_cmd_bvh_positions)
+    va = bsub.add_parser("validate", help="read every .bvh / .bvh.gz under a folder; report each bad file by line")
+    va.add_argument("dir")
+    va.set_defaults(func=_cmd_bvh_validate)
     rt = bsub.add_parser("retarget", help="the clip on the canonical skeleton, as BVH in metres")
     rt.add_argument("file")
     rt.add_argument("--out", required=True)
     rt.add_argument("--unit", default=None, help="source unit: m, cm, mm, inch, cmu (default: guessed)")
-    rt.add_argument("--fps", type=float, default=None, help=f"resample to this frame rate (0 < F <= {MAX_FPS:g})")
+    rt.add_argument("--fps", type=float, default=None, help="resample to this frame rate (0 < F <= 1000)")
     rt.add_argument("--check", type=float, default=None, metavar="DEG",
                     help=f"exit with status {EXIT_CHECK_FAILED} when the written file's mean bone-direction error exceeds DEG degrees")
     rt.set_defaults(func=_cmd_bvh_retarget)
@@ -263,6 +321,18 @@ def build_parser() -> argparse.ArgumentParser:
     prep.set_defaults(func=_cmd_data_prepare)
     ls = dsub.add_parser("list", help="the registered sources")
     ls.set_defaults(func=_cmd_data_list)
+    cache = dsub.add_parser("cache", help="list or clean the prepared-corpus cache folder")
+    csub = cache.add_subparsers(dest="cache_command", required=True)
+    cl = csub.add_parser("list", help="prepared corpora, unfinished builds and lock files, with sizes and ages")
+    cl.add_argument("--cache-dir", default=None, help="default: $MOFUSION_CACHE or ~/.cache/mofusion/prepared")
+    cl.set_defaults(func=_cmd_cache_list)
+    cc = csub.add_parser("clean", help="remove unfinished builds of dead prepares, orphan folders and free lock files "
+                         "(and corpora with --all or --older-than); live locks are respected")
+    cc.add_argument("--cache-dir", default=None)
+    cc.add_argument("--dry-run", action="store_true", help="say what would be removed, remove nothing")
+    cc.add_argument("--all", action="store_true", help="also every prepared corpus no live prepare holds")
+    cc.add_argument("--older-than", type=float, default=None, metavar="DAYS", help="also corpora built before DAYS days")
+    cc.set_defaults(func=_cmd_cache_clean)
     pre = sub.add_parser("pretrain", help="pretrain the diffusion model (default: tiny preset, built-in corpus)",
                          description="groups: experiment= data= model= trainer= logger=; overrides: a.b=c, e.g. "
                          "mofusion pretrain data=bandai model=small trainer.max_steps=20000 trainer.devices=8")
@@ -291,6 +361,7 @@ def build_parser() -> argparse.ArgumentParser:
     ib.add_argument("--post", default=None, help="vanilla, repaint or delta (default: the checkpoint's)")
     ib.add_argument("--steps", type=int, default=None, help="respaced sampling steps (default: the checkpoint's)")
     ib.add_argument("--seed", type=int, default=0)
+    ib.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
     ib.set_defaults(func=_cmd_inbetween)
     sm = sub.add_parser("sample", help="sample clips from a checkpoint, as BVH (canonical skeleton, FK) and .npz")
     sm.add_argument("--ckpt", required=True)
@@ -299,6 +370,7 @@ def build_parser() -> argparse.ArgumentParser:
     sm.add_argument("--steps", type=int, default=50, help="model calls (T or more: the full ancestral chain)")
     sm.add_argument("--out", required=True)
     sm.add_argument("--seed", type=int, default=0)
+    sm.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
     sm.set_defaults(func=_cmd_sample)
     return p
 

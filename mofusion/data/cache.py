@@ -116,6 +116,19 @@ class PreparedCorpus:
         self.music = np.load(mp, mmap_mode="r") if mp.exists() else None
         self.music_sr: int = int(self.index.get("music_sr", 0))
         self.summary: dict = self.index["summary"]
+        #: True when :func:`prepare` opened an existing cache rather than building it
+        self.reused = True
+
+    @property
+    def key(self) -> str:
+        """The cache key (the folder name's suffix)."""
+        return self.path.name.rsplit("-", 1)[-1]
+
+    def describe(self) -> str:
+        """One line: reused or built, the key, the size."""
+        how = "cache reused" if self.reused else "cache built"
+        return (f"{self.name}: {how} (key {self.key}): {len(self)} clips, {self.features.shape[0]} frames at "
+                f"{self.fps:g} fps in {self.path}")
 
     def __len__(self) -> int:
         return len(self.clips)
@@ -396,6 +409,7 @@ def prepare(name: str, source_cfg, opts: PrepareOptions | None = None, force: bo
             log.warning("%s: removed %d unfinished build folder(s) of prepares that died: %s", name, len(cleaned),
                         ", ".join(cleaned))
         corpus = _build(name, source, items, opts, key, root, final)
+        corpus.reused = False
     return corpus
 
 
@@ -567,3 +581,89 @@ def format_summary(s: dict) -> str:
     if len(s["skipped_clips"]) > 20:
         lines.append(f"    ... and {len(s['skipped_clips']) - 20} more")
     return "\n".join(lines)
+
+
+# ----------------------------------------------------------------------------- housekeeping
+@dataclass
+class CacheEntry:
+    """One thing in a cache folder: a prepared ``corpus``, an unfinished ``build`` of a prepare (its PID
+    in the name), a ``lock`` file, or an ``orphan`` folder (no index.json)."""
+
+    kind: str
+    path: Path
+    size: int
+    age_days: float
+    detail: str
+
+
+def _size(p: Path) -> int:
+    if p.is_file():
+        return p.stat().st_size
+    return sum(q.stat().st_size for q in p.rglob("*") if q.is_file())
+
+
+def cache_entries(root: Path | None = None) -> list[CacheEntry]:
+    """What a cache folder holds (default: :func:`default_cache_dir`), oldest first."""
+    root = Path(root) if root else default_cache_dir()
+    if not root.is_dir():
+        return []
+    now = time.time()
+    out = []
+    for p in sorted(root.iterdir()):
+        age = (now - p.stat().st_mtime) / 86400.0
+        if p.name.endswith(".lock") and p.is_file():
+            holder = lock_holder(p)
+            out.append(CacheEntry("lock", p, _size(p), age, f"held by live process {holder}" if holder else "free"))
+        elif p.name.startswith(".tmp-") and p.is_dir():
+            pid = p.name.rsplit("-", 1)[-1]
+            alive = pid.isdigit() and _pid_alive(int(pid))
+            out.append(CacheEntry("build", p, _size(p), age, f"process {pid} {'running' if alive else 'gone'}"))
+        elif p.is_dir() and (p / "index.json").exists():
+            idx_age = (now - (p / "index.json").stat().st_mtime) / 86400.0
+            try:
+                s = json.loads((p / "index.json").read_text())["summary"]
+                detail = f"{s.get('clips', '?')} clips, {s.get('frames', '?')} frames"
+            except (OSError, ValueError, KeyError):
+                detail = "unreadable index.json"
+            out.append(CacheEntry("corpus", p, _size(p), idx_age, detail))
+        elif p.is_dir():
+            out.append(CacheEntry("orphan", p, _size(p), age, "no index.json"))
+    return sorted(out, key=lambda e: -e.age_days)
+
+
+def clean_cache(root: Path | None = None, everything: bool = False, older_than: float | None = None,
+                dry_run: bool = False) -> list[tuple[CacheEntry, str]]:
+    """Remove what no live prepare needs; return (entry, why) for each removal (or would-be removal).
+
+    Always: unfinished builds whose process is gone, orphan folders, lock files nobody holds. Prepared
+    corpora only with ``everything`` or when older than ``older_than`` days. A corpus whose lock is held
+    by a live process, and a build whose process runs, are never touched.
+    """
+    root = Path(root) if root else default_cache_dir()
+    entries = cache_entries(root)
+    held = {e.path.name[1:-len(".lock")] for e in entries if e.kind == "lock" and e.detail.startswith("held")}
+    out = []
+    for e in entries:
+        if e.kind == "build" and e.detail.endswith("gone"):
+            why = "unfinished build of a prepare that is gone"
+        elif e.kind == "orphan":
+            why = "folder without index.json"
+        elif e.kind == "lock" and e.detail == "free":
+            why = "lock file nobody holds"
+        elif e.kind == "corpus" and e.path.name not in held and (
+                everything or (older_than is not None and e.age_days > older_than)):
+            why = "prepared corpus" + ("" if everything else f" older than {older_than:g} days")
+        else:
+            continue
+        if not dry_run:
+            if e.kind == "lock":
+                with open(e.path, "a+") as f:  # unlink only while holding it ourselves
+                    try:
+                        fcntl.lockf(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                    except OSError:
+                        continue
+                    e.path.unlink(missing_ok=True)
+            elif e.path.is_dir():
+                shutil.rmtree(e.path, ignore_errors=True)
+        out.append((e, why))
+    return out

@@ -3,7 +3,8 @@
 ``compose_data(["bandai"], ["data.skeleton=native", "data.bandai.root=/x"])``:
 
 * ``data.<key>`` sets a :class:`DataConfig` key (skeleton, fps, batch_size, ...);
-* ``data.<source>.<key>`` sets an option of one source;
+* ``data.<source>.<key>`` (or ``data.sources.<source>.<key>``, as ``--print-config`` prints it)
+  sets an option of one source;
 * with a single source, ``data.<key>`` that is not a data-module key goes to the source
   (so ``data=bandai_folder data.root=/clips`` works).
 
@@ -134,6 +135,8 @@ def compose_data(select: str | list[str] | None = None, overrides: list[str] | N
             raise DataError(f"override {ov!r} is not key=value")
         key, value = ov.split("=", 1)
         key = key.removeprefix("data.")
+        if key.startswith("sources.") and key.count(".") >= 2:
+            key = key.removeprefix("sources.")  # as --print-config shows it: data.sources.<source>.<key>
         head = key.split(".", 1)[0]
         if head in source_names() and head not in per_source and "." in key:
             raise DataError(f"override {ov!r}: source {head!r} is not selected (selected: {names}); "
@@ -172,4 +175,33 @@ def compose_data(select: str | list[str] | None = None, overrides: list[str] | N
         raise DataError(f"data.skeleton=native reads one source on its own rig; got {names}")
     if not 1 <= out.min_frames <= out.max_frames:
         raise DataError(f"need 1 <= data.min_frames <= data.max_frames, got {out.min_frames}, {out.max_frames}")
+    _check_ranges(out)
     return out
+
+
+def _check_ranges(cfg: DataConfig) -> None:
+    """Ranges checked where the values enter, each error naming its key."""
+    import math
+
+    from mofusion.motion.features import MAX_FPS
+    from mofusion.skeleton.motion import UNIT_CANDIDATES
+
+    def need(ok: bool, key: str, value, rule: str) -> None:
+        if not ok:
+            raise DataError(f"data.{key}={value}: {rule}")
+
+    need(math.isfinite(cfg.fps) and 0 < cfg.fps <= MAX_FPS, "fps", cfg.fps, f"a frame rate above 0 and at most {MAX_FPS:g}")
+    need(cfg.batch_size >= 1, "batch_size", cfg.batch_size, "at least 1")
+    need(0 <= cfg.val_fraction < 1, "val_fraction", cfg.val_fraction, "in [0, 1)")
+    need(cfg.steps_per_epoch >= 1, "steps_per_epoch", cfg.steps_per_epoch, "at least 1")
+    need(cfg.val_batches >= 0, "val_batches", cfg.val_batches, "0 or more")
+    need(cfg.num_workers >= 0, "num_workers", cfg.num_workers, "0 or more")
+    need(cfg.prepare_workers >= 0, "prepare_workers", cfg.prepare_workers, "0 or more")
+    need(cfg.music_sr > 0, "music_sr", cfg.music_sr, "a positive sample rate in Hz")
+    for name, scfg in cfg.sources.items():
+        unit = getattr(scfg, "unit", None)
+        need(unit is None or unit in UNIT_CANDIDATES, f"{name}.unit", unit, f"one of {', '.join(UNIT_CANDIDATES)}")
+        w = getattr(scfg, "weight", 1.0)
+        need(math.isfinite(w) and w > 0, f"{name}.weight", w, "a positive sampling weight")
+        mc = getattr(scfg, "max_clips", None)
+        need(mc is None or mc >= 1, f"{name}.max_clips", mc, "at least 1 (or null for all)")

@@ -299,6 +299,11 @@ class Normalizer:
 
 
 # ----------------------------------------------------------------------------- resampling
+#: the highest frame rate anything resamples to (mocap runs at up to 480 Hz): a typo such as 1e7
+#: would otherwise allocate gigabytes
+MAX_FPS = 1000.0
+
+
 def resample(motion: Motion, fps: float) -> Motion:
     """Resample to ``fps``: slerp for rotations, linear for translations.
 

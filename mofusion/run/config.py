@@ -215,7 +215,38 @@ def compose(argv: list[str], stage: str = "pretrain") -> ExperimentConfig:
         out.data = compose_data(defaults.get("data", "builtin"), data_over, base=exp_data)
     except MoFusionError as e:
         raise ConfigError(str(e)) from None
+    check_ranges(out)
     return out
+
+
+def check_ranges(cfg: ExperimentConfig) -> None:
+    """Ranges of the training keys, checked once the config is composed, each error naming its key
+    (the data keys are checked by :func:`mofusion.data.config.compose_data`)."""
+    import math
+
+    def need(ok: bool, key: str, value, rule: str) -> None:
+        if not ok:
+            raise ConfigError(f"{key}={value}: {rule}")
+
+    o, t, r, d = cfg.optim, cfg.trainer, cfg.run, cfg.diffusion
+    need(math.isfinite(o.lr) and o.lr > 0, "optim.lr", o.lr, "a positive learning rate")
+    need(math.isfinite(o.min_lr) and 0 <= o.min_lr <= o.lr, "optim.min_lr", o.min_lr, f"in [0, optim.lr={o.lr:g}]")
+    need(o.warmup_steps >= 0, "optim.warmup_steps", o.warmup_steps, "0 or more")
+    need(o.weight_decay >= 0, "optim.weight_decay", o.weight_decay, "0 or more")
+    need(len(o.betas) == 2 and all(0 <= b < 1 for b in o.betas), "optim.betas", o.betas, "two values in [0, 1)")
+    need(o.ema_decay is None or 0 <= o.ema_decay < 1, "optim.ema_decay", o.ema_decay, "in [0, 1), or null for no EMA")
+    need(o.total_steps is None or o.total_steps >= 1, "optim.total_steps", o.total_steps, "at least 1, or null")
+    need(t.max_steps == -1 or t.max_steps >= 1, "trainer.max_steps", t.max_steps,
+         "give a positive step count, or -1 to train until trainer.max_time")
+    need(t.val_check_interval >= 1, "trainer.val_check_interval", t.val_check_interval, "at least 1")
+    need(t.log_every_n_steps >= 1, "trainer.log_every_n_steps", t.log_every_n_steps, "at least 1")
+    need(t.gradient_clip_val >= 0, "trainer.gradient_clip_val", t.gradient_clip_val, "0 (off) or more")
+    need(t.num_nodes >= 1, "trainer.num_nodes", t.num_nodes, "at least 1")
+    need(r.num_samples >= 0, "run.num_samples", r.num_samples, "0 or more")
+    need(r.sample_frames >= 1, "run.sample_frames", r.sample_frames, "at least 1")
+    need(r.sample_steps >= 1, "run.sample_steps", r.sample_steps, "at least 1")
+    need(d.num_steps >= 1, "diffusion.num_steps", d.num_steps, "at least 1")
+    need(0 <= d.cond_drop <= 1, "diffusion.cond_drop", d.cond_drop, "a probability in [0, 1]")
 
 
 def to_dict(cfg: ExperimentConfig) -> dict:

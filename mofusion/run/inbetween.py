@@ -176,7 +176,7 @@ def _log_row(cfg: ExperimentConfig, bdir: Path, results: dict) -> None:
 
 
 def fill_bvh(ckpt: str, bvh: str, keep: str, out: str, postprocessor: str | None = None, steps: int | None = None,
-             seed: int = 0) -> str:
+             seed: int = 0, progress: bool = False) -> str:
     """``mofusion inbetween``: read ``bvh`` on the model's skeleton, fill the frames ``keep`` leaves out,
     write ``out`` on the input's skeleton with the kept frames copied unchanged."""
     from mofusion.errors import MoFusionError
@@ -195,7 +195,7 @@ def fill_bvh(ckpt: str, bvh: str, keep: str, out: str, postprocessor: str | None
     known = parse_keep(keep, m.num_frames)
     raw = encode(m).double()[None]
     g = torch.Generator().manual_seed(int(seed))
-    filled = module.fill(raw, known[None], postprocessor, steps, g)[0].cpu()
+    filled = module.fill(raw, known[None], postprocessor, steps, g, progress=progress)[0].cpu()
     spec = FeatureSpec(skel.num_joints)
     R = sixd_to_matrix(filled[:, spec.rotations].reshape(-1, skel.num_joints, 6)).double()
     trans = m.translations.double().clone()

@@ -30,14 +30,15 @@ def load_init(module: torch.nn.Module, path: str, allowed_missing: tuple[str, ..
                           f"{result.unexpected_keys[:10]} (the checkpoint does not fit this model)")
 
 
-def write_samples(module: PretrainModule, out: Path, num: int, frames: int, steps: int | None, seed: int = 0) -> list[Path]:
+def write_samples(module: PretrainModule, out: Path, num: int, frames: int, steps: int | None, seed: int = 0,
+                  progress: bool = False) -> list[Path]:
     """Sample ``num`` clips, decode them through FK on the module's skeleton, write BVH and npz."""
     from mofusion.motion.features import decode
     from mofusion.skeleton.motion import save_bvh
 
     out.mkdir(parents=True, exist_ok=True)
     g = torch.Generator(device=module.device).manual_seed(seed)
-    x = module.sample(num, frames, steps=steps, generator=g).float().cpu()
+    x = module.sample(num, frames, steps=steps, generator=g, progress=progress).float().cpu()
     skel, fps = module.skeleton, float(module.meta["fps"])
     paths = []
     for i in range(num):
@@ -76,8 +77,8 @@ def _pretrain(cfg: ExperimentConfig, run_dir: Path) -> Path:
         dm.load_state_dict({"normalizer": module.normalizer.state_dict()})
     trainer, history = build_trainer(cfg, run_dir)
     if trainer.is_global_zero:
-        corpora = ", ".join(f"{n}: {len(c)} clips, {c.features.shape[0]} frames" for n, c in dm.corpora.items())
-        print(f"run folder: {run_dir}\ndata: {corpora} at {cfg.data.fps:g} fps\nmodel: {cfg.preset}, "
+        corpora = "\n  ".join(c.describe() for c in dm.corpora.values())
+        print(f"run folder: {run_dir}\ndata:\n  {corpora}\nmodel: {cfg.preset}, "
               f"{module.denoiser.num_parameters() / 1e6:.2f}M parameters, D={module.meta['feature_dim']}")
     trainer.fit(module, datamodule=dm, ckpt_path=resume_path(cfg, run_dir))
     if trainer.is_global_zero:

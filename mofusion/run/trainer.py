@@ -299,24 +299,56 @@ def run_folder(cfg: ExperimentConfig):
     """Resolve the run folder, check a resume before anything is written or prepared, write the
     config (rank 0), and yield the folder. A run that fails while its fresh folder still holds
     nothing but ``config.yaml`` removes it, so a failed start never blocks its own ``run.name``."""
-    if cfg.trainer.max_steps == 0 or cfg.trainer.max_steps < -1:
-        raise ConfigError(f"trainer.max_steps={cfg.trainer.max_steps}: give a positive step count, or -1 to train "
-                          "until trainer.max_time")
+    from mofusion.run.config import check_ranges
+
+    check_ranges(cfg)  # configs built in code, not only composed ones
     run_dir = resolve_run_dir(cfg)
     if cfg.run.resume:
-        resume_path(cfg, run_dir)  # raises now, not after the data prepare
+        ckpt = resume_path(cfg, run_dir)  # raises now, not after the data prepare
+        if launch_rank() == 0:
+            print(f"resuming {run_dir} from step {_resume_step(cfg, run_dir)} ({ckpt})")
     fresh = not run_dir.exists() or not any(run_dir.iterdir())
     rank0 = launch_rank() == 0
     if rank0:
         write_config(cfg, run_dir)
     try:
         yield run_dir
-    except BaseException:
+    except BaseException as exc:
         if fresh and rank0 and run_dir.exists():
             left = [q for q in run_dir.rglob("*") if q.is_file() and q.name != "config.yaml"]
             if not left:
                 shutil.rmtree(run_dir, ignore_errors=True)
+        if isinstance(exc, (KeyboardInterrupt, SystemExit)) and rank0:
+            _resume_hint(cfg, run_dir)
         raise
+    finally:
+        _finish_wandb()
+
+
+def _finish_wandb() -> None:
+    """Close the process's wandb run: Lightning's logger leaves it open, and the next run in the same
+    process (a sweep, a pipeline, a test) would otherwise log into it instead of its own folder."""
+    import sys
+
+    wandb = sys.modules.get("wandb")
+    if wandb is not None and getattr(wandb, "run", None) is not None:
+        wandb.finish()
+
+
+def _resume_hint(cfg: ExperimentConfig, run_dir: Path) -> None:
+    """After Ctrl-C (Lightning exits on it): how to continue from the last checkpoint."""
+    import sys
+
+    last = run_dir / "checkpoints" / "last.ckpt"
+    if not last.exists():
+        print(f"interrupted before the first checkpoint; nothing to resume in {run_dir}", file=sys.stderr)
+        return
+    step = torch.load(last, map_location="cpu", weights_only=False, mmap=True).get("global_step", "?")
+    args = [a for a in sys.argv[1:] if not a.startswith(("run.name=", "run.resume="))]
+    cmd = " ".join(["mofusion", *args, f"run.name={run_dir.name}", "run.resume=last"])
+    if Path(cfg.run.out_dir).resolve() != run_dir.parent.resolve():
+        cmd += f" run.out_dir={run_dir.parent}"
+    print(f"interrupted; {last} holds step {step}. Continue with:\n  {cmd}", file=sys.stderr)
 
 
 def write_config(cfg, run_dir: Path) -> None:

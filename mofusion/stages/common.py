@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import copy
 import math
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import List, Optional
 
@@ -39,6 +40,28 @@ class DiffusionConfig:
 
     num_steps: int = 200
     cond_drop: float = 0.5
+
+
+@contextmanager
+def model_call_progress(fn, total: int | None, desc: str, enable: bool):
+    """``fn`` wrapped to advance a tqdm bar once per model call (a sampling step); ``total`` None when
+    the count is not known in advance (RePaint's jumps). Yields ``fn`` itself when ``enable`` is false."""
+    if not enable:
+        yield fn
+        return
+    from tqdm import tqdm
+
+    bar = tqdm(total=total, desc=desc, unit="step", dynamic_ncols=True)
+
+    def counted(*args, **kwargs):
+        out = fn(*args, **kwargs)
+        bar.update(1)
+        return out
+
+    try:
+        yield counted
+    finally:
+        bar.close()
 
 
 def step_generator(seed: int, step: int, rank: int, device: torch.device | str = "cpu", salt: int = 0) -> torch.Generator:

@@ -36,6 +36,7 @@ from mofusion.nn.adapter import SkeletonAdapter
 from mofusion.skeleton.skeleton import Skeleton
 from mofusion.stages.common import (
     EMA,
+    model_call_progress,
     DiffusionConfig,
     OptimConfig,
     adamw_warmup_cosine,
@@ -253,10 +254,11 @@ class InbetweenFinetuneModule(L.LightningModule):
     # ------------------------------------------------------------------ inference
     @torch.no_grad()
     def fill(self, raw: torch.Tensor, known: torch.Tensor, postprocessor: str | None = None, steps: int | None = None,
-             generator: torch.Generator | None = None) -> torch.Tensor:
+             generator: torch.Generator | None = None, progress: bool = False) -> torch.Tensor:
         """Fill the unknown frames of denormalised native features (B, N, D) (values at unknown frames are
         ignored). ``known`` (B, N) bool; the first known frame run is the context, whose last frame sets
-        the facing. Returns denormalised native features (B, N, D) with the known frames as given."""
+        the facing. Returns denormalised native features (B, N, D) with the known frames as given;
+        ``progress`` shows a bar of model calls."""
         task = self.task
         post = postprocessor or task.postprocessor
         dev = self.native_mean.device
@@ -294,9 +296,11 @@ class InbetweenFinetuneModule(L.LightningModule):
                 return pred
             return adapter.encode(adapter.decode(pred))
 
-        out_c = inpaint(model, sampler, KnownFrames(xc, known), post,
-                        layout=layout, repaint_jump=task.repaint_jump, repaint_repeats=task.repaint_repeats,
-                        generator=generator)
+        calls = None if post == "repaint" else len(sampler.default_steps())
+        with model_call_progress(model, calls, f"inbetween ({post})", progress) as fn:
+            out_c = inpaint(fn, sampler, KnownFrames(xc, known), post,
+                            layout=layout, repaint_jump=task.repaint_jump, repaint_repeats=task.repaint_repeats,
+                            generator=generator)
         out = self._dec(adapter, out_c).double() * self.native_std.double() + self.native_mean.double()
         out = unface(out, self.skeleton, facing)
         return torch.where(known[..., None], raw, out)

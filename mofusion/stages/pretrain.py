@@ -26,7 +26,8 @@ from mofusion.motion.features import CODEC_VERSION, FeatureSpec, Normalizer
 from mofusion.nn import ConditionEncoder, ConditionTokens, Denoiser, DenoiserConfig
 from mofusion.skeleton.skeleton import Skeleton
 from mofusion.stages.common import (EMA, DiffusionConfig, OptimConfig, build_optimizer, diffusion_inputs,
-                                    masked_mse, per_source, step_generator, warmup_cosine, clip_gradients)
+                                    masked_mse, model_call_progress, per_source, step_generator, warmup_cosine,
+                                    clip_gradients)
 
 
 def data_meta(datamodule) -> dict:
@@ -221,9 +222,9 @@ class PretrainModule(L.LightningModule):
     # ------------------------------------------------------------------ sampling
     @torch.no_grad()
     def sample(self, num: int, frames: int, steps: int | None = None, sampler: str = "respaced",
-               generator: torch.Generator | None = None) -> torch.Tensor:
+               generator: torch.Generator | None = None, progress: bool = False) -> torch.Tensor:
         """Unconditional samples, denormalised features (num, frames, D), with ``steps`` model calls
-        (None: all T, ancestral)."""
+        (None: all T, ancestral); ``progress`` shows a bar of model calls."""
         net = self.eval_denoiser()
         T = self.schedule.T
         if steps is None or steps >= T:
@@ -232,7 +233,9 @@ class PretrainModule(L.LightningModule):
             s = SAMPLERS[sampler](self.schedule, steps)
         D = int(self.meta["feature_dim"])
         mask = torch.ones(num, frames, dtype=torch.bool, device=self.device)
-        x = s.sample(lambda x, t, c: net(x, t, mask, c), (num, frames, D), generator=generator, device=self.device)
+        calls = len(s.default_steps())
+        with model_call_progress(lambda x, t, c: net(x, t, mask, c), calls, f"sample {num}x{frames}", progress) as fn:
+            x = s.sample(fn, (num, frames, D), generator=generator, device=self.device)
         return x * self.norm_std + self.norm_mean
 
 

@@ -14,8 +14,9 @@ def test_prepare_builtin_prints_summary(tmp_path):
     assert r.returncode == 0, r.stderr
     assert "builtin: 28 clips read, 0 skipped" in r.stdout and f"cache: {tmp_path}" in r.stdout
     assert "prepare builtin" in r.stderr  # the progress bar
+    assert "builtin: cache built (key " in r.stdout
     r = run("data", "prepare", "builtin", "num_clips=28", f"cache_dir={tmp_path}")
-    assert r.returncode == 0 and "28 clips read" in r.stdout
+    assert r.returncode == 0 and "28 clips read" in r.stdout and "builtin: cache reused (key " in r.stdout
 
 
 def test_prepare_errors_are_one_line(tmp_path):

@@ -117,3 +117,29 @@ def test_keep_reversed_range():
 
     with pytest.raises(ValueError, match=r"'9-0' is a reversed range \(write 0-9\)"):
         parse_keep("9-0", 20)
+
+
+def test_bvh_validate_reports_each_bad_file(tmp_path, capsys):
+    good = write_lafan1_like(tmp_path / "d" / "a.bvh")
+    (tmp_path / "d" / "sub").mkdir()
+    (tmp_path / "d" / "sub" / "b.bvh").write_text(GOOD.replace("OFFSET 0 10 0", "OFFSET 0 inf 0"))
+    (tmp_path / "d" / "c.bvh.gz").write_bytes(gzip.compress(GOOD.encode()))
+    assert main(["bvh", "validate", str(tmp_path / "d")]) == 2
+    out = capsys.readouterr().out
+    assert f"bad: {tmp_path / 'd' / 'sub' / 'b.bvh'}:8: non-finite value 'inf' in OFFSET" in out
+    assert "3 BVH files" in out and "2 good, 1 bad" in out
+    assert main(["bvh", "validate", str(good)]) == 0
+
+
+def test_config_ranges_name_the_key(capsys):
+    for argv, needle in (
+        (["pretrain", "optim.lr=-1", "--print-config"], "optim.lr=-1.0: a positive learning rate"),
+        (["pretrain", "data.fps=0", "--print-config"], "data.fps=0.0: a frame rate above 0 and at most 1000"),
+        (["pretrain", "trainer.max_steps=-5", "--print-config"], "trainer.max_steps=-5: give a positive step count"),
+        (["data", "prepare", "bvh_folder", "root=/nonexistent", "unit=furlong"], "data.bvh_folder.unit=furlong: one of m, cm"),
+        (["data", "prepare", "builtin", "fps=-5"], "data.fps=-5.0"),
+    ):
+        one_line_error(capsys, argv, needle)
+    # the key --print-config shows is a key the command takes
+    assert main(["pretrain", "data=bandai", "data.sources.bandai.max_clips=5", "--print-config"]) == 0
+    assert "max_clips: 5" in capsys.readouterr().out

@@ -237,3 +237,39 @@ def test_killed_prepare_never_blocks_the_next_one(tmp_path):
     assert "removed 1 unfinished build folder" in r.stderr and "999999999" in r.stderr
     assert not (cache / f".tmp-bvh_folder-{key}-999999999").exists()
     assert (cache / f"bvh_folder-{key}" / "index.json").exists()
+
+
+def test_cache_list_and_clean_respect_live_locks(tmp_path, capsys):
+    import subprocess
+    import sys
+
+    from mofusion.cli.main import main
+
+    cfg = source_config("builtin", {"num_clips": 12})
+    corpus = prepare("builtin", cfg, _opts(tmp_path))
+    cache = tmp_path / "cache"
+    (cache / ".tmp-builtin-deadbeef-999999999").mkdir()  # a build of a process that is gone
+    (cache / "orphan-1234").mkdir()
+    held = cache / f".builtin-{corpus.key}.lock"
+    # a live process holds the corpus's lock: neither it nor its corpus may go
+    holder = subprocess.Popen([sys.executable, "-c", "import fcntl, sys, time; f = open(sys.argv[1], 'a+'); "
+                               "fcntl.lockf(f, fcntl.LOCK_EX); f.write('1'); f.flush(); print('held', flush=True); "
+                               "time.sleep(60)", str(held)], stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        assert main(["data", "cache", "list", "--cache-dir", str(cache)]) == 0
+        out = capsys.readouterr().out
+        assert "corpus" in out and "12 clips" in out and "held by live process" in out and "gone" in out
+        assert main(["data", "cache", "clean", "--cache-dir", str(cache), "--all", "--dry-run"]) == 0
+        out = capsys.readouterr().out
+        assert "would remove 2 entries" in out and "orphan-1234" in out and ".tmp-builtin" in out
+        assert (cache / "orphan-1234").exists()  # a dry run removes nothing
+        assert main(["data", "cache", "clean", "--cache-dir", str(cache), "--all"]) == 0
+        assert "removed 2 entries" in capsys.readouterr().out
+        assert corpus.path.exists() and held.exists() and not (cache / "orphan-1234").exists()
+    finally:
+        holder.kill()
+        holder.wait()
+    # the holder is gone: its lock is free, and --all now takes the corpus too
+    assert main(["data", "cache", "clean", "--cache-dir", str(cache), "--all"]) == 0
+    assert "removed 2 entries" in capsys.readouterr().out and not corpus.path.exists() and not held.exists()

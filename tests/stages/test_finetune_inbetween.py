@@ -158,7 +158,8 @@ def test_inbetween_command(runs, tmp_path, capsys):
     src = str(runs["clips"] / "walk1_subject1.bvh")
     out = tmp_path / "o.bvh"
     assert main(["inbetween", "--ckpt", ckpt, "--bvh", src, "--keep", "0-9,30", "--out", str(out), "--steps", "2"]) == 0
-    assert out.exists() and "filled" in capsys.readouterr().out
+    cap = capsys.readouterr()
+    assert out.exists() and "filled" in cap.out and "inbetween (" in cap.err  # and a progress bar
     assert main(["inbetween", "--ckpt", ckpt, "--bvh", src, "--keep", "0-999", "--out", str(tmp_path / "x.bvh")]) == 2
     assert "outside frames" in capsys.readouterr().err and not (tmp_path / "x.bvh").exists()
     assert main(["inbetween", "--ckpt", str(tmp_path / "nope.ckpt"), "--bvh", src, "--keep", "0", "--out",

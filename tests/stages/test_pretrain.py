@@ -126,6 +126,7 @@ def test_sample_command_uses_the_checkpoint_alone(tmp_path):
                         "--num", "3", "--frames", "30", "--steps", "10", "--out", str(out)],
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
+    assert "sample 3x30" in r.stderr and "10/10" in r.stderr  # the progress bar over model calls
     assert len(list(out.glob("*.bvh"))) == 3 and len(list(out.glob("*.npz"))) == 3
     z = np.load(out / "sample_00.npz")
     assert z["features"].shape == (30, 204) and z["positions"].shape == (30, 22, 3)
@@ -218,7 +219,10 @@ def test_resume_keeps_every_logger_history(tmp_path):
     vals = [int(r["step"]) for r in csv.DictReader(open(run / "csv" / "metrics.csv")) if r.get("val/loss")]
     assert len(vals) == len(set(vals)) == 3
     runs = sorted((run / "wandb").glob("offline-run-*"))
-    assert runs and len({p.name.rsplit("-", 1)[-1] for p in runs}) == 1  # one wandb run id, resumed
+    import re
+
+    ids = {re.search(r"-(x-[0-9a-f]{8})(-\d+)?$", p.name).group(1) for p in runs}
+    assert len(runs) == 3 and len(ids) == 1, [p.name for p in runs]  # one wandb run id, resumed twice
     if tb:
         from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
