@@ -409,7 +409,6 @@ def prepare(name: str, source_cfg, opts: PrepareOptions | None = None, force: bo
             log.warning("%s: removed %d unfinished build folder(s) of prepares that died: %s", name, len(cleaned),
                         ", ".join(cleaned))
         corpus = _build(name, source, items, opts, key, root, final)
-        corpus.reused = False
     return corpus
 
 
@@ -567,7 +566,9 @@ def _build(name, source, items, opts, key, root: Path, final: Path) -> PreparedC
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
-    return PreparedCorpus(final)
+    built = PreparedCorpus(final)
+    built.reused = False
+    return built
 
 
 def format_summary(s: dict) -> str:

@@ -203,14 +203,12 @@ def test_condition_dropout_and_encoder_skipping():
 
 
 def test_resume_keeps_every_logger_history(tmp_path):
-    """Two resumes: the CSV log holds every step exactly once, TensorBoard's events too (where installed),
-    wandb continues the same run id; a failed start leaves no folder that blocks its name."""
+    """Two resumes: the CSV log holds every step exactly once, TensorBoard's events too, wandb continues
+    the same run id; a failed start leaves no folder that blocks its name."""
     import csv
-    import importlib.util
 
-    tb = importlib.util.find_spec("tensorboard") is not None
     common = ["trainer.val_check_interval=4", "trainer.log_every_n_steps=1", "logger=default", "optim.total_steps=12",
-              "run.num_samples=0", "run.plot=false", "run.name=x"] + (["logger.tensorboard=true"] if tb else [])
+              "run.num_samples=0", "run.plot=false", "logger.tensorboard=true", "run.name=x"]
     for steps, resume in ((4, []), (8, ["run.resume=last"]), (12, ["run.resume=last"])):
         run = run_pretrain(_cfg(tmp_path, *common, f"trainer.max_steps={steps}", *resume))
     rows = [r for r in csv.DictReader(open(run / "csv" / "metrics.csv")) if r.get("train/loss")]
@@ -223,12 +221,12 @@ def test_resume_keeps_every_logger_history(tmp_path):
 
     ids = {re.search(r"-(x-[0-9a-f]{8})(-\d+)?$", p.name).group(1) for p in runs}
     assert len(runs) == 3 and len(ids) == 1, [p.name for p in runs]  # one wandb run id, resumed twice
-    if tb:
-        from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
-        acc = EventAccumulator(str(run / "tensorboard"))
-        acc.Reload()
-        assert sorted({e.step for e in acc.Scalars("train/loss")}) == list(range(12))
+    acc = EventAccumulator(str(run / "tensorboard"))
+    acc.Reload()
+    tb_steps = [e.step for e in acc.Scalars("train/loss")]
+    assert sorted(tb_steps) == list(range(12)), tb_steps  # purge_step drops what a resume logs again
     # a failed start: resume with no checkpoint fails before any data work, and leaves nothing behind
     with pytest.raises(ConfigError, match="no checkpoint"):
         run_pretrain(_cfg(tmp_path, *common[:-1], "run.name=fresh", "run.resume=last", "trainer.max_steps=4"))
