@@ -35,10 +35,10 @@ def main():
            "trainer.max_steps=20", "trainer.val_check_interval=10", "logger=csv", f"run.out_dir={out}",
            "run.name=fsdp", "run.num_samples=1", "data.builtin.num_clips=140", f"data.cache_dir={out / 'cache'}"]
     subprocess.run(cmd, check=True, timeout=300)
-    from mofusion.stages.pretrain import PretrainModule
+    from mofusion.stages.checkpoint import load_stage
 
     ck = out / "fsdp" / "checkpoints" / "last.ckpt"
-    m = PretrainModule.load_from_checkpoint(ck, map_location="cpu", weights_only=False)
+    m = load_stage(ck, expect="pretrain")
     x = m.sample(2, 24, steps=5, generator=torch.Generator().manual_seed(0))
     print(f"FSDP checkpoint {ck} loads on CPU: {m.denoiser.num_parameters() / 1e6:.1f}M params, "
           f"sample finite: {bool(torch.isfinite(x).all())}")

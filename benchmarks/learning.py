@@ -61,7 +61,7 @@ def main():
     from mofusion.data.datamodule import MotionDataModule
     from mofusion.run.config import compose
     from mofusion.run.pretrain import run_pretrain
-    from mofusion.stages.pretrain import PretrainModule
+    from mofusion.stages.checkpoint import load_stage
 
     out = Path(args.out)
     m = int(args.minutes)
@@ -78,8 +78,8 @@ def main():
         run_pretrain(cfg)
         ckpt = str(out / "checkpoints" / "last.ckpt")
     wall = time.perf_counter() - t0
-    module = PretrainModule.load_from_checkpoint(ckpt, map_location="cpu", weights_only=False)
-    step = torch.load(ckpt, map_location="cpu", weights_only=False)["global_step"]
+    module = load_stage(ckpt, expect="pretrain")
+    step = int(torch.load(ckpt, map_location="cpu", weights_only=False, mmap=True)["global_step"])
     dm = MotionDataModule(cfg.data)
     dm.load_state_dict({"normalizer": module.normalizer.state_dict()})  # the checkpoint's statistics
     dm.setup("fit")

@@ -24,3 +24,11 @@ class SkeletonError(MoFusionError):
 
 class RetargetError(MoFusionError):
     """Retargeting could not map a skeleton onto the canonical one."""
+
+
+class DataError(MoFusionError):
+    """Bad data or data configuration; the message names the path or key."""
+
+
+class ConfigError(MoFusionError):
+    """A bad experiment configuration; the message names the key and lists the valid ones."""

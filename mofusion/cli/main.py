@@ -227,58 +227,24 @@ def _cmd_inbetween(args) -> int:
 
     if not Path(args.ckpt).exists():
         raise MoFusionError(f"--ckpt {args.ckpt}: no such checkpoint")
-    _check_checkpoint(args.ckpt, "finetune_inbetween",
-                      "mofusion inbetween needs an in-betweening fine-tuned checkpoint (mofusion finetune or row)")
     info = fill_bvh(args.ckpt, args.bvh, args.keep, args.out, postprocessor=args.post, steps=args.steps, seed=args.seed,
                     progress=not args.no_progress)
     print(info)
     return 0
 
 
-def _checkpoint_stage(hp: dict) -> str:
-    """Which stage wrote a checkpoint, from its hyperparameters."""
-    if "inbetween" in hp:
-        return "finetune_inbetween"
-    if "backbone" in hp:
-        return "adapter_warmup"
-    if "model" in hp and "diffusion" in hp:
-        return "pretrain"
-    return "unknown"
-
-
-def _check_checkpoint(path: str, expect: str, need: str) -> None:
-    """A readable MoFusion checkpoint of stage ``expect``, or a one-line error naming the file and what it is."""
-    import pickle
-    import zipfile
-
-    import torch
-
-    try:
-        ck = torch.load(path, map_location="cpu", weights_only=False, mmap=True)
-    except (RuntimeError, pickle.UnpicklingError, EOFError, zipfile.BadZipFile, ValueError, OSError) as e:
-        raise MoFusionError(f"--ckpt {path}: not a readable checkpoint ({str(e).splitlines()[0][:120]})") from None
-    hp = ck.get("hyper_parameters") if isinstance(ck, dict) else None
-    if not isinstance(hp, dict):
-        raise MoFusionError(f"--ckpt {path}: not a MoFusion checkpoint (no hyper_parameters)")
-    stage = _checkpoint_stage(hp)
-    if stage != expect:
-        raise MoFusionError(f"--ckpt {path}: a {stage} checkpoint; {need}")
-
-
 def _cmd_sample(args) -> int:
     from pathlib import Path
 
     from mofusion.run.pretrain import write_samples
-    from mofusion.stages.pretrain import PretrainModule
+    from mofusion.stages.checkpoint import load_stage
 
     for flag, v in (("--num", args.num), ("--frames", args.frames), ("--steps", args.steps)):
         if v < 1:
             raise MoFusionError(f"{flag} {v}: must be at least 1")
     if not Path(args.ckpt).exists():
         raise MoFusionError(f"--ckpt {args.ckpt}: no such checkpoint")
-    _check_checkpoint(args.ckpt, "pretrain", "mofusion sample needs a pretraining checkpoint (mofusion pretrain)")
-    module = PretrainModule.load_from_checkpoint(args.ckpt, map_location="cpu", weights_only=False)
-    module.eval()
+    module = load_stage(args.ckpt, expect="pretrain", hint="mofusion sample needs a pretraining checkpoint")
     steps = args.steps if args.steps < module.schedule.T else None
     paths = write_samples(module, Path(args.out), args.num, args.frames, steps, seed=args.seed,
                           progress=not args.no_progress)

@@ -23,12 +23,8 @@ from typing import Any, ClassVar, Optional
 
 import numpy as np
 
-from mofusion.errors import MoFusionError
+from mofusion.errors import DataError
 from mofusion.skeleton.motion import Motion
-
-
-class DataError(MoFusionError):
-    """Bad data or data configuration; the message names the path or key."""
 
 
 # ----------------------------------------------------------------------------- payloads

@@ -24,7 +24,11 @@ from mofusion.geometry import matrix_to_6d, sixd_to_matrix
 from mofusion.geometry.rotations import IDENTITY_6D as _IDENTITY_6D
 
 IDENTITY_6D = torch.tensor(_IDENTITY_6D)
+from mofusion.configs import AdapterConfig
+from mofusion.errors import ConfigError
 from mofusion.motion.features import FeatureSpec, Normalizer
+from mofusion.skeleton.canonical import canonical_skeleton
+from mofusion.skeleton.retarget import RetargetPlan
 from mofusion.skeleton.skeleton import GROUP_NAMES, Skeleton
 
 
@@ -185,3 +189,16 @@ class MLPAdapter(nn.Module):
 
     def decode(self, x: torch.Tensor) -> torch.Tensor:
         return self.out(x)
+
+
+def build_adapter(cfg: AdapterConfig, skeleton: Skeleton) -> nn.Module:
+    """The one constructor of adapters, from the typed config, for the native ``skeleton`` onto the
+    canonical one. The skeleton adapter's retargeting plan (its ``retarget`` rest-offset init and its
+    ``alias`` mapping init) is fitted here, on the skeleton alone."""
+    if cfg.kind == "skeleton":
+        plan = RetargetPlan.fit(skeleton) if cfg.offset_init == "retarget" or cfg.mapping_init == "alias" else None
+        return SkeletonAdapter(skeleton, canonical_skeleton(), offset_init=cfg.offset_init,
+                               mapping_init=cfg.mapping_init, plan=plan)
+    if cfg.kind == "mlp":
+        return MLPAdapter(skeleton, canonical_skeleton())
+    raise ConfigError(f"adapter.kind={cfg.kind!r}: valid kinds are skeleton, mlp (and none for fine-tuning)")

@@ -21,16 +21,11 @@ from omegaconf import OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
 from mofusion.data.config import compose_data, conf_dir
-from mofusion.errors import MoFusionError
+from mofusion.configs import AdapterConfig, DiffusionConfig, InbetweenConfig, OptimConfig
+from mofusion.errors import ConfigError, MoFusionError
 from mofusion.nn.denoiser import DenoiserConfig
-from mofusion.stages.common import DiffusionConfig, OptimConfig
-from mofusion.stages.finetune_inbetween import InbetweenConfig
 
 GROUPS = ("experiment", "data", "model", "trainer", "logger", "adapter")
-
-
-class ConfigError(MoFusionError):
-    """A bad experiment configuration; the message names the key and lists the valid ones."""
 
 
 @dataclass
@@ -89,19 +84,6 @@ class RunConfig:
     sample_steps: int = 50
     plot: bool = True
     threads: Optional[int] = None
-
-
-@dataclass
-class AdapterConfig:
-    """The skeleton adapter of warm-up and fine-tuning: ``kind`` "skeleton" or "mlp"; the rest offsets
-    start at the identity or the retargeting's rest alignment; M at the identity block or the alias table."""
-
-    kind: str = "skeleton"  # skeleton | mlp | none (fine-tuning only: the manual-retargeting baseline)
-    offset_init: str = "retarget"
-    mapping_init: str = "alias"
-    # the canonical side's Z-normalisation: "data" fits it to the native training frames mapped in, "backbone"
-    # keeps the pretraining corpus's (see SkeletonAdapter.fit_target_stats)
-    canonical_stats: str = "data"
 
 
 @dataclass

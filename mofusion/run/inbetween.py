@@ -12,20 +12,16 @@ import torch
 
 from mofusion.data.datamodule import MotionDataModule
 from mofusion.run.config import ConfigError, ExperimentConfig, to_dict
-from mofusion.run.trainer import build_trainer, resume_path, run_folder
+from mofusion.run.trainer import build_trainer, mark_finished, resume_path, run_folder
+from mofusion.stages.checkpoint import StageCheckpoint, load_stage, read_checkpoint
+from mofusion.stages.common import canonical_frames
+from mofusion.stages.finetune_inbetween import InbetweenFinetuneModule, load_finetune_init
 from mofusion.stages.pretrain import data_meta
 
 
-def _backbone_hparams(path: str) -> dict:
+def _backbone_hparams(ck: StageCheckpoint) -> dict:
     """The pretraining hyperparameters (model, diffusion, optim, data_meta) of a pretraining or warm-up checkpoint."""
-    if not Path(path).exists():
-        raise ConfigError(f"init_from: no checkpoint at {path}")
-    hp = torch.load(path, map_location="cpu", weights_only=False)["hyper_parameters"]
-    if "backbone" in hp:  # an adapter warm-up checkpoint
-        hp = hp["backbone"]
-    missing = [k for k in ("model", "diffusion", "data_meta") if k not in hp]
-    if missing:
-        raise ConfigError(f"init_from={path}: not a MoFusion pretraining or warm-up checkpoint (no {missing})")
+    hp = ck.hparams["backbone"] if ck.stage == "adapter_warmup" else ck.hparams
     return {k: hp[k] for k in ("model", "diffusion", "optim", "data_meta")}
 
 
@@ -40,16 +36,13 @@ def run_finetune_inbetween(cfg: ExperimentConfig) -> Path:
     if cfg.data.min_frames < need:
         raise ConfigError(f"data.min_frames={cfg.data.min_frames}: in-betweening windows need context + max_gap + "
                           f"target_frames = {need} frames")
-    backbone = _backbone_hparams(cfg.run.init_from)
+    ck = read_checkpoint(cfg.run.init_from, expect=("adapter_warmup", "pretrain"))  # before any folder or data work
     with run_folder(cfg) as run_dir:
-        return _finetune_inbetween(cfg, run_dir, backbone)
+        return _finetune_inbetween(cfg, run_dir, ck)
 
 
-def _finetune_inbetween(cfg: ExperimentConfig, run_dir: Path, backbone: dict) -> Path:
-    from mofusion.run.pretrain import mark_finished
-    from mofusion.stages.adapter_warmup import canonical_frames
-    from mofusion.stages.finetune_inbetween import InbetweenFinetuneModule, load_finetune_init
-
+def _finetune_inbetween(cfg: ExperimentConfig, run_dir: Path, ck: StageCheckpoint) -> Path:
+    backbone = _backbone_hparams(ck)
     L.seed_everything(cfg.run.seed, workers=True, verbose=False)
     dm = MotionDataModule(cfg.data)
     dm.open()
@@ -57,12 +50,11 @@ def _finetune_inbetween(cfg: ExperimentConfig, run_dir: Path, backbone: dict) ->
     module = InbetweenFinetuneModule(backbone=backbone, adapter=asdict(cfg.adapter), native_meta=data_meta(dm),
                                      inbetween=asdict(cfg.inbetween), optim=asdict(cfg.optim), seed=cfg.run.seed,
                                      total_steps=total, run_config=to_dict(cfg))
-    stage = load_finetune_init(module, cfg.run.init_from)
+    stage = load_finetune_init(module, ck)
     warmed = stage == "adapter_warmup"  # the adapter keeps the canonical statistics it was warmed up with
     module.set_native_normalizer(dm.normalizer, None if warmed else canonical_frames(dm, cfg.adapter),
                                  keep_canonical=warmed)
-    if module.ema is not None:
-        module.ema.module.load_state_dict(module.net.state_dict())
+    module.reset_ema()  # the averages start at the handed-off weights with their statistics
     trainer, history = build_trainer(cfg, run_dir)
     if trainer.is_global_zero:
         n = sum(p.numel() for p in module.net.parameters())
@@ -77,9 +69,9 @@ def _finetune_inbetween(cfg: ExperimentConfig, run_dir: Path, backbone: dict) ->
 
 
 def load_finetuned(path: str | Path):
-    from mofusion.stages.finetune_inbetween import InbetweenFinetuneModule
-
-    return InbetweenFinetuneModule.load_from_checkpoint(str(path), map_location="cpu", weights_only=False).eval()
+    """An in-betweening fine-tuned module, in eval mode (a one-line error for any other checkpoint)."""
+    return load_stage(path, expect="finetune_inbetween",
+                      hint="mofusion inbetween needs an in-betweening fine-tuned checkpoint: mofusion finetune or row")
 
 
 def benchmark_module(module, postprocessors, seeds, lengths, root: Path | None = None, manual_plans=None,

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import logging
 import os
+from dataclasses import asdict
 from pathlib import Path
 
 import lightning as L
@@ -12,22 +13,30 @@ import torch
 
 from mofusion.data.datamodule import MotionDataModule
 from mofusion.run.config import ConfigError, ExperimentConfig, to_dict
-from mofusion.run.trainer import build_trainer, resume_path, run_folder
+from mofusion.run.trainer import build_trainer, mark_finished, resume_path, run_folder
+from mofusion.stages.adapter_warmup import AdapterWarmupModule
+from mofusion.stages.checkpoint import StageCheckpoint, load_stage, parent_of, read_checkpoint
+from mofusion.stages.common import canonical_frames
 from mofusion.stages.pretrain import PretrainModule, data_meta, module_config
 
 log = logging.getLogger("mofusion.run")
 
 
-def load_init(module: torch.nn.Module, path: str, allowed_missing: tuple[str, ...] = ()) -> None:
-    """Stage hand-off: load weights from ``path``; unexpected missing or extra keys are an error."""
-    if not Path(path).exists():
-        raise ConfigError(f"run.init_from: no checkpoint at {path}")
-    state = torch.load(path, map_location="cpu", weights_only=False)["state_dict"]
+def load_init(module: torch.nn.Module, path: str, expect: str = "pretrain", prefix: str = "",
+              what: str = "the model") -> StageCheckpoint:
+    """Stage hand-off: the weights of the ``expect`` checkpoint at ``path`` (those under ``prefix``, with it
+    removed) into ``module``, strictly; returns the checkpoint."""
+    ck = read_checkpoint(path, expect=expect)
+    load_weights(module, ck.prefixed(prefix) if prefix else ck.state_dict, path, what)
+    return ck
+
+
+def load_weights(module: torch.nn.Module, state: dict, path: str, what: str) -> None:
+    """Strict stage hand-off: ``state`` into ``module``; missing or unexpected keys are a one-line error."""
     result = module.load_state_dict(state, strict=False)
-    missing = [k for k in result.missing_keys if not k.startswith(allowed_missing)]
-    if missing or result.unexpected_keys:
-        raise ConfigError(f"run.init_from={path}: missing keys {missing[:10]}, unexpected keys "
-                          f"{result.unexpected_keys[:10]} (the checkpoint does not fit this model)")
+    if result.missing_keys or result.unexpected_keys:
+        raise ConfigError(f"init_from={path}: {what} does not fit: missing keys {result.missing_keys[:10]}, unexpected "
+                          f"keys {result.unexpected_keys[:10]}")
 
 
 def write_samples(module: PretrainModule, out: Path, num: int, frames: int, steps: int | None, seed: int = 0,
@@ -72,7 +81,8 @@ def _pretrain(cfg: ExperimentConfig, run_dir: Path) -> Path:
                             total_steps=total, run_config=to_dict(cfg))
     module.set_normalizer(dm.normalizer)
     if cfg.run.init_from:
-        load_init(module, cfg.run.init_from)
+        load_init(module, cfg.run.init_from, what="the pretraining model")
+        module.parent = parent_of(cfg.run.init_from)
         # the hand-off keeps the checkpoint's normaliser: the data is normalised as the model was trained
         dm.load_state_dict({"normalizer": module.normalizer.state_dict()})
     trainer, history = build_trainer(cfg, run_dir)
@@ -86,7 +96,7 @@ def _pretrain(cfg: ExperimentConfig, run_dir: Path) -> Path:
         last = run_dir / "checkpoints" / "last.ckpt"
         if cfg.run.num_samples > 0 and last.exists():
             # from the saved checkpoint, as `mofusion sample` would: it is whole even after FSDP sharding
-            saved = PretrainModule.load_from_checkpoint(last, map_location="cpu", weights_only=False).eval()
+            saved = load_stage(last, expect="pretrain")
             paths = write_samples(saved, run_dir / "samples", cfg.run.num_samples, cfg.run.sample_frames, steps)
             print(f"samples: {len(paths)} BVH + npz in {run_dir / 'samples'} (from {last.name})")
         ck = run_dir / "checkpoints"
@@ -107,26 +117,22 @@ def run_adapter_warmup(cfg: ExperimentConfig) -> Path:
     """``mofusion adapt init_from=PRETRAIN_CKPT data=... data.skeleton=native adapter=skeleton``."""
     if not cfg.run.init_from:
         raise ConfigError("adapter warm-up starts from a pretraining checkpoint: pass init_from=PATH")
-    if not Path(cfg.run.init_from).exists():
-        raise ConfigError(f"init_from: no checkpoint at {cfg.run.init_from}")
+    ck = read_checkpoint(cfg.run.init_from, expect="pretrain")  # before any folder or data work
     with run_folder(cfg) as run_dir:
-        return _adapter_warmup(cfg, run_dir)
+        return _adapter_warmup(cfg, run_dir, ck)
 
 
-def _adapter_warmup(cfg: ExperimentConfig, run_dir: Path) -> Path:
-    from dataclasses import asdict
-
-    from mofusion.stages.adapter_warmup import AdapterWarmupModule, canonical_frames
-
+def _adapter_warmup(cfg: ExperimentConfig, run_dir: Path, ck: StageCheckpoint) -> Path:
     L.seed_everything(cfg.run.seed, workers=True, verbose=False)
     dm = MotionDataModule(cfg.data)
     dm.open()
-    ck = torch.load(cfg.run.init_from, map_location="cpu", weights_only=False)
-    hp = ck["hyper_parameters"]
+    hp = ck.hparams
     module = AdapterWarmupModule(backbone={k: hp[k] for k in ("model", "diffusion", "optim", "data_meta")},
                                  adapter=asdict(cfg.adapter), native_meta=data_meta(dm), optim=asdict(cfg.optim),
-                                 seed=cfg.run.seed, total_steps=cfg.optim.total_steps or cfg.trainer.max_steps)
-    load_init(module.backbone, cfg.run.init_from)  # fails loudly on missing or unexpected backbone keys
+                                 seed=cfg.run.seed, total_steps=cfg.optim.total_steps or cfg.trainer.max_steps,
+                                 run_config=to_dict(cfg))
+    load_weights(module.backbone, ck.prefixed("backbone."), cfg.run.init_from, "the backbone")
+    module.parent = parent_of(cfg.run.init_from)
     module.set_normalizers(dm.normalizer, canonical_frames(dm, cfg.adapter))
     trainer, _ = build_trainer(cfg, run_dir)
     trainer.fit(module, datamodule=dm, ckpt_path=resume_path(cfg, run_dir))
@@ -134,12 +140,3 @@ def _adapter_warmup(cfg: ExperimentConfig, run_dir: Path) -> Path:
         mark_finished(run_dir, int(trainer.global_step))
         print(f"checkpoints: {run_dir / 'checkpoints'}")
     return run_dir
-
-
-def mark_finished(run_dir: Path, global_step: int) -> None:
-    """``finished.json``: the run ended (step or time budget); a pipeline reuses it instead of resuming."""
-    import json
-
-    tmp = run_dir / f".finished.json.tmp{os.getpid()}"
-    tmp.write_text(json.dumps({"global_step": global_step}))
-    os.replace(tmp, run_dir / "finished.json")

@@ -13,6 +13,7 @@ import torch
 from lightning.pytorch.callbacks import Callback, LearningRateMonitor, ModelCheckpoint, TQDMProgressBar
 from lightning.pytorch.plugins.io import TorchCheckpointIO
 
+from mofusion.data.datamodule import MotionDataModule
 from mofusion.run.config import ConfigError, ExperimentConfig
 
 log = logging.getLogger("mofusion.run")
@@ -359,3 +360,34 @@ def write_config(cfg, run_dir: Path) -> None:
     tmp = run_dir / f".config.yaml.tmp{os.getpid()}"
     tmp.write_text(to_yaml(cfg))
     os.replace(tmp, run_dir / "config.yaml")
+
+
+def mark_finished(run_dir: Path, global_step: int) -> None:
+    """``finished.json``: the run ended (step or time budget); a pipeline reuses it instead of resuming."""
+    import json
+
+    tmp = run_dir / f".finished.json.tmp{os.getpid()}"
+    tmp.write_text(json.dumps({"global_step": global_step}))
+    os.replace(tmp, run_dir / "finished.json")
+
+
+def train_stage(cfg: ExperimentConfig, make_module) -> Path:
+    """Train any registered stage: the run folder (resume checked first), seeds, the data module,
+    ``make_module(cfg, datamodule)`` (the stage's module, its hand-off done), the trainer with the
+    configured loggers and checkpoints, resume, and ``finished.json``. Returns the run folder.
+
+    A new stage needs its module class (registered with
+    :func:`mofusion.stages.checkpoint.register_stage`) and a ``make_module``; nothing here changes.
+    """
+    if cfg.run.threads:
+        torch.set_num_threads(int(cfg.run.threads))
+    with run_folder(cfg) as run_dir:
+        L.seed_everything(cfg.run.seed, workers=True, verbose=False)
+        dm = MotionDataModule(cfg.data)
+        dm.open()
+        module = make_module(cfg, dm)
+        trainer, _ = build_trainer(cfg, run_dir)
+        trainer.fit(module, datamodule=dm, ckpt_path=resume_path(cfg, run_dir))
+        if trainer.is_global_zero:
+            mark_finished(run_dir, int(trainer.global_step))
+        return run_dir

@@ -2,44 +2,17 @@
 
 from __future__ import annotations
 
-import copy
 import math
 from contextlib import contextmanager
-from dataclasses import dataclass, field
-from typing import List, Optional
 
 import numpy as np
 import torch
 from torch import nn
 
+from mofusion.configs import OptimConfig
 from mofusion.diffusion import CosineSchedule
-
-
-@dataclass
-class OptimConfig:
-    """AdamW with linear warm-up, then a cosine anneal from ``lr`` to ``min_lr`` at the last step.
-
-    ``ema_decay``: None disables the EMA weights (used for validation and sampling when on).
-    ``fused``: None picks the fused AdamW kernel where this torch has one for the device.
-    ``total_steps``: the step where the anneal ends; None uses ``trainer.max_steps``.
-    """
-
-    lr: float = 1e-3
-    min_lr: float = 1e-6
-    warmup_steps: int = 200
-    weight_decay: float = 0.01
-    betas: List[float] = field(default_factory=lambda: [0.9, 0.99])
-    ema_decay: Optional[float] = 0.999
-    fused: Optional[bool] = None
-    total_steps: Optional[int] = None
-
-
-@dataclass
-class DiffusionConfig:
-    """T (``num_steps``) and the condition dropout of classifier-free training (paper: 0.5)."""
-
-    num_steps: int = 200
-    cond_drop: float = 0.5
+from mofusion.motion.features import Normalizer
+from mofusion.nn.adapter import SkeletonAdapter
 
 
 @contextmanager
@@ -120,37 +93,6 @@ def warmup_cosine(step: int, warmup: int, total: int, lr: float, min_lr: float) 
     return floor + (1 - floor) * 0.5 * (1 + math.cos(math.pi * progress))
 
 
-class EMA(nn.Module):
-    """Exponential moving average of a module's parameters (buffers are copied).
-
-    The decay warms up as ``min(decay, (1 + n) / (10 + n))`` after n updates, so a short
-    run's average is not dominated by its first, untrained weights.
-    """
-
-    def __init__(self, module: nn.Module, decay: float):
-        super().__init__()
-        self.decay = float(decay)
-        self.module = copy.deepcopy(module)
-        self.module.requires_grad_(False)
-        self.module.eval()
-        self.register_buffer("updates", torch.zeros((), dtype=torch.long))
-
-    @torch.no_grad()
-    def update(self, module: nn.Module) -> None:
-        n = int(self.updates)
-        decay = min(self.decay, (1 + n) / (10 + n))
-        self.updates += 1
-        for e, p in zip(self.module.parameters(), module.parameters()):
-            e.lerp_(p.detach().to(e.dtype), 1.0 - decay)
-        for e, b in zip(self.module.buffers(), module.buffers()):
-            e.copy_(b)
-
-    def train(self, mode: bool = True):
-        super().train(mode)
-        self.module.eval()  # always in eval mode
-        return self
-
-
 def clip_gradients(module, optimizer, gradient_clip_val=None, gradient_clip_algorithm=None) -> None:
     """A LightningModule's ``configure_gradient_clipping``: clip by global norm. Without a gradient scaler
     (fp32, bf16) the gradients are real, so clip them directly: Lightning's AMP plugin refuses to clip
@@ -166,9 +108,42 @@ def clip_gradients(module, optimizer, gradient_clip_val=None, gradient_clip_algo
         module.clip_gradients(optimizer, gradient_clip_val, gradient_clip_algorithm)
 
 
-def adamw_warmup_cosine(module: nn.Module, cfg: OptimConfig, total_steps: int, device_type: str) -> dict:
-    """``configure_optimizers``' answer: AdamW on ``module``'s trainable parameters, stepped LR schedule."""
+def adamw_warmup_cosine(module: nn.Module, cfg: OptimConfig, total_steps: int, device_type: str,
+                        trainer=None) -> dict:
+    """``configure_optimizers``' answer for every stage: AdamW on ``module``'s trainable parameters and a
+    stepped warm-up + cosine LR schedule. Under 16-mixed (a gradient scaler, which needs an unfused
+    optimizer) the fused kernel is off unless ``cfg.fused`` says otherwise."""
+    if trainer is not None and "16-mixed" in str(trainer.precision) and cfg.fused is None:
+        from dataclasses import replace
+
+        cfg = replace(cfg, fused=False)
     opt = build_optimizer(module, cfg, device_type)
     sched = torch.optim.lr_scheduler.LambdaLR(
         opt, lambda s: warmup_cosine(s, cfg.warmup_steps, int(total_steps), cfg.lr, cfg.min_lr))
     return {"optimizer": opt, "lr_scheduler": {"scheduler": sched, "interval": "step"}}
+
+
+# ----------------------------------------------------------------------------- adapter statistics
+def canonical_frames(dm, adapter_cfg) -> torch.Tensor | None:
+    """The native training frames a skeleton adapter fits its canonical statistics to
+    (``adapter.canonical_stats=data``), else None: other adapters never read them."""
+    if adapter_cfg.kind == "skeleton" and adapter_cfg.canonical_stats == "data":
+        return dm.train_frames()
+    return None
+
+
+def set_adapter_stats(adapter: SkeletonAdapter, native: Normalizer, backbone_mean: torch.Tensor,
+                      backbone_std: torch.Tensor, canonical_stats: str, frames: torch.Tensor | None) -> None:
+    """The skeleton adapter's normalisers: native ones from ``native``; canonical ones the backbone's
+    (``canonical_stats="backbone"``) or fitted to ``frames`` mapped in (``"data"``)."""
+    adapter.src_mean.copy_(native.mean)
+    adapter.src_std.copy_(native.std)
+    if canonical_stats == "backbone":
+        adapter.tgt_mean.copy_(backbone_mean)
+        adapter.tgt_std.copy_(backbone_std)
+    elif canonical_stats == "data":
+        if frames is None:
+            raise ValueError("adapter.canonical_stats=data needs the native training frames")
+        adapter.fit_target_stats(frames)
+    else:
+        raise ValueError(f"adapter.canonical_stats must be 'data' or 'backbone', got {canonical_stats!r}")

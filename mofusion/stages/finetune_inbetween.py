@@ -21,26 +21,23 @@ adapter warm-up checkpoint, or the denoiser and normaliser from a pretraining on
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-from typing import List
-
-import lightning as L
 import torch
 
 from mofusion.data.batch import MotionBatch
-from mofusion.diffusion import CosineSchedule
 from mofusion.diffusion.samplers import SAMPLERS
 from mofusion.motion.features import FeatureSpec, Normalizer, foot_contacts
-from mofusion.nn import Denoiser, DenoiserConfig
 from mofusion.nn.adapter import SkeletonAdapter
 from mofusion.skeleton.skeleton import Skeleton
+from mofusion.configs import AdapterConfig, InbetweenConfig, OptimConfig
+from mofusion.nn.adapter import build_adapter
+from mofusion.nn.backbone import Backbone
+from mofusion.nn.ema import EMA
+from mofusion.errors import ConfigError
+from mofusion.stages.checkpoint import StageCheckpoint, StageModule, parent_of, register_stage
 from mofusion.stages.common import (
-    EMA,
     model_call_progress,
-    DiffusionConfig,
-    OptimConfig,
     adamw_warmup_cosine,
-    clip_gradients,
+    set_adapter_stats,
     step_generator,
 )
 from mofusion.tasks.inbetween import (
@@ -54,33 +51,8 @@ from mofusion.tasks.inbetween import (
 from mofusion.tasks.inpainting import FeatureLayout, KnownFrames, inpaint
 
 
-@dataclass
-class InbetweenConfig:
-    """The stage's task options: the layout, the losses, and the sampling used by validation and the
-    benchmark (``postprocessor`` vanilla|repaint|delta, ``sample_steps`` respaced steps, RePaint's
-    ``repaint_jump`` and ``repaint_repeats``, ``seeds`` whose scores are averaged). ``bf16_sampling``
-    runs the denoiser's calls under bf16 autocast (2-3x faster on AMX CPUs and on GPUs); the sampler's
-    arithmetic, the adapter and the post-processors stay in float32."""
-
-    context: int = 10
-    min_gap: int = 5
-    max_gap: int = 45
-    target_frames: int = 1
-    l1: float = 1.0
-    fk: float = 1.0
-    foot: float = 1.0
-    postprocessor: str = "delta"
-    sample_steps: int = 50
-    repaint_jump: int = 5
-    repaint_repeats: int = 2
-    bf16_sampling: bool = True
-    seeds: List[int] = field(default_factory=lambda: [0, 1, 2])
-
-    def layout(self) -> InbetweenLayout:
-        return InbetweenLayout(self.context, self.min_gap, self.max_gap, self.target_frames)
-
-
-class InbetweenFinetuneModule(L.LightningModule):
+@register_stage("finetune_inbetween")
+class InbetweenFinetuneModule(StageModule):
     """``backbone``: the pretraining hyperparameters (model, diffusion, data_meta); ``adapter``: kind
     skeleton|mlp|none, offset_init, mapping_init; ``native_meta``: the fine-tuning data's meta;
     ``inbetween``: :class:`InbetweenConfig` fields; ``optim``: :class:`OptimConfig` fields."""
@@ -90,48 +62,71 @@ class InbetweenFinetuneModule(L.LightningModule):
         super().__init__()
         self.save_hyperparameters()
         self.task = InbetweenConfig(**{**inbetween, "seeds": list(inbetween.get("seeds", [0, 1, 2]))})
-        self.layout = self.task.layout()
+        self.layout = InbetweenLayout(self.task.context, self.task.min_gap, self.task.max_gap, self.task.target_frames)
         self.optim_cfg = OptimConfig(**optim)
-        dcfg = DiffusionConfig(**backbone["diffusion"])
-        self.model_cfg = DenoiserConfig(**{**backbone["model"], "num_steps": dcfg.num_steps})
         D = int(backbone["data_meta"]["feature_dim"])
-        self.denoiser = Denoiser(self.model_cfg, in_dim=D)
-        self.schedule = CosineSchedule(dcfg.num_steps)
+        # the backbone's normaliser holds the canonical (pretraining) statistics
+        self.backbone = Backbone.from_hparams(backbone["model"], backbone["diffusion"], D, self.optim_cfg.ema_decay)
+        self.model_cfg = self.backbone.model_cfg
         self.canonical_spec = FeatureSpec(int(backbone["data_meta"]["num_joints"]))
-        self.register_buffer("norm_mean", torch.zeros(D))  # canonical (the backbone's) statistics
-        self.register_buffer("norm_std", torch.ones(D))
         self.native_meta = dict(native_meta)
         self.skeleton = Skeleton.from_dict(native_meta["skeleton"])
         self.spec = FeatureSpec(self.skeleton.num_joints)
         self.register_buffer("native_mean", torch.zeros(self.spec.dim))
         self.register_buffer("native_std", torch.ones(self.spec.dim))
-        kind = adapter.get("kind", "skeleton")
-        if kind == "none":
+        self.adapter_cfg = acfg = AdapterConfig(**adapter)
+        if acfg.kind == "none":
             if self.spec.dim != D:
                 raise ValueError(f"adapter.kind=none needs the data on the backbone's skeleton (D={D}); the data has "
                                  f"D={self.spec.dim}: use data.skeleton=canonical, or an adapter")
             self.adapter = None
         else:
-            from mofusion.stages.adapter_warmup import build_adapter
-
-            plan = None
-            if kind == "skeleton" and (adapter.get("offset_init") == "retarget" or adapter.get("mapping_init") == "alias"):
-                from mofusion.skeleton.retarget import RetargetPlan
-
-                plan = RetargetPlan.fit(self.skeleton)
-            self.adapter = build_adapter(kind, self.skeleton, adapter.get("offset_init", "identity"),
-                                         adapter.get("mapping_init", "identity"), plan)
-        self.ema = EMA(self.net, self.optim_cfg.ema_decay) if self.optim_cfg.ema_decay else None
+            self.adapter = build_adapter(acfg, self.skeleton)
+        # the adapter's weights are averaged with the denoiser's, step for step
+        self.adapter_ema = EMA(self.adapter, self.optim_cfg.ema_decay) if (
+            self.optim_cfg.ema_decay and self.adapter is not None) else None
         self.seed = int(seed)
         self.feet = self._feet()
 
     # ------------------------------------------------------------------ parts
     @property
+    def denoiser(self):
+        return self.backbone.denoiser
+
+    @property
+    def schedule(self):
+        return self.backbone.schedule
+
+    @property
+    def ema(self):
+        return self.backbone.ema
+
+    @property
+    def norm_mean(self) -> torch.Tensor:
+        return self.backbone.norm_mean
+
+    @property
+    def norm_std(self) -> torch.Tensor:
+        return self.backbone.norm_std
+
+    @property
     def net(self) -> torch.nn.ModuleDict:
+        """What fine-tuning trains: the denoiser and the adapter."""
         d = torch.nn.ModuleDict({"denoiser": self.denoiser})
         if self.adapter is not None:
             d["adapter"] = self.adapter
         return d
+
+    def reset_ema(self) -> None:
+        """Start the averages at the current weights (after the hand-off and the statistics)."""
+        if self.optim_cfg.ema_decay:
+            self.backbone.ema = EMA(self.denoiser, self.optim_cfg.ema_decay)
+            if self.adapter is not None:
+                self.adapter_ema = EMA(self.adapter, self.optim_cfg.ema_decay)
+
+    def data_description(self) -> dict:
+        return {"num_joints": self.skeleton.num_joints, "skeleton": self.native_meta["skeleton"],
+                "fps": self.native_meta["fps"]}
 
     def _feet(self) -> list[int]:
         g = self.skeleton.groups
@@ -145,14 +140,12 @@ class InbetweenFinetuneModule(L.LightningModule):
         self.native_mean.copy_(norm.mean)
         self.native_std.copy_(norm.std)
         if isinstance(self.adapter, SkeletonAdapter):
-            from mofusion.stages.adapter_warmup import set_adapter_stats
-
             if keep_canonical:
                 self.adapter.src_mean.copy_(norm.mean)
                 self.adapter.src_std.copy_(norm.std)
             else:
-                set_adapter_stats(self.adapter, norm, self.norm_mean, self.norm_std,
-                                  self.hparams.adapter.get("canonical_stats", "backbone"), frames)
+                set_adapter_stats(self.adapter, norm, self.norm_mean, self.norm_std, self.adapter_cfg.canonical_stats,
+                                  frames)
 
     @property
     def native_normalizer(self) -> Normalizer:
@@ -162,8 +155,7 @@ class InbetweenFinetuneModule(L.LightningModule):
 
     def _parts(self, use_ema: bool):
         if use_ema and self.ema is not None:
-            m = self.ema.module
-            return m["denoiser"], (m["adapter"] if "adapter" in m else None)
+            return self.ema.module, (self.adapter_ema.module if self.adapter_ema is not None else None)
         return self.denoiser, self.adapter
 
     @staticmethod
@@ -228,8 +220,9 @@ class InbetweenFinetuneModule(L.LightningModule):
         return loss
 
     def on_train_batch_end(self, outputs, batch, batch_idx):
-        if self.ema is not None:
-            self.ema.update(self.net)
+        self.backbone.update_ema()
+        if self.adapter_ema is not None:
+            self.adapter_ema.update(self.adapter)
 
     def validation_step(self, batch: MotionBatch, batch_idx: int):
         g = step_generator(self.seed, batch_idx, 0, batch.features.device, salt=1)
@@ -239,17 +232,9 @@ class InbetweenFinetuneModule(L.LightningModule):
         for k, v in terms.items():
             self.log(f"val/{k}", v, batch_size=B, sync_dist=True)
 
-    def configure_gradient_clipping(self, optimizer, gradient_clip_val=None, gradient_clip_algorithm=None):
-        clip_gradients(self, optimizer, gradient_clip_val, gradient_clip_algorithm)
-
     def configure_optimizers(self):
-        return adamw_warmup_cosine(self.net, self.optim_cfg, int(self.hparams.total_steps), self.device.type)
-
-    def on_save_checkpoint(self, checkpoint: dict) -> None:
-        from mofusion.motion.features import CODEC_VERSION
-
-        checkpoint["mofusion"] = {"stage": "finetune_inbetween", "codec_version": CODEC_VERSION,
-                                  "skeleton": self.native_meta["skeleton"], "fps": self.native_meta["fps"]}
+        return adamw_warmup_cosine(self.net, self.optim_cfg, int(self.hparams.total_steps), self.device.type,
+                                   self._trainer)
 
     # ------------------------------------------------------------------ inference
     @torch.no_grad()
@@ -306,39 +291,25 @@ class InbetweenFinetuneModule(L.LightningModule):
         return torch.where(known[..., None], raw, out)
 
 
-def _source_state(state: dict, prefixes: tuple[str, ...]) -> dict:
-    for p in prefixes:
-        sub = {k[len(p):]: v for k, v in state.items() if k.startswith(p)}
-        if sub:
-            return sub
-    return {}
-
-
-def load_finetune_init(module: InbetweenFinetuneModule, path: str) -> str:
+def load_finetune_init(module: InbetweenFinetuneModule, ck: StageCheckpoint) -> str:
     """The stage hand-off into fine-tuning. From an adapter warm-up checkpoint: the denoiser (the warm-up's
     frozen backbone, its EMA weights where kept), the canonical normaliser and the adapter; from a
     pretraining checkpoint (adapter.kind=none, or an adapter starting fresh): the denoiser and normaliser.
     Missing or unexpected keys are an error. Returns the checkpoint's stage."""
-    from mofusion.run.config import ConfigError
-
-    ck = torch.load(path, map_location="cpu", weights_only=False)
-    state = ck["state_dict"]
-    stage = ck.get("mofusion", {}).get("stage") or ("adapter_warmup" if any(k.startswith("adapter.") for k in state)
-                                                   else "pretrain")
-    pre = "backbone." if stage == "adapter_warmup" else ""
-    den = _source_state(state, (f"{pre}ema.module.", f"{pre}denoiser."))
+    path, stage = ck.path, ck.stage
+    den = ck.prefixed("backbone.ema.module.") or ck.prefixed("backbone.denoiser.")
     if not den:
-        raise ConfigError(f"init_from={path}: no denoiser weights (keys {list(state)[:5]}...)")
+        raise ConfigError(f"init_from={path}: no denoiser weights (keys {list(ck.state_dict)[:5]}...)")
     r = module.denoiser.load_state_dict(den, strict=False)
     if r.missing_keys or r.unexpected_keys:
         raise ConfigError(f"init_from={path}: the denoiser does not fit: missing {r.missing_keys[:8]}, unexpected "
                           f"{r.unexpected_keys[:8]}")
     for name in ("norm_mean", "norm_std"):
-        if f"{pre}{name}" not in state:
-            raise ConfigError(f"init_from={path}: no {pre}{name} (the backbone's normaliser)")
-        getattr(module, name).copy_(state[f"{pre}{name}"])
+        if f"backbone.{name}" not in ck.state_dict:
+            raise ConfigError(f"init_from={path}: no backbone.{name} (the backbone's normaliser)")
+        getattr(module.backbone, name).copy_(ck.state_dict[f"backbone.{name}"])
+    ad = ck.prefixed("adapter.")
     if module.adapter is not None:
-        ad = _source_state(state, ("adapter.",))
         if ad:
             r = module.adapter.load_state_dict(ad, strict=False)
             if r.missing_keys or r.unexpected_keys:
@@ -346,11 +317,11 @@ def load_finetune_init(module: InbetweenFinetuneModule, path: str) -> str:
                                   f"missing {r.missing_keys[:8]}, unexpected {r.unexpected_keys[:8]}")
         elif stage != "pretrain":
             raise ConfigError(f"init_from={path}: a {stage} checkpoint without adapter weights")
-    elif any(k.startswith("adapter.") for k in state):
+    elif ad:
         raise ConfigError(f"init_from={path} holds an adapter, but adapter.kind=none: start from the pretraining "
                           "checkpoint for the manual-retargeting baseline")
+    module.parent = parent_of(path)
     # the known-frame step (0) may never have trained: start it from step 1, the nearest
     module.denoiser.init_known_step_from_first()
-    if module.ema is not None:
-        module.ema = EMA(module.net, module.optim_cfg.ema_decay)
+    module.reset_ema()
     return stage

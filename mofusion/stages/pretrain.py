@@ -16,18 +16,18 @@ from __future__ import annotations
 import time
 from dataclasses import asdict
 
-import lightning as L
 import torch
 
 from mofusion.data.batch import Conditions, MotionBatch
-from mofusion.diffusion import CosineSchedule
 from mofusion.diffusion.samplers import SAMPLERS
 from mofusion.motion.features import CODEC_VERSION, FeatureSpec, Normalizer
-from mofusion.nn import ConditionEncoder, ConditionTokens, Denoiser, DenoiserConfig
+from mofusion.nn import ConditionEncoder, ConditionTokens, Denoiser
 from mofusion.skeleton.skeleton import Skeleton
-from mofusion.stages.common import (EMA, DiffusionConfig, OptimConfig, build_optimizer, diffusion_inputs,
-                                    masked_mse, model_call_progress, per_source, step_generator, warmup_cosine,
-                                    clip_gradients)
+from mofusion.configs import OptimConfig
+from mofusion.nn.backbone import Backbone
+from mofusion.stages.checkpoint import StageModule, register_stage
+from mofusion.stages.common import (adamw_warmup_cosine, diffusion_inputs, masked_mse,
+                                    model_call_progress, per_source, step_generator)
 
 
 def data_meta(datamodule) -> dict:
@@ -40,7 +40,8 @@ def data_meta(datamodule) -> dict:
     }
 
 
-class PretrainModule(L.LightningModule):
+@register_stage("pretrain")
+class PretrainModule(StageModule):
     """Stage 1. ``model``: :class:`DenoiserConfig` fields; ``diffusion``: :class:`DiffusionConfig`;
     ``optim``: :class:`OptimConfig`; ``data_meta``: :func:`data_meta`; ``total_steps`` sets the LR anneal."""
 
@@ -48,36 +49,51 @@ class PretrainModule(L.LightningModule):
                  total_steps: int = 1000, run_config: dict | None = None):
         super().__init__()
         self.save_hyperparameters()
-        self.diffusion_cfg = DiffusionConfig(**diffusion)
         self.optim_cfg = OptimConfig(**optim)
-        # derived, never typed in: T from the diffusion config, D from the feature spec
-        self.model_cfg = DenoiserConfig(**{**model, "num_steps": self.diffusion_cfg.num_steps})
         self.meta = dict(data_meta)
-        D = int(self.meta["feature_dim"])
-        self.denoiser = Denoiser(self.model_cfg, in_dim=D)
-        self.schedule = CosineSchedule(self.diffusion_cfg.num_steps)
-        self.ema = EMA(self.denoiser, self.optim_cfg.ema_decay) if self.optim_cfg.ema_decay else None
-        self.register_buffer("norm_mean", torch.zeros(D))
-        self.register_buffer("norm_std", torch.ones(D))
+        self.backbone = Backbone.from_hparams(model, diffusion, int(self.meta["feature_dim"]), self.optim_cfg.ema_decay)
+        self.diffusion_cfg = self.backbone.diffusion_cfg
+        self.model_cfg = self.backbone.model_cfg
         self.seed = int(seed)
         #: condition encoders by kind ("text", "music"): frozen, they arrive with their issue
         self.encoders = torch.nn.ModuleDict()
         self._t_last = None
 
+    # the backbone's parts, by their usual names
+    @property
+    def denoiser(self) -> Denoiser:
+        return self.backbone.denoiser
+
+    @property
+    def schedule(self):
+        return self.backbone.schedule
+
+    @property
+    def ema(self):
+        return self.backbone.ema
+
+    @property
+    def norm_mean(self) -> torch.Tensor:
+        return self.backbone.norm_mean
+
+    @property
+    def norm_std(self) -> torch.Tensor:
+        return self.backbone.norm_std
+
     # ------------------------------------------------------------------ data statistics
     def set_normalizer(self, norm: Normalizer) -> None:
-        self.norm_mean.copy_(norm.mean)
-        self.norm_std.copy_(norm.std)
+        self.backbone.set_normalizer(norm)
 
     @property
     def normalizer(self) -> Normalizer:
-        n = Normalizer(self.norm_mean.numel())
-        n.mean, n.std = self.norm_mean.detach().cpu().float(), self.norm_std.detach().cpu().float()
-        return n
+        return self.backbone.normalizer
 
     @property
     def skeleton(self) -> Skeleton:
         return Skeleton.from_dict(self.meta["skeleton"])
+
+    def data_description(self) -> dict:
+        return {"num_joints": int(self.meta["num_joints"]), "skeleton": self.meta["skeleton"], "fps": self.meta["fps"]}
 
     # ------------------------------------------------------------------ conditions
     def add_encoder(self, encoder: ConditionEncoder) -> None:
@@ -138,8 +154,7 @@ class PretrainModule(L.LightningModule):
         torch.manual_seed(int(step_generator(self.seed, self.global_step, self._rank(), salt=2).initial_seed()))
 
     def on_train_batch_end(self, outputs, batch, batch_idx):
-        if self.ema is not None:
-            self.ema.update(self.denoiser)
+        self.backbone.update_ema()
         now = time.perf_counter()
         if self._t_last is not None:
             self.log("train/tokens_per_s", self._tokens / max(now - self._t_last, 1e-9), prog_bar=False)
@@ -156,7 +171,7 @@ class PretrainModule(L.LightningModule):
         self.log("train/grad_norm", total.sqrt())
 
     def eval_denoiser(self) -> Denoiser:
-        return self.ema.module if self.ema is not None else self.denoiser
+        return self.backbone.eval_denoiser()
 
     def validation_step(self, batch: MotionBatch, batch_idx: int):
         """A fixed set: batch i of the validation stream, with t spread evenly over 1..T and seeded noise."""
@@ -188,36 +203,9 @@ class PretrainModule(L.LightningModule):
                 self.log(f"val/loss_{name}", acc[k, 0] / acc[k, 1], sync_dist=False)
 
     # ------------------------------------------------------------------ optimisation
-    def configure_gradient_clipping(self, optimizer, gradient_clip_val=None, gradient_clip_algorithm=None):
-        clip_gradients(self, optimizer, gradient_clip_val, gradient_clip_algorithm)
-
     def configure_optimizers(self):
-        cfg = self.optim_cfg
-        if self._trainer is not None and "16-mixed" in str(self._trainer.precision) and cfg.fused is None:
-            from dataclasses import replace
-
-            cfg = replace(cfg, fused=False)  # fp16 uses a gradient scaler, which needs an unfused optimizer
-        opt = build_optimizer(self.denoiser, cfg, self.device.type)
-        c = self.optim_cfg
-        total = int(self.hparams.total_steps)
-        sched = torch.optim.lr_scheduler.LambdaLR(
-            opt, lambda s: warmup_cosine(s, c.warmup_steps, total, c.lr, c.min_lr))
-        return {"optimizer": opt, "lr_scheduler": {"scheduler": sched, "interval": "step"}}
-
-    def on_load_checkpoint(self, checkpoint: dict) -> None:
-        meta = checkpoint.get("mofusion", {})
-        v = meta.get("codec_version", CODEC_VERSION)
-        if v != CODEC_VERSION:
-            from mofusion.errors import MoFusionError
-
-            raise MoFusionError(f"checkpoint features use codec version {v}, this MoFusion reads {CODEC_VERSION}; "
-                                "re-prepare the data and retrain, or use the MoFusion release that wrote it")
-
-    def on_save_checkpoint(self, checkpoint: dict) -> None:
-        checkpoint["mofusion"] = {"stage": "pretrain", "codec_version": CODEC_VERSION,
-                                  "feature_spec": {"num_joints": int(self.meta["num_joints"])},
-                                  "skeleton": self.meta["skeleton"], "fps": self.meta["fps"],
-                                  "normalizer": {"mean": self.norm_mean.cpu(), "std": self.norm_std.cpu()}}
+        return adamw_warmup_cosine(self.denoiser, self.optim_cfg, int(self.hparams.total_steps), self.device.type,
+                                   self._trainer)
 
     # ------------------------------------------------------------------ sampling
     @torch.no_grad()
@@ -236,7 +224,7 @@ class PretrainModule(L.LightningModule):
         calls = len(s.default_steps())
         with model_call_progress(lambda x, t, c: net(x, t, mask, c), calls, f"sample {num}x{frames}", progress) as fn:
             x = s.sample(fn, (num, frames, D), generator=generator, device=self.device)
-        return x * self.norm_std + self.norm_mean
+        return self.backbone.denormalize(x)
 
 
 def module_config(cfg) -> dict:

@@ -113,7 +113,7 @@ def test_bandai_groups_and_alias_initialisation():
 
 
 def test_fitted_canonical_stats_standardise_the_mapped_frames_and_keep_the_round_trip():
-    from mofusion.stages.adapter_warmup import set_adapter_stats
+    from mofusion.stages.common import set_adapter_stats
 
     native = _spine_skeleton()
     x = torch.cat([_native_features(native, seed=s) for s in range(4)])

@@ -28,8 +28,9 @@ def test_warmup_trains_only_the_adapter(tmp_path):
     a = torch.load(run / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=False)
     p = torch.load(ckpt, map_location="cpu", weights_only=False)
     assert a["global_step"] == 6
-    for k, v in p["state_dict"].items():
-        assert torch.equal(a["state_dict"][f"backbone.{k}"], v), k  # frozen
+    assert any(k.startswith("backbone.denoiser.") for k in p["state_dict"])
+    for k, v in p["state_dict"].items():  # one backbone layout in every stage: the same keys
+        assert torch.equal(a["state_dict"][k], v), k  # frozen
     ident = torch.tensor([1.0, 0, 0, 0, 1, 0])
     offsets = a["state_dict"]["adapter.rest_offset"]
     assert offsets.shape == (22, 6) and not torch.allclose(offsets, ident.expand_as(offsets), atol=1e-3)

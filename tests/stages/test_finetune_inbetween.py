@@ -51,15 +51,15 @@ def test_finetune_trains_denoiser_and_adapter(runs):
     s = f["state_dict"]
     # the hand-off took the warm-up's frozen backbone (its EMA weights) and adapter, and both moved
     start = w["backbone.ema.module.in_proj.weight"]
-    assert not torch.equal(s["denoiser.in_proj.weight"], start)
+    assert not torch.equal(s["backbone.denoiser.in_proj.weight"], start)
     assert not torch.equal(s["adapter.rest_offset"], w["adapter.rest_offset"])
-    assert torch.equal(s["norm_mean"], w["backbone.norm_mean"])
+    assert torch.equal(s["backbone.norm_mean"], w["backbone.norm_mean"])
     # the warm-up fitted the adapter's canonical statistics to the native frames (adapter.canonical_stats=data),
     # and fine-tuning kept them rather than the backbone's
     assert not torch.allclose(w["adapter.tgt_mean"], w["backbone.norm_mean"])
     assert torch.equal(s["adapter.tgt_mean"], w["adapter.tgt_mean"]) and torch.equal(s["adapter.tgt_std"], w["adapter.tgt_std"])
     # the known-frame step (0) is now trained
-    assert bool(s["denoiser.known_step_trained"])
+    assert bool(s["backbone.denoiser.known_step_trained"])
 
 
 def test_fill_keeps_known_frames_and_writes_a_readable_bvh(runs, tmp_path):
@@ -169,7 +169,8 @@ def test_inbetween_command(runs, tmp_path, capsys):
         assert main(["inbetween", "--ckpt", str(runs[run] / "checkpoints" / "last.ckpt"), "--bvh", src, "--keep", "0",
                      "--out", str(tmp_path / "y.bvh")]) == 2
         err = capsys.readouterr().err
-        assert err.count("\n") == 1 and f"a {stage} checkpoint; mofusion inbetween needs an in-betweening" in err
+        assert err.count("\n") == 1 and f"a {stage} checkpoint; expected finetune_inbetween (mofusion inbetween needs " \
+            "an in-betweening fine-tuned checkpoint" in err
     assert main(["inbetween", "--ckpt", ckpt, "--bvh", src, "--keep", "9-0", "--out", str(tmp_path / "y.bvh")]) == 2
     assert "reversed range" in capsys.readouterr().err and not (tmp_path / "y.bvh").exists()
 

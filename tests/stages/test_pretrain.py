@@ -77,12 +77,12 @@ def test_resume_continues_exactly(tmp_path):
     # a perturbed checkpoint resumes to different weights: the resume reads it, it does not start afresh
     poked = runs / "poked" / "checkpoints" / "last.ckpt"
     ck = torch.load(poked, map_location="cpu", weights_only=False)
-    ck["state_dict"]["denoiser.out_proj.bias"] += 0.5
+    ck["state_dict"]["backbone.denoiser.out_proj.bias"] += 0.5
     torch.save(ck, poked)
     run_pretrain(_cfg(tmp_path, *common, "trainer.max_steps=20", "run.name=poked", "run.resume=last"))
     c = torch.load(poked, map_location="cpu", weights_only=False)
     assert c["global_step"] == 20
-    assert not torch.equal(c["state_dict"]["denoiser.out_proj.bias"], a["state_dict"]["denoiser.out_proj.bias"])
+    assert not torch.equal(c["state_dict"]["backbone.denoiser.out_proj.bias"], a["state_dict"]["backbone.denoiser.out_proj.bias"])
 
 
 def test_bf16_autocast_trains_on_cpu(tmp_path):
@@ -91,7 +91,7 @@ def test_bf16_autocast_trains_on_cpu(tmp_path):
     ck = torch.load(run / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=False)
     assert ck["hyper_parameters"]["run_config"]["trainer"]["precision"] == "bf16-mixed"
     assert all(torch.isfinite(v).all() for v in ck["state_dict"].values() if v.is_floating_point())
-    assert ck["state_dict"]["denoiser.in_proj.weight"].dtype == torch.float32  # master weights stay fp32
+    assert ck["state_dict"]["backbone.denoiser.in_proj.weight"].dtype == torch.float32  # master weights stay fp32
 
 
 def test_init_from_fails_loudly_on_a_mismatched_model(tmp_path):
@@ -101,7 +101,7 @@ def test_init_from_fails_loudly_on_a_mismatched_model(tmp_path):
     other = PretrainModule(model={"layers": 3, "width": 64, "heads": 4, "ffn": 128}, diffusion={}, optim={},
                            data_meta=PretrainModule.load_from_checkpoint(ck, map_location="cpu",
                                                                          weights_only=False).meta)
-    with pytest.raises(ConfigError, match="missing keys \\['denoiser.blocks.2"):
+    with pytest.raises(ConfigError, match="missing keys \\['backbone.denoiser.blocks.2"):
         load_init(other, ck)
     same = PretrainModule.load_from_checkpoint(ck, map_location="cpu", weights_only=False)
     fresh = PretrainModule(**{k: same.hparams[k] for k in ("model", "diffusion", "optim", "data_meta")})

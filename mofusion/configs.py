@@ -1,0 +1,73 @@
+"""Typed configuration schemas shared by the stages: the one place their defaults live.
+
+A leaf module: dataclasses only, importing nothing of the project, so reading a config never imports
+a LightningModule. Modules take these typed configs; YAML files state only what they change.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import List, Optional
+
+
+@dataclass
+class OptimConfig:
+    """AdamW with linear warm-up, then a cosine anneal from ``lr`` to ``min_lr`` at the last step.
+
+    ``ema_decay``: None disables the EMA weights (used for validation and sampling when on).
+    ``fused``: None picks the fused AdamW kernel where this torch has one for the device.
+    ``total_steps``: the step where the anneal ends; None uses ``trainer.max_steps``.
+    """
+
+    lr: float = 1e-3
+    min_lr: float = 1e-6
+    warmup_steps: int = 200
+    weight_decay: float = 0.01
+    betas: List[float] = field(default_factory=lambda: [0.9, 0.99])
+    ema_decay: Optional[float] = 0.999
+    fused: Optional[bool] = None
+    total_steps: Optional[int] = None
+
+
+@dataclass
+class DiffusionConfig:
+    """T (``num_steps``) and the condition dropout of classifier-free training (paper: 0.5)."""
+
+    num_steps: int = 200
+    cond_drop: float = 0.5
+
+
+@dataclass
+class InbetweenConfig:
+    """The stage's task options: the layout, the losses, and the sampling used by validation and the
+    benchmark (``postprocessor`` vanilla|repaint|delta, ``sample_steps`` respaced steps, RePaint's
+    ``repaint_jump`` and ``repaint_repeats``, ``seeds`` whose scores are averaged). ``bf16_sampling``
+    runs the denoiser's calls under bf16 autocast (2-3x faster on AMX CPUs and on GPUs); the sampler's
+    arithmetic, the adapter and the post-processors stay in float32."""
+
+    context: int = 10
+    min_gap: int = 5
+    max_gap: int = 45
+    target_frames: int = 1
+    l1: float = 1.0
+    fk: float = 1.0
+    foot: float = 1.0
+    postprocessor: str = "delta"
+    sample_steps: int = 50
+    repaint_jump: int = 5
+    repaint_repeats: int = 2
+    bf16_sampling: bool = True
+    seeds: List[int] = field(default_factory=lambda: [0, 1, 2])
+
+
+@dataclass
+class AdapterConfig:
+    """The skeleton adapter of warm-up and fine-tuning: ``kind`` "skeleton" or "mlp"; the rest offsets
+    start at the identity or the retargeting's rest alignment; M at the identity block or the alias table."""
+
+    kind: str = "skeleton"  # skeleton | mlp | none (fine-tuning only: the manual-retargeting baseline)
+    offset_init: str = "retarget"
+    mapping_init: str = "alias"
+    # the canonical side's Z-normalisation: "data" fits it to the native training frames mapped in, "backbone"
+    # keeps the pretraining corpus's (see SkeletonAdapter.fit_target_stats)
+    canonical_stats: str = "data"
