@@ -25,7 +25,7 @@ def main():
     import bvhio
 
     from mofusion.formats.bvh import read_bvh
-    from mofusion.skeleton import motion_from_bvh
+    from mofusion.formats.bvh_motion import motion_from_bvh
 
     torch.set_num_threads(2)
     files = sorted(Path(args.data).glob("bandai-namco/*/data/*.bvh")) + sorted(Path(args.data).glob("cmu-xia/**/*.bvh"))

@@ -2,9 +2,10 @@
 
 Default data: the shared Bandai-Namco corpus at 30 fps on its native skeleton, the test split
 of conf/splits/bandai.yaml (dataset-2 take 006), statistics from its training split, facing from
-the skeleton's hips and shoulders. ``--data lafan1 --root DIR`` reads any folder in the LaFAN1
-layout (``<name>_subjectK.bvh``; subject 5 test, the others statistics) and follows the
-reference code's facing rule. See mofusion/evaluation/inbetween.py and benchmarks/README.md.
+the skeleton's hips and shoulders. ``--data NAME --root DIR`` reads any registered source with a
+test split through the same code: ``--data lafan1 --root DIR`` a folder in the LaFAN1 layout
+(``<name>_subjectK.bvh``; subject 5 test, the others statistics), with the reference code's facing
+rule. See mofusion/evaluation/inbetween/ and benchmarks/README.md.
 
 Fine-tuned models (``mofusion finetune`` or ``mofusion row``) join the table with ``--ckpt``:
 ``--ckpt runs/inbetween_skeleton_finetune/checkpoints/last.ckpt --post vanilla,repaint,delta``
@@ -23,13 +24,12 @@ from __future__ import annotations
 
 import argparse
 import time
-from pathlib import Path
 
 
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("--data", choices=["bandai", "lafan1"], default="bandai")
-    ap.add_argument("--root", default=None, help="data folder (default: ../shared/data/bandai-namco)")
+    ap.add_argument("--data", default="bandai", help="a registered source with a test split (bandai, lafan1, ...)")
+    ap.add_argument("--root", default=None, help="its data folder (default: the source's, e.g. ../shared/data/bandai-namco)")
     ap.add_argument("--methods", default="zero_vel,interp")
     ap.add_argument("--facing", choices=["lafan1", "skeleton"], default=None)
     ap.add_argument("--json", default=None, help="write {method: {metric: {n: value}}, n_test_windows}")
@@ -42,18 +42,11 @@ def main():
     ap.add_argument("--steps", type=int, default=None, help="respaced sampling steps (default: the checkpoint's)")
     ap.add_argument("--lengths", default="5,15,30,45")
     args = ap.parse_args()
-    from mofusion.data.source import default_data_root
     from mofusion.evaluation import inbetween as ib
 
     t0 = time.perf_counter()
-    if args.data == "bandai":
-        root = Path(args.root) if args.root else default_data_root() / "bandai-namco"
-        train, test, skel, fps = ib.bandai_clips(root)
-    else:
-        if not args.root:
-            raise SystemExit("--data lafan1 needs --root DIR (a folder of <name>_subjectK.bvh files)")
-        train, test, skel, fps = ib.lafan1_clips(Path(args.root))
-    facing = args.facing or ("lafan1" if args.data == "lafan1" else "skeleton")
+    train, test, skel, fps = ib.source_clips(args.data, args.root)
+    facing = args.facing or ib.facing_rule(args.data)
     bench = ib.Benchmark.build(train, test, skel, fps, facing=facing)
     unknown = [m for m in args.methods.split(",") if m not in ib.METHODS]
     if unknown:
@@ -74,30 +67,26 @@ def main():
         print("boundary discontinuity (m/s, jump in joint velocity at the gap's borders vs the truth's): " + "; ".join(
             f"{m} " + ", ".join(f"n={n} {results[m]['discontinuity'][n]:.3f}" for n in lengths)
             for m in ["interp", *rows]))
-    ib.save_results(results, args.json, args.out)
-    flat = {f"inbetween/{m}/{k}_n{n}": v for m, r in results.items() if m != "n_test_windows"
-            for k, per_n in r.items() if k in ("L2Q", "L2P", "NPSS", "discontinuity") for n, v in per_n.items()}
+    loggers = []
     for name in [x for x in args.loggers.split(",") if x and x != "none"]:
         if name == "csv":
             from lightning.pytorch.loggers import CSVLogger
 
-            lg = CSVLogger(args.log_dir, name="csv", version="")
+            loggers.append(CSVLogger(args.log_dir, name="csv", version=""))
         elif name == "wandb":
             import os
 
             from lightning.pytorch.loggers import WandbLogger
 
             mode = os.environ.get("WANDB_MODE", "offline")
-            lg = WandbLogger(project="mofusion", name=f"inbetween-{args.data}", save_dir=args.log_dir, mode=mode,
-                             offline=mode == "offline")
+            loggers.append(WandbLogger(project="mofusion", name=f"inbetween-{args.data}", save_dir=args.log_dir,
+                                       mode=mode, offline=mode == "offline"))
         else:
             raise SystemExit(f"unknown logger {name!r}; valid: csv, wandb, none")
-        lg.log_hyperparams({"data": args.data, "facing": facing, "n_test_windows": results["n_test_windows"]})
-        lg.log_metrics(flat, step=0)
-        lg.save()
-        if hasattr(lg, "finalize"):
-            lg.finalize("success")
-        print(f"logged to {name} in {args.log_dir}")
+    ib.write_report(results, args.json, args.out, loggers=loggers, lengths=lengths,
+                    hparams={"data": args.data, "facing": facing, "n_test_windows": results["n_test_windows"]})
+    if loggers:
+        print(f"logged to {args.loggers} in {args.log_dir}")
     print(f"table: {args.out}" + (f", json: {args.json}" if args.json else "") + f" ({time.perf_counter() - t0:.1f} s)")
 
 
@@ -113,7 +102,7 @@ def _score_checkpoint(bench, results, label, path, args, lengths) -> list[str]:
         # the manual baseline: a model on the canonical skeleton, scored through retargeting and back
         from mofusion.data.config import compose_data
 
-        plans = ib.manual_plans(compose_data("bandai", [f"data.root={args.root}"] if args.root else []))
+        plans = ib.manual_plans(compose_data(args.data, [f"data.root={args.root}"] if args.root else []))
     rows = ib.score_model(bench, module, args.post.split(","), [int(v) for v in args.seeds.split(",")], lengths,
                           args.steps, plans, label)
     results.update(rows)

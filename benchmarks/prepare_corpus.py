@@ -28,7 +28,7 @@ def _init(plan):
 
 def _work(path: str):
     from mofusion.motion import encode
-    from mofusion.skeleton import load_bvh
+    from mofusion.formats.bvh_motion import load_bvh
     from mofusion.skeleton.retarget import retarget
 
     m = load_bvh(path)
@@ -41,7 +41,7 @@ def main():
     ap.add_argument("--data", default=str(Path(__file__).resolve().parents[2] / "shared" / "data"))
     ap.add_argument("--workers", type=int, default=2)
     args = ap.parse_args()
-    from mofusion.skeleton import load_bvh
+    from mofusion.formats.bvh_motion import load_bvh
     from mofusion.skeleton.retarget import RetargetPlan
 
     files = sorted(str(p) for p in Path(args.data).glob("bandai-namco/*/data/*.bvh"))

@@ -39,7 +39,7 @@ def main() -> int:
     import torch
 
     from mofusion.run.retarget import retarget_file
-    from mofusion.skeleton import load_bvh
+    from mofusion.formats.bvh_motion import load_bvh
     from mofusion.skeleton.retarget import RetargetPlan, measure_retarget, retarget
 
     torch.set_num_threads(2)

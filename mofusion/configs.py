@@ -42,8 +42,9 @@ class InbetweenConfig:
     """The stage's task options: the layout, the losses, and the sampling used by validation and the
     benchmark (``postprocessor`` vanilla|repaint|delta, ``sample_steps`` respaced steps, RePaint's
     ``repaint_jump`` and ``repaint_repeats``, ``seeds`` whose scores are averaged). ``bf16_sampling``
-    runs the denoiser's calls under bf16 autocast (2-3x faster on AMX CPUs and on GPUs); the sampler's
-    arithmetic, the adapter and the post-processors stay in float32."""
+    runs the denoiser's calls under bf16 autocast (2-3x faster on AMX CPUs and on GPUs, about 3x slower on
+    CPUs without bf16 units); None picks it where bf16 is fast (:func:`mofusion.utils.hardware.bf16_is_fast`).
+    The sampler's arithmetic, the adapter and the post-processors stay in float32."""
 
     context: int = 10
     min_gap: int = 5
@@ -56,7 +57,7 @@ class InbetweenConfig:
     sample_steps: int = 50
     repaint_jump: int = 5
     repaint_repeats: int = 2
-    bf16_sampling: bool = True
+    bf16_sampling: Optional[bool] = None
     seeds: List[int] = field(default_factory=lambda: [0, 1, 2])
 
 

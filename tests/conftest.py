@@ -65,7 +65,8 @@ def write_lafan1_like(path, frames: int = 90, seed: int = 0, fps: float = 30.0, 
     import torch
 
     from mofusion.geometry import euler_to_matrix
-    from mofusion.skeleton import Motion, Skeleton, save_bvh
+    from mofusion.skeleton import Motion, Skeleton
+    from mofusion.formats.bvh_motion import save_bvh
 
     skel = Skeleton(
         joint_names=[n for n, _, _ in LAFAN1_JOINTS], parents=[p for _, p, _ in LAFAN1_JOINTS],

@@ -21,7 +21,8 @@ import numpy as np
 import torch
 
 from mofusion.geometry import quat_to_matrix
-from mofusion.skeleton import Motion, Skeleton, canonical_skeleton, load_bvh, save_bvh
+from mofusion.skeleton import Motion, Skeleton, canonical_skeleton
+from mofusion.formats.bvh_motion import load_bvh, save_bvh
 
 # (name, parent, driver joint of the source clip, rest position: a source joint or (a, b, t) = lerp)
 Spec = list[tuple[str, str | None, str, object]]

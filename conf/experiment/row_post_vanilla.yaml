@@ -1,5 +1,5 @@
 # Post-processor table, row "vanilla": the skeleton-adapter pipeline (shared fine-tuned run
-# inbetween_skeleton, reused when finished), scored with vanilla in-painting, 50 respaced steps, seeds 0-2.
+# inbetween_skeleton, reused when finished), scored with vanilla in-painting, 20 respaced steps (inbetween.sample_steps), seeds 0-2.
 # mofusion row experiment=row_post_vanilla init_from=PRETRAIN_CKPT
 extends: finetune_inbetween
 pipeline:

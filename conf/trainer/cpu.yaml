@@ -1,5 +1,7 @@
-# CPU with bf16 autocast (AMX CPUs run bf16 matmuls about 8x faster than fp32)
+# One CPU process. precision=auto: bf16 autocast where the CPU has AMX or AVX512-BF16 units (bf16
+# matmuls several times faster than fp32), fp32 elsewhere (bf16 about 3x slower without them); every
+# run prints what it resolved and why.
 accelerator: cpu
 devices: 1
 strategy: auto
-precision: bf16-mixed
+precision: auto

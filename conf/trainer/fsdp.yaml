@@ -2,4 +2,4 @@
 accelerator: gpu
 devices: -1
 strategy: fsdp
-precision: bf16-mixed
+precision: auto  # bf16-mixed on GPUs with bf16, else 32-true

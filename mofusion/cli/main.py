@@ -24,7 +24,8 @@ def _cmd_bvh_info(args) -> int:
     import numpy as np
 
     from mofusion.formats.bvh import read_bvh
-    from mofusion.skeleton.motion import guess_unit, motion_from_bvh
+    from mofusion.skeleton.motion import guess_unit
+    from mofusion.formats.bvh_motion import motion_from_bvh
 
     bvh = read_bvh(args.file)
     motion = motion_from_bvh(bvh)
@@ -55,7 +56,7 @@ def _cmd_bvh_positions(args) -> int:
     import numpy as np
 
     from mofusion.formats.bvh import read_bvh
-    from mofusion.skeleton.motion import motion_from_bvh
+    from mofusion.formats.bvh_motion import motion_from_bvh
     from mofusion.utils.io import atomic_np_save
 
     bvh = read_bvh(args.file)
@@ -161,7 +162,7 @@ def _cmd_bvh_validate(args) -> int:
 
     from mofusion.errors import MoFusionError as Bad
     from mofusion.formats.bvh import read_bvh
-    from mofusion.skeleton.motion import motion_from_bvh
+    from mofusion.formats.bvh_motion import motion_from_bvh
 
     root = Path(args.dir)
     if root.is_file():
@@ -311,12 +312,12 @@ def build_parser() -> argparse.ArgumentParser:
     ad.add_argument("overrides", nargs="*", help="group=name or key=value")
     ad.set_defaults(func=_cmd_adapt)
     ft = sub.add_parser("finetune", help="in-betweening fine-tuning from a warm-up (or pretraining) checkpoint",
-                        description="e.g. mofusion finetune experiment=inbetween_finetune init_from=WARMUP_CKPT")
+                        description="e.g. mofusion finetune experiment=finetune_inbetween init_from=WARMUP_CKPT")
     ft.add_argument("overrides", nargs="*", help="group=name or key=value")
     ft.add_argument("--print-config", action="store_true", help="print the composed config and exit")
     ft.set_defaults(func=_cmd_finetune)
     rw = sub.add_parser("row", help="one ablation row end to end: warm-up, fine-tune, benchmark",
-                        description="e.g. mofusion row experiment=row_skeleton init_from=PRETRAIN_CKPT")
+                        description="e.g. mofusion row experiment=row_adapter_skeleton init_from=PRETRAIN_CKPT")
     rw.add_argument("overrides", nargs="*", help="group=name or key=value")
     rw.set_defaults(func=_cmd_row)
     ib = sub.add_parser("inbetween", help="fill the frames of a BVH that are not kept, with a fine-tuned model")

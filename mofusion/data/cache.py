@@ -41,6 +41,8 @@ from mofusion.formats.audio import read_audio, write_wav
 from mofusion.motion.features import CODEC_VERSION, FeatureSpec, encode, resample
 from mofusion.skeleton.canonical import canonical_skeleton
 from mofusion.skeleton.skeleton import Skeleton
+from mofusion.formats.audio import resample_audio
+from mofusion.skeleton.retarget import RetargetPlan, retarget
 
 log = logging.getLogger("mofusion.data")
 
@@ -296,7 +298,6 @@ def _init_worker(source: MotionSource, plans: dict, opts: PrepareOptions, pool: 
 
 def _plan_for(motion, plans: dict, source: MotionSource, fit_on: list | None = None):
     """The retargeting plan of this motion's rig (None when it is the canonical skeleton)."""
-    from mofusion.skeleton.retarget import RetargetPlan
 
     sig = motion.skeleton.signature()
     if sig == canonical_skeleton().signature():
@@ -318,7 +319,6 @@ class _NeedsPlan(Exception):
 
 def _process(item: Item):
     """Load, resample, retarget and encode one item: ("ok", payload) or ("skip", id, reason)."""
-    from mofusion.skeleton.retarget import retarget
 
     source, plans, opts = _W["source"], _W["plans"], _W["opts"]
     try:
@@ -343,7 +343,6 @@ def _process(item: Item):
         if clip.music_waveform is not None:
             wave = np.asarray(clip.music_waveform, dtype=np.float32)
             if clip.music_sr != opts.music_sr:
-                from mofusion.formats.audio import resample_audio
 
                 wave = resample_audio(wave, clip.music_sr, opts.music_sr)
         skel = motion.skeleton
@@ -358,7 +357,7 @@ def _process(item: Item):
         return ("skip", item.id, f"{type(e).__name__}: {e}", _reason(type(e).__name__, str(e), item))
 
 
-def _fit_plans(source: MotionSource, items: list[Item], opts: PrepareOptions) -> dict:
+def fit_plans(source: MotionSource, items: list[Item], opts: PrepareOptions) -> dict:
     """Fit one retargeting plan per native rig on clips spread over the source."""
     if opts.skeleton != "canonical" or not items:
         return {}
@@ -461,7 +460,7 @@ def _build(name, source, items, opts, key, root: Path, final: Path) -> PreparedC
     from tqdm import tqdm
 
     t0 = time.perf_counter()
-    plans = _fit_plans(source, items, opts)
+    plans = fit_plans(source, items, opts)
     by_id = {it.id: it for it in items}
     bar = tqdm(total=len(items), desc=f"prepare {name}", unit="clip", disable=not opts.progress, dynamic_ncols=True)
     try:

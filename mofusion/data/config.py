@@ -23,6 +23,8 @@ from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
 from mofusion.data.source import DataError, source_class, source_names
+from mofusion.motion.features import MAX_FPS
+from mofusion.skeleton.motion import UNIT_CANDIDATES
 
 
 def conf_dir() -> Path:
@@ -183,8 +185,6 @@ def _check_ranges(cfg: DataConfig) -> None:
     """Ranges checked where the values enter, each error naming its key."""
     import math
 
-    from mofusion.motion.features import MAX_FPS
-    from mofusion.skeleton.motion import UNIT_CANDIDATES
 
     def need(ok: bool, key: str, value, rule: str) -> None:
         if not ok:

@@ -26,7 +26,7 @@ from torch.utils.data import DataLoader, Dataset, Sampler
 from mofusion.data.batch import Conditions, MotionBatch
 from mofusion.data.cache import PreparedCorpus, PrepareOptions, prepare
 from mofusion.data.config import DataConfig
-from mofusion.data.source import DataError
+from mofusion.data.source import DataError, source_class
 from mofusion.data.splits import assign_split, hash_fraction, load_split_file, resolve_exclusions
 from mofusion.motion.features import Normalizer
 
@@ -264,8 +264,7 @@ class MotionDataModule(L.LightningDataModule):
     def _selection(self) -> dict[str, dict[str, np.ndarray]]:
         """Per source, the clip indices of each split before sharding: whole clips, test held out of
         training (unless ``holdout_test=False``), excluded keys out of training."""
-        needed = any(n in ("kit", "amass") for n in self.corpora)
-        excluded = resolve_exclusions(list(self.cfg.exclude), self.cfg.kit_annotations, needed)
+        excluded = resolve_exclusions(list(self.cfg.exclude), self.cfg.kit_annotations, list(self.corpora))
         out = {}
         for name, corpus in self.corpora.items():
             scfg = self.cfg.sources[name]
@@ -282,11 +281,11 @@ class MotionDataModule(L.LightningDataModule):
             n_ex = int((~allowed & train).sum())
             if n_ex:
                 log.info("%s: %d training clips excluded by data.exclude", name, n_ex)
-            if name == "amass" and any(e.startswith("kit:@") for e in self.cfg.exclude):
-                if not any(k.startswith("amass:") for k in excluded & set().union(*keys)) and excluded:
-                    log.warning("amass: data.exclude lists KIT splits, but no AMASS clip id matches their AMASS "
-                                "paths (ids look like %r; expected KIT/<subject>/<name>_poses): is data.amass.root "
-                                "the AMASS root folder?", corpus.clips[0].id if corpus.clips else "")
+            if excluded:
+                warning = source_class(name)(scfg).exclusion_warning(
+                    [c.id for c in corpus.clips], excluded & set().union(*keys), list(self.cfg.exclude))
+                if warning:
+                    log.warning("%s", warning)
             out[name] = {"train": np.flatnonzero(train & allowed), "val": np.flatnonzero(splits == "val"),
                          "test": np.flatnonzero(splits == "test")}
         return out

@@ -31,6 +31,7 @@ import torch
 
 from mofusion.skeleton.canonical import canonical_skeleton
 from mofusion.skeleton.motion import Motion
+from mofusion.skeleton.kinematics import forward_kinematics
 
 #: bump when generated motions change (caches key on it)
 GENERATOR_VERSION = 1
@@ -499,7 +500,6 @@ class GeneratedClip:
 
 def generate(spec: ClipSpec, fps: float = 30.0) -> GeneratedClip:
     """Animate ``spec`` at ``fps`` on the canonical skeleton."""
-    from mofusion.skeleton.kinematics import forward_kinematics
 
     skel = canonical_skeleton()
     N = int(round(spec.duration * fps)) + 1

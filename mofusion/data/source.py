@@ -25,6 +25,7 @@ import numpy as np
 
 from mofusion.errors import DataError
 from mofusion.skeleton.motion import Motion
+from mofusion.skeleton.aliases import DEFAULT_ALIASES, load_aliases
 
 
 # ----------------------------------------------------------------------------- payloads
@@ -99,9 +100,26 @@ class MotionSource:
     folder: ClassVar[str] = ""
     #: alias convention to try first (None: the best-matching one)
     convention: ClassVar[str | None] = None
+    #: sources whose ``<source>:@<split>`` entries in ``data.exclude`` can name this source's clips
+    #: (itself where it has split files; AMASS holds KIT-ML's motions)
+    split_references_from: ClassVar[tuple[str, ...]] = ()
+    #: the in-betweening benchmark's facing rule for this source's windows: "skeleton" (hips and
+    #: shoulders, :meth:`Skeleton.forward`) or "lafan1" (the reference code's root +Y axis)
+    benchmark_facing: ClassVar[str] = "skeleton"
 
     def __init__(self, cfg: SourceConfig):
         self.cfg = cfg
+
+    @classmethod
+    def split_reference_keys(cls, split: str, annotations: str | None) -> set[str]:
+        """The global keys ``<name>:@<split>`` in ``data.exclude`` stands for (``annotations``: the
+        folder of the source's split files, ``data.kit_annotations``). A source without split files refuses."""
+        raise DataError(f"exclude entry '{cls.name}:@{split}': source {cls.name!r} has no split files to refer to")
+
+    def exclusion_warning(self, clip_ids: list[str], matched: set[str], entries: list[str]) -> str | None:
+        """A warning when ``data.exclude`` names this source's clips through split references but none
+        matched (ids in another layout than the references expect); None when all is well."""
+        return None
 
     @property
     def root(self) -> Path:
@@ -136,7 +154,6 @@ class MotionSource:
 
     def aliases(self) -> dict[str, dict[str, str]] | None:
         """Alias tables: the defaults plus the configured YAML, the source's convention first."""
-        from mofusion.skeleton.aliases import DEFAULT_ALIASES, load_aliases
 
         tables = dict(DEFAULT_ALIASES)
         if self.cfg.aliases:

@@ -14,14 +14,13 @@ from pathlib import Path
 
 from omegaconf import OmegaConf
 
-from mofusion.data.source import DataError
+from mofusion.data.source import DataError, source_class, source_names
+from mofusion.data.config import conf_dir
 
 SPLITS = ("train", "val", "test")
 
 
 def load_split_file(name_or_path: str) -> dict[str, list[str]]:
-    from mofusion.data.config import conf_dir
-
     p = Path(name_or_path)
     if not p.suffix:
         p = conf_dir() / "splits" / f"{name_or_path}.yaml"
@@ -50,12 +49,12 @@ def hash_fraction(text: str) -> float:
     return int(hashlib.sha1(text.encode()).hexdigest()[:8], 16) / 2**32
 
 
-def resolve_exclusions(entries: list[str], kit_annotations: str | None, needed: bool) -> set[str]:
+def resolve_exclusions(entries: list[str], annotations: str | None, sources: list[str]) -> set[str]:
     """Global keys to keep out of training from ``<source>:<id>`` and ``<source>:@<split>`` entries.
 
-    ``kit:@<split>`` reads KIT-ML's split file and adds ``kit:<id>`` and, through
-    ``annotations.json``, ``amass:<path>`` for each id. Resolved only when
-    ``needed`` (a KIT or AMASS source is in the mix); otherwise they cannot match.
+    ``<source>:@<split>`` is resolved by that source's ``split_reference_keys`` (KIT-ML's split files,
+    which also name the same motions in AMASS), only when one of ``sources`` (the corpora in the mix)
+    can hold such clips (its ``split_references_from``); otherwise they cannot match.
     """
     out: set[str] = set()
     for e in entries:
@@ -65,20 +64,11 @@ def resolve_exclusions(entries: list[str], kit_annotations: str | None, needed: 
         if not what.startswith("@"):
             out.add(e)
             continue
-        if src != "kit":
-            raise DataError(f"exclude entry {e!r}: split references are supported for kit only")
-        if not needed:
-            continue
-        from mofusion.data.sources.kit import annotations_dir, load_annotations, load_splits
-
-        folder = annotations_dir(kit_annotations)
-        split = what[1:]
-        splits = load_splits(folder)
-        if split not in splits or not splits[split]:
-            raise DataError(f"exclude entry {e!r}: no KIT split {split!r} in {folder / 'splits'}")
-        ann = load_annotations(folder)
-        for kid in splits[split]:
-            out.add(f"kit:{kid}")
-            if kid in ann and "path" in ann[kid]:
-                out.add(f"amass:{ann[kid]['path']}")
+        if src not in source_names():
+            raise DataError(f"exclude entry {e!r}: unknown source {src!r}; valid: {source_names()}")
+        keys = source_class(src).split_reference_keys  # refuses sources without split files
+        if any(src in source_class(n).split_references_from for n in sources):
+            out |= keys(what[1:], annotations)
+        elif not source_class(src).split_references_from:
+            keys(what[1:], annotations)
     return out

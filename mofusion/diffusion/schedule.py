@@ -36,7 +36,7 @@ def cosine_alpha_bar(T: int, s: float = 0.008, max_beta: float = 0.999) -> torch
     return torch.cat([torch.ones(1, dtype=torch.float64), torch.cumprod(1 - betas, 0)])
 
 
-def _expand(v: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
+def expand_steps(v: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
     """Table values at (B,) or (B, N) steps -> broadcastable against x (B, N, D)."""
     while v.dim() < x.dim():
         v = v.unsqueeze(-1)
@@ -68,13 +68,13 @@ class CosineSchedule(nn.Module):
     def q_sample(self, x0: torch.Tensor, t: torch.Tensor, noise: torch.Tensor) -> torch.Tensor:
         """x_t = sqrt(ab_t) x0 + sqrt(1 - ab_t) noise (DDPM eq. 4); exactly x0 where t == 0."""
         ab = self.alpha_bar[t]
-        out = _expand(ab.sqrt(), x0) * x0 + _expand((1 - ab).sqrt(), x0) * noise
-        return torch.where(_expand(t == 0, x0).bool(), x0, out)
+        out = expand_steps(ab.sqrt(), x0) * x0 + expand_steps((1 - ab).sqrt(), x0) * noise
+        return torch.where(expand_steps(t == 0, x0).bool(), x0, out)
 
     def renoise(self, x_s: torch.Tensor, s: torch.Tensor, t: torch.Tensor, noise: torch.Tensor) -> torch.Tensor:
         """Sample q(x_t | x_s) for t > s (RePaint's jump back up): sqrt(ab_t / ab_s) x_s + sqrt(1 - ab_t / ab_s) noise."""
         a = self.alpha_bar[t] / self.alpha_bar[s]
-        return _expand(a.sqrt(), x_s) * x_s + _expand((1 - a).sqrt(), x_s) * noise
+        return expand_steps(a.sqrt(), x_s) * x_s + expand_steps((1 - a).sqrt(), x_s) * noise
 
     # -------------------------------------------------------------- posterior
     def posterior(self, x_t: torch.Tensor, x0: torch.Tensor, t: torch.Tensor, s: torch.Tensor | None = None):
@@ -97,15 +97,15 @@ class CosineSchedule(nn.Module):
         var = (1 - ab_s) / denom * b
         c0, ct, var = (torch.where(known, torch.zeros_like(v), v) for v in (c0, ct, var))
         ct = torch.where(known, torch.ones_like(ct), ct)
-        mean = _expand(c0, x_t) * x0 + _expand(ct, x_t) * x_t
-        return mean, _expand(var, x_t).expand_as(x_t)
+        mean = expand_steps(c0, x_t) * x0 + expand_steps(ct, x_t) * x_t
+        return mean, expand_steps(var, x_t).expand_as(x_t)
 
     def predict_noise(self, x_t: torch.Tensor, x0: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
         """The noise implied by an x0 prediction: (x_t - sqrt(ab_t) x0) / sqrt(1 - ab_t) (0 where t == 0)."""
         ab = self.alpha_bar[t]
         denom = torch.where(t == 0, torch.ones_like(ab), (1 - ab).sqrt())
-        eps = (x_t - _expand(ab.sqrt(), x_t) * x0) / _expand(denom, x_t)
-        return torch.where(_expand(t == 0, x_t).bool(), torch.zeros_like(eps), eps)
+        eps = (x_t - expand_steps(ab.sqrt(), x_t) * x0) / expand_steps(denom, x_t)
+        return torch.where(expand_steps(t == 0, x_t).bool(), torch.zeros_like(eps), eps)
 
     def timesteps(self, num_steps: int | None = None) -> list[int]:
         """Descending steps for a K-step chain, "trailing" spacing: ``round(T - i T / K)``, ending > 0.

@@ -21,6 +21,11 @@ import torch
 
 from mofusion.metrics import APE, AVE, BestOfK
 from mofusion.skeleton.skeleton import Skeleton
+from mofusion.data.cache import PrepareOptions, prepare
+from mofusion.data.config import source_config
+from mofusion.data.source import source_class
+from mofusion.data.splits import load_split_file
+from mofusion.motion.features import decode
 
 GEN_FPS = 12.5
 
@@ -122,10 +127,6 @@ def bandai_text_clips(cache_dir: str | None = None, fps: float = 30.0) -> tuple[
 
     Test: the test clips of ``conf/splits/bandai.yaml``; train: the training split (val excluded).
     """
-    from mofusion.data.cache import PrepareOptions, prepare
-    from mofusion.data.config import source_config
-    from mofusion.data.splits import load_split_file
-    from mofusion.motion.features import decode
 
     corpus = prepare("bandai", source_config("bandai"), PrepareOptions(fps=fps, cache_dir=cache_dir))
     rules = load_split_file("bandai")
@@ -170,8 +171,6 @@ def kit_text_clips(root: str | None = None, annotations: str | None = None,
     a file of test ids, e.g. TEMOS's ``datasets/kit-splits/test`` (then everything else trains).
     """
     ids = set(open(test_ids).read().split()) if test_ids else None
-    from mofusion.data.config import source_config
-    from mofusion.data.source import source_class
 
     opts = {k: v for k, v in (("root", root), ("annotations", annotations)) if v}
     src = source_class("kit")(source_config("kit", opts))

@@ -12,11 +12,11 @@ from pathlib import Path
 import numpy as np
 
 from mofusion.errors import MoFusionError
+from mofusion.utils.io import atomic_path
 
 
 class AudioError(MoFusionError):
     """An unreadable audio file; the message names it."""
-
 
 def read_audio(path: str | os.PathLike, sample_rate: int | None = None) -> tuple[np.ndarray, int]:
     """(waveform (S,) float32 mono, sample rate). Resamples (linear) when ``sample_rate`` differs."""
@@ -33,26 +33,17 @@ def read_audio(path: str | os.PathLike, sample_rate: int | None = None) -> tuple
         sr = sample_rate
     return np.ascontiguousarray(mono, dtype=np.float32), int(sr)
 
-
 def resample_audio(x: np.ndarray, sr_in: int, sr_out: int) -> np.ndarray:
     """Linear-interpolation resampling (enough for beat and onset features, not for listening)."""
     n_out = int(round(len(x) * sr_out / sr_in))
     t = np.arange(n_out) * (sr_in / sr_out)
     return np.interp(t, np.arange(len(x)), x).astype(np.float32)
 
-
 def write_wav(path: str | os.PathLike, waveform: np.ndarray, sample_rate: int) -> None:
     """Write 16-bit PCM mono WAV atomically (temporary file, then rename)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     pcm = (np.clip(waveform, -1.0, 1.0) * 32767.0).astype("<i2")
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    try:
-        with wave.open(str(tmp), "wb") as w:
-            w.setnchannels(1)
-            w.setsampwidth(2)
-            w.setframerate(int(sample_rate))
-            w.writeframes(pcm.tobytes())
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
+    with atomic_path(path) as tmp, wave.open(str(tmp), "wb") as w:
+        w.setnchannels(1)
+        w.setsampwidth(2)
+        w.setframerate(int(sample_rate))
+        w.writeframes(pcm.tobytes())

@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from mofusion.errors import BvhError
+from mofusion.utils.io import atomic_write_bytes
 
 POSITION_CHANNELS = ("Xposition", "Yposition", "Zposition")
 ROTATION_CHANNELS = ("Xrotation", "Yrotation", "Zrotation")
@@ -454,15 +455,4 @@ def write_bvh(path: str | os.PathLike, data: BvhData, precision: int = 6) -> Non
     existing file is kept, when ``data`` fails :func:`check_writable`."""
     path = Path(path)
     text = format_bvh(data, precision, str(path)).encode("utf-8")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    try:
-        if path.name.endswith(".gz"):
-            with gzip.open(tmp, "wb") as f:
-                f.write(text)
-        else:
-            tmp.write_bytes(text)
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
+    atomic_write_bytes(path, gzip.compress(text) if path.name.endswith(".gz") else text)

@@ -33,10 +33,15 @@ class L2Q(Metric):
         self.add_state("total", default=torch.tensor(0.0, dtype=torch.float64), dist_reduce_fx="sum")
         self.add_state("count", default=torch.tensor(0.0, dtype=torch.float64), dist_reduce_fx="sum")
 
+    @staticmethod
+    def errors(pred: torch.Tensor, true: torch.Tensor) -> torch.Tensor:
+        """Per-frame errors (B, N) float64: what :meth:`update` sums (a sequence's mean is its score)."""
+        return (pred.double() - true.double()).flatten(2).norm(dim=-1)
+
     def update(self, pred: torch.Tensor, true: torch.Tensor, mask: torch.Tensor | None = None) -> None:
         B, N = pred.shape[:2]
         m = _frame_mask(mask, B, N, pred.device)
-        err = (pred.double() - true.double()).flatten(2).norm(dim=-1)  # (B, N)
+        err = self.errors(pred, true)
         self.total += err[m].sum()
         self.count += m.sum()
 
@@ -61,14 +66,18 @@ class L2P(Metric):
         self.add_state("total", default=torch.tensor(0.0, dtype=torch.float64), dist_reduce_fx="sum")
         self.add_state("count", default=torch.tensor(0.0, dtype=torch.float64), dist_reduce_fx="sum")
 
-    def update(self, pred: torch.Tensor, true: torch.Tensor, mask: torch.Tensor | None = None) -> None:
-        B, N = pred.shape[:2]
+    def errors(self, pred: torch.Tensor, true: torch.Tensor) -> torch.Tensor:
+        """Per-frame errors (B, N) float64: what :meth:`update` sums (a sequence's mean is its score)."""
         if pred.shape[2] * 3 != self.mean.numel():
             raise ValueError(f"positions have {pred.shape[2]} joints but the statistics {self.mean.numel()} values")
-        m = _frame_mask(mask, B, N, pred.device)
         p = (pred.double().flatten(2) - self.mean) / self.std
         t = (true.double().flatten(2) - self.mean) / self.std
-        err = (p - t).norm(dim=-1)
+        return (p - t).norm(dim=-1)
+
+    def update(self, pred: torch.Tensor, true: torch.Tensor, mask: torch.Tensor | None = None) -> None:
+        B, N = pred.shape[:2]
+        m = _frame_mask(mask, B, N, pred.device)
+        err = self.errors(pred, true)
         self.total += err[m].sum()
         self.count += m.sum()
 

@@ -33,6 +33,8 @@ from mofusion.geometry import matrix_to_6d, sixd_to_matrix
 from mofusion.skeleton.kinematics import forward_kinematics
 from mofusion.skeleton.motion import Motion
 from mofusion.skeleton.skeleton import Skeleton
+from mofusion.geometry import matrix_to_quat, quat_continuity, quat_slerp, quat_to_matrix
+from mofusion.utils.io import atomic_torch_save
 
 #: bump when the layout or semantics of the features change (caches key on it)
 CODEC_VERSION = 1
@@ -289,8 +291,6 @@ class Normalizer:
         return n
 
     def save(self, path) -> None:
-        from mofusion.utils.io import atomic_torch_save
-
         atomic_torch_save(self.state_dict(), path)
 
     @classmethod
@@ -311,7 +311,6 @@ def resample(motion: Motion, fps: float) -> Motion:
     the clip (the last input frame's time). 30 -> 12.5 fps or 120 -> 30 fps work
     alike; an exact multiple just picks frames.
     """
-    from mofusion.geometry import matrix_to_quat, quat_continuity, quat_slerp, quat_to_matrix
 
     N = motion.num_frames
     if math.isclose(fps, motion.fps):

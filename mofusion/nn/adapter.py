@@ -146,10 +146,11 @@ class SkeletonAdapter(nn.Module):
 
         The backbone's own statistics describe the canonical corpus. Native rotations mapped through rest
         offsets that cannot absorb an axis change (a right-multiplied Q leaves the parent's frame as it is)
-        land far outside them: Bandai-Namco's canonical inputs reached |z| = 155. The backbone's input layer
-        then sees a few features at 100x their trained scale, and the loss, taken after decode, reaches them
-        through a 1/100 gradient. Z-normalising the mapped features with their own statistics keeps every
-        input near unit scale; the backbone still reads each feature in the slot it was trained on."""
+        can land far outside them, so the backbone's input layer sees some features far from their trained
+        scale and the loss, taken after decode, reaches them through a tiny gradient. Z-normalising the
+        mapped features with their own statistics keeps every input near unit scale; the backbone still
+        reads each feature in the slot it was trained on. Measured effect: benchmarks/README.md, "The
+        adapter's canonical statistics"."""
         with torch.autocast(device_type=x.device.type, enabled=False):
             raw = self._convert(x.float().reshape(-1, x.shape[-1]) * self.src_std + self.src_mean, inverse=False)
             self.tgt_mean.copy_(raw.double().mean(0).float())

@@ -31,7 +31,8 @@ GROUPS = ("experiment", "data", "model", "trainer", "logger", "adapter")
 @dataclass
 class TrainerConfig:
     """Lightning Trainer options. ``strategy``: auto, ddp, ddp_spawn, fsdp (blocks auto-wrapped);
-    ``precision``: auto (bf16-mixed on a GPU that has it, else 32-true), 32-true, bf16-mixed, 16-mixed;
+    ``precision``: auto (bf16-mixed where bf16 is fast: a CUDA device with bf16, a CPU with AMX or
+    AVX512-BF16; else 32-true; every run prints what it resolved and why), 32-true, bf16-mixed, 16-mixed;
     ``num_nodes`` with torchrun or SLURM;
     ``max_time``: a wall-clock budget "DD:HH:MM:SS" (training stops at whichever limit comes first)."""
 
@@ -71,8 +72,10 @@ class CheckpointConfig:
 
 @dataclass
 class RunConfig:
-    """Where and how: ``out_dir/name``; ``resume``: None, "last" or a checkpoint path; samples and the
-    loss plot written at the end; ``threads``: torch intra-op threads (None: torch's default)."""
+    """Where and how: ``out_dir/name``; ``resume``: None, "last", "auto" (continue the folder's last.ckpt
+    when there is one, else start: the same command resumes a run a session's end cut off) or a checkpoint
+    path; samples and the loss plot written at the end; ``threads``: torch intra-op threads (None: torch's
+    default)."""
 
     name: Optional[str] = None
     out_dir: str = "runs"
@@ -90,13 +93,18 @@ class RunConfig:
 class PipelineConfig:
     """``mofusion row``: one row of an ablation table end to end, from a pretraining checkpoint: adapter
     warm-up (``warmup_*``; skipped without an adapter), in-betweening fine-tuning (this experiment's
-    trainer and optim), then the Bandai-Namco benchmark for each of ``postprocessors``, ``lengths``."""
+    trainer and optim), then the in-betweening benchmark on ``benchmark_data`` (Bandai-Namco by default;
+    ``benchmark_root`` its folder) for each of ``postprocessors``, ``lengths``."""
 
     warmup_steps: int = 300
     warmup_lr: float = 1.0e-3
-    warmup_max_time: Optional[str] = "00:00:03:00"
+    # a guard only: the warm-up stops at warmup_steps (the old 3-minute budget cut the headline row's at 80)
+    warmup_max_time: Optional[str] = "00:01:00:00"
     postprocessors: List[str] = field(default_factory=lambda: ["delta"])
     lengths: List[int] = field(default_factory=lambda: [5, 15, 30])
+    #: the benchmark's data: any registered source with a test split (lafan1 with benchmark_root=DIR)
+    benchmark_data: str = "bandai"
+    benchmark_root: Optional[str] = None
 
 
 @dataclass

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import time
 from dataclasses import asdict, replace
 from pathlib import Path
@@ -17,6 +16,15 @@ from mofusion.stages.checkpoint import StageCheckpoint, load_stage, read_checkpo
 from mofusion.stages.common import canonical_frames
 from mofusion.stages.finetune_inbetween import InbetweenFinetuneModule, load_finetune_init
 from mofusion.stages.pretrain import data_meta
+from mofusion.errors import MoFusionError
+from mofusion.evaluation import inbetween as ib
+from mofusion.formats.bvh_motion import load_bvh, save_bvh
+from mofusion.geometry import sixd_to_matrix
+from mofusion.motion.features import FeatureSpec, encode
+from mofusion.run.pretrain import run_adapter_warmup
+from mofusion.run.trainer import build_loggers
+from mofusion.skeleton.motion import Motion
+from mofusion.tasks.inbetween import parse_keep
 
 
 def _backbone_hparams(ck: StageCheckpoint) -> dict:
@@ -74,16 +82,13 @@ def load_finetuned(path: str | Path):
                       hint="mofusion inbetween needs an in-betweening fine-tuned checkpoint: mofusion finetune or row")
 
 
-def benchmark_module(module, postprocessors, seeds, lengths, root: Path | None = None, manual_plans=None,
-                     steps: int | None = None) -> dict:
-    """Bandai-Namco protocol scores of a fine-tuned module: per post-processor, the mean of ``seeds``, plus
-    Zero-Vel and Interp; with per-window errors and boundary discontinuities."""
-    from mofusion.data.source import default_data_root
-    from mofusion.evaluation import inbetween as ib
-
-    root = Path(root) if root else default_data_root() / "bandai-namco"
-    train, test, skel, fps = ib.bandai_clips(root)
-    bench = ib.Benchmark.build(train, test, skel, fps, facing="skeleton")
+def benchmark_module(module, postprocessors, seeds, lengths, data: str = "bandai", root: str | Path | None = None,
+                     manual_plans=None, steps: int | None = None) -> dict:
+    """In-betweening protocol scores of a fine-tuned module on any registered source's test split (default
+    Bandai-Namco): per post-processor, the mean of ``seeds``, plus Zero-Vel and Interp; with per-window errors
+    and boundary discontinuities."""
+    train, test, skel, fps = ib.source_clips(data, root)
+    bench = ib.Benchmark.build(train, test, skel, fps, facing=ib.facing_rule(data))
     lengths = tuple(lengths)
     results = ib.evaluate_baselines(bench, lengths)
     results.update(ib.score_model(bench, module, postprocessors, seeds, lengths, steps, manual_plans))
@@ -92,8 +97,6 @@ def benchmark_module(module, postprocessors, seeds, lengths, root: Path | None =
 
 def run_row(cfg: ExperimentConfig) -> Path:
     """Warm-up (with an adapter), fine-tune, benchmark: each step reuses a finished run of the same name."""
-    from mofusion.evaluation import inbetween as ib
-    from mofusion.run.pretrain import run_adapter_warmup
 
     if not cfg.run.init_from:
         raise ConfigError("mofusion row starts from a pretraining checkpoint: init_from=PATH")
@@ -133,49 +136,24 @@ def run_row(cfg: ExperimentConfig) -> Path:
                           repaint_repeats=ib_cfg.repaint_repeats, bf16_sampling=ib_cfg.bf16_sampling)
     plans = ib.manual_plans(cfg.data) if cfg.adapter.kind == "none" else None
     results = benchmark_module(module, cfg.pipeline.postprocessors, cfg.inbetween.seeds, cfg.pipeline.lengths,
-                               manual_plans=plans)
+                               data=cfg.pipeline.benchmark_data, root=cfg.pipeline.benchmark_root, manual_plans=plans)
     bdir = out / f"{name}_bench"
-    bdir.mkdir(parents=True, exist_ok=True)
     tag = "+".join(cfg.pipeline.postprocessors)
-    (bdir / f"{tag}.json").write_text(json.dumps(results))
-    table = ib.markdown_table(results, tuple(cfg.pipeline.lengths))
-    (bdir / f"{tag}.md").write_text(table + "\n")
+    table = ib.write_report(results, bdir / f"{tag}.json", bdir / f"{tag}.md",
+                            loggers=build_loggers(replace(cfg, run=replace(cfg.run, name=bdir.name)), bdir),
+                            hparams={"row": cfg.run.name, "adapter": cfg.adapter.kind, "postprocessors": tag,
+                                     "benchmark": cfg.pipeline.benchmark_data},
+                            lengths=tuple(cfg.pipeline.lengths))
     print(table)
     print(ib.improvement_lines(results, cfg.pipeline.postprocessors))
-    _log_row(cfg, bdir, results)
     print(f"row {name}: {time.perf_counter() - t0:.0f} s; results in {bdir}")
     return bdir
-
-
-def _log_row(cfg: ExperimentConfig, bdir: Path, results: dict) -> None:
-    """The row's scores to the configured loggers, so rows compare side by side in a dashboard."""
-    from mofusion.run.trainer import build_loggers
-
-    flat = {}
-    for m, r in results.items():
-        if m == "n_test_windows":
-            continue
-        for k in ("L2Q", "L2P", "NPSS", "discontinuity"):
-            for n, v in r.get(k, {}).items():
-                flat[f"inbetween/{m}/{k}_n{n}"] = float(v)
-    for lg in build_loggers(replace(cfg, run=replace(cfg.run, name=bdir.name)), bdir):
-        lg.log_hyperparams({"row": cfg.run.name, "adapter": cfg.adapter.kind,
-                            "postprocessors": ",".join(cfg.pipeline.postprocessors)})
-        lg.log_metrics(flat, step=0)
-        lg.save()
-        if hasattr(lg, "finalize"):
-            lg.finalize("success")
 
 
 def fill_bvh(ckpt: str, bvh: str, keep: str, out: str, postprocessor: str | None = None, steps: int | None = None,
              seed: int = 0, progress: bool = False) -> str:
     """``mofusion inbetween``: read ``bvh`` on the model's skeleton, fill the frames ``keep`` leaves out,
     write ``out`` on the input's skeleton with the kept frames copied unchanged."""
-    from mofusion.errors import MoFusionError
-    from mofusion.geometry import sixd_to_matrix
-    from mofusion.motion.features import FeatureSpec, encode
-    from mofusion.skeleton.motion import Motion, load_bvh, save_bvh
-    from mofusion.tasks.inbetween import parse_keep
 
     module = load_finetuned(ckpt)
     skel = module.skeleton

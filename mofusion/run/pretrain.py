@@ -18,6 +18,9 @@ from mofusion.stages.adapter_warmup import AdapterWarmupModule
 from mofusion.stages.checkpoint import StageCheckpoint, load_stage, parent_of, read_checkpoint
 from mofusion.stages.common import canonical_frames
 from mofusion.stages.pretrain import PretrainModule, data_meta, module_config
+from mofusion.formats.bvh_motion import save_bvh
+from mofusion.motion.features import decode
+from mofusion.run.trainer import launch_rank
 
 log = logging.getLogger("mofusion.run")
 
@@ -42,8 +45,6 @@ def load_weights(module: torch.nn.Module, state: dict, path: str, what: str) -> 
 def write_samples(module: PretrainModule, out: Path, num: int, frames: int, steps: int | None, seed: int = 0,
                   progress: bool = False) -> list[Path]:
     """Sample ``num`` clips, decode them through FK on the module's skeleton, write BVH and npz."""
-    from mofusion.motion.features import decode
-    from mofusion.skeleton.motion import save_bvh
 
     out.mkdir(parents=True, exist_ok=True)
     g = torch.Generator(device=module.device).manual_seed(seed)
@@ -62,7 +63,6 @@ def write_samples(module: PretrainModule, out: Path, num: int, frames: int, step
 def run_pretrain(cfg: ExperimentConfig) -> Path:
     if cfg.run.threads:
         torch.set_num_threads(int(cfg.run.threads))
-    from mofusion.run.trainer import launch_rank
 
     with run_folder(cfg) as run_dir:
         if launch_rank() == 0:
@@ -99,6 +99,7 @@ def _pretrain(cfg: ExperimentConfig, run_dir: Path) -> Path:
             saved = load_stage(last, expect="pretrain")
             paths = write_samples(saved, run_dir / "samples", cfg.run.num_samples, cfg.run.sample_frames, steps)
             print(f"samples: {len(paths)} BVH + npz in {run_dir / 'samples'} (from {last.name})")
+        mark_finished(run_dir, int(trainer.global_step))
         ck = run_dir / "checkpoints"
         print(f"checkpoints: {ck} ({', '.join(sorted(p.name for p in ck.glob('*.ckpt')))})")
         if cfg.logger.csv:

@@ -7,7 +7,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from mofusion.motion.features import resample
-from mofusion.skeleton.motion import Motion, load_bvh, save_bvh
+from mofusion.skeleton.motion import Motion
+from mofusion.formats.bvh_motion import load_bvh, save_bvh
 from mofusion.skeleton.retarget import RetargetPlan, RetargetReport, measure_retarget, retarget
 
 

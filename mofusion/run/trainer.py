@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import logging
 import os
 import shutil
@@ -15,6 +16,10 @@ from lightning.pytorch.plugins.io import TorchCheckpointIO
 
 from mofusion.data.datamodule import MotionDataModule
 from mofusion.run.config import ConfigError, ExperimentConfig
+from mofusion.utils.hardware import accelerator_device_type, bf16_is_fast
+from mofusion.utils.io import atomic_path, atomic_torch_save, atomic_write_text
+from mofusion.nn.denoiser import Block
+from mofusion.run.config import check_ranges, to_yaml
 
 log = logging.getLogger("mofusion.run")
 
@@ -23,14 +28,7 @@ class AtomicCheckpointIO(TorchCheckpointIO):
     """Write each checkpoint to a temporary file beside it, then rename: a crash never leaves a torn file."""
 
     def save_checkpoint(self, checkpoint, path, storage_options=None):
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-        try:
-            torch.save(checkpoint, tmp)
-            os.replace(tmp, path)
-        finally:
-            tmp.unlink(missing_ok=True)
+        atomic_torch_save(checkpoint, path)
 
 
 class LossHistory(Callback):
@@ -74,6 +72,32 @@ class FinalCheckpoint(Callback):
             self.ckpt._save_last_checkpoint(trainer, self.ckpt._monitor_candidates(trainer))
 
 
+class StepEta(Callback):
+    """Prints the step, the measured speed and the time left to ``max_steps`` about ten times a run (rank
+    0), so a run's budget reads in steps and its wall time is an estimate on this machine."""
+
+    def __init__(self, max_steps: int, every: int | None = None):
+        self.max_steps = int(max_steps)
+        self.every = every or max(1, self.max_steps // 10) if self.max_steps > 0 else 0
+        self._t0 = self._s0 = None
+
+    def on_train_start(self, trainer, pl_module):
+        import time
+
+        self._t0, self._s0 = time.perf_counter(), trainer.global_step
+
+    def on_train_batch_end(self, trainer, pl_module, outputs, batch, batch_idx):
+        import time
+
+        step = trainer.global_step
+        if not self.every or step % self.every or not trainer.is_global_zero or step == self._s0:
+            return
+        rate = (step - self._s0) / max(time.perf_counter() - self._t0, 1e-9)
+        left = (self.max_steps - step) / max(rate, 1e-9)
+        h, m = divmod(int(left) // 60, 60)
+        print(f"step {step}/{self.max_steps}: {rate:.2f} steps/s, about {h}h{m:02d}m left", flush=True)
+
+
 def plot_losses(train, val, path: Path) -> None:
     import matplotlib
 
@@ -98,17 +122,17 @@ def plot_losses(train, val, path: Path) -> None:
     ax.legend()
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.stem}.tmp{os.getpid()}.png")
-    fig.savefig(tmp)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp)
     plt.close(fig)
-    os.replace(tmp, path)
 
 
 def _resume_step(cfg: ExperimentConfig, run_dir: Path) -> int | None:
     """The global step a resumed run continues from (None for a fresh run)."""
-    if not cfg.run.resume:
+    r = resume_path(cfg, run_dir)
+    if r is None:
         return None
-    p = Path(resume_path(cfg, run_dir))
+    p = Path(r)
     return int(torch.load(p, map_location="cpu", weights_only=False, mmap=True).get("global_step", 0))
 
 
@@ -131,12 +155,10 @@ def _resumable_csv_logger(run_dir: Path, resume_step: int | None):
                 reader = csv.DictReader(f)
                 header = list(reader.fieldnames or [])
                 rows = [r for r in reader if r.get("step", "") == "" or int(float(r["step"])) < resume_step]
-            tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-            with open(tmp, "w", newline="") as f:
+            with atomic_path(path) as tmp, open(tmp, "w", newline="") as f:
                 w = csv.DictWriter(f, fieldnames=header)
                 w.writeheader()
                 w.writerows(rows)
-            os.replace(tmp, path)
             self.metrics_keys = sorted(header)
 
     class ResumableCSVLogger(CSVLogger):
@@ -187,7 +209,6 @@ def build_strategy(cfg: ExperimentConfig):
     if s == "fsdp":
         from lightning.pytorch.strategies import FSDPStrategy
 
-        from mofusion.nn.denoiser import Block
 
         kwargs = {}
         if str(cfg.trainer.precision).startswith("bf16"):
@@ -208,12 +229,13 @@ def build_strategy(cfg: ExperimentConfig):
     raise ConfigError(f"trainer.strategy={s!r}; valid: auto, ddp, ddp_spawn, fsdp, single_device")
 
 
-def resolve_precision(t) -> str:
-    """``auto``: bf16-mixed on a GPU that supports it, else 32-true (CPU runs ask for bf16 with trainer=cpu)."""
+def resolve_precision(t) -> tuple[str, str]:
+    """(precision, why). ``auto``: bf16-mixed where bf16 is fast (a CUDA device with bf16, a CPU with AMX
+    or AVX512-BF16), else 32-true; any other value is used as given."""
     if t.precision != "auto":
-        return t.precision
-    gpu = t.accelerator in ("gpu", "cuda") or (t.accelerator == "auto" and torch.cuda.is_available())
-    return "bf16-mixed" if gpu and torch.cuda.is_available() and torch.cuda.is_bf16_supported() else "32-true"
+        return t.precision, "as configured (trainer.precision)"
+    fast, why = bf16_is_fast(accelerator_device_type(t.accelerator))
+    return ("bf16-mixed" if fast else "32-true"), f"auto: {why}"
 
 
 def build_trainer(cfg: ExperimentConfig, run_dir: Path, extra_callbacks=()) -> tuple[L.Trainer, LossHistory]:
@@ -225,7 +247,7 @@ def build_trainer(cfg: ExperimentConfig, run_dir: Path, extra_callbacks=()) -> t
                            save_top_k=cfg.checkpoint.save_top_k, save_last=True, save_on_train_epoch_end=False,
                            # a run folder copied or moved and resumed overwrites its last.ckpt (no last-v1)
                            enable_version_counter=False)
-    callbacks = [ckpt, FinalCheckpoint(ckpt), history, *extra_callbacks]
+    callbacks = [ckpt, FinalCheckpoint(ckpt), history, StepEta(t.max_steps), *extra_callbacks]
     if t.enable_progress_bar:
         callbacks.append(TQDMProgressBar(refresh_rate=10))
     if loggers:
@@ -233,7 +255,9 @@ def build_trainer(cfg: ExperimentConfig, run_dir: Path, extra_callbacks=()) -> t
     strategy = build_strategy(cfg)
     # FSDP writes through its own checkpoint path (full state dict on rank 0), not this atomic one
     plugins = [AtomicCheckpointIO()] if cfg.trainer.strategy != "fsdp" else []
-    precision = resolve_precision(t)
+    precision, why = resolve_precision(t)
+    if launch_rank() == 0:
+        print(f"precision: {precision} ({why})")
     val_every = min(t.val_check_interval, t.max_steps) if t.max_steps > 0 else t.val_check_interval
     trainer = L.Trainer(
         accelerator=t.accelerator, devices=t.devices, num_nodes=t.num_nodes, strategy=strategy,
@@ -273,6 +297,10 @@ def resolve_run_dir(cfg: ExperimentConfig) -> Path:
     if _external_world() > 1 and not cfg.run.name:
         raise ConfigError("a multi-process launch (torchrun or SLURM) needs run.name, so every rank writes to one folder")
     os.environ.pop("MOFUSION_RUN_DIR", None)
+    if cfg.run.resume == "auto" and not (path / "checkpoints" / "last.ckpt").exists() and path.exists() \
+            and any(q.is_file() and q.name != "config.yaml" for q in path.rglob("*")):
+        raise ConfigError(f"run.resume=auto: {path} holds a run without checkpoints/last.ckpt; remove it or pass "
+                          "another run.name")
     if cfg.run.resume:
         return path
     if path.exists() and any(path.iterdir()) and not cfg.run.name:
@@ -286,9 +314,15 @@ def resolve_run_dir(cfg: ExperimentConfig) -> Path:
 
 
 def resume_path(cfg: ExperimentConfig, run_dir: Path) -> str | None:
+    """The checkpoint a run continues from: None (fresh), ``last`` (the folder's last.ckpt, which must
+    exist), ``auto`` (last.ckpt when there is one: the same command continues a run cut off by a
+    session's end), or a path."""
     r = cfg.run.resume
     if not r:
         return None
+    if r == "auto":
+        last = run_dir / "checkpoints" / "last.ckpt"
+        return str(last) if last.exists() else None
     p = run_dir / "checkpoints" / "last.ckpt" if r == "last" else Path(r)
     if not p.exists():
         raise ConfigError(f"run.resume={r}: no checkpoint at {p}")
@@ -300,12 +334,11 @@ def run_folder(cfg: ExperimentConfig):
     """Resolve the run folder, check a resume before anything is written or prepared, write the
     config (rank 0), and yield the folder. A run that fails while its fresh folder still holds
     nothing but ``config.yaml`` removes it, so a failed start never blocks its own ``run.name``."""
-    from mofusion.run.config import check_ranges
 
     check_ranges(cfg)  # configs built in code, not only composed ones
     run_dir = resolve_run_dir(cfg)
-    if cfg.run.resume:
-        ckpt = resume_path(cfg, run_dir)  # raises now, not after the data prepare
+    ckpt = resume_path(cfg, run_dir)  # raises now, not after the data prepare
+    if ckpt is not None:
         if launch_rank() == 0:
             print(f"resuming {run_dir} from step {_resume_step(cfg, run_dir)} ({ckpt})")
     fresh = not run_dir.exists() or not any(run_dir.iterdir())
@@ -354,21 +387,13 @@ def _resume_hint(cfg: ExperimentConfig, run_dir: Path) -> None:
 
 def write_config(cfg, run_dir: Path) -> None:
     """The resolved config as ``run_dir/config.yaml``, written atomically (a crash never leaves half a file)."""
-    from mofusion.run.config import to_yaml
 
-    run_dir.mkdir(parents=True, exist_ok=True)
-    tmp = run_dir / f".config.yaml.tmp{os.getpid()}"
-    tmp.write_text(to_yaml(cfg))
-    os.replace(tmp, run_dir / "config.yaml")
+    atomic_write_text(run_dir / "config.yaml", to_yaml(cfg))
 
 
 def mark_finished(run_dir: Path, global_step: int) -> None:
     """``finished.json``: the run ended (step or time budget); a pipeline reuses it instead of resuming."""
-    import json
-
-    tmp = run_dir / f".finished.json.tmp{os.getpid()}"
-    tmp.write_text(json.dumps({"global_step": global_step}))
-    os.replace(tmp, run_dir / "finished.json")
+    atomic_write_text(run_dir / "finished.json", json.dumps({"global_step": global_step}))
 
 
 def train_stage(cfg: ExperimentConfig, make_module) -> Path:

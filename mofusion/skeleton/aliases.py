@@ -23,6 +23,7 @@ folds into the neck-to-head segment. Twist bones (CC's ``*Twist0N``, Unreal's
 from __future__ import annotations
 
 import os
+from mofusion.errors import RetargetError
 
 _LR = ("L", "R")
 
@@ -105,7 +106,6 @@ def load_aliases(path: str | os.PathLike) -> dict[str, dict[str, str | tuple[str
     """Read extra conventions from YAML: ``{convention: {canonical_joint: source_name or [names...]}}``."""
     from omegaconf import OmegaConf
 
-    from mofusion.errors import RetargetError
 
     cfg = OmegaConf.to_container(OmegaConf.load(path))
     if not isinstance(cfg, dict) or not all(isinstance(v, dict) for v in cfg.values()):

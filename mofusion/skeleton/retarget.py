@@ -51,6 +51,7 @@ from mofusion.skeleton.aliases import DEFAULT_ALIASES, candidates, strip_namespa
 from mofusion.skeleton.canonical import canonical_skeleton
 from mofusion.skeleton.motion import UNIT_CANDIDATES, Motion
 from mofusion.skeleton.skeleton import Skeleton
+from mofusion.skeleton.kinematics import forward_kinematics
 
 MIN_SEGMENT = 1e-4  # metres; shorter segments (CMU's zero-length ones) carry no direction
 
@@ -256,7 +257,6 @@ class RetargetPlan:
             Gs = torch.cat([g for g, _ in fks], 0)
             Ps = torch.cat([p for _, p in fks], 0)
         else:
-            from mofusion.skeleton.kinematics import forward_kinematics
 
             Gs, Ps = forward_kinematics(unmapped[None], source.translations(1, dtype=dt), source.parents)
         t_rest = torch.as_tensor(target.rest_positions(), dtype=dt)

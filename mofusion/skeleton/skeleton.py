@@ -201,12 +201,6 @@ class Skeleton:
     def groups(self) -> dict[str, list[int]]:
         return topology_groups(self)
 
-    @property
-    def is_lafan1(self) -> bool:
-        """LaFAN1 naming (its heading rule is the root's local +Y axis)."""
-        need = {"Hips", "LeftUpLeg", "RightUpLeg", "LeftToe", "RightToe", "Spine2", "LeftForeArm"}
-        return need.issubset(self.joint_names)
-
     def heading_joints(self) -> tuple[int, int, int, int]:
         """(left hip, right hip, left shoulder, right shoulder) joint indices for the heading."""
         g = self.groups
@@ -224,25 +218,18 @@ class Skeleton:
 
         return hip(g["left_leg"]), hip(g["right_leg"]), shoulder(g["left_arm"]), shoulder(g["right_arm"])
 
-    def forward(self, positions: torch.Tensor, root_rotation: torch.Tensor | None = None) -> torch.Tensor:
-        """Facing direction on the floor, unit (..., 3) with y = 0.
+    def forward(self, positions: torch.Tensor) -> torch.Tensor:
+        """Facing direction on the floor, unit (..., 3) with y = 0, from global joint positions (..., J, 3).
 
-        Args:
-            positions: global joint positions (..., J, 3).
-            root_rotation: global root rotation (..., 3, 3); used for LaFAN1
-                skeletons, whose rule is the root's local +Y axis projected.
-
-        Otherwise the heading is geometric: ``up x across`` where ``across`` is
-        (right hip - left hip) + (right shoulder - left shoulder), after Holden
-        et al. 2016, so it depends on positions alone.
+        Geometric: ``up x across`` where ``across`` is (right hip - left hip) + (right shoulder - left
+        shoulder), after Holden et al. 2016, so it depends on positions alone. (The LaFAN1 benchmark's
+        reference rule, the root's local +Y axis, is the protocol's:
+        :func:`mofusion.evaluation.inbetween.protocol.lafan1_forward`.)
         """
-        if self.is_lafan1 and root_rotation is not None:
-            f = root_rotation[..., :, 1].clone()
-        else:
-            lh, rh, ls, rs = self.heading_joints()
-            across = (positions[..., rh, :] - positions[..., lh, :]) + (positions[..., rs, :] - positions[..., ls, :])
-            up = torch.tensor([0.0, 1.0, 0.0], dtype=positions.dtype, device=positions.device).expand_as(across)
-            f = torch.cross(up, across, dim=-1)
+        lh, rh, ls, rs = self.heading_joints()
+        across = (positions[..., rh, :] - positions[..., lh, :]) + (positions[..., rs, :] - positions[..., ls, :])
+        up = torch.tensor([0.0, 1.0, 0.0], dtype=positions.dtype, device=positions.device).expand_as(across)
+        f = torch.cross(up, across, dim=-1)
         f = f * torch.tensor([1.0, 0.0, 1.0], dtype=f.dtype, device=f.device)
         return f / f.norm(dim=-1, keepdim=True).clamp_min(1e-9)
 

@@ -38,7 +38,7 @@ class AdapterWarmupModule(StageModule):
         super().__init__()
         self.save_hyperparameters()
         D = int(backbone["data_meta"]["feature_dim"])
-        ema = OptimConfig(**backbone["optim"]).ema_decay if backbone.get("optim") else None
+        ema = OptimConfig(**backbone["optim"]).ema_decay
         # the pretraining's backbone (its EMA where it kept one), frozen
         self.backbone = Backbone.from_hparams(backbone["model"], backbone["diffusion"], D, ema).freeze()
         self.native_meta = dict(native_meta)

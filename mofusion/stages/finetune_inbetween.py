@@ -33,6 +33,7 @@ from mofusion.nn.adapter import build_adapter
 from mofusion.nn.backbone import Backbone
 from mofusion.nn.ema import EMA
 from mofusion.errors import ConfigError
+from mofusion.utils.hardware import bf16_is_fast
 from mofusion.stages.checkpoint import StageCheckpoint, StageModule, parent_of, register_stage
 from mofusion.stages.common import (
     model_call_progress,
@@ -61,7 +62,7 @@ class InbetweenFinetuneModule(StageModule):
                  total_steps: int = 1000, run_config: dict | None = None):
         super().__init__()
         self.save_hyperparameters()
-        self.task = InbetweenConfig(**{**inbetween, "seeds": list(inbetween.get("seeds", [0, 1, 2]))})
+        self.task = InbetweenConfig(**inbetween)
         self.layout = InbetweenLayout(self.task.context, self.task.min_gap, self.task.max_gap, self.task.target_frames)
         self.optim_cfg = OptimConfig(**optim)
         D = int(backbone["data_meta"]["feature_dim"])
@@ -265,18 +266,19 @@ class InbetweenFinetuneModule(StageModule):
                      else (self.norm_mean, self.norm_std))
         layout = FeatureLayout(self.canonical_spec.rotations, mean.float(), std.float(),
                                keep=(self.canonical_spec.root_velocity,))
-        use_bf16 = bool(task.bf16_sampling) and dev.type in ("cpu", "cuda")
+        want = bf16_is_fast(dev.type)[0] if task.bf16_sampling is None else bool(task.bf16_sampling)
+        use_bf16 = want and dev.type in ("cpu", "cuda")
 
         def model(x_t, t, c):
             with torch.autocast(device_type=dev.type, dtype=torch.bfloat16, enabled=use_bf16):
                 pred = denoiser(x_t, t, None, None).float()
             # the chain stays where training put it: clean canonical data is always encode(native), but the
             # loss (taken after decode) leaves the canonical features decode ignores unsupervised, and fed back
-            # through the posterior they drift out of distribution (vanilla's error tripled from 1 to 20 steps
-            # on Bandai-Namco). Re-encoding the decoded prediction keeps every x0 on the adapter's image
-            # (a projection for the skeleton adapter, decode(encode(x)) = x); the native output is unchanged.
-            # The MLP's encode(decode(.)) is no projection and re-encoding through it made things worse (L2Q 3.2
-            # at n=5), so only adapters that declare ``projects`` are re-encoded.
+            # through the posterior they drift out of distribution. Re-encoding the decoded prediction keeps
+            # every x0 on the adapter's image (a projection for the skeleton adapter, decode(encode(x)) = x);
+            # the native output is unchanged. Only adapters that declare ``projects`` are re-encoded: the MLP's
+            # encode(decode(.)) is no projection. Measured effects: benchmarks/README.md, "Sampling in the
+            # adapter's image".
             if adapter is None or not getattr(adapter, "projects", False):
                 return pred
             return adapter.encode(adapter.decode(pred))

@@ -27,7 +27,9 @@ from dataclasses import dataclass
 
 import torch
 
+from mofusion.configs import InbetweenConfig
 from mofusion.diffusion.samplers.base import Sampler, SamplerHooks, StepContext
+from mofusion.diffusion.samplers.repaint import repaint_steps
 from mofusion.geometry import matrix_slerp, matrix_to_6d, sixd_to_matrix
 
 
@@ -167,15 +169,14 @@ POSTPROCESSORS = ("vanilla", "repaint", "delta")
 
 @torch.no_grad()
 def inpaint(model, sampler: Sampler, known: KnownFrames, postprocessor: str = "delta", layout: FeatureLayout | None = None,
-            cond=None, step0: bool = True, repaint_jump: int = 5, repaint_repeats: int = 3,
-            generator: torch.Generator | None = None) -> torch.Tensor:
+            cond=None, step0: bool = True, repaint_jump: int = InbetweenConfig.repaint_jump,
+            repaint_repeats: int = InbetweenConfig.repaint_repeats, generator: torch.Generator | None = None) -> torch.Tensor:
     """Fill the unknown frames: x (B, N, D) in the sampler's space, known frames equal to ``known.values``.
 
     ``model(x_t, t (B, N), cond) -> x0``; ``sampler`` fixes the chain (e.g. respaced, 50 steps);
     ``postprocessor``: vanilla, repaint (the sampler's chain with RePaint's jumps) or delta.
+    RePaint's jump and repeats default to :class:`~mofusion.configs.InbetweenConfig`'s.
     """
-    from mofusion.diffusion.samplers.repaint import repaint_steps
-
     if postprocessor not in POSTPROCESSORS:
         raise ValueError(f"unknown in-painting post-processor {postprocessor!r}; valid: {list(POSTPROCESSORS)}")
     kw = dict(step0=step0, schedule=sampler.schedule, generator=generator)

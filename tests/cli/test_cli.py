@@ -6,7 +6,7 @@ import sys
 import numpy as np
 
 from mofusion.formats.bvh import read_bvh
-from mofusion.skeleton import load_bvh, motion_from_bvh
+from mofusion.formats.bvh_motion import load_bvh, motion_from_bvh
 from tests.conftest import bandai_files
 
 

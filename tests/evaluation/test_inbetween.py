@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -13,6 +14,7 @@ import torch
 from scipy.spatial.transform import Rotation, Slerp
 
 from mofusion.evaluation import inbetween as ib
+from mofusion.geometry import quat_rotate
 from tests.conftest import write_lafan1_like
 
 
@@ -51,7 +53,7 @@ def test_normalisation_centres_and_faces_plus_x(tmp_path):
         if facing == "skeleton":
             f = skel.forward(torch.as_tensor(gx[:, 9])).numpy()
         else:
-            f = ib.quat_rotate(torch.as_tensor(gq[:, 9, 0]), torch.tensor([0.0, 1, 0]).expand(len(gq), 3)).numpy()
+            f = quat_rotate(torch.as_tensor(gq[:, 9, 0]), torch.tensor([0.0, 1, 0]).expand(len(gq), 3)).numpy()
         f = f[:, [0, 2]] / np.linalg.norm(f[:, [0, 2]], axis=1, keepdims=True)
         assert np.allclose(f, [1, 0], atol=1e-6), facing
 
@@ -208,7 +210,7 @@ def test_command_line_on_a_lafan1_layout_folder(tmp_path):
     out = tmp_path / "r.json"
     r = subprocess.run([sys.executable, "benchmarks/inbetween.py", "--data", "lafan1", "--root", str(root),
                         "--methods", "zero_vel,interp", "--json", str(out), "--out", str(tmp_path / "t.md")],
-                       capture_output=True, text=True, timeout=300, cwd=str(ib.Path(__file__).resolve().parents[2]))
+                       capture_output=True, text=True, timeout=300, cwd=str(Path(__file__).resolve().parents[2]))
     assert r.returncode == 0, r.stderr
     d = json.loads(out.read_text())
     assert set(d) == {"zero_vel", "interp", "n_test_windows"} and d["n_test_windows"] == 3  # 150 frames: windows at 0, 40, 80

@@ -8,7 +8,7 @@ import torch
 
 from mofusion.errors import BvhError
 from mofusion.formats.bvh import format_bvh, parse_bvh, read_bvh, write_bvh
-from mofusion.skeleton import load_bvh, motion_from_bvh, motion_to_bvh, save_bvh
+from mofusion.formats.bvh_motion import load_bvh, motion_from_bvh, motion_to_bvh, save_bvh
 from tests.conftest import bandai_files, cmu_files
 
 MIXED = """HIERARCHY

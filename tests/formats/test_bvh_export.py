@@ -17,7 +17,8 @@ import torch
 from mofusion.errors import BvhError
 from mofusion.formats.bvh import BvhData, depth_first_order, read_bvh, write_bvh
 from mofusion.geometry import euler_to_matrix
-from mofusion.skeleton import Motion, Skeleton, canonical_skeleton, load_bvh, motion_from_bvh, save_bvh
+from mofusion.skeleton import Motion, Skeleton, canonical_skeleton
+from mofusion.formats.bvh_motion import load_bvh, motion_from_bvh, save_bvh
 from mofusion.skeleton.retarget import RetargetPlan, retarget
 from tests.bvh_oracle import angle_deg, blender_world, bone_errors, foot_floor, names_in_file, plan_bones, world_by_name
 from tests.conftest import cmu_files

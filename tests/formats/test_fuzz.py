@@ -12,7 +12,7 @@ import numpy as np
 
 from mofusion.errors import MoFusionError
 from mofusion.formats.bvh import parse_bvh, read_bvh
-from mofusion.skeleton import motion_from_bvh
+from mofusion.formats.bvh_motion import motion_from_bvh
 from tests.conftest import bandai_files, cmu_files
 
 BUDGET_S = 20.0

@@ -33,7 +33,7 @@ def compute(tmp: Path, bandai_root: Path) -> dict:
     from mofusion.run.config import compose
     from mofusion.run.inbetween import load_finetuned, run_finetune_inbetween
     from mofusion.run.pretrain import run_adapter_warmup, run_pretrain
-    from mofusion.skeleton.motion import load_bvh
+    from mofusion.formats.bvh_motion import load_bvh
 
     torch.set_num_threads(2)
     common = [f"data.cache_dir={tmp / 'cache'}", f"run.out_dir={tmp / 'runs'}", "logger=csv",

@@ -9,7 +9,8 @@ from scipy.spatial.transform import Rotation
 from mofusion.geometry import matrix_to_quat
 from mofusion.motion import FeatureSpec, Normalizer, decode, encode, fk_consistency, foot_contacts, integrate_root, resample
 from mofusion.motion.features import heading_angle
-from mofusion.skeleton import Motion, canonical_skeleton, load_bvh
+from mofusion.skeleton import Motion, canonical_skeleton
+from mofusion.formats.bvh_motion import load_bvh
 from mofusion.skeleton.retarget import RetargetPlan, retarget
 from tests.conftest import bandai_files, cmu_files
 

@@ -96,7 +96,7 @@ def test_gradients_reach_q_and_m():
 
 @pytest.mark.shared_data
 def test_bandai_groups_and_alias_initialisation():
-    from mofusion.skeleton import load_bvh
+    from mofusion.formats.bvh_motion import load_bvh
     from mofusion.skeleton.retarget import RetargetPlan
 
     m = load_bvh(bandai_files()[0])

@@ -5,7 +5,8 @@ import torch
 from scipy.spatial.transform import Rotation
 
 from mofusion.formats.bvh import read_bvh
-from mofusion.skeleton import forward_kinematics, motion_from_bvh
+from mofusion.skeleton import forward_kinematics
+from mofusion.formats.bvh_motion import motion_from_bvh
 from tests.conftest import bandai_files, cmu_files
 
 

@@ -5,7 +5,8 @@ import pytest
 import torch
 
 from mofusion.errors import RetargetError, SkeletonError
-from mofusion.skeleton import Skeleton, canonical_skeleton, load_bvh
+from mofusion.skeleton import Skeleton, canonical_skeleton
+from mofusion.formats.bvh_motion import load_bvh
 from mofusion.skeleton.retarget import RetargetPlan, inverse_retarget, map_joints, measure_retarget, retarget
 from tests.conftest import bandai_files, cmu_files
 

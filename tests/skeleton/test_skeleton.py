@@ -4,7 +4,8 @@ import numpy as np
 import torch
 
 from mofusion.formats.bvh import format_bvh, parse_bvh, read_bvh
-from mofusion.skeleton import canonical_skeleton, load_bvh, motion_from_bvh, motion_to_bvh
+from mofusion.skeleton import canonical_skeleton
+from mofusion.formats.bvh_motion import load_bvh, motion_from_bvh, motion_to_bvh
 from tests.conftest import bandai_files, cmu_files, shared_path
 
 
@@ -57,7 +58,6 @@ def test_groups_lafan1(lafan1_skeleton):
         "left_arm": {"LeftShoulder", "LeftArm", "LeftForeArm", "LeftHand"},
         "right_arm": {"RightShoulder", "RightArm", "RightForeArm", "RightHand"},
     }  # fmt: skip
-    assert lafan1_skeleton.is_lafan1
 
 
 def test_left_right_from_geometry_when_names_are_silent(lafan1_skeleton):
@@ -110,11 +110,13 @@ def test_heading_faces_walking_direction():
     assert float((fwd.mean(0) / fwd.mean(0).norm() * disp).sum()) > 0.95
 
 
-def test_lafan1_heading_rule(lafan1_skeleton):
+def test_lafan1_heading_rule():
+    from mofusion.evaluation.inbetween import lafan1_forward
+    from mofusion.geometry import matrix_to_quat
+
     R = torch.tensor([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]], dtype=torch.float64)  # +90 deg about Z
-    P = torch.as_tensor(lafan1_skeleton.rest_positions())
-    f = lafan1_skeleton.forward(P, root_rotation=R)
-    assert torch.allclose(f, torch.tensor([-1.0, 0.0, 0.0], dtype=torch.float64))  # local +Y -> world -X
+    f = lafan1_forward(matrix_to_quat(R).numpy())
+    assert np.allclose(f, [-1.0, 0.0, 0.0])  # local +Y -> world -X (the protocol projects it on the floor)
 
 
 def test_units_guessed():

@@ -72,7 +72,7 @@ def test_fill_keeps_known_frames_and_writes_a_readable_bvh(runs, tmp_path):
     assert "15 kept" in info
     a, b = bvhio.readAsHierarchy(str(src)), bvhio.readAsHierarchy(str(out))
     assert [j.Name for j, _, _ in a.layout()] == [j.Name for j, _, _ in b.layout()]
-    from mofusion.skeleton.motion import load_bvh, save_bvh
+    from mofusion.formats.bvh_motion import load_bvh, save_bvh
     from tests.bvh_oracle import names_in_file
 
     ma, mb = load_bvh(src), load_bvh(out)
@@ -114,7 +114,7 @@ def test_fill_keeps_known_frames_and_writes_a_readable_bvh(runs, tmp_path):
 
 def test_fill_is_seeded_and_batched_equals_unbatched(runs):
     from mofusion.motion.features import encode
-    from mofusion.skeleton.motion import load_bvh
+    from mofusion.formats.bvh_motion import load_bvh
     from mofusion.tasks.inbetween import known_mask
 
     m = load_finetuned(runs["ft"] / "checkpoints" / "last.ckpt")

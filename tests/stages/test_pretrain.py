@@ -86,8 +86,8 @@ def test_resume_continues_exactly(tmp_path):
 
 
 def test_bf16_autocast_trains_on_cpu(tmp_path):
-    run = run_pretrain(_cfg(tmp_path, "trainer=cpu", "trainer.max_steps=6", "trainer.val_check_interval=3",
-                            "logger=none", "run.num_samples=1", "run.name=bf16"))
+    run = run_pretrain(_cfg(tmp_path, "trainer=cpu", "trainer.precision=bf16-mixed", "trainer.max_steps=6",
+                            "trainer.val_check_interval=3", "logger=none", "run.num_samples=1", "run.name=bf16"))
     ck = torch.load(run / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=False)
     assert ck["hyper_parameters"]["run_config"]["trainer"]["precision"] == "bf16-mixed"
     assert all(torch.isfinite(v).all() for v in ck["state_dict"].values() if v.is_floating_point())

@@ -51,6 +51,14 @@ def smpl_motion(poses: np.ndarray, trans: np.ndarray, fps: float, up: str, name:
 @register
 class AmassSource(MotionSource):
     name = "amass"
+    split_references_from = ("kit",)  # KIT-ML's motions are AMASS's KIT subset
+
+    def exclusion_warning(self, clip_ids: list[str], matched: set[str], entries: list[str]) -> str | None:
+        if any(e.startswith("kit:@") for e in entries) and not any(k.startswith("amass:") for k in matched):
+            return ("amass: data.exclude lists KIT splits, but no AMASS clip id matches their AMASS paths (ids look "
+                    f"like {clip_ids[0] if clip_ids else ''!r}; expected KIT/<subject>/<name>_poses): is "
+                    "data.amass.root the AMASS root folder?")
+        return None
     config_class = AmassConfig
     folder = "amass"
     convention = "smpl"

@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import List, Optional
 
 from mofusion.data.source import Clip, DataError, Item, MotionSource, SourceConfig, register
-from mofusion.skeleton.motion import load_bvh
+from mofusion.formats.bvh_motion import load_bvh
 
 #: content label -> verb phrase (third person)
 CONTENT_PHRASES = {

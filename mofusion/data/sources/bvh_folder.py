@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import Optional
 
 from mofusion.data.source import Clip, DataError, Item, MotionSource, SourceConfig, register
-from mofusion.skeleton.motion import load_bvh
+from mofusion.formats.bvh_motion import load_bvh
 
 #: sidecar and note files that sit beside clips and are not clips
 SIDECAR_SUFFIXES = {".txt", ".json", ".csv", ".md", ".yml", ".yaml"}

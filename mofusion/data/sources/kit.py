@@ -61,6 +61,23 @@ class KitSource(MotionSource):
     config_class = KitConfig
     folder = "kit-ml/mmm-sample"
     convention = "kit"
+    split_references_from = ("kit",)
+
+    @classmethod
+    def split_reference_keys(cls, split: str, annotations: str | None) -> set[str]:
+        """``kit:@<split>``: KIT-ML's split file, as ``kit:<id>`` and, through ``annotations.json``,
+        ``amass:<path>`` (the same motion in AMASS)."""
+        folder = annotations_dir(annotations)
+        splits = load_splits(folder)
+        if split not in splits or not splits[split]:
+            raise DataError(f"exclude entry 'kit:@{split}': no KIT split {split!r} in {folder / 'splits'}")
+        ann = load_annotations(folder)
+        out = set()
+        for kid in splits[split]:
+            out.add(f"kit:{kid}")
+            if kid in ann and "path" in ann[kid]:
+                out.add(f"amass:{ann[kid]['path']}")
+        return out
 
     @cached_property
     def _annotations(self) -> tuple[dict, dict[str, set[str]]]:

@@ -14,7 +14,7 @@ from typing import List
 from dataclasses import field
 
 from mofusion.data.source import Clip, DataError, Item, MotionSource, SourceConfig, register
-from mofusion.skeleton.motion import load_bvh
+from mofusion.formats.bvh_motion import load_bvh
 
 NAME = re.compile(r"^(?P<action>[A-Za-z]+)(?P<take>\d*)_subject(?P<subject>\d+)$")
 
@@ -32,6 +32,7 @@ class Lafan1Source(MotionSource):
     config_class = Lafan1Config
     folder = "lafan1"
     convention = "lafan1"
+    benchmark_facing = "lafan1"  # the protocol's reference rule: the root's local +Y axis
 
     def items(self) -> list[Item]:
         _, files = self.find_files("*.bvh", "LaFAN1's <action><take>_subject<k>.bvh files")

@@ -9,7 +9,7 @@ from __future__ import annotations
 import torch
 
 from mofusion.diffusion.samplers.base import Sampler
-from mofusion.diffusion.schedule import _expand
+from mofusion.diffusion.schedule import expand_steps
 
 
 class DDIMSampler(Sampler):
@@ -18,5 +18,5 @@ class DDIMSampler(Sampler):
     def transition(self, x_t, x0, t, s, noise):
         eps = self.schedule.predict_noise(x_t, x0, t)
         ab_s = self.schedule.alpha_bar[s]
-        out = _expand(ab_s.sqrt(), x_t) * x0 + _expand((1 - ab_s).sqrt(), x_t) * eps
-        return torch.where(_expand(t == 0, x_t).bool(), x_t, out)
+        out = expand_steps(ab_s.sqrt(), x_t) * x0 + expand_steps((1 - ab_s).sqrt(), x_t) * eps
+        return torch.where(expand_steps(t == 0, x_t).bool(), x_t, out)
