@@ -148,6 +148,14 @@ class InbetweenFinetuneModule(StageModule):
                 set_adapter_stats(self.adapter, norm, self.norm_mean, self.norm_std, self.adapter_cfg.canonical_stats,
                                   frames)
 
+    def native_normalize(self, x: torch.Tensor) -> torch.Tensor:
+        """Native features (..., D) -> Z-normalised, in ``x``'s dtype."""
+        return (x - self.native_mean.to(x.dtype)) / self.native_std.to(x.dtype)
+
+    def native_denormalize(self, x: torch.Tensor) -> torch.Tensor:
+        """Z-normalised native features (..., D) -> features, in ``x``'s dtype."""
+        return x * self.native_std.to(x.dtype) + self.native_mean.to(x.dtype)
+
     @property
     def native_normalizer(self) -> Normalizer:
         n = Normalizer(self.spec.dim)
@@ -170,9 +178,9 @@ class InbetweenFinetuneModule(StageModule):
     # ------------------------------------------------------------------ data layout
     def _prepare(self, x: torch.Tensor, known: torch.Tensor):
         """Normalised native window (B, L, D) -> (faced normalised target, known values, facing)."""
-        raw = x.double() * self.native_std.double() + self.native_mean.double()
+        raw = self.native_denormalize(x.double())
         raw, facing = face_frame(raw, self.skeleton, self.layout.context - 1)
-        xf = ((raw - self.native_mean.double()) / self.native_std.double()).to(x.dtype)
+        xf = self.native_normalize(raw).to(x.dtype)
         return xf, blank_unknowable(xf, known, self.spec), facing
 
     def _loss(self, batch: MotionBatch, g: torch.Generator, use_ema: bool = False):
@@ -196,8 +204,7 @@ class InbetweenFinetuneModule(StageModule):
         with torch.autocast(device_type=x.device.type, enabled=False):
             pred, target = pred.float(), target.float()
             terms = {"l1": (pred - target).abs().mean()}
-            raw_p = pred * self.native_std + self.native_mean
-            raw_t = target * self.native_std + self.native_mean
+            raw_p, raw_t = self.native_denormalize(pred), self.native_denormalize(target)
             Pp, Pt = global_positions(raw_p, self.skeleton), global_positions(raw_t, self.skeleton)
             terms["fk"] = (Pp - Pt).abs().mean()
             fps = float(self.native_meta["fps"])
@@ -254,7 +261,7 @@ class InbetweenFinetuneModule(StageModule):
         first_gap = int((~known[0]).float().argmax()) if bool((~known[0]).any()) else known.shape[1]
         frame = max(first_gap - 1, 0)
         faced, facing = face_frame(raw, self.skeleton, frame)
-        x = ((faced - self.native_mean.double()) / self.native_std.double()).float()
+        x = self.native_normalize(faced).float()
         given = blank_unknowable(x, known, self.spec)
         denoiser, adapter = self._parts(use_ema=True)
         xc = self._enc(adapter, given)
@@ -288,7 +295,7 @@ class InbetweenFinetuneModule(StageModule):
             out_c = inpaint(fn, sampler, KnownFrames(xc, known), post,
                             layout=layout, repaint_jump=task.repaint_jump, repaint_repeats=task.repaint_repeats,
                             generator=generator)
-        out = self._dec(adapter, out_c).double() * self.native_std.double() + self.native_mean.double()
+        out = self.native_denormalize(self._dec(adapter, out_c).double())
         out = unface(out, self.skeleton, facing)
         return torch.where(known[..., None], raw, out)
 
