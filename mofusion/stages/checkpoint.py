@@ -153,6 +153,27 @@ class StageModule(L.LightningModule):
         """``num_joints``, ``skeleton`` (dict) and ``fps`` of the data this stage trains on."""
         raise NotImplementedError
 
+    # the backbone's parts, by their usual names
+    @property
+    def denoiser(self):
+        return self.backbone.denoiser
+
+    @property
+    def schedule(self):
+        return self.backbone.schedule
+
+    @property
+    def ema(self):
+        return self.backbone.ema
+
+    @property
+    def norm_mean(self) -> torch.Tensor:
+        return self.backbone.norm_mean
+
+    @property
+    def norm_std(self) -> torch.Tensor:
+        return self.backbone.norm_std
+
     def on_save_checkpoint(self, checkpoint: dict) -> None:
         d = self.data_description()
         checkpoint["mofusion"] = stage_metadata(

@@ -91,26 +91,6 @@ class InbetweenFinetuneModule(StageModule):
 
     # ------------------------------------------------------------------ parts
     @property
-    def denoiser(self):
-        return self.backbone.denoiser
-
-    @property
-    def schedule(self):
-        return self.backbone.schedule
-
-    @property
-    def ema(self):
-        return self.backbone.ema
-
-    @property
-    def norm_mean(self) -> torch.Tensor:
-        return self.backbone.norm_mean
-
-    @property
-    def norm_std(self) -> torch.Tensor:
-        return self.backbone.norm_std
-
-    @property
     def net(self) -> torch.nn.ModuleDict:
         """What fine-tuning trains: the denoiser and the adapter."""
         d = torch.nn.ModuleDict({"denoiser": self.denoiser})

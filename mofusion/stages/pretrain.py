@@ -59,27 +59,6 @@ class PretrainModule(StageModule):
         self.encoders = torch.nn.ModuleDict()
         self._t_last = None
 
-    # the backbone's parts, by their usual names
-    @property
-    def denoiser(self) -> Denoiser:
-        return self.backbone.denoiser
-
-    @property
-    def schedule(self):
-        return self.backbone.schedule
-
-    @property
-    def ema(self):
-        return self.backbone.ema
-
-    @property
-    def norm_mean(self) -> torch.Tensor:
-        return self.backbone.norm_mean
-
-    @property
-    def norm_std(self) -> torch.Tensor:
-        return self.backbone.norm_std
-
     # ------------------------------------------------------------------ data statistics
     def set_normalizer(self, norm: Normalizer) -> None:
         self.backbone.set_normalizer(norm)
