@@ -12,7 +12,7 @@ import torch
 from mofusion.data.datamodule import MotionDataModule
 from mofusion.run.config import ConfigError, ExperimentConfig, to_dict
 from mofusion.run.trainer import build_trainer, mark_finished, resume_path, run_folder
-from mofusion.stages.checkpoint import StageCheckpoint, load_stage, read_checkpoint
+from mofusion.stages.checkpoint import load_stage, read_checkpoint
 from mofusion.stages.common import canonical_frames
 from mofusion.stages.finetune_inbetween import InbetweenFinetuneModule, load_finetune_init
 from mofusion.stages.pretrain import data_meta
@@ -27,9 +27,9 @@ from mofusion.skeleton.motion import Motion
 from mofusion.tasks.inbetween import parse_keep
 
 
-def _backbone_hparams(ck: StageCheckpoint) -> dict:
-    """The pretraining hyperparameters (model, diffusion, optim, data_meta) of a pretraining or warm-up checkpoint."""
-    hp = ck.hparams["backbone"] if ck.stage == "adapter_warmup" else ck.hparams
+def _backbone_hparams(src) -> dict:
+    """The pretraining hyperparameters (model, diffusion, optim, data_meta) of a pretraining or warm-up stage."""
+    hp = src.hparams["backbone"] if src.stage_name == "adapter_warmup" else src.hparams
     return {k: hp[k] for k in ("model", "diffusion", "optim", "data_meta")}
 
 
@@ -44,13 +44,14 @@ def run_finetune_inbetween(cfg: ExperimentConfig) -> Path:
     if cfg.data.min_frames < need:
         raise ConfigError(f"data.min_frames={cfg.data.min_frames}: in-betweening windows need context + max_gap + "
                           f"target_frames = {need} frames")
-    ck = read_checkpoint(cfg.run.init_from, expect=("adapter_warmup", "pretrain"))  # before any folder or data work
+    expect = ("adapter_warmup", "pretrain")
+    read_checkpoint(cfg.run.init_from, expect=expect)  # the one-line error before any folder or data work
     with run_folder(cfg) as run_dir:
-        return _finetune_inbetween(cfg, run_dir, ck)
+        return _finetune_inbetween(cfg, run_dir, load_stage(cfg.run.init_from, expect=expect))
 
 
-def _finetune_inbetween(cfg: ExperimentConfig, run_dir: Path, ck: StageCheckpoint) -> Path:
-    backbone = _backbone_hparams(ck)
+def _finetune_inbetween(cfg: ExperimentConfig, run_dir: Path, src) -> Path:
+    backbone = _backbone_hparams(src)
     L.seed_everything(cfg.run.seed, workers=True, verbose=False)
     dm = MotionDataModule(cfg.data)
     dm.open()
@@ -58,7 +59,7 @@ def _finetune_inbetween(cfg: ExperimentConfig, run_dir: Path, ck: StageCheckpoin
     module = InbetweenFinetuneModule(backbone=backbone, adapter=asdict(cfg.adapter), native_meta=data_meta(dm),
                                      inbetween=asdict(cfg.inbetween), optim=asdict(cfg.optim), seed=cfg.run.seed,
                                      total_steps=total, run_config=to_dict(cfg))
-    stage = load_finetune_init(module, ck)
+    stage = load_finetune_init(module, src, cfg.run.init_from)
     warmed = stage == "adapter_warmup"  # the adapter keeps the canonical statistics it was warmed up with
     module.set_native_normalizer(dm.normalizer, None if warmed else canonical_frames(dm, cfg.adapter),
                                  keep_canonical=warmed)

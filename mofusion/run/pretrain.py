@@ -15,7 +15,7 @@ from mofusion.data.datamodule import MotionDataModule
 from mofusion.run.config import ConfigError, ExperimentConfig, to_dict
 from mofusion.run.trainer import build_trainer, mark_finished, resume_path, run_folder
 from mofusion.stages.adapter_warmup import AdapterWarmupModule
-from mofusion.stages.checkpoint import StageCheckpoint, load_stage, parent_of, read_checkpoint
+from mofusion.stages.checkpoint import load_stage, parent_of, read_checkpoint
 from mofusion.stages.common import canonical_frames
 from mofusion.stages.pretrain import PretrainModule, data_meta, module_config
 from mofusion.formats.bvh_motion import save_bvh
@@ -25,13 +25,16 @@ from mofusion.run.trainer import launch_rank
 log = logging.getLogger("mofusion.run")
 
 
-def load_init(module: torch.nn.Module, path: str, expect: str = "pretrain", prefix: str = "",
-              what: str = "the model") -> StageCheckpoint:
-    """Stage hand-off: the weights of the ``expect`` checkpoint at ``path`` (those under ``prefix``, with it
-    removed) into ``module``, strictly; returns the checkpoint."""
-    ck = read_checkpoint(path, expect=expect)
-    load_weights(module, ck.prefixed(prefix) if prefix else ck.state_dict, path, what)
-    return ck
+def load_init(module: torch.nn.Module, path: str, expect: str | tuple[str, ...] = "pretrain", prefix: str = "",
+              what: str = "the model"):
+    """Stage hand-off through :func:`load_stage`: the ``expect`` stage saved at ``path`` is rebuilt, and its
+    weights (those under ``prefix``, with it removed) go into ``module``, strictly. Returns the loaded stage."""
+    src = load_stage(path, expect=expect)
+    state = src.state_dict()
+    if prefix:
+        state = {k[len(prefix):]: v for k, v in state.items() if k.startswith(prefix)}
+    load_weights(module, state, path, what)
+    return src
 
 
 def load_weights(module: torch.nn.Module, state: dict, path: str, what: str) -> None:
@@ -118,21 +121,22 @@ def run_adapter_warmup(cfg: ExperimentConfig) -> Path:
     """``mofusion adapt init_from=PRETRAIN_CKPT data=... data.skeleton=native adapter=skeleton``."""
     if not cfg.run.init_from:
         raise ConfigError("adapter warm-up starts from a pretraining checkpoint: pass init_from=PATH")
-    ck = read_checkpoint(cfg.run.init_from, expect="pretrain")  # before any folder or data work
+    read_checkpoint(cfg.run.init_from, expect="pretrain")  # the one-line error before any folder or data work
     with run_folder(cfg) as run_dir:
-        return _adapter_warmup(cfg, run_dir, ck)
+        return _adapter_warmup(cfg, run_dir)
 
 
-def _adapter_warmup(cfg: ExperimentConfig, run_dir: Path, ck: StageCheckpoint) -> Path:
+def _adapter_warmup(cfg: ExperimentConfig, run_dir: Path) -> Path:
     L.seed_everything(cfg.run.seed, workers=True, verbose=False)
     dm = MotionDataModule(cfg.data)
     dm.open()
-    hp = ck.hparams
+    src = load_stage(cfg.run.init_from, expect="pretrain")
+    hp = src.hparams
     module = AdapterWarmupModule(backbone={k: hp[k] for k in ("model", "diffusion", "optim", "data_meta")},
                                  adapter=asdict(cfg.adapter), native_meta=data_meta(dm), optim=asdict(cfg.optim),
                                  seed=cfg.run.seed, total_steps=cfg.optim.total_steps or cfg.trainer.max_steps,
                                  run_config=to_dict(cfg))
-    load_weights(module.backbone, ck.prefixed("backbone."), cfg.run.init_from, "the backbone")
+    load_weights(module.backbone, src.backbone.state_dict(), cfg.run.init_from, "the backbone")
     module.parent = parent_of(cfg.run.init_from)
     module.set_normalizers(dm.normalizer, canonical_frames(dm, cfg.adapter))
     trainer, _ = build_trainer(cfg, run_dir)

@@ -34,7 +34,7 @@ from mofusion.nn.backbone import Backbone
 from mofusion.nn.ema import EMA
 from mofusion.errors import ConfigError
 from mofusion.utils.hardware import bf16_is_fast
-from mofusion.stages.checkpoint import StageCheckpoint, StageModule, parent_of, register_stage
+from mofusion.stages.checkpoint import StageModule, parent_of, register_stage
 from mofusion.stages.common import (
     model_call_progress,
     adamw_warmup_cosine,
@@ -280,33 +280,28 @@ class InbetweenFinetuneModule(StageModule):
         return torch.where(known[..., None], raw, out)
 
 
-def load_finetune_init(module: InbetweenFinetuneModule, ck: StageCheckpoint) -> str:
-    """The stage hand-off into fine-tuning. From an adapter warm-up checkpoint: the denoiser (the warm-up's
-    frozen backbone, its EMA weights where kept), the canonical normaliser and the adapter; from a
-    pretraining checkpoint (adapter.kind=none, or an adapter starting fresh): the denoiser and normaliser.
-    Missing or unexpected keys are an error. Returns the checkpoint's stage."""
-    path, stage = ck.path, ck.stage
-    den = ck.prefixed("backbone.ema.module.") or ck.prefixed("backbone.denoiser.")
-    if not den:
-        raise ConfigError(f"init_from={path}: no denoiser weights (keys {list(ck.state_dict)[:5]}...)")
-    r = module.denoiser.load_state_dict(den, strict=False)
+def load_finetune_init(module: InbetweenFinetuneModule, src: StageModule, path: str) -> str:
+    """The stage hand-off into fine-tuning, from ``src`` (the stage :func:`load_stage` rebuilt from ``path``).
+    From an adapter warm-up: the denoiser (the warm-up's frozen backbone, its EMA weights where kept), the
+    canonical normaliser and the adapter; from a pretraining stage (adapter.kind=none, or an adapter starting
+    fresh): the denoiser and normaliser. Missing or unexpected keys are an error. Returns the source's stage."""
+    stage = src.stage_name
+    r = module.denoiser.load_state_dict(src.backbone.eval_denoiser().state_dict(), strict=False)
     if r.missing_keys or r.unexpected_keys:
         raise ConfigError(f"init_from={path}: the denoiser does not fit: missing {r.missing_keys[:8]}, unexpected "
                           f"{r.unexpected_keys[:8]}")
-    for name in ("norm_mean", "norm_std"):
-        if f"backbone.{name}" not in ck.state_dict:
-            raise ConfigError(f"init_from={path}: no backbone.{name} (the backbone's normaliser)")
-        getattr(module.backbone, name).copy_(ck.state_dict[f"backbone.{name}"])
-    ad = ck.prefixed("adapter.")
+    module.backbone.norm_mean.copy_(src.backbone.norm_mean)
+    module.backbone.norm_std.copy_(src.backbone.norm_std)
+    src_adapter = getattr(src, "adapter", None)
     if module.adapter is not None:
-        if ad:
-            r = module.adapter.load_state_dict(ad, strict=False)
+        if src_adapter is not None:
+            r = module.adapter.load_state_dict(src_adapter.state_dict(), strict=False)
             if r.missing_keys or r.unexpected_keys:
                 raise ConfigError(f"init_from={path}: the adapter does not fit (another adapter kind or skeleton?): "
                                   f"missing {r.missing_keys[:8]}, unexpected {r.unexpected_keys[:8]}")
         elif stage != "pretrain":
             raise ConfigError(f"init_from={path}: a {stage} checkpoint without adapter weights")
-    elif ad:
+    elif src_adapter is not None:
         raise ConfigError(f"init_from={path} holds an adapter, but adapter.kind=none: start from the pretraining "
                           "checkpoint for the manual-retargeting baseline")
     module.parent = parent_of(path)
