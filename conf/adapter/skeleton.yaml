@@ -2,7 +2,3 @@
 # (from the alias table) where group sizes differ. The canonical side is Z-normalised with the native
 # training frames mapped in ("data"): with the pretraining corpus's statistics ("backbone") Bandai-Namco's
 # mapped rotations reached |z| = 155 and the warm-up's validation loss stayed at 95 (0.77 with "data").
-kind: skeleton
-offset_init: retarget
-mapping_init: alias
-canonical_stats: data

@@ -1,3 +1,1 @@
 # AMASS .npz (poses, trans, mocap_framerate), Z up, through FK on the canonical (SMPL mean-shape) skeleton.
-root: null
-weight: 1.0

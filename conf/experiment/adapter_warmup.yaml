@@ -11,8 +11,6 @@ trainer:
   max_steps: 300
   val_check_interval: 100
 optim:
-  lr: 1.0e-3
   warmup_steps: 20
 data:
   skeleton: native
-  fps: 12.5

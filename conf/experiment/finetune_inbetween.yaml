@@ -21,7 +21,6 @@ trainer:
   max_time: "00:06:00:00"
   val_check_interval: 500
 optim:
-  lr: 1.0e-3
   min_lr: 1.0e-5
   warmup_steps: 100
   total_steps: 1900

@@ -11,19 +11,15 @@ defaults:
   model: tiny
   trainer: cpu
   logger: default
-stage: pretrain
 trainer:
   max_steps: 2551
   max_time: "00:08:00:00"
   val_check_interval: 500
 optim:
-  lr: 1.0e-3
   min_lr: 1.0e-5
-  warmup_steps: 200
   total_steps: 3800
 data:
   fps: 30.0
-  batch_size: 32
   min_frames: 16
   max_frames: 128
   sources:

@@ -5,17 +5,8 @@ defaults:
   model: tiny
   trainer: default
   logger: default
-stage: pretrain
 trainer:
   max_steps: 600        # about 3 minutes on 2 CPU cores with the tiny preset
   val_check_interval: 200
 optim:
-  lr: 1.0e-3
-  min_lr: 1.0e-6
   warmup_steps: 50
-data:
-  fps: 12.5
-  batch_size: 32
-  min_frames: 8
-  max_frames: 512
-  exclude: ["kit:@val", "kit:@test"]

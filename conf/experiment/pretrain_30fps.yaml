@@ -5,12 +5,8 @@ defaults:
   model: tiny
   trainer: default
   logger: default
-stage: pretrain
 optim:
   lr: 3.0e-4
   warmup_steps: 100
 data:
   fps: 30.0
-  batch_size: 32
-  min_frames: 8
-  max_frames: 512

@@ -7,7 +7,5 @@ defaults:
   adapter: none
 data:
   skeleton: canonical
-pipeline:
-  postprocessors: [delta]
 run:
   name: inbetween_manual

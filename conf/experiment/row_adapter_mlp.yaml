@@ -4,7 +4,5 @@
 extends: finetune_inbetween
 defaults:
   adapter: mlp
-pipeline:
-  postprocessors: [delta]
 run:
   name: inbetween_mlp

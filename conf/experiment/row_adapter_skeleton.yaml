@@ -4,5 +4,3 @@
 extends: finetune_inbetween
 defaults:
   adapter: skeleton
-pipeline:
-  postprocessors: [delta]

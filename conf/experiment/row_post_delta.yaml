@@ -2,5 +2,3 @@
 # inbetween_skeleton, reused when finished), scored with delta in-painting, 20 respaced steps (inbetween.sample_steps), seeds 0-2.
 # mofusion row experiment=row_post_delta init_from=PRETRAIN_CKPT
 extends: finetune_inbetween
-pipeline:
-  postprocessors: [delta]

@@ -1,3 +1,1 @@
-csv: true
 wandb: false
-tensorboard: false

@@ -1,4 +1,1 @@
 # CSV always, wandb offline (set WANDB_MODE=online or logger.wandb_mode=online to sync)
-csv: true
-wandb: true
-tensorboard: false

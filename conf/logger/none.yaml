@@ -1,4 +1,3 @@
 # no logger at all
 csv: false
 wandb: false
-tensorboard: false

@@ -1,3 +1,2 @@
-csv: true
 wandb: false
 tensorboard: true

@@ -3,5 +3,3 @@
 # run prints what it resolved and why.
 accelerator: cpu
 devices: 1
-strategy: auto
-precision: auto

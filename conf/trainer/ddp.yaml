@@ -2,4 +2,3 @@
 accelerator: gpu
 devices: -1
 strategy: ddp
-precision: auto  # bf16-mixed on GPUs with bf16, else 32-true

@@ -1,4 +1,2 @@
 # one device, whatever is there (GPU if present, else CPU)
-accelerator: auto
 devices: 1
-strategy: auto

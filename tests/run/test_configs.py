@@ -53,3 +53,52 @@ def test_tensorboard_without_the_package_says_how_to_install(tmp_path, monkeypat
                         lambda n, *a: None if n.startswith("tensorboard") else real(n, *a))
     with pytest.raises(ConfigError, match="pip install 'mofusion\\[tensorboard\\]'"):
         build_loggers(compose(["logger=tensorboard"]), tmp_path)
+
+
+def _restated(y: dict, base: dict, path=()) -> list[str]:
+    out = []
+    for k, v in y.items():
+        b = base.get(k, object()) if isinstance(base, dict) else object()
+        if isinstance(v, dict) and isinstance(b, dict):
+            out += _restated(v, b, path + (k,))
+        elif v == b:
+            out.append(".".join(path + (k,)))
+    return out
+
+
+def test_shipped_yaml_states_only_what_it_changes():
+    """Defaults live in the dataclasses: a shipped YAML that restates one can silently contradict it
+    later. Model presets are definitions, not restatements, and are left out."""
+    from dataclasses import asdict
+    from pathlib import Path
+
+    from omegaconf import OmegaConf
+
+    from mofusion.configs import AdapterConfig
+    from mofusion.data.config import DataConfig, conf_dir
+    from mofusion.data.source import source_class
+    from mofusion.run.config import ExperimentConfig, LoggerConfig, TrainerConfig, _deep_merge
+
+    conf = conf_dir()
+    load = lambda f: OmegaConf.to_container(OmegaConf.load(f)) or {}  # noqa: E731
+    bad = []
+    for group, schema in (("adapter", AdapterConfig), ("logger", LoggerConfig), ("trainer", TrainerConfig)):
+        for f in sorted((conf / group).glob("*.yaml")):
+            bad += [f"{f.name}: {k}" for k in _restated(load(f), asdict(schema()))]
+    for f in sorted((conf / "data").glob("*.yaml")):
+        bad += [f"data/{f.name}: {k}" for k in _restated(load(f), asdict(source_class(f.stem).config_class()))]
+    defaults = asdict(ExperimentConfig())
+    defaults["data"] = asdict(DataConfig())
+
+    def effective(name: str) -> dict:
+        y = load(conf / "experiment" / f"{name}.yaml")
+        parent = y.pop("extends", None)
+        y.pop("defaults", None)
+        return _deep_merge(effective(parent) if parent else defaults, y)
+
+    for f in sorted((conf / "experiment").glob("*.yaml")):
+        y = load(f)
+        parent = y.pop("extends", None)
+        y.pop("defaults", None)
+        bad += [f"experiment/{f.name}: {k}" for k in _restated(y, effective(parent) if parent else defaults)]
+    assert not bad, bad
