@@ -67,7 +67,7 @@ def _finetune_inbetween(cfg: ExperimentConfig, run_dir: Path, src) -> Path:
     trainer, history = build_trainer(cfg, run_dir)
     if trainer.is_global_zero:
         n = sum(p.numel() for p in module.net.parameters())
-        print(f"run folder: {run_dir}\nfine-tuning from a {stage} checkpoint ({cfg.run.init_from}), adapter "
+        print(f"run folder: {run_dir}\nfine-tuning from the {stage} checkpoint ({cfg.run.init_from}), adapter "
               f"{cfg.adapter.kind}, {n / 1e6:.2f}M trainable parameters, data {', '.join(cfg.data.sources)} "
               f"({cfg.data.skeleton}) at {cfg.data.fps:g} fps")
     trainer.fit(module, datamodule=dm, ckpt_path=resume_path(cfg, run_dir))
