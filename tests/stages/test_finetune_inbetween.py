@@ -127,6 +127,31 @@ def test_fill_is_seeded_and_batched_equals_unbatched(runs):
     assert torch.allclose(a[known], raw[known])
 
 
+def test_bf16_sampling_auto_follows_the_hardware(runs, monkeypatch):
+    """``inbetween.bf16_sampling=None`` samples under bf16 exactly where bf16 is fast, and in fp32 elsewhere."""
+    import dataclasses
+
+    from mofusion.formats.bvh_motion import load_bvh
+    from mofusion.motion.features import encode
+    from mofusion.stages import finetune_inbetween as ft
+    from mofusion.tasks.inbetween import known_mask
+
+    m = load_finetuned(runs["ft"] / "checkpoints" / "last.ckpt")
+    raw = encode(load_bvh(runs["clips"] / "walk0_subject1.bvh"))[:17].double()[None]
+    known = known_mask(1, 10, 6, 1)
+
+    def fill(flag):
+        m.task = dataclasses.replace(m.task, bf16_sampling=flag)
+        return m.fill(raw, known, "vanilla", 3, torch.Generator().manual_seed(0))
+
+    fp32, bf16 = fill(False), fill(True)
+    assert not torch.equal(fp32, bf16)  # the two precisions really differ here
+    monkeypatch.setattr(ft, "bf16_is_fast", lambda device: (False, "test: no bf16 units"))
+    assert torch.equal(fill(None), fp32)
+    monkeypatch.setattr(ft, "bf16_is_fast", lambda device: (True, "test: AMX"))
+    assert torch.equal(fill(None), bf16)
+
+
 def test_handoff_and_layout_errors(runs):
     args = runs["args"]
     with pytest.raises(ConfigError, match="init_from"):

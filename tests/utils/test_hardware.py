@@ -38,12 +38,3 @@ def test_auto_precision_on_cpu(monkeypatch):
     hardware.bf16_is_fast.cache_clear()
     # anything but auto is used as given
     assert resolve_precision(compose(["trainer.precision=32-true"]).trainer) == ("32-true", "as configured (trainer.precision)")
-
-
-def test_bf16_sampling_follows_the_same_rule(monkeypatch):
-    from mofusion.configs import InbetweenConfig
-
-    assert InbetweenConfig().bf16_sampling is None  # auto
-    _fresh(monkeypatch, _is_amx_tile_supported=False, _is_avx512_bf16_supported=False)
-    assert hardware.bf16_is_fast("cpu")[0] is False
-    hardware.bf16_is_fast.cache_clear()
