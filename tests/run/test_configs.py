@@ -70,7 +70,6 @@ def test_shipped_yaml_states_only_what_it_changes():
     """Defaults live in the dataclasses: a shipped YAML that restates one can silently contradict it
     later. Model presets are definitions, not restatements, and are left out."""
     from dataclasses import asdict
-    from pathlib import Path
 
     from omegaconf import OmegaConf
 
