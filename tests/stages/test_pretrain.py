@@ -118,7 +118,7 @@ def test_config_errors_list_valid_keys():
         compose(["trainer.max_steps=lots"])
 
 
-def test_sample_command_uses_the_checkpoint_alone(tmp_path):
+def test_sample_command_uses_the_checkpoint_alone(tmp_path, capsys):
     run = run_pretrain(_cfg(tmp_path, "trainer.max_steps=5", "trainer.val_check_interval=5", "logger=none",
                             "run.num_samples=0", "run.name=s"))
     out = tmp_path / "samples"
@@ -142,10 +142,13 @@ def test_sample_command_uses_the_checkpoint_alone(tmp_path):
     if shutil.which("blender"):
         seen = blender_world([out / "sample_00.bvh"], [0, 29], tmp_path)[str(out / "sample_00.bvh")]
         assert max(np.abs(seen[n] - z["positions"][[0, 29], k]).max() for k, n in enumerate(names)) < 1e-3
+    from mofusion.cli.main import main
+
     for bad in (["--frames", "0"], ["--frames", "-3"], ["--num", "0"], ["--steps", "0"]):
-        r = subprocess.run([sys.executable, "-m", "mofusion", "sample", "--ckpt", str(run / "checkpoints" / "last.ckpt"),
-                            "--out", str(tmp_path / "bad"), *bad], capture_output=True, text=True, timeout=300)
-        assert r.returncode == 2 and r.stderr.count("\n") == 1 and bad[0] in r.stderr, r.stderr
+        capsys.readouterr()
+        rc = main(["sample", "--ckpt", str(run / "checkpoints" / "last.ckpt"), "--out", str(tmp_path / "bad"), *bad])
+        err = capsys.readouterr().err
+        assert rc == 2 and err.count("\n") == 1 and bad[0] in err, err
         assert not (tmp_path / "bad").exists()
     r = subprocess.run([sys.executable, "-m", "mofusion", "sample", "--ckpt", str(tmp_path / "none.ckpt"),
                         "--out", str(out)], capture_output=True, text=True, timeout=300)
