@@ -21,7 +21,7 @@ from omegaconf import OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
 from mofusion.data.config import compose_data, conf_dir
-from mofusion.configs import AdapterConfig, DiffusionConfig, InbetweenConfig, OptimConfig
+from mofusion.configs import AdapterConfig, DiffusionConfig, InbetweenConfig, OptimConfig, TextConfig
 from mofusion.errors import ConfigError, MoFusionError
 from mofusion.nn.denoiser import DenoiserConfig
 
@@ -122,6 +122,7 @@ class ExperimentConfig:
     adapter: AdapterConfig = field(default_factory=AdapterConfig)
     inbetween: InbetweenConfig = field(default_factory=InbetweenConfig)
     pipeline: PipelineConfig = field(default_factory=PipelineConfig)
+    text: TextConfig = field(default_factory=TextConfig)
 
 
 def _load_group(group: str, name: str) -> dict:

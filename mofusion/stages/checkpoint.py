@@ -174,12 +174,17 @@ class StageModule(L.LightningModule):
     def norm_std(self) -> torch.Tensor:
         return self.backbone.norm_std
 
+    def extra_metadata(self) -> dict:
+        """Stage-specific entries of the checkpoint block (a text encoder's identity, say)."""
+        return {}
+
     def on_save_checkpoint(self, checkpoint: dict) -> None:
         d = self.data_description()
         checkpoint["mofusion"] = stage_metadata(
             self.stage_name, num_joints=d["num_joints"], skeleton=d["skeleton"], fps=d["fps"],
             norm_mean=self.backbone.norm_mean, norm_std=self.backbone.norm_std,
             run_config=self.hparams.get("run_config"), parent=self.parent)
+        checkpoint["mofusion"].update(self.extra_metadata())
 
     def on_load_checkpoint(self, checkpoint: dict) -> None:
         meta = checkpoint.get("mofusion") or {}

@@ -23,7 +23,9 @@ from mofusion.diffusion.samplers import SAMPLERS
 from mofusion.motion.features import CODEC_VERSION, FeatureSpec, Normalizer
 from mofusion.nn import ConditionEncoder, ConditionTokens, Denoiser
 from mofusion.skeleton.skeleton import Skeleton
-from mofusion.configs import OptimConfig
+from mofusion.configs import OptimConfig, TextConfig
+from mofusion.errors import ConfigError
+from mofusion.nn.encoders import TextEncoder
 from mofusion.nn.backbone import Backbone
 from mofusion.stages.checkpoint import StageModule, register_stage
 from mofusion.stages.common import (adamw_warmup_cosine, diffusion_inputs, masked_mse,
@@ -46,17 +48,24 @@ class PretrainModule(StageModule):
     ``optim``: :class:`OptimConfig`; ``data_meta``: :func:`data_meta`; ``total_steps`` sets the LR anneal."""
 
     def __init__(self, model: dict, diffusion: dict, optim: dict, data_meta: dict, seed: int = 0,
-                 total_steps: int = 1000, run_config: dict | None = None):
+                 total_steps: int = 1000, run_config: dict | None = None, text: dict | None = None):
         super().__init__()
         self.save_hyperparameters()
         self.optim_cfg = OptimConfig(**optim)
+        self.text_cfg = TextConfig(**(text or {}))
         self.meta = dict(data_meta)
+        encoder = TextEncoder(self.text_cfg.path, self.text_cfg.max_length) if self.text_cfg.enabled else None
+        if encoder is not None:  # the cross-attention's width is the encoder's, never typed in
+            model = {**model, "cond_dim": encoder.dim}
+            self.hparams["model"] = model  # so the stages built from these hyperparameters agree
         self.backbone = Backbone.from_hparams(model, diffusion, int(self.meta["feature_dim"]), self.optim_cfg.ema_decay)
         self.diffusion_cfg = self.backbone.diffusion_cfg
         self.model_cfg = self.backbone.model_cfg
         self.seed = int(seed)
-        #: condition encoders by kind ("text", "music"): frozen, they arrive with their issue
+        #: condition encoders by kind ("text", "music"): frozen
         self.encoders = torch.nn.ModuleDict()
+        if encoder is not None:
+            self.add_encoder(encoder)
         self._t_last = None
 
     # ------------------------------------------------------------------ data statistics
@@ -73,6 +82,19 @@ class PretrainModule(StageModule):
 
     def data_description(self) -> dict:
         return {"num_joints": int(self.meta["num_joints"]), "skeleton": self.meta["skeleton"], "fps": self.meta["fps"]}
+
+    def extra_metadata(self) -> dict:
+        return {"text_encoder": self.encoders["text"].identity} if "text" in self.encoders else {}
+
+    def on_load_checkpoint(self, checkpoint: dict) -> None:
+        super().on_load_checkpoint(checkpoint)
+        saved = (checkpoint.get("mofusion") or {}).get("text_encoder")
+        if "text" in self.encoders and saved is not None:
+            now = self.encoders["text"].identity
+            if saved["weights_sha256"] != now["weights_sha256"] or saved["hidden_size"] != now["hidden_size"]:
+                raise ConfigError(f"the checkpoint was trained with text encoder {saved['name']} ({saved['path']}, "
+                                  f"weights {saved['weights_sha256'][:12]}), but {now['path']} holds weights "
+                                  f"{now['weights_sha256'][:12]}: give text.path of the encoder it was trained with")
 
     # ------------------------------------------------------------------ conditions
     def add_encoder(self, encoder: ConditionEncoder) -> None:
@@ -119,6 +141,8 @@ class PretrainModule(StageModule):
         t, noise, x_t = diffusion_inputs(self.schedule, x0, g)
         keep = torch.rand(x0.shape[0], generator=g, device=x0.device) >= self.diffusion_cfg.cond_drop
         pred = self.denoiser(x_t, t, batch.mask, self.encode_conditions(batch.conditions, keep))
+        if len(self.encoders):
+            self.log("train/cond_kept", keep.float().mean(), batch_size=x0.shape[0])
         per = masked_mse(pred, x0, batch.mask)
         loss = per.mean()
         B = x0.shape[0]
@@ -189,10 +213,17 @@ class PretrainModule(StageModule):
     # ------------------------------------------------------------------ sampling
     @torch.no_grad()
     def sample(self, num: int, frames: int, steps: int | None = None, sampler: str = "respaced",
-               generator: torch.Generator | None = None, progress: bool = False) -> torch.Tensor:
-        """Unconditional samples, denormalised features (num, frames, D), with ``steps`` model calls
-        (None: all T, ancestral); ``progress`` shows a bar of model calls."""
+               generator: torch.Generator | None = None, progress: bool = False, text: list[str] | None = None,
+               guidance: float = 1.0) -> torch.Tensor:
+        """Samples, denormalised features (num, frames, D), with ``steps`` model calls (None: all T,
+        ancestral); ``progress`` shows a bar of model calls.
+
+        ``text`` (num sentences) conditions them, with classifier-free guidance of scale ``guidance``:
+        ``x0_u + w (x0_c - x0_u)`` (as MDM and EDGE; w = 1 is plain conditional sampling, w = 0 ignores the
+        text). Without ``text`` the samples are unconditional.
+        """
         net = self.eval_denoiser()
+        cond_net = self._guided(net, num, text, guidance)
         T = self.schedule.T
         if steps is None or steps >= T:
             s = SAMPLERS["ancestral"](self.schedule)
@@ -201,11 +232,32 @@ class PretrainModule(StageModule):
         D = int(self.meta["feature_dim"])
         mask = torch.ones(num, frames, dtype=torch.bool, device=self.device)
         calls = len(s.default_steps())
-        with model_call_progress(lambda x, t, c: net(x, t, mask, c), calls, f"sample {num}x{frames}", progress) as fn:
+        with model_call_progress(lambda x, t, c: cond_net(x, t, mask), calls, f"sample {num}x{frames}", progress) as fn:
             x = s.sample(fn, (num, frames, D), generator=generator, device=self.device)
         return self.backbone.denormalize(x)
+
+    def _guided(self, net, num: int, text: list[str] | None, w: float):
+        """``(x_t, t, mask) -> x0``: unconditional, conditional on ``text``, or guided with scale ``w``."""
+        if text is None:
+            return lambda x, t, m: net(x, t, m, None)
+        if "text" not in self.encoders:
+            raise ConfigError("this checkpoint was trained without text (text.enabled=false): sample without --text")
+        if len(text) != num:
+            raise ValueError(f"{len(text)} sentences for {num} samples")
+        tokens, tmask = self.encoders["text"](Conditions(text=list(text)))
+        cond = ConditionTokens(tokens.to(self.device), tmask.to(self.device), torch.ones(num, dtype=torch.bool,
+                                                                                          device=self.device))
+        if w == 1.0:
+            return lambda x, t, m: net(x, t, m, cond)
+
+        def guided(x, t, m):
+            u = net(x, t, m, None)
+            return u + w * (net(x, t, m, cond) - u)
+
+        return guided
 
 
 def module_config(cfg) -> dict:
     """Plain-dict arguments of :class:`PretrainModule` from dataclass configs."""
-    return {"model": asdict(cfg.model), "diffusion": asdict(cfg.diffusion), "optim": asdict(cfg.optim)}
+    return {"model": asdict(cfg.model), "diffusion": asdict(cfg.diffusion), "optim": asdict(cfg.optim),
+            "text": asdict(cfg.text)}
