@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import logging
 import os
+import re
+import time
 from dataclasses import asdict
 from pathlib import Path
 
@@ -14,10 +16,12 @@ import torch
 from mofusion.data.datamodule import MotionDataModule
 from mofusion.run.config import ConfigError, ExperimentConfig, to_dict
 from mofusion.run.trainer import build_trainer, mark_finished, resume_path, run_folder
+from mofusion.errors import MoFusionError
 from mofusion.stages.adapter_warmup import AdapterWarmupModule
 from mofusion.stages.checkpoint import load_stage, parent_of, read_checkpoint
 from mofusion.stages.common import canonical_frames
 from mofusion.stages.pretrain import PretrainModule, data_meta, module_config
+from mofusion.utils.io import atomic_np_savez
 from mofusion.formats.bvh_motion import save_bvh
 from mofusion.motion.features import decode
 from mofusion.run.trainer import launch_rank
@@ -46,21 +50,58 @@ def load_weights(module: torch.nn.Module, state: dict, path: str, what: str) -> 
 
 
 def write_samples(module: PretrainModule, out: Path, num: int, frames: int, steps: int | None, seed: int = 0,
-                  progress: bool = False) -> list[Path]:
-    """Sample ``num`` clips, decode them through FK on the module's skeleton, write BVH and npz."""
-
-    out.mkdir(parents=True, exist_ok=True)
+                  progress: bool = False, text: list[str] | None = None, guidance: float = 1.0,
+                  names: list[str] | None = None) -> list[Path]:
+    """Sample ``num`` clips (conditioned on ``text``, one sentence per clip, with guidance scale
+    ``guidance``), decode them through FK on the module's skeleton, write ``<name>.bvh`` and ``<name>.npz``
+    (default names ``sample_XX``)."""
+    names = names or [f"sample_{i:02d}" for i in range(num)]
     g = torch.Generator(device=module.device).manual_seed(seed)
-    x = module.sample(num, frames, steps=steps, generator=g, progress=progress).float().cpu()
+    x = module.sample(num, frames, steps=steps, generator=g, progress=progress, text=text,
+                      guidance=guidance).float().cpu()
+    out.mkdir(parents=True, exist_ok=True)
     skel, fps = module.skeleton, float(module.meta["fps"])
     paths = []
-    for i in range(num):
-        m = decode(x[i].double(), skel, fps, name=f"sample_{i:02d}")
-        p = out / f"sample_{i:02d}.bvh"
+    for i, name in enumerate(names):
+        m = decode(x[i].double(), skel, fps, name=name)
+        p = out / f"{name}.bvh"
         save_bvh(p, m)
-        np.savez(out / f"sample_{i:02d}.npz", features=x[i].numpy(), positions=m.positions().numpy(), fps=fps)
+        extra = {"text": text[i]} if text else {}
+        atomic_np_savez(out / f"{name}.npz", features=x[i].numpy(), positions=m.positions().numpy(), fps=fps, **extra)
         paths.append(p)
     return paths
+
+
+def prompt_slug(prompt: str, k: int) -> str:
+    """A file name for the k-th clip of ``prompt``: its first words, lower case, then the index."""
+    words = re.findall(r"[a-z0-9]+", prompt.lower())[:6]
+    return f"{'_'.join(words) or 'prompt'}_{k:02d}"
+
+
+def generate(ckpt: str, prompts: list[str], seconds: float, num: int, guidance: float, steps: int | None, out: Path,
+             seed: int = 0, progress: bool = True) -> tuple[list[Path], float]:
+    """``mofusion generate``: ``num`` clips per prompt, ``seconds`` long, from a text-trained pretraining
+    checkpoint, in one batch; returns (BVH paths, seconds of wall time per clip)."""
+    if not prompts:
+        raise MoFusionError("no prompt: give --text \"a person walks\" or --text-file FILE")
+    for i, p in enumerate(prompts):
+        if not p.strip():
+            raise MoFusionError(f"prompt {i + 1} is empty")
+    module = load_stage(ckpt, expect="pretrain", hint="mofusion generate needs a pretraining checkpoint")
+    if "text" not in module.encoders:
+        raise MoFusionError(f"{ckpt}: trained without text (text.enabled=false); train with text.enabled=true")
+    steps = steps if steps is not None and steps < module.schedule.T else None
+    frames = int(round(seconds * float(module.meta["fps"])))
+    if frames < 1:
+        raise MoFusionError(f"--seconds {seconds:g}: at {module.meta['fps']:g} fps that is no frame")
+    text = [p for p in prompts for _ in range(num)]
+    names = [prompt_slug(p, k) for p in prompts for k in range(num)]
+    if len(set(names)) < len(names):  # prompts whose first words agree
+        names = [f"{i:03d}_{n}" for i, n in enumerate(names)]
+    t0 = time.perf_counter()
+    paths = write_samples(module, out, len(text), frames, steps, seed=seed, progress=progress, text=text,
+                          guidance=guidance, names=names)
+    return paths, (time.perf_counter() - t0) / len(paths)
 
 
 def run_pretrain(cfg: ExperimentConfig) -> Path:

@@ -43,6 +43,11 @@ def atomic_np_save(path, array: np.ndarray) -> None:
         np.save(f, array)
 
 
+def atomic_np_savez(path, **arrays) -> None:
+    with atomic_path(path) as tmp, open(tmp, "wb") as f:
+        np.savez(f, **arrays)
+
+
 def atomic_write_bytes(path, data: bytes) -> None:
     with atomic_path(path) as tmp:
         tmp.write_bytes(data)
