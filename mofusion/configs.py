@@ -85,3 +85,13 @@ class TextConfig:
     enabled: bool = False
     path: Optional[str] = None
     max_length: Optional[int] = None
+
+
+@dataclass
+class Text2MotionConfig:
+    """Text-to-motion fine-tuning: L1 on the x0 prediction (the paper's loss) with the root features
+    (position and velocities) weighted by ``root_weight``; the sentence is dropped with probability
+    ``cond_drop`` so classifier-free guidance still has an unconditional model."""
+
+    root_weight: float = 1.0
+    cond_drop: float = 0.1

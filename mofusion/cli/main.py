@@ -211,8 +211,16 @@ def _cmd_adapt(args) -> int:
 
 def _cmd_finetune(args) -> int:
     from mofusion.run.inbetween import run_finetune_inbetween
+    from mofusion.run.text2motion import run_finetune_text2motion
 
-    return _run_stage(args, "finetune_inbetween", run_finetune_inbetween)
+    runners = {"finetune_inbetween": run_finetune_inbetween, "finetune_text2motion": run_finetune_text2motion}
+
+    def run(cfg):
+        if cfg.stage not in runners:
+            raise MoFusionError(f"mofusion finetune runs the stages {sorted(runners)}; experiment has stage {cfg.stage!r}")
+        return runners[cfg.stage](cfg)
+
+    return _run_stage(args, "finetune_inbetween", run)
 
 
 def _cmd_row(args) -> int:
@@ -342,7 +350,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "adapter=skeleton")
     ad.add_argument("overrides", nargs="*", help="group=name or key=value")
     ad.set_defaults(func=_cmd_adapt)
-    ft = sub.add_parser("finetune", help="in-betweening fine-tuning from a warm-up (or pretraining) checkpoint",
+    ft = sub.add_parser("finetune", help="fine-tuning: in-betweening (default) or experiment=finetune_text2motion",
                         description="e.g. mofusion finetune experiment=finetune_inbetween init_from=WARMUP_CKPT")
     ft.add_argument("overrides", nargs="*", help="group=name or key=value")
     ft.add_argument("--print-config", action="store_true", help="print the composed config and exit")

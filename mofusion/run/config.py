@@ -21,7 +21,7 @@ from omegaconf import OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
 from mofusion.data.config import compose_data, conf_dir
-from mofusion.configs import AdapterConfig, DiffusionConfig, InbetweenConfig, OptimConfig, TextConfig
+from mofusion.configs import AdapterConfig, DiffusionConfig, InbetweenConfig, OptimConfig, Text2MotionConfig, TextConfig
 from mofusion.errors import ConfigError, MoFusionError
 from mofusion.nn.denoiser import DenoiserConfig
 
@@ -123,6 +123,7 @@ class ExperimentConfig:
     inbetween: InbetweenConfig = field(default_factory=InbetweenConfig)
     pipeline: PipelineConfig = field(default_factory=PipelineConfig)
     text: TextConfig = field(default_factory=TextConfig)
+    text2motion: Text2MotionConfig = field(default_factory=Text2MotionConfig)
 
 
 def _load_group(group: str, name: str) -> dict:
