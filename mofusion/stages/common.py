@@ -12,6 +12,7 @@ from torch import nn
 from mofusion.configs import OptimConfig
 from mofusion.diffusion import CosineSchedule
 from mofusion.motion.features import Normalizer
+from mofusion.nn import ConditionTokens
 from mofusion.nn.adapter import SkeletonAdapter
 
 
@@ -147,3 +148,31 @@ def set_adapter_stats(adapter: SkeletonAdapter, native: Normalizer, backbone_mea
         adapter.fit_target_stats(frames)
     else:
         raise ValueError(f"adapter.canonical_stats must be 'data' or 'backbone', got {canonical_stats!r}")
+
+
+def condition_tokens(encoders, cond, keep: torch.Tensor):
+    """:class:`~mofusion.nn.ConditionTokens` for the kept samples (``keep`` (B,) bool) that carry a condition
+    one of ``encoders`` (kind -> frozen encoder) reads; None, and no encoder call, when there are none.
+    Encoders run only on those samples; the tokens of several kinds are concatenated."""
+    if cond is None or cond.empty or not len(encoders) or not bool(keep.any()):
+        return None
+    B = keep.shape[0]
+    parts = []
+    for kind, enc in encoders.items():
+        if getattr(cond, kind, None) is None:
+            continue
+        use = (cond.has(kind).to(keep.device) & keep).nonzero().flatten().tolist()
+        if not use:
+            continue
+        with torch.no_grad():
+            tok, m = enc(cond.select(use))
+        tokens = tok.new_zeros(B, tok.shape[1], tok.shape[2])
+        mask = torch.zeros(B, tok.shape[1], dtype=torch.bool, device=tok.device)
+        idx = torch.as_tensor(use, device=tok.device)
+        tokens[idx], mask[idx] = tok, m.to(tok.device)
+        parts.append((tokens, mask))
+    if not parts:
+        return None
+    tokens = torch.cat([p[0] for p in parts], 1)
+    mask = torch.cat([p[1] for p in parts], 1)
+    return ConditionTokens(tokens, mask, keep & mask.any(1))

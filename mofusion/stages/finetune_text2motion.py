@@ -13,14 +13,13 @@ from __future__ import annotations
 import torch
 
 from mofusion.configs import AdapterConfig, OptimConfig, Text2MotionConfig, TextConfig
-from mofusion.data.batch import Conditions, MotionBatch
+from mofusion.data.batch import MotionBatch
 from mofusion.errors import ConfigError
 from mofusion.motion.features import FeatureSpec
-from mofusion.nn import ConditionTokens
 from mofusion.nn.backbone import Backbone
 from mofusion.nn.encoders import TextEncoder
 from mofusion.stages.checkpoint import StageModule, register_stage
-from mofusion.stages.common import adamw_warmup_cosine, diffusion_inputs, step_generator
+from mofusion.stages.common import adamw_warmup_cosine, condition_tokens, diffusion_inputs, step_generator
 
 
 @register_stage("finetune_text2motion")
@@ -62,25 +61,10 @@ class Text2MotionFinetuneModule(StageModule):
     def extra_metadata(self) -> dict:
         return {"text_encoder": self.encoder.identity}
 
-    def _tokens(self, cond: Conditions | None, keep: torch.Tensor) -> ConditionTokens | None:
-        """The kept samples' sentences as tokens; None (no encoder call) when no kept sample has one."""
-        if cond is None or cond.text is None:
-            return None
-        use = (cond.has("text").to(keep.device) & keep).nonzero().flatten().tolist()
-        if not use:
-            return None
-        tok, m = self.encoder(cond.select(use))
-        B = keep.shape[0]
-        tokens = tok.new_zeros(B, tok.shape[1], tok.shape[2])
-        mask = torch.zeros(B, tok.shape[1], dtype=torch.bool, device=tok.device)
-        idx = torch.as_tensor(use, device=tok.device)
-        tokens[idx], mask[idx] = tok, m
-        return ConditionTokens(tokens, mask, keep & mask.any(1))
-
     def _loss(self, batch: MotionBatch, g: torch.Generator, keep: torch.Tensor, denoiser) -> torch.Tensor:
         x0 = batch.features
         t, _, x_t = diffusion_inputs(self.backbone.schedule, x0, g)
-        pred = denoiser(x_t, t, batch.mask, self._tokens(batch.conditions, keep))
+        pred = denoiser(x_t, t, batch.mask, condition_tokens({"text": self.encoder}, batch.conditions, keep))
         err = (pred - x0).abs() * self.feature_weight
         m = batch.mask[..., None].to(err.dtype)
         return (err * m).sum() / (m.sum() * err.shape[-1]).clamp_min(1.0)

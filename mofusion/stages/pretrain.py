@@ -28,7 +28,7 @@ from mofusion.errors import ConfigError
 from mofusion.nn.encoders import TextEncoder
 from mofusion.nn.backbone import Backbone
 from mofusion.stages.checkpoint import StageModule, register_stage
-from mofusion.stages.common import (adamw_warmup_cosine, diffusion_inputs, masked_mse,
+from mofusion.stages.common import (adamw_warmup_cosine, condition_tokens, diffusion_inputs, masked_mse,
                                     model_call_progress, per_source, step_generator)
 
 
@@ -106,30 +106,8 @@ class PretrainModule(StageModule):
         self.encoders[encoder.kind] = encoder
 
     def encode_conditions(self, cond: Conditions, keep: torch.Tensor) -> ConditionTokens | None:
-        """Condition tokens for the kept samples that have a condition an encoder reads; None (and no
-        encoder call) when there are none. Encoders run only on those samples."""
-        if cond is None or cond.empty or not self.encoders or not bool(keep.any()):
-            return None
-        B = keep.shape[0]
-        parts = []
-        for kind, enc in self.encoders.items():
-            if getattr(cond, kind, None) is None:
-                continue
-            use = (cond.has(kind).to(keep.device) & keep).nonzero().flatten().tolist()
-            if not use:
-                continue
-            with torch.no_grad():
-                tok, m = enc(cond.select(use))
-            tokens = tok.new_zeros(B, tok.shape[1], tok.shape[2])
-            mask = torch.zeros(B, tok.shape[1], dtype=torch.bool, device=tok.device)
-            idx = torch.as_tensor(use, device=tok.device)
-            tokens[idx], mask[idx] = tok, m.to(tok.device)
-            parts.append((tokens, mask))
-        if not parts:
-            return None
-        tokens = torch.cat([p[0] for p in parts], 1)
-        mask = torch.cat([p[1] for p in parts], 1)
-        return ConditionTokens(tokens, mask, keep & mask.any(1))
+        """Condition tokens for the kept samples that have a condition an encoder reads (:func:`condition_tokens`)."""
+        return condition_tokens(self.encoders, cond, keep)
 
     def _rank(self) -> int:
         return int(self.global_rank) if self._trainer is not None else 0
