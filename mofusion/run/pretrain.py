@@ -80,14 +80,15 @@ def prompt_slug(prompt: str, k: int) -> str:
 
 def generate(ckpt: str, prompts: list[str], seconds: float, num: int, guidance: float, steps: int | None, out: Path,
              seed: int = 0, progress: bool = True) -> tuple[list[Path], float]:
-    """``mofusion generate``: ``num`` clips per prompt, ``seconds`` long, from a text-trained pretraining
-    checkpoint, in one batch; returns (BVH paths, seconds of wall time per clip)."""
+    """``mofusion generate``: ``num`` clips per prompt, ``seconds`` long, from a text-trained pretraining or a
+    text-to-motion checkpoint, in one batch; returns (BVH paths, seconds of wall time per clip)."""
     if not prompts:
         raise MoFusionError("no prompt: give --text \"a person walks\" or --text-file FILE")
     for i, p in enumerate(prompts):
         if not p.strip():
             raise MoFusionError(f"prompt {i + 1} is empty")
-    module = load_stage(ckpt, expect="pretrain", hint="mofusion generate needs a pretraining checkpoint")
+    module = load_stage(ckpt, expect=("pretrain", "finetune_text2motion"),
+                        hint="mofusion generate needs a text-trained pretraining or text-to-motion checkpoint")
     if "text" not in module.encoders:
         raise MoFusionError(f"{ckpt}: trained without text (text.enabled=false); train with text.enabled=true")
     steps = steps if steps is not None and steps < module.schedule.T else None

@@ -174,6 +174,10 @@ class StageModule(L.LightningModule):
     def norm_std(self) -> torch.Tensor:
         return self.backbone.norm_std
 
+    def eval_denoiser(self):
+        """The weights to validate and sample with: the backbone's EMA where kept."""
+        return self.backbone.eval_denoiser()
+
     def extra_metadata(self) -> dict:
         """Stage-specific entries of the checkpoint block (a text encoder's identity, say)."""
         return {}

@@ -12,6 +12,9 @@ from torch import nn
 from mofusion.configs import OptimConfig
 from mofusion.diffusion import CosineSchedule
 from mofusion.motion.features import Normalizer
+from mofusion.data.batch import Conditions
+from mofusion.diffusion.samplers import SAMPLERS
+from mofusion.errors import ConfigError
 from mofusion.nn import ConditionTokens
 from mofusion.nn.adapter import SkeletonAdapter
 
@@ -176,3 +179,53 @@ def condition_tokens(encoders, cond, keep: torch.Tensor):
     tokens = torch.cat([p[0] for p in parts], 1)
     mask = torch.cat([p[1] for p in parts], 1)
     return ConditionTokens(tokens, mask, keep & mask.any(1))
+
+
+class CanonicalSampling:
+    """Sampling for stages whose model works on the backbone's own features (pretraining, text
+    fine-tuning): needs ``self.backbone``, ``self.encoders`` (kind -> frozen encoder) and ``self.device``."""
+
+    @torch.no_grad()
+    def sample(self, num: int, frames: int, steps: int | None = None, sampler: str = "respaced",
+               generator: torch.Generator | None = None, progress: bool = False, text: list[str] | None = None,
+               guidance: float = 1.0) -> torch.Tensor:
+        """Samples, denormalised features (num, frames, D), with ``steps`` model calls (None: all T,
+        ancestral); ``progress`` shows a bar of model calls.
+
+        ``text`` (num sentences) conditions them, with classifier-free guidance of scale ``guidance``:
+        ``x0_u + w (x0_c - x0_u)`` (as MDM and EDGE; w = 1 is plain conditional sampling, w = 0 ignores the
+        text). Without ``text`` the samples are unconditional.
+        """
+        net = self.eval_denoiser()
+        cond_net = self._guided(net, num, text, guidance)
+        T = self.schedule.T
+        if steps is None or steps >= T:
+            s = SAMPLERS["ancestral"](self.schedule)
+        else:
+            s = SAMPLERS[sampler](self.schedule, steps)
+        D = self.backbone.feature_dim
+        mask = torch.ones(num, frames, dtype=torch.bool, device=self.device)
+        calls = len(s.default_steps())
+        with model_call_progress(lambda x, t, c: cond_net(x, t, mask), calls, f"sample {num}x{frames}", progress) as fn:
+            x = s.sample(fn, (num, frames, D), generator=generator, device=self.device)
+        return self.backbone.denormalize(x)
+
+    def _guided(self, net, num: int, text: list[str] | None, w: float):
+        """``(x_t, t, mask) -> x0``: unconditional, conditional on ``text``, or guided with scale ``w``."""
+        if text is None:
+            return lambda x, t, m: net(x, t, m, None)
+        if "text" not in self.encoders:
+            raise ConfigError("this checkpoint was trained without text (text.enabled=false): sample without --text")
+        if len(text) != num:
+            raise ValueError(f"{len(text)} sentences for {num} samples")
+        tokens, tmask = self.encoders["text"](Conditions(text=list(text)))
+        cond = ConditionTokens(tokens.to(self.device), tmask.to(self.device), torch.ones(num, dtype=torch.bool,
+                                                                                          device=self.device))
+        if w == 1.0:
+            return lambda x, t, m: net(x, t, m, cond)
+
+        def guided(x, t, m):
+            u = net(x, t, m, None)
+            return u + w * (net(x, t, m, cond) - u)
+
+        return guided

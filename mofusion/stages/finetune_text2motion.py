@@ -19,11 +19,13 @@ from mofusion.motion.features import FeatureSpec
 from mofusion.nn.backbone import Backbone
 from mofusion.nn.encoders import TextEncoder
 from mofusion.stages.checkpoint import StageModule, register_stage
-from mofusion.stages.common import adamw_warmup_cosine, condition_tokens, diffusion_inputs, step_generator
+from mofusion.skeleton.skeleton import Skeleton
+from mofusion.stages.common import (CanonicalSampling, adamw_warmup_cosine, condition_tokens, diffusion_inputs,
+                                    step_generator)
 
 
 @register_stage("finetune_text2motion")
-class Text2MotionFinetuneModule(StageModule):
+class Text2MotionFinetuneModule(StageModule, CanonicalSampling):
     """``backbone``: the pretraining hyperparameters (model, diffusion, optim, data_meta); ``text``: the
     encoder (:class:`TextConfig`); ``task``: :class:`Text2MotionConfig`; ``native_meta``: the data's meta."""
 
@@ -36,12 +38,12 @@ class Text2MotionFinetuneModule(StageModule):
                               "data.skeleton=canonical (the native-skeleton adapter comes with the text issue)")
         self.task = Text2MotionConfig(**task)
         self.optim_cfg = OptimConfig(**optim)
-        self.native_meta = dict(native_meta)
+        self.native_meta = self.meta = dict(native_meta)
         D = int(backbone["data_meta"]["feature_dim"])
         if int(native_meta["feature_dim"]) != D:
             raise ConfigError(f"the data has D={native_meta['feature_dim']}, the backbone D={D}: use data.skeleton=canonical")
         tcfg = TextConfig(**{**text, "enabled": True})
-        self.encoder = TextEncoder(tcfg.path, tcfg.max_length)
+        self.encoders = torch.nn.ModuleDict({"text": TextEncoder(tcfg.path, tcfg.max_length)})
         self.backbone = Backbone.from_hparams(backbone["model"], backbone["diffusion"], D, self.optim_cfg.ema_decay)
         if self.backbone.model_cfg.cond_dim != self.encoder.dim:
             raise ConfigError(f"the backbone's cross-attention reads {self.backbone.model_cfg.cond_dim}-d tokens, the "
@@ -54,6 +56,14 @@ class Text2MotionFinetuneModule(StageModule):
         self.register_buffer("feature_weight", w / w.mean())  # the weighted L1 keeps the plain one's scale
         self.seed = int(seed)
 
+    @property
+    def encoder(self) -> TextEncoder:
+        return self.encoders["text"]
+
+    @property
+    def skeleton(self) -> Skeleton:
+        return Skeleton.from_dict(self.native_meta["skeleton"])
+
     def data_description(self) -> dict:
         m = self.native_meta
         return {"num_joints": int(m["num_joints"]), "skeleton": m["skeleton"], "fps": m["fps"]}
@@ -64,7 +74,7 @@ class Text2MotionFinetuneModule(StageModule):
     def _loss(self, batch: MotionBatch, g: torch.Generator, keep: torch.Tensor, denoiser) -> torch.Tensor:
         x0 = batch.features
         t, _, x_t = diffusion_inputs(self.backbone.schedule, x0, g)
-        pred = denoiser(x_t, t, batch.mask, condition_tokens({"text": self.encoder}, batch.conditions, keep))
+        pred = denoiser(x_t, t, batch.mask, condition_tokens(self.encoders, batch.conditions, keep))
         err = (pred - x0).abs() * self.feature_weight
         m = batch.mask[..., None].to(err.dtype)
         return (err * m).sum() / (m.sum() * err.shape[-1]).clamp_min(1.0)

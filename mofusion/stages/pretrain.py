@@ -19,17 +19,16 @@ from dataclasses import asdict
 import torch
 
 from mofusion.data.batch import Conditions, MotionBatch
-from mofusion.diffusion.samplers import SAMPLERS
 from mofusion.motion.features import CODEC_VERSION, FeatureSpec, Normalizer
-from mofusion.nn import ConditionEncoder, ConditionTokens, Denoiser
+from mofusion.nn import ConditionEncoder, ConditionTokens
 from mofusion.skeleton.skeleton import Skeleton
 from mofusion.configs import OptimConfig, TextConfig
 from mofusion.errors import ConfigError
 from mofusion.nn.encoders import TextEncoder
 from mofusion.nn.backbone import Backbone
 from mofusion.stages.checkpoint import StageModule, register_stage
-from mofusion.stages.common import (adamw_warmup_cosine, condition_tokens, diffusion_inputs, masked_mse,
-                                    model_call_progress, per_source, step_generator)
+from mofusion.stages.common import (CanonicalSampling, adamw_warmup_cosine, condition_tokens, diffusion_inputs, masked_mse,
+                                    per_source, step_generator)
 
 
 def data_meta(datamodule) -> dict:
@@ -43,7 +42,7 @@ def data_meta(datamodule) -> dict:
 
 
 @register_stage("pretrain")
-class PretrainModule(StageModule):
+class PretrainModule(StageModule, CanonicalSampling):
     """Stage 1. ``model``: :class:`DenoiserConfig` fields; ``diffusion``: :class:`DiffusionConfig`;
     ``optim``: :class:`OptimConfig`; ``data_meta``: :func:`data_meta`; ``total_steps`` sets the LR anneal."""
 
@@ -151,9 +150,6 @@ class PretrainModule(StageModule):
             total = strategy.reduce(total, reduce_op="sum")  # each rank holds a shard of the gradients
         self.log("train/grad_norm", total.sqrt())
 
-    def eval_denoiser(self) -> Denoiser:
-        return self.backbone.eval_denoiser()
-
     def validation_step(self, batch: MotionBatch, batch_idx: int):
         """A fixed set: batch i of the validation stream, with t spread evenly over 1..T and seeded noise."""
         x0 = batch.features
@@ -187,52 +183,6 @@ class PretrainModule(StageModule):
     def configure_optimizers(self):
         return adamw_warmup_cosine(self.denoiser, self.optim_cfg, int(self.hparams.total_steps), self.device.type,
                                    self._trainer)
-
-    # ------------------------------------------------------------------ sampling
-    @torch.no_grad()
-    def sample(self, num: int, frames: int, steps: int | None = None, sampler: str = "respaced",
-               generator: torch.Generator | None = None, progress: bool = False, text: list[str] | None = None,
-               guidance: float = 1.0) -> torch.Tensor:
-        """Samples, denormalised features (num, frames, D), with ``steps`` model calls (None: all T,
-        ancestral); ``progress`` shows a bar of model calls.
-
-        ``text`` (num sentences) conditions them, with classifier-free guidance of scale ``guidance``:
-        ``x0_u + w (x0_c - x0_u)`` (as MDM and EDGE; w = 1 is plain conditional sampling, w = 0 ignores the
-        text). Without ``text`` the samples are unconditional.
-        """
-        net = self.eval_denoiser()
-        cond_net = self._guided(net, num, text, guidance)
-        T = self.schedule.T
-        if steps is None or steps >= T:
-            s = SAMPLERS["ancestral"](self.schedule)
-        else:
-            s = SAMPLERS[sampler](self.schedule, steps)
-        D = int(self.meta["feature_dim"])
-        mask = torch.ones(num, frames, dtype=torch.bool, device=self.device)
-        calls = len(s.default_steps())
-        with model_call_progress(lambda x, t, c: cond_net(x, t, mask), calls, f"sample {num}x{frames}", progress) as fn:
-            x = s.sample(fn, (num, frames, D), generator=generator, device=self.device)
-        return self.backbone.denormalize(x)
-
-    def _guided(self, net, num: int, text: list[str] | None, w: float):
-        """``(x_t, t, mask) -> x0``: unconditional, conditional on ``text``, or guided with scale ``w``."""
-        if text is None:
-            return lambda x, t, m: net(x, t, m, None)
-        if "text" not in self.encoders:
-            raise ConfigError("this checkpoint was trained without text (text.enabled=false): sample without --text")
-        if len(text) != num:
-            raise ValueError(f"{len(text)} sentences for {num} samples")
-        tokens, tmask = self.encoders["text"](Conditions(text=list(text)))
-        cond = ConditionTokens(tokens.to(self.device), tmask.to(self.device), torch.ones(num, dtype=torch.bool,
-                                                                                          device=self.device))
-        if w == 1.0:
-            return lambda x, t, m: net(x, t, m, cond)
-
-        def guided(x, t, m):
-            u = net(x, t, m, None)
-            return u + w * (net(x, t, m, cond) - u)
-
-        return guided
 
 
 def module_config(cfg) -> dict:

@@ -38,6 +38,19 @@ def test_text2motion_finetunes_resumes_and_loads(tmp_path, capsys):
     m = load_stage(run / "checkpoints" / "last.ckpt", expect="finetune_text2motion")
     w = m.feature_weight
     assert torch.isclose(w.mean(), torch.tensor(1.0)) and w[0] > w[10]  # root features weighted 3x the rest
+    # generation from the fine-tuned stage: guided samples, written and read back by name
+    from mofusion.skeleton import canonical_skeleton
+    from tests.bvh_oracle import world_by_name
+
+    out = tmp_path / "gen"
+    assert main(["generate", "--ckpt", str(run / "checkpoints" / "last.ckpt"), "--text", "a person walks",
+                 "--num", "2", "--seconds", "2", "--steps", "3", "--out", str(out), "--no-progress"]) == 0
+    assert "s per clip" in capsys.readouterr().out
+    for b in sorted(out.glob("*.bvh")):
+        z = np.load(b.with_suffix(".npz"))
+        seen = world_by_name(b)
+        assert max(np.abs(seen[n] - z["positions"][:, k]).max() for k, n in enumerate(canonical_skeleton().joint_names)) < 1e-4
+    assert len(list(out.glob("*.bvh"))) == 2
     with pytest.raises(ConfigError, match="a finetune_text2motion checkpoint; expected pretrain"):
         read_checkpoint(run / "checkpoints" / "last.ckpt", expect="pretrain")
     with pytest.raises(ConfigError, match="canonical skeleton for now"):
