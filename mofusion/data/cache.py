@@ -262,14 +262,17 @@ def _clean_stale(root: Path, name: str, key: str) -> list[str]:
     folder name); return what was removed."""
     removed = []
     for tmp in root.glob(f".tmp-{name}-{key}-*"):
-        try:
-            pid = int(tmp.name.rsplit("-", 1)[1])
-        except ValueError:
-            continue
-        if pid != os.getpid() and not _pid_alive(pid):
+        if _builder_gone(tmp):
             shutil.rmtree(tmp, ignore_errors=True)
             removed.append(tmp.name)
     return removed
+
+
+def _builder_gone(tmp: Path) -> bool:
+    """Whether the prepare that owns build folder ``tmp`` (its PID ends the name) is gone; a folder of
+    this process, or one whose name carries no PID, is never judged gone."""
+    pid = tmp.name.rsplit("-", 1)[-1]
+    return pid.isdigit() and int(pid) != os.getpid() and not _pid_alive(int(pid))
 
 
 def _die_with_parent() -> None:
@@ -616,8 +619,7 @@ def cache_entries(root: Path | None = None) -> list[CacheEntry]:
             out.append(CacheEntry("lock", p, _size(p), age, f"held by live process {holder}" if holder else "free"))
         elif p.name.startswith(".tmp-") and p.is_dir():
             pid = p.name.rsplit("-", 1)[-1]
-            alive = pid.isdigit() and _pid_alive(int(pid))
-            out.append(CacheEntry("build", p, _size(p), age, f"process {pid} {'running' if alive else 'gone'}"))
+            out.append(CacheEntry("build", p, _size(p), age, f"process {pid} {'gone' if _builder_gone(p) else 'running'}"))
         elif p.is_dir() and (p / "index.json").exists():
             idx_age = (now - (p / "index.json").stat().st_mtime) / 86400.0
             try:

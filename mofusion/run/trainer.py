@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+import csv
 import json
 import logging
 import os
 import shutil
+import sys
+import time
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -82,13 +85,9 @@ class StepEta(Callback):
         self._t0 = self._s0 = None
 
     def on_train_start(self, trainer, pl_module):
-        import time
-
         self._t0, self._s0 = time.perf_counter(), trainer.global_step
 
     def on_train_batch_end(self, trainer, pl_module, outputs, batch, batch_idx):
-        import time
-
         step = trainer.global_step
         if not self.every or step % self.every or not trainer.is_global_zero or step == self._s0:
             return
@@ -141,8 +140,6 @@ def _resumable_csv_logger(run_dir: Path, resume_step: int | None):
     its history. This one keeps the rows logged before ``resume_step`` (the checkpoint's step; rows
     past it were logged by the interrupted run after its last checkpoint, and the resumed run logs
     those steps again) and appends, so every step appears exactly once."""
-    import csv
-
     from lightning.pytorch.loggers import CSVLogger
     from lightning.pytorch.loggers.csv_logs import ExperimentWriter
 
@@ -362,8 +359,6 @@ def run_folder(cfg: ExperimentConfig):
 def _finish_wandb() -> None:
     """Close the process's wandb run: Lightning's logger leaves it open, and the next run in the same
     process (a sweep, a pipeline, a test) would otherwise log into it instead of its own folder."""
-    import sys
-
     wandb = sys.modules.get("wandb")
     if wandb is not None and getattr(wandb, "run", None) is not None:
         wandb.finish()
@@ -371,8 +366,6 @@ def _finish_wandb() -> None:
 
 def _resume_hint(cfg: ExperimentConfig, run_dir: Path) -> None:
     """After Ctrl-C (Lightning exits on it): how to continue from the last checkpoint."""
-    import sys
-
     last = run_dir / "checkpoints" / "last.ckpt"
     if not last.exists():
         print(f"interrupted before the first checkpoint; nothing to resume in {run_dir}", file=sys.stderr)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 from contextlib import contextmanager
+from dataclasses import replace
 
 import numpy as np
 import torch
@@ -118,8 +119,6 @@ def adamw_warmup_cosine(module: nn.Module, cfg: OptimConfig, total_steps: int, d
     stepped warm-up + cosine LR schedule. Under 16-mixed (a gradient scaler, which needs an unfused
     optimizer) the fused kernel is off unless ``cfg.fused`` says otherwise."""
     if trainer is not None and "16-mixed" in str(trainer.precision) and cfg.fused is None:
-        from dataclasses import replace
-
         cfg = replace(cfg, fused=False)
     opt = build_optimizer(module, cfg, device_type)
     sched = torch.optim.lr_scheduler.LambdaLR(
