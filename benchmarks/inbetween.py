@@ -34,7 +34,7 @@ def main():
     ap.add_argument("--facing", choices=["lafan1", "skeleton"], default=None)
     ap.add_argument("--json", default=None, help="write {method: {metric: {n: value}}, n_test_windows}")
     ap.add_argument("--out", default="outputs/inbetween.md", help="markdown table path")
-    ap.add_argument("--loggers", default="csv", help="comma list of csv, wandb (offline unless WANDB_MODE), none")
+    ap.add_argument("--loggers", default="csv", help="comma list of csv, tensorboard, wandb (offline unless WANDB_MODE), none")
     ap.add_argument("--log-dir", default="outputs/inbetween_logs")
     ap.add_argument("--ckpt", action="append", default=[], help="[LABEL=]PATH of a fine-tuned checkpoint (repeatable)")
     ap.add_argument("--post", default="delta", help="post-processors for --ckpt: vanilla,repaint,delta")
@@ -67,22 +67,12 @@ def main():
         print("boundary discontinuity (m/s, jump in joint velocity at the gap's borders vs the truth's): " + "; ".join(
             f"{m} " + ", ".join(f"n={n} {results[m]['discontinuity'][n]:.3f}" for n in lengths)
             for m in ["interp", *rows]))
-    loggers = []
-    for name in [x for x in args.loggers.split(",") if x and x != "none"]:
-        if name == "csv":
-            from lightning.pytorch.loggers import CSVLogger
+    from mofusion.evaluation.loggers import benchmark_loggers
 
-            loggers.append(CSVLogger(args.log_dir, name="csv", version=""))
-        elif name == "wandb":
-            import os
-
-            from lightning.pytorch.loggers import WandbLogger
-
-            mode = os.environ.get("WANDB_MODE", "offline")
-            loggers.append(WandbLogger(project="mofusion", name=f"inbetween-{args.data}", save_dir=args.log_dir,
-                                       mode=mode, offline=mode == "offline"))
-        else:
-            raise SystemExit(f"unknown logger {name!r}; valid: csv, wandb, none")
+    try:
+        loggers = benchmark_loggers(args.loggers, args.log_dir, f"inbetween-{args.data}")
+    except ValueError as e:
+        raise SystemExit(str(e)) from None
     ib.write_report(results, args.json, args.out, loggers=loggers, lengths=lengths,
                     hparams={"data": args.data, "facing": facing, "n_test_windows": results["n_test_windows"]})
     if loggers:

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import fnmatch
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Callable
 
 import numpy as np
@@ -26,6 +27,7 @@ from mofusion.data.config import source_config
 from mofusion.data.source import source_class
 from mofusion.data.splits import load_split_file
 from mofusion.motion.features import decode
+from mofusion.evaluation.resample import resample_frames, upsample  # noqa: F401  (part of this protocol's API)
 
 GEN_FPS = 12.5
 
@@ -47,27 +49,6 @@ def generation_length(clip: TextClip, gen_fps: float = GEN_FPS) -> int:
     """Frames at ``gen_fps`` within the clip's span: ``floor((N - 1) gen_fps / fps) + 1``, which is TEMOS's
     ``len(arange(0, N, 8))`` = ceil(N / 8) for 100 Hz -> 12.5 fps."""
     return int(np.floor((clip.joints.shape[0] - 1) / clip.fps * gen_fps + 1e-9)) + 1
-
-
-def upsample(x: np.ndarray, fps_in: float, fps_out: float) -> np.ndarray:
-    """Linear resampling along time of (L, J, 3); frames run while inside the input's span."""
-    L = x.shape[0]
-    M = int(np.floor((L - 1) / fps_in * fps_out + 1e-9)) + 1
-    t = np.arange(M) * fps_in / fps_out
-    i0 = np.clip(np.floor(t).astype(int), 0, L - 1)
-    i1 = np.clip(i0 + 1, 0, L - 1)
-    a = (t - i0)[:, None, None]
-    return x[i0] * (1 - a) + x[i1] * a
-
-
-def resample_frames(x: np.ndarray, M: int) -> np.ndarray:
-    """Linear resampling of (L, J, 3) to M frames spanning the same duration."""
-    L = x.shape[0]
-    t = np.linspace(0, L - 1, M)
-    i0 = np.floor(t).astype(int)
-    i1 = np.minimum(i0 + 1, L - 1)
-    a = (t - i0)[:, None, None]
-    return x[i0] * (1 - a) + x[i1] * a
 
 
 def _first_frame_frame(joints: np.ndarray, skeleton: Skeleton) -> np.ndarray:
@@ -98,12 +79,16 @@ class MeanMotion:
 def evaluate(method: Method, test: list[TextClip], skeleton: Skeleton, k: int = 10, floor_unit: float = 1.0,
              gen_fps: float = GEN_FPS, seed_fn=None, heading: str = "hips_shoulders", select: str | None = None) -> dict:
     """{"@1": {APE_*, AVE_*}, f"@{k}": {...}} over the test clips; sample i of k calls ``method`` once more
-    (``seed_fn(i)``, if given, runs before each call, so stochastic methods can be seeded)."""
+    (``seed_fn(i)``, if given, runs before each call, so stochastic methods can be seeded), unless the
+    method has ``sample_k(texts, lengths, k)``, which draws the k samples at once."""
     results = {}
     texts = [c.texts[0] if c.texts else "" for c in test]
     lengths = [generation_length(c, gen_fps) for c in test]
     samples = []
-    for i in range(k):
+    sample_k = getattr(method, "sample_k", None)  # a method that draws all k samples in one batch
+    if sample_k is not None and seed_fn is None:
+        samples = sample_k(texts, lengths, k)
+    for i in range(k - len(samples)):
         if seed_fn is not None:
             seed_fn(i)
         samples.append(method(texts, lengths))
@@ -193,3 +178,123 @@ def markdown(results: dict, name: str) -> str:
     for kk, r in results.items():
         rows.append(f"| {name} | {kk} | " + " | ".join(f"{r[c]:.4f}" for c in cols) + " |")
     return "\n".join(rows)
+
+
+# ----------------------------------------------------------------------------- labelled data, methods
+def bandai_labelled_clips(split: str = "bandai", cache_dir: str | None = None, fps: float = 30.0):
+    """Bandai-Namco (both datasets) on the canonical skeleton at ``fps``, through the prepared cache, as
+    :class:`~mofusion.evaluation.recognition.LabelledClip` by the split file ``split``:
+    ``({"train": [...], "val": [...], "test": [...]}, skeleton)``. Dataset-2's clips are the scored ones
+    (its 10 contents x 7 styles); dataset-1's train the classifier only, so test and val keep dataset-2's."""
+    from mofusion.data.splits import assign_split
+    from mofusion.evaluation.recognition import LabelledClip
+
+    corpus = prepare("bandai", source_config("bandai"), PrepareOptions(fps=fps, cache_dir=cache_dir))
+    rules = load_split_file(split)
+    out: dict[str, list] = {"train": [], "val": [], "test": []}
+    for i, rec in enumerate(corpus.clips):
+        s = assign_split(rec.id, None, rules)
+        scored = rec.id.startswith("dataset-2")
+        if s != "train" and not scored:
+            s = "train"  # a glob that caught a dataset-1 clip: dataset-1 is never scored
+        m = decode(torch.from_numpy(np.array(corpus.clip_features(i))), corpus.skeleton, fps)
+        out[s].append(LabelledClip(rec.id, m.positions().numpy(), rec.labels["content"], rec.labels["style"],
+                                   rec.texts[0], scored))
+    return out, corpus.skeleton
+
+
+class ModelMethod:
+    """A text-trained checkpoint (pretraining or ``finetune_text2motion``) as a method: samples at its
+    frame rate with classifier-free guidance ``guidance`` and ``steps`` respaced steps, decoded by FK to
+    joint positions in metres. Queries are grouped by length, one batch per length."""
+
+    def __init__(self, ckpt, guidance: float = 1.0, steps: int | None = 20, batch: int = 512,
+                 bf16: bool | None = None):
+        """``ckpt``: a checkpoint path, or a stage module already loaded (several scales share one)."""
+        from mofusion.stages.checkpoint import load_stage
+        from mofusion.utils.hardware import bf16_is_fast
+
+        self.module = ckpt if not isinstance(ckpt, (str, Path)) else load_stage(
+            ckpt, expect=("pretrain", "finetune_text2motion"), hint="text benchmarks need a text-trained checkpoint")
+        if "text" not in self.module.encoders:
+            raise ValueError(f"{ckpt}: trained without text (text.enabled=false)")
+        from mofusion.skeleton import canonical_skeleton
+
+        names = self.module.skeleton.joint_names
+        if tuple(names) != tuple(canonical_skeleton().joint_names):
+            # the protocols compare joints on the canonical skeleton, by index
+            raise ValueError(f"the checkpoint generates on skeleton {self.module.skeleton.name!r} ({len(names)} "
+                             "joints): the text benchmarks score canonical-skeleton models; retargeting a native "
+                             "model's output for them is not built yet")
+        self.guidance, self.steps, self.batch = float(guidance), steps, int(batch)
+        self.fps = float(self.module.meta["fps"])
+        self.bf16 = bf16_is_fast("cpu")[0] if bf16 is None else bool(bf16)
+
+    def generate(self, texts: list[str], frames: list[int], seed: int) -> list[np.ndarray]:
+        """One sample per (text, frames): joint positions (frames, J, 3) in metres."""
+        out: list[np.ndarray | None] = [None] * len(texts)
+        skel = self.module.skeleton
+        g = torch.Generator().manual_seed(int(seed))
+        for L in sorted(set(frames)):
+            idx = [i for i, f in enumerate(frames) if f == L]
+            for b in range(0, len(idx), self.batch):
+                part = idx[b: b + self.batch]
+                with torch.autocast("cpu", dtype=torch.bfloat16, enabled=self.bf16):
+                    x = self.module.sample(len(part), int(L), steps=self.steps, generator=g,
+                                           text=[texts[i] for i in part], guidance=self.guidance)
+                for i, xi in zip(part, x.float()):
+                    out[i] = decode(xi.double(), skel, self.fps).positions().numpy()
+        return out  # type: ignore[return-value]
+
+    def __call__(self, prompts, seconds, k, seed):
+        """The recognition protocol's interface: ``k`` samples per prompt of ``seconds``."""
+        frames = [int(np.floor(s * self.fps + 1e-9)) + 1 for s in seconds]
+        flat = self.generate([p for p in prompts for _ in range(k)], [f for f in frames for _ in range(k)], seed)
+        return [flat[i * k:(i + 1) * k] for i in range(len(prompts))], self.fps
+
+    def temos(self) -> Method:
+        """The TEMOS protocol's interface: (sentences, lengths at 12.5 fps) -> one sample each; a
+        generator seeded per call by ``evaluate``'s ``seed_fn``."""
+        if abs(self.fps - GEN_FPS) > 1e-6:
+            raise ValueError(f"the TEMOS protocol generates at {GEN_FPS} fps; the checkpoint runs at {self.fps}")
+        state = {"seed": 0}
+
+        def method(texts, lengths):
+            state["seed"] += 1
+            return self.generate(texts, lengths, state["seed"])
+
+        def sample_k(texts, lengths, k):  # the k draws in one batch per length: k times fewer model calls
+            flat = self.generate([t for _ in range(k) for t in texts], [n for _ in range(k) for n in lengths], 1)
+            return [flat[i * len(texts):(i + 1) * len(texts)] for i in range(k)]
+
+        method.sample_k = sample_k
+        return method
+
+
+class Retrieval:
+    """TEMOS protocol baseline: the training clip whose sentence embedding is nearest (ties: the first),
+    resampled to 12.5 fps and cut or held at its last frame to the query's length."""
+
+    def __init__(self, train: list[TextClip], embed):
+        self.train = [c for c in train if c.texts]
+        sentences = [c.texts[0] for c in self.train]
+        self.E = np.asarray(embed(sentences))
+        self.embed = embed
+
+    def __call__(self, texts: list[str], lengths: list[int]) -> list[np.ndarray]:
+        picks = (np.asarray(self.embed(texts)) @ self.E.T).argmax(1)
+        out = []
+        for p, L in zip(picks, lengths):
+            c = self.train[int(p)]
+            x = resample_frames(c.joints, generation_length(c))
+            x = np.concatenate([x, np.repeat(x[-1:], max(0, L - x.shape[0]), 0)])[:L]
+            out.append(x)
+        return out
+
+
+def text_embedder(path: str | None = None):
+    """Sentences -> (n, d) unit sentence embeddings from the frozen text encoder (default: the offline MiniLM)."""
+    from mofusion.nn.encoders import TextEncoder
+
+    enc = TextEncoder(path)
+    return lambda sentences: enc.sentence_embeddings(list(sentences)).numpy()

@@ -177,7 +177,8 @@ def _adapter_warmup(cfg: ExperimentConfig, run_dir: Path) -> Path:
     module = AdapterWarmupModule(backbone={k: hp[k] for k in ("model", "diffusion", "optim", "data_meta")},
                                  adapter=asdict(cfg.adapter), native_meta=data_meta(dm), optim=asdict(cfg.optim),
                                  seed=cfg.run.seed, total_steps=cfg.optim.total_steps or cfg.trainer.max_steps,
-                                 run_config=to_dict(cfg))
+                                 run_config=to_dict(cfg), text=hp.get("text"),
+                                 text_encoder=read_checkpoint(cfg.run.init_from).meta.get("text_encoder"))
     load_weights(module.backbone, src.backbone.state_dict(), cfg.run.init_from, "the backbone")
     module.parent = parent_of(cfg.run.init_from)
     module.set_normalizers(dm.normalizer, canonical_frames(dm, cfg.adapter))

@@ -31,10 +31,13 @@ from mofusion.stages.common import (
 class AdapterWarmupModule(StageModule):
     """``backbone``: the pretraining module's hyperparameters (model, diffusion, optim, data_meta);
     ``adapter``: kind, offset_init, mapping_init; ``native_meta``: the native data's meta
-    (:func:`mofusion.stages.pretrain.data_meta`)."""
+    (:func:`mofusion.stages.pretrain.data_meta`). ``text`` and ``text_encoder``: the pretraining's text
+    options and its encoder's identity, carried through (the warm-up itself is unconditional) so a text
+    fine-tuning started here reads the same encoder."""
 
     def __init__(self, backbone: dict, adapter: dict, native_meta: dict, optim: dict, seed: int = 0,
-                 total_steps: int = 300, run_config: dict | None = None):
+                 total_steps: int = 300, run_config: dict | None = None, text: dict | None = None,
+                 text_encoder: dict | None = None):
         super().__init__()
         self.save_hyperparameters()
         D = int(backbone["data_meta"]["feature_dim"])
@@ -47,6 +50,10 @@ class AdapterWarmupModule(StageModule):
         self.adapter = build_adapter(self.adapter_cfg, self.native_skeleton)
         self.optim_cfg = OptimConfig(**optim)
         self.seed = int(seed)
+
+    def extra_metadata(self) -> dict:
+        te = self.hparams.get("text_encoder")
+        return {"text_encoder": dict(te)} if te else {}
 
     def data_description(self) -> dict:
         return {"num_joints": self.native_skeleton.num_joints, "skeleton": self.native_meta["skeleton"],

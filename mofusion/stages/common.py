@@ -152,6 +152,23 @@ def set_adapter_stats(adapter: SkeletonAdapter, native: Normalizer, backbone_mea
         raise ValueError(f"adapter.canonical_stats must be 'data' or 'backbone', got {canonical_stats!r}")
 
 
+def set_native_normalizer(stage, norm: Normalizer, frames: torch.Tensor | None = None,
+                          keep_canonical: bool = False) -> None:
+    """A fine-tuning stage's native statistics (``stage.native_mean``/``native_std``) from the data's
+    ``norm``. Its skeleton adapter (``stage.adapter``), when one from a warm-up, keeps the canonical
+    statistics it was warmed up with (``keep_canonical``); a fresh one gets them per
+    ``stage.adapter_cfg.canonical_stats``, from ``frames`` (native normalised training frames (F, D))."""
+    stage.native_mean.copy_(norm.mean)
+    stage.native_std.copy_(norm.std)
+    if isinstance(stage.adapter, SkeletonAdapter):
+        if keep_canonical:
+            stage.adapter.src_mean.copy_(norm.mean)
+            stage.adapter.src_std.copy_(norm.std)
+        else:
+            set_adapter_stats(stage.adapter, norm, stage.backbone.norm_mean, stage.backbone.norm_std,
+                              stage.adapter_cfg.canonical_stats, frames)
+
+
 def condition_tokens(encoders, cond, keep: torch.Tensor):
     """:class:`~mofusion.nn.ConditionTokens` for the kept samples (``keep`` (B,) bool) that carry a condition
     one of ``encoders`` (kind -> frozen encoder) reads; None, and no encoder call, when there are none.
@@ -188,7 +205,7 @@ class CanonicalSampling:
     def sample(self, num: int, frames: int, steps: int | None = None, sampler: str = "respaced",
                generator: torch.Generator | None = None, progress: bool = False, text: list[str] | None = None,
                guidance: float = 1.0) -> torch.Tensor:
-        """Samples, denormalised features (num, frames, D), with ``steps`` model calls (None: all T,
+        """Samples, denormalised features (num, frames, D) of the stage's skeleton, with ``steps`` model calls (None: all T,
         ancestral); ``progress`` shows a bar of model calls.
 
         ``text`` (num sentences) conditions them, with classifier-free guidance of scale ``guidance``:
@@ -207,6 +224,11 @@ class CanonicalSampling:
         calls = len(s.default_steps())
         with model_call_progress(lambda x, t, c: cond_net(x, t, mask), calls, f"sample {num}x{frames}", progress) as fn:
             x = s.sample(fn, (num, frames, D), generator=generator, device=self.device)
+        return self.features_out(x)
+
+    def features_out(self, x: torch.Tensor) -> torch.Tensor:
+        """The sampler's normalised canonical features -> the features of the stage's skeleton (the
+        backbone's own here; a stage with a skeleton adapter maps them out through it)."""
         return self.backbone.denormalize(x)
 
     def _guided(self, net, num: int, text: list[str] | None, w: float):
@@ -222,6 +244,8 @@ class CanonicalSampling:
                                                                                           device=self.device))
         if w == 1.0:
             return lambda x, t, m: net(x, t, m, cond)
+        if w == 0.0:  # x0_u + 0 (x0_c - x0_u): the unconditional model, one call a step
+            return lambda x, t, m: net(x, t, m, None)
 
         def guided(x, t, m):
             u = net(x, t, m, None)

@@ -38,7 +38,7 @@ from mofusion.stages.checkpoint import StageModule, parent_of, register_stage
 from mofusion.stages.common import (
     model_call_progress,
     adamw_warmup_cosine,
-    set_adapter_stats,
+    set_native_normalizer,
     step_generator,
 )
 from mofusion.tasks.inbetween import (
@@ -115,18 +115,8 @@ class InbetweenFinetuneModule(StageModule):
 
     def set_native_normalizer(self, norm: Normalizer, frames: torch.Tensor | None = None,
                               keep_canonical: bool = False) -> None:
-        """The native statistics (the data's). A skeleton adapter that comes from a warm-up keeps the
-        canonical statistics it was warmed up with (``keep_canonical``); a fresh one gets them per
-        ``adapter.canonical_stats``, from ``frames`` (native normalised training frames (F, D))."""
-        self.native_mean.copy_(norm.mean)
-        self.native_std.copy_(norm.std)
-        if isinstance(self.adapter, SkeletonAdapter):
-            if keep_canonical:
-                self.adapter.src_mean.copy_(norm.mean)
-                self.adapter.src_std.copy_(norm.std)
-            else:
-                set_adapter_stats(self.adapter, norm, self.norm_mean, self.norm_std, self.adapter_cfg.canonical_stats,
-                                  frames)
+        """The data's statistics (:func:`mofusion.stages.common.set_native_normalizer`)."""
+        set_native_normalizer(self, norm, frames, keep_canonical)
 
     def native_normalize(self, x: torch.Tensor) -> torch.Tensor:
         """Native features (..., D) -> Z-normalised, in ``x``'s dtype."""

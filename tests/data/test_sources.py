@@ -51,6 +51,17 @@ def test_bandai_labels_and_sentences():
     assert clip.motion.fps == pytest.approx(30.0) and clip.motion.skeleton.unit == pytest.approx(0.01)
 
 
+def test_bandai_factored_sentences():
+    from mofusion.data.sources.bandai import sentences
+
+    assert sentences("walk", "elderly", "full") == ("a person walks in an elderly way",)
+    assert sentences("walk", "elderly", "factored") == (
+        "a person walks in an elderly way", "a person walks", "a person moves in an elderly way")
+    assert sentences("walk", "normal", "factored") == ("a person walks",)  # no style to factor out
+    with pytest.raises(DataError, match="sentences='both'"):
+        sentences("walk", "happy", "both")
+
+
 @pytest.mark.shared_data
 def test_bvh_folder_on_shared_cmu():
     root = shared_path("cmu-xia")

@@ -71,3 +71,21 @@ def test_kit_clips_use_temos_joints():
     g = skel.groups
     assert [skel.joint_names[j] for j in g["left_leg"]][-2:] == ["L_Mrot", "L_Fx"]  # TEMOS's floor joints
     assert train[0].texts[0] == "A person is walking forwards."
+
+
+def test_a_method_may_draw_its_k_samples_in_one_batch():
+    test = [t2m.TextClip(f"c{i}", ("walk",), _walker(61, 30.0, v=1.0), 30.0) for i in range(2)]
+    calls = {"one": 0, "k": 0}
+
+    def method(texts, lengths):
+        calls["one"] += 1
+        return [_walker(L, 12.5, v=1.0) for L in lengths]
+
+    def sample_k(texts, lengths, k):
+        calls["k"] += 1
+        return [[_walker(L, 12.5, v=1.0) for L in lengths] for _ in range(k)]
+
+    plain = t2m.evaluate(method, test, SK, k=3)
+    method.sample_k = sample_k
+    batched = t2m.evaluate(method, test, SK, k=3)
+    assert calls == {"one": 3, "k": 1} and batched == plain

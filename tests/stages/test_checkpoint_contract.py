@@ -116,3 +116,16 @@ def test_a_stage_defined_in_a_test_trains_resumes_and_loads(runs, tmp_path):  # 
     assert isinstance(m, DenoiseL1Stage) and not m.training
     with pytest.raises(ConfigError, match="a test_denoise_l1 checkpoint; expected pretrain"):
         load_stage(run / "checkpoints" / "last.ckpt", expect="pretrain")
+
+
+def test_every_shipped_stage_module_is_imported_by_the_loader():
+    """load_stage in a fresh process finds every stage the package registers (a missing entry only shows
+    where no other import happened to load the module first)."""
+    import re
+
+    from mofusion.stages.checkpoint import BUILTIN_STAGE_MODULES
+    from tests.conftest import REPO
+
+    defining = {f"mofusion.stages.{p.stem}" for p in (REPO / "mofusion" / "stages").glob("*.py")
+                if re.search(r"^@register_stage\(", p.read_text(), re.M)}
+    assert defining and defining <= set(BUILTIN_STAGE_MODULES), sorted(defining - set(BUILTIN_STAGE_MODULES))

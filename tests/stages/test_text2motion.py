@@ -53,7 +53,62 @@ def test_text2motion_finetunes_resumes_and_loads(tmp_path, capsys):
     assert len(list(out.glob("*.bvh"))) == 2
     with pytest.raises(ConfigError, match="a finetune_text2motion checkpoint; expected pretrain"):
         read_checkpoint(run / "checkpoints" / "last.ckpt", expect="pretrain")
-    with pytest.raises(ConfigError, match="canonical skeleton for now"):
-        run_finetune_text2motion(compose([*args, "adapter=skeleton", "run.name=adapted", "trainer.max_steps=1"]))
     assert main(["finetune", "experiment=finetune_text2motion", "init_from=" + str(tmp_path / "none.ckpt")]) == 2
     assert "no checkpoint there" in capsys.readouterr().err
+
+
+def test_text2motion_on_a_native_skeleton_through_the_warmed_up_adapter(tmp_path, capsys):
+    """Pretraining (text, canonical) -> adapter warm-up (native, the encoder's identity carried) -> text
+    fine-tuning through the adapter -> generate on the native skeleton, read back by joint name."""
+    from mofusion.run.pretrain import run_adapter_warmup
+    from tests.bvh_oracle import world_by_name
+    from tests.conftest import write_lafan1_like
+
+    common = [f"data.cache_dir={tmp_path / 'cache'}", f"run.out_dir={tmp_path / 'runs'}", "trainer.accelerator=cpu",
+              "trainer.enable_progress_bar=false", "trainer.precision=32-true", "run.plot=false", "logger=none"]
+    pre = run_pretrain(compose([*TINY, *common, "text.enabled=true", "trainer.max_steps=2",
+                                "trainer.val_check_interval=2", "run.num_samples=0", "run.name=pre"]))
+    clips = tmp_path / "clips"
+    for i in range(8):
+        write_lafan1_like(clips / f"walk{i}_subject1.bvh", seed=i, frames=60)
+        (clips / f"walk{i}_subject1.txt").write_text("a person walks forward\n")
+    tiny = [a for a in TINY if not a.startswith("data.builtin")]
+    native = ["data=bvh_folder", f"data.root={clips}", "data.skeleton=native", "data.batch_size=4",
+              "data.max_frames=24", "data.prepare_workers=0", "data.val_fraction=0.25", "adapter=skeleton"]
+    warm = run_adapter_warmup(compose(["experiment=adapter_warmup", f"init_from={pre / 'checkpoints' / 'last.ckpt'}",
+                                       *native, *common, "trainer.max_steps=2", "trainer.val_check_interval=2",
+                                       "run.name=warm"]))
+    wck = warm / "checkpoints" / "last.ckpt"
+    assert read_checkpoint(wck, expect="adapter_warmup").meta["text_encoder"]["hidden_size"] == 384
+    run = run_finetune_text2motion(compose(["experiment=finetune_text2motion", f"init_from={wck}", *tiny, *native,
+                                            *common, "trainer.max_steps=3", "trainer.val_check_interval=3",
+                                            "run.name=t2m_native"]))
+    ck = run / "checkpoints" / "last.ckpt"
+    meta = read_checkpoint(ck, expect="finetune_text2motion").meta
+    assert meta["parent"]["sha256"] == file_sha256(wck) and meta["text_encoder"]["hidden_size"] == 384
+    m = load_stage(ck, expect="finetune_text2motion")
+    warmed = load_stage(wck, expect="adapter_warmup")
+    assert m.adapter is not None and m.skeleton.num_joints == 22 and m.skeleton.joint_names[0] == "Hips"
+    assert not torch.equal(m.adapter.rest_offset, warmed.adapter.rest_offset)  # it trained on from the warm-up
+    assert torch.equal(m.native_mean, m.adapter.src_mean)  # the data's own statistics
+    out = tmp_path / "gen"
+    assert main(["generate", "--ckpt", str(ck), "--text", "a person walks forward", "--num", "1", "--seconds",
+                 "1.5", "--steps", "2", "--out", str(out), "--no-progress"]) == 0
+    (b,) = sorted(out.glob("*.bvh"))
+    z = np.load(b.with_suffix(".npz"))
+    seen = world_by_name(b)
+    assert set(seen) == set(m.skeleton.joint_names)  # the native rig, by joint name
+    assert max(np.abs(seen[n] - z["positions"][:, k]).max() for k, n in enumerate(m.skeleton.joint_names)) < 1e-4
+    from mofusion.evaluation.text2motion import ModelMethod
+
+    with pytest.raises(ValueError, match="score canonical-skeleton models"):  # its joints would be misread
+        ModelMethod(m)
+    # the hand-offs fail loudly: a warm-up without an adapter, a pretraining without text
+    with pytest.raises(ConfigError, match="adapter warm-up, but adapter.kind=none"):
+        run_finetune_text2motion(compose(["experiment=finetune_text2motion", f"init_from={wck}", *tiny, *native,
+                                          *common, "adapter=none", "run.name=bad"]))
+    plain = run_pretrain(compose([*TINY, *common, "trainer.max_steps=1", "trainer.val_check_interval=1",
+                                  "run.num_samples=0", "run.name=plain"]))
+    with pytest.raises(ConfigError, match="pretrained without text"):
+        run_finetune_text2motion(compose(["experiment=finetune_text2motion", *TINY, *common, "data=builtin",
+                                          f"init_from={plain / 'checkpoints' / 'last.ckpt'}", "run.name=bad2"]))

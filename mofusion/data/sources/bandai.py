@@ -3,8 +3,8 @@
 Layout: ``<root>/dataset-{1,2}/data/<dataset>_<content>_<style>_<id>.bvh`` with a
 ``.json`` sidecar ``{"content": i, "style": j}`` indexing (0-based) the lines of
 ``<dataset>/cfg/content_label.txt`` and ``style_label.txt``. The labels become a
-sentence ("a person waves the left hand in an elderly way"); the raw labels are
-kept in ``Clip.labels``.
+sentence ("a person waves the left hand in an elderly way"), or with ``sentences=factored`` that
+sentence, the content alone and the style alone; the raw labels are kept in ``Clip.labels``.
 """
 
 from __future__ import annotations
@@ -40,11 +40,24 @@ STYLE_PHRASES = {
 }  # fmt: skip
 
 
-def sentence(content: str, style: str) -> str:
-    """'a person <verb phrase> <style adverbial>', e.g. ('walk', 'happy') -> 'a person walks happily'."""
-    verb = CONTENT_PHRASES.get(content, content.replace("-", " "))
-    adv = STYLE_PHRASES.get(style, f"in a {style.replace('-', ' ')} way")
+def sentence(content: str | None, style: str | None) -> str:
+    """'a person <verb phrase> <style adverbial>', e.g. ('walk', 'happy') -> 'a person walks happily';
+    ``content`` None gives 'a person moves <adverbial>', ``style`` None the verb phrase alone."""
+    verb = "moves" if content is None else CONTENT_PHRASES.get(content, content.replace("-", " "))
+    adv = "" if style is None else STYLE_PHRASES.get(style, f"in a {style.replace('-', ' ')} way")
     return " ".join(p for p in ("a person", verb, adv) if p)
+
+
+def sentences(content: str, style: str, mode: str) -> tuple[str, ...]:
+    """A clip's sentences: ``full`` the one sentence; ``factored`` adds the content alone ('a person
+    walks') and the style alone ('a person moves in an elderly way') for a styled clip, so the text
+    binds each label separately (the full sentence stays first: benchmarks prompt with it)."""
+    full = sentence(content, style)
+    if mode == "full" or not STYLE_PHRASES.get(style, style):
+        return (full,)
+    if mode == "factored":
+        return (full, sentence(content, None), sentence(None, style))
+    raise DataError(f"bandai: sentences={mode!r}; valid: full, factored")
 
 
 @dataclass
@@ -53,6 +66,7 @@ class BandaiConfig(SourceConfig):
 
     datasets: List[int] = field(default_factory=lambda: [1, 2])
     split: Optional[str] = "bandai"
+    sentences: str = "full"  # full | factored (see sentences())
 
 
 @register
@@ -101,4 +115,5 @@ class BandaiSource(MotionSource):
         path = Path(item.data)
         labels = self._labels(path)
         motion = load_bvh(path, unit=self.cfg.unit or "cm")
-        return Clip(item.id, motion, texts=(sentence(labels["content"], labels["style"]),), labels=labels)
+        return Clip(item.id, motion, texts=sentences(labels["content"], labels["style"], self.cfg.sentences),
+                    labels=labels)

@@ -8,6 +8,7 @@ import json
 import numpy as np
 
 from mofusion.evaluation.inbetween.protocol import LENGTHS
+from mofusion.evaluation.loggers import log_rows
 from mofusion.utils.io import atomic_write_text
 
 
@@ -77,12 +78,7 @@ def write_report(results: dict, json_path: str | None, md_path: str | None, logg
     step 0, so rows line up in a dashboard. Returns the markdown table."""
     save_results(results, json_path, md_path, lengths)
     flat = flat_metrics(results)
-    for lg in loggers:
-        lg.log_hyperparams(dict(hparams or {}))
-        lg.log_metrics(flat, step=0)
-        lg.save()
-        if hasattr(lg, "finalize"):
-            lg.finalize("success")
+    log_rows(loggers, flat, hparams)
     return markdown_table(results, lengths)
 
 

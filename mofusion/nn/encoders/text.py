@@ -134,6 +134,16 @@ class TextEncoder(ConditionEncoder):
             tokens[i, : x.shape[0]], mask[i, : x.shape[0]] = x, True
         return tokens, mask
 
+    @torch.no_grad()
+    def sentence_embeddings(self, sentences: list[str]) -> torch.Tensor:
+        """(B, dim) unit vectors: each sentence's token states mean-pooled over its real tokens (the
+        sentence-transformers pooling of MiniLM), L2-normalised; cosine similarity is their dot product.
+        Used by the nearest-text retrieval baseline."""
+        tokens, mask = self.encode_sentences(sentences)
+        m = mask[..., None].float()
+        pooled = (tokens * m).sum(1) / m.sum(1).clamp_min(1.0)
+        return torch.nn.functional.normalize(pooled, dim=-1)
+
     def forward(self, conditions) -> tuple[torch.Tensor, torch.Tensor]:
         """The samples of ``conditions`` (all with a sentence, as ``PretrainModule.encode_conditions``
         selects them), on the model's device."""

@@ -1,0 +1,76 @@
+"""The recognition protocol for text-to-motion on Bandai-Namco (ACTOR / MDM's action-to-motion scoring).
+
+An independent classifier (content and style heads over rotation-invariant joint positions at 30 fps,
+trained on conf/splits/bandai_evaluator.yaml's train clips, cached) scores generated motion: accuracy,
+FID in its 16-d penultimate features with bootstrap intervals, diversity and multimodality. Rows: real
+test clips, mean motion, nearest-text retrieval, and per checkpoint w=0 (the text ignored) and each
+guidance scale; the scale marked (chosen) is picked on validation. See mofusion/evaluation/recognition.py,
+mofusion/evaluation/text_benchmark.py and benchmarks/README.md.
+
+Usage: python benchmarks/text_recognition.py --split bandai|bandai_compositional --ckpt [LABEL=]PATH ...
+       [--k 10] [--steps 20] [--guidance 1,2.5,5] [--loggers csv] [--out outputs/text_recognition_SPLIT.md]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--split", default="bandai", help="a split file name: bandai or bandai_compositional")
+    ap.add_argument("--ckpt", action="append", default=[], help="[LABEL=]PATH of a text-trained checkpoint")
+    ap.add_argument("--k", type=int, default=10, help="samples per test clip")
+    ap.add_argument("--steps", type=int, default=20, help="respaced sampling steps")
+    ap.add_argument("--guidance", default="1,2.5,5", help="scales tried on validation and reported")
+    ap.add_argument("--classifier-steps", type=int, default=None, help="evaluator training steps (tests)")
+    ap.add_argument("--limit", type=int, default=None, help="at most this many test and validation clips (tests)")
+    ap.add_argument("--boots", type=int, default=200)
+    ap.add_argument("--cache-dir", default=None, help="prepared-corpus cache")
+    ap.add_argument("--classifier-cache", default=None)
+    ap.add_argument("--loggers", default="csv", help="comma list of csv, tensorboard, wandb (offline), none")
+    ap.add_argument("--log-dir", default="outputs/benchmarks")
+    ap.add_argument("--out", default=None)
+    ap.add_argument("--json", default=None)
+    args = ap.parse_args(argv)
+    from dataclasses import replace
+
+    from mofusion.evaluation import recognition as R
+    from mofusion.evaluation import text_benchmark as tb
+    from mofusion.evaluation.loggers import benchmark_loggers, log_rows
+    from mofusion.utils.io import atomic_write_text
+
+    ckpts = {}
+    for spec in args.ckpt:
+        label, _, path = spec.rpartition("=") if "=" in spec else ("", "", spec)
+        label = label or Path(path).parent.parent.name or "model"
+        if not Path(path).is_file():
+            raise SystemExit(f"--ckpt {spec}: no checkpoint file {path}")
+        ckpts[label] = path
+    try:
+        guidance = [float(x) for x in args.guidance.split(",") if x.strip()]
+        loggers = benchmark_loggers(args.loggers, args.log_dir, f"text_recognition-{args.split}")
+    except ValueError as e:
+        raise SystemExit(f"{e}") from None
+    cls = R.ClassifierConfig() if args.classifier_steps is None else replace(R.ClassifierConfig(), steps=args.classifier_steps)
+    opts = tb.BenchmarkOptions(k=args.k, steps=args.steps, guidance=guidance, boots=args.boots, classifier=cls,
+                               cache_dir=args.cache_dir, classifier_cache=args.classifier_cache, limit=args.limit)
+    results = tb.recognition_benchmark(args.split, ckpts, opts)
+    table = tb.markdown(results)
+    print(table)
+    out = Path(args.out or f"outputs/text_recognition_{args.split}.md")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(out, table + "\n")
+    js = Path(args.json or out.with_suffix(".json"))
+    atomic_write_text(js, json.dumps(results, indent=1))
+    log_rows(loggers, tb.flat_metrics(results), {"split": args.split, "k": args.k, "steps": args.steps,
+                                                 "checkpoints": json.dumps(ckpts)})
+    print(f"table: {out}, json: {js}" + (f", logged to {args.loggers} in {args.log_dir}" if loggers else "")
+          + f" ({results['seconds']:.0f} s)")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

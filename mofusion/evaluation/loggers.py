@@ -1,0 +1,41 @@
+"""Loggers for benchmark scripts: the same Lightning loggers a training run writes, so a benchmark's rows
+line up with the runs' metrics in a dashboard (CSV always readable; wandb offline unless ``WANDB_MODE``)."""
+
+from __future__ import annotations
+
+import os
+
+LOGGERS = ("csv", "tensorboard", "wandb")
+
+
+def benchmark_loggers(names: str, log_dir: str, run_name: str) -> list:
+    """Lightning loggers from a comma list of ``csv``, ``tensorboard``, ``wandb`` (``none`` or empty: no logger)."""
+    out = []
+    for name in [x.strip() for x in names.split(",") if x.strip() and x.strip() != "none"]:
+        if name == "csv":
+            from lightning.pytorch.loggers import CSVLogger
+
+            out.append(CSVLogger(log_dir, name="csv", version=run_name))
+        elif name == "tensorboard":
+            from lightning.pytorch.loggers import TensorBoardLogger
+
+            out.append(TensorBoardLogger(log_dir, name="tensorboard", version=run_name))
+        elif name == "wandb":
+            from lightning.pytorch.loggers import WandbLogger
+
+            mode = os.environ.get("WANDB_MODE", "offline")
+            out.append(WandbLogger(project="mofusion", name=run_name, save_dir=log_dir, mode=mode,
+                                   offline=mode == "offline"))
+        else:
+            raise ValueError(f"unknown logger {name!r}; valid: {', '.join(LOGGERS)}, none")
+    return out
+
+
+def log_rows(loggers, metrics: dict[str, float], hparams: dict | None = None) -> None:
+    """Every logger gets ``hparams`` and the flat ``metrics`` at step 0, then is flushed and finalised."""
+    for lg in loggers:
+        lg.log_hyperparams(dict(hparams or {}))
+        lg.log_metrics({k: float(v) for k, v in metrics.items()}, step=0)
+        lg.save()
+        if hasattr(lg, "finalize"):
+            lg.finalize("success")

@@ -1,0 +1,142 @@
+"""The text benchmark on Bandai-Namco with the recognition protocol: rows, guidance chosen on validation.
+
+* **Evaluator.** One classifier (:mod:`mofusion.evaluation.recognition`) trained on the clips of
+  ``conf/splits/bandai_evaluator.yaml``'s train split (dataset-1, dataset-2 takes 001-003), cached.
+  A split's test and validation clips are scored only where the evaluator never saw them.
+* **Splits.** ``bandai`` (test take 006, validation take 005) and ``bandai_compositional`` (7
+  content-style pairs held out of every stage; validation take 005 of the others).
+* **Rows.** ``real`` (crops of the real test clips, a second draw from FID's reference), ``mean motion``,
+  ``retrieval`` (nearest training sentence), then per checkpoint ``w=0`` (the text ignored) and each
+  guidance scale. The scale marked *chosen* maximises content + style accuracy on validation.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from mofusion.evaluation import recognition as R
+from mofusion.evaluation import text2motion as t2m
+from mofusion.stages.checkpoint import load_stage
+
+
+@dataclass
+class BenchmarkOptions:
+    """``k`` samples per test clip; ``steps`` respaced sampling steps; ``guidance`` the scales tried on
+    validation and reported on test (w = 0 is always added); ``max_seconds`` caps a query's duration
+    (the fine-tuning windows' length)."""
+
+    k: int = 10
+    steps: int = 20
+    guidance: list[float] = field(default_factory=lambda: [1.0, 2.5, 5.0])
+    max_seconds: float = 5.12
+    seed: int = 0
+    boots: int = 200
+    classifier: R.ClassifierConfig = field(default_factory=R.ClassifierConfig)
+    cache_dir: str | None = None
+    classifier_cache: str | None = None
+    limit: int | None = None  # at most this many test and validation clips (tests)
+
+
+def from_fixed_rate(method, fps: float = t2m.GEN_FPS):
+    """A TEMOS-style method ((sentences, frames at ``fps``) -> one sample each) as a recognition method;
+    ``k`` calls give the ``k`` samples (a deterministic method repeats itself)."""
+
+    def run(prompts, seconds, k, seed):
+        frames = [int(np.floor(s * fps + 1e-9)) + 1 for s in seconds]
+        draws = [method(prompts, frames) for _ in range(k)]
+        return [[d[i] for d in draws] for i in range(len(prompts))], fps
+
+    return run
+
+
+def _as_text_clips(clips) -> list[t2m.TextClip]:
+    return [t2m.TextClip(c.id, (c.text,), c.joints, R.FPS) for c in clips]
+
+
+def recognition_benchmark(split: str, checkpoints: dict[str, str], opts: BenchmarkOptions | None = None,
+                          log=print) -> dict:
+    """Score the baselines and every checkpoint on ``split``; returns a JSON-able dict with the evaluator's
+    meta, the per-row numbers (``rows``), the validation sweep, the chosen scale and the paired
+    differences chosen-w minus w = 0 per checkpoint."""
+    opts = opts or BenchmarkOptions()
+    t0 = time.perf_counter()
+    ev, skel = t2m.bandai_labelled_clips("bandai_evaluator", opts.cache_dir)
+    recognizer = R.train_classifier(ev["train"], skel, opts.classifier, opts.classifier_cache)
+    seen = {c.id for c in ev["train"]}
+    data, _ = t2m.bandai_labelled_clips(split, opts.cache_dir)
+    test = [c for c in data["test"] if c.scored and c.id not in seen][: opts.limit]
+    val = [c for c in data["val"] if c.scored and c.id not in seen][: opts.limit]
+    train = [c for c in data["train"] if c.scored]
+    dropped = sum(1 for c in data["test"] if c.scored and c.id in seen)
+    if not test or not val:
+        raise ValueError(f"split {split}: {len(test)} test and {len(val)} validation clips the evaluator never saw")
+    log(f"{split}: {len(test)} test clips scored ({dropped} more the evaluator trained on are not), "
+        f"{len(val)} validation, {len(train)} training clips for the baselines; evaluator {recognizer.meta['path']}")
+    embed = t2m.text_embedder()
+    methods = {"mean motion": from_fixed_rate(t2m.MeanMotion(_as_text_clips(train), skel)),
+               "retrieval": R.RetrievalMethod(train, lambda s: embed(s))}
+    sweep: dict[str, dict] = {}
+    chosen: dict[str, float] = {}
+    for label, path in checkpoints.items():
+        path = load_stage(path, expect=("pretrain", "finetune_text2motion"),
+                          hint="text benchmarks need a text-trained checkpoint")  # loaded once, every scale
+        val_rows = {}
+        for w in opts.guidance:
+            m = t2m.ModelMethod(path, w, opts.steps)
+            rows, _ = R.evaluate_rows(recognizer, val, {"m": m}, opts.k, opts.max_seconds, seed=opts.seed + 7,
+                                      boots=0)
+            val_rows[w] = rows["m"]
+            log(f"  {label} validation w={w:g}: content {rows['m']['content_acc']:.1%}, "
+                f"style {rows['m']['style_acc']:.1%}")
+        chosen[label] = max(opts.guidance, key=lambda w: val_rows[w]["content_acc"] + val_rows[w]["style_acc"])
+        sweep[label] = {str(w): {k: v for k, v in r.items() if not k.endswith("_ci")} for w, r in val_rows.items()}
+        for w in [0.0, *opts.guidance]:
+            methods[f"{label} w={w:g}"] = t2m.ModelMethod(path, w, opts.steps)
+    rows, scored = R.evaluate_rows(recognizer, test, methods, opts.k, opts.max_seconds, seed=opts.seed,
+                                   boots=opts.boots)
+    truth_c = np.array([c.content for c in test])
+    truth_s = np.array([c.style for c in test])
+    diffs = {label: R.paired_difference(scored[f"{label} w={chosen[label]:g}"], scored[f"{label} w=0"], truth_c,
+                                        truth_s, seed=opts.seed)
+             for label in checkpoints}
+    real = rows["real"]
+    for label in checkpoints:
+        r = rows[f"{label} w={chosen[label]:g}"]
+        r["content_of_real"] = r["content_acc"] / max(real["content_acc"], 1e-9)
+        r["style_of_real"] = r["style_acc"] / max(real["style_acc"], 1e-9)
+    return {"split": split, "test_clips": len(test), "val_clips": len(val), "dropped_seen": dropped,
+            "samples_per_clip": opts.k, "steps": opts.steps, "evaluator": recognizer.meta,
+            "chance": {"content": 1 / len(recognizer.scored_contents), "style": 1 / len(recognizer.scored_styles)},
+            "rows": rows, "validation": sweep, "chosen": chosen, "vs_unconditioned": diffs,
+            "seconds": time.perf_counter() - t0}
+
+
+def flat_metrics(results: dict) -> dict[str, float]:
+    """``text_recognition/<split>/<row>/<metric>`` -> value, for the loggers."""
+    out = {}
+    for row, r in results["rows"].items():
+        for k in ("content_acc", "style_acc", "fid", "diversity", "multimodality"):
+            out[f"text_recognition/{results['split']}/{row}/{k}"] = r[k]
+    return out
+
+
+def markdown(results: dict) -> str:
+    """The rows, the chosen scales and the differences against w = 0, as markdown."""
+    rows = dict(results["rows"])
+    for label, w in results["chosen"].items():
+        key = f"{label} w={w:g}"
+        rows = {(f"{k} (chosen)" if k == key else k): v for k, v in rows.items()}
+    ch = results["chance"]
+    lines = [f"Split `{results['split']}`: {results['test_clips']} test clips x {results['samples_per_clip']} samples, "
+             f"{results['steps']} sampling steps.", "", R.markdown(rows, (ch["content"], ch["style"]))]
+    for label, d in results["vs_unconditioned"].items():
+        w = results["chosen"][label]
+        r = results["rows"][f"{label} w={w:g}"]
+        lines.append(f"{label}: w={w:g} chosen on validation; content {r['content_of_real']:.0%} and style "
+                     f"{r['style_of_real']:.0%} of the real clips' accuracy; minus w=0: content "
+                     f"{d['content']['diff']:+.1%} [{d['content']['ci'][0]:+.1%}, {d['content']['ci'][1]:+.1%}], "
+                     f"style {d['style']['diff']:+.1%} [{d['style']['ci'][0]:+.1%}, {d['style']['ci'][1]:+.1%}].")
+    return "\n".join(lines)

@@ -1,0 +1,165 @@
+"""The recognition protocol: invariant inputs, metric oracles, the classifier and its cache, and both text
+benchmarks end to end on Bandai-Namco with a tiny text checkpoint."""
+
+from __future__ import annotations
+
+import csv
+import json
+
+import numpy as np
+import pytest
+import torch
+from scipy.spatial.transform import Rotation
+
+from mofusion.evaluation import recognition as R
+from mofusion.skeleton import canonical_skeleton
+from tests.conftest import shared_path
+
+SK = canonical_skeleton()
+
+
+def _clip(kind: str, N: int = 90, seed: int = 0, fps: float = 30.0, noise: float = 0.003) -> np.ndarray:
+    """Rest pose either gliding forward ("walk", 1.2 m/s) or raising and lowering the whole body ("bob")."""
+    rng = np.random.default_rng(seed)
+    rest = SK.rest_positions() - [0, SK.rest_positions()[:, 1].min(), 0]
+    t = np.arange(N)[:, None] / fps
+    x = np.repeat(rest[None], N, 0) + rng.normal(0, noise, (N, SK.num_joints, 3))
+    if kind == "walk":
+        x[..., 2] += 1.2 * t
+    else:
+        x[..., 1] += 0.2 * np.sin(2 * np.pi * t)
+    return x
+
+
+def test_classifier_inputs_ignore_the_heading_and_the_place():
+    x = _clip("walk", noise=0.0)
+    rot = Rotation.from_euler("y", 73, degrees=True).as_matrix()
+    moved = x @ rot.T + [3.0, 0.0, -2.0]
+    a, b = R.classifier_inputs(x, SK), R.classifier_inputs(moved, SK)
+    assert a.shape == (90, 3 * SK.num_joints + 3)
+    assert torch.allclose(a, b, atol=1e-4)
+    # the root's forward speed in the facing frame: 1.2 m/s; no yaw rate
+    assert torch.allclose(a[:, -3:], torch.tensor([0.0, 1.2, 0.0]).expand(90, 3), atol=0.01)  # rest pose faces +Z within 0.3 deg
+
+
+def test_frechet_distance_matches_the_closed_form():
+    rng = np.random.default_rng(0)
+    a = rng.normal(size=(400, 4)) @ rng.normal(size=(4, 4))
+    c, m = 1.5, np.array([1.0, -2.0, 0.5, 0.0])
+    b = c * a + m  # cov_b = c^2 cov_a: sqrt(cov_a cov_b) = c cov_a
+    expect = ((a.mean(0) - b.mean(0)) ** 2).sum() + (1 - c) ** 2 * np.trace(np.cov(a, rowvar=False))
+    assert R.frechet_distance(a, b) == pytest.approx(expect, rel=1e-6)
+    assert R.frechet_distance(a, a) == pytest.approx(0.0, abs=1e-6)
+
+
+def test_pairwise_distance_accuracy_and_paired_difference_by_hand():
+    f = np.array([[0.0, 0.0], [3.0, 4.0], [0.0, 4.0]])
+    assert R.mean_pairwise_distance(f) == pytest.approx((5 + 4 + 3) / 3)
+    truth_c, truth_s = np.array(["walk", "run"]), np.array(["old", "young"])
+    q = np.array([0, 0, 1, 1])
+    feats = np.random.default_rng(0).normal(size=(4, 2))
+    a = R.Scored(q, np.array(["p0", "p0", "p1", "p1"]), feats, np.array(["walk", "walk", "run", "walk"]),
+                 np.array(["old", "young", "young", "young"]))
+    b = R.Scored(q, a.prompt, feats, np.array(["run", "run", "walk", "walk"]), a.style)
+    row = R.summarize(a, a, truth_c, truth_s, boots=20)
+    assert row["content_acc"] == 0.75 and row["style_acc"] == 0.75 and row["fid"] == pytest.approx(0.0, abs=1e-6)
+    assert row["multimodality"] == pytest.approx(np.mean([np.linalg.norm(feats[0] - feats[1]),
+                                                          np.linalg.norm(feats[2] - feats[3])]))
+    d = R.paired_difference(a, b, truth_c, truth_s, boots=50)
+    assert d["content"]["diff"] == pytest.approx(0.75) and d["style"]["diff"] == 0.0
+    assert R.window_frames(301, 5.12) == (65, 154) and R.window_frames(40, 5.12) == (17, 39)
+
+
+def test_classifier_learns_is_cached_and_scores_only_the_scored_labels(tmp_path):
+    train = [R.LabelledClip(f"{k}{i}", _clip(k, seed=i), k, "s" + k, f"a person {k}s", k != "extra")
+             for i in range(6) for k in ("walk", "bob")]
+    train += [R.LabelledClip(f"x{i}", _clip("walk", seed=50 + i), "extra", "sx", "x", False) for i in range(3)]
+    cfg = R.ClassifierConfig(steps=60, hidden=32, batch_size=16)
+    rec = R.train_classifier(train, SK, cfg, cache_dir=tmp_path, progress=False)
+    assert rec.contents == ["bob", "extra", "walk"] and rec.scored_contents == ["bob", "walk"]
+    test = [_clip("walk", seed=99), _clip("bob", seed=98)]
+    f, c, s = rec(test)
+    assert f.shape == (2, cfg.emb_dim) and list(c) == ["walk", "bob"]  # "extra" is never predicted
+    assert len(list(tmp_path.glob("classifier-*.pt"))) == 1
+    again = R.train_classifier(train, SK, cfg, cache_dir=tmp_path, progress=False)  # the cache: no training
+    assert np.allclose(again(test)[0], f)
+    other = R.classifier_key(train[:-1], cfg)
+    assert other != rec.meta["key"]  # other clips, another entry
+
+
+@pytest.fixture(scope="module")
+def text_ckpt(tmp_path_factory):
+    from mofusion.run.config import compose
+    from mofusion.run.pretrain import run_pretrain
+    from tests.stages.test_pretrain import TINY
+
+    tmp = tmp_path_factory.mktemp("textckpt")
+    run = run_pretrain(compose([*TINY, f"data.cache_dir={tmp / 'cache'}", f"run.out_dir={tmp / 'runs'}",
+                                "trainer.precision=32-true", "run.plot=false", "text.enabled=true",
+                                "trainer.max_steps=2", "trainer.val_check_interval=2", "logger=none",
+                                "run.num_samples=0", "run.name=pre"]))
+    return run / "checkpoints" / "last.ckpt"
+
+
+def _script(name: str):
+    """A benchmark script as a module (``main(argv)``)."""
+    import importlib.util
+
+    from tests.conftest import REPO
+
+    spec = importlib.util.spec_from_file_location(name, REPO / "benchmarks" / f"{name}.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_recognition_benchmark_end_to_end(tmp_path, text_ckpt):
+    shared_path("bandai-namco", "dataset-2")
+    bench = _script("text_recognition")
+    out = tmp_path / "rec.md"
+    assert bench.main(["--split", "bandai_compositional", "--ckpt", f"tiny={text_ckpt}", "--k", "2", "--steps", "2",
+                       "--guidance", "1,2", "--classifier-steps", "3", "--limit", "3", "--boots", "5",
+                       "--classifier-cache", str(tmp_path / "cls"), "--log-dir", str(tmp_path / "logs"),
+                       "--out", str(out)]) == 0
+    res = json.loads(out.with_suffix(".json").read_text())
+    assert set(res["rows"]) == {"real", "mean motion", "retrieval", "tiny w=0", "tiny w=1", "tiny w=2"}
+    assert res["test_clips"] == 3 and res["rows"]["tiny w=1"]["samples"] == 6
+    assert res["chance"] == {"content": 0.1, "style": pytest.approx(1 / 7)}
+    assert res["chosen"]["tiny"] in (1.0, 2.0) and "(chosen)" in out.read_text()
+    # no held-out pair's clip that the evaluator trained on is scored: takes 004-006 only
+    assert res["dropped_seen"] == 21
+    rows = list(csv.DictReader(open(tmp_path / "logs" / "csv" / "text_recognition-bandai_compositional" / "metrics.csv")))
+    assert "text_recognition/bandai_compositional/retrieval/content_acc" in rows[0]
+
+
+def test_temos_benchmark_with_model_and_retrieval_rows(tmp_path, text_ckpt):
+    shared_path("bandai-namco", "dataset-2")
+    bench = _script("text2motion")
+    out = tmp_path / "t2m.md"
+    assert bench.main(["--ckpt", f"tiny={text_ckpt}", "--k", "2", "--steps", "2", "--limit", "2",
+                       "--log-dir", str(tmp_path / "logs"), "--out", str(out)]) == 0
+    text = out.read_text()
+    assert "| mean motion | @1 |" in text and "| retrieval | @2 |" in text and "| tiny w=2.5 | @2 |" in text
+
+
+def test_the_compositional_split_holds_out_pairs_whose_parts_still_train():
+    import fnmatch
+
+    from mofusion.data.splits import load_split_file
+
+    cfg = shared_path("bandai-namco", "dataset-2", "cfg")
+    contents = [c.removeprefix("dataset-2_") for c in (cfg / "content_label.txt").read_text().split()]
+    styles = [s.removeprefix("dataset-2_") for s in (cfg / "style_label.txt").read_text().split()]
+    comp = load_split_file("bandai_compositional")
+    ids = [f"dataset-2_{c}_{s}_{t:03d}" for c in contents for s in styles for t in range(1, 7)]
+    held = {tuple(i.split("_")[1:3]) for i in ids if any(fnmatch.fnmatchcase(i, g) for g in comp["test"])}
+    assert len(held) == 7 and len({s for _, s in held}) == 7 and len({c for c, _ in held}) == 7
+    train_pairs = {(c, s) for c in contents for s in styles} - held
+    for c, s in held:  # every held-out content and style trains in other pairs
+        assert any(tc == c for tc, _ in train_pairs) and any(ts == s for _, ts in train_pairs)
+    # the pretraining's hold-out covers both splits' test clips
+    pre = load_split_file("bandai_text_pretrain")
+    std = load_split_file("bandai")
+    for i in ids:
+        if any(fnmatch.fnmatchcase(i, g) for g in comp["test"] + std["test"]):
+            assert any(fnmatch.fnmatchcase(i, g) for g in pre["test"]), i
