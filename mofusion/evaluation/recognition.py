@@ -6,7 +6,8 @@ motion classifier scores generated motion for labelled data.
   skeleton at 30 fps. Mean-pooled over time, a small bottleneck (``emb_dim``, the "penultimate"
   features of FID, diversity and multimodality) feeds two heads, content and style, so the two are
   recognised separately. It trains on the real training clips with a fixed seed, on random crops of
-  1-5.3 s, and is cached (keyed by its configuration and the training clips).
+  1-5.3 s, and is cached in ``$MOFUSION_CLASSIFIER_CACHE`` (default ``~/.cache/mofusion/classifiers``), keyed by
+  its configuration and the training clips.
 * **Label space.** The classifier's vocabulary is every label of its training clips (Bandai-Namco's
   dataset-1's 20 contents x 15 styles train it too); scores are the argmax among the *scored* labels
   (dataset-2's 10 contents x 7 styles), so chance is 1/10 and 1/7.
@@ -182,7 +183,9 @@ def classifier_key(train: Sequence[LabelledClip], cfg: ClassifierConfig) -> str:
 
 
 def default_cache_dir() -> Path:
-    return Path(os.environ.get("MOFUSION_CACHE", Path.home() / ".cache" / "mofusion")) / "classifiers"
+    """``$MOFUSION_CLASSIFIER_CACHE``, else ``~/.cache/mofusion/classifiers`` (beside the prepared corpora,
+    never inside their folder, which ``mofusion data cache`` manages)."""
+    return Path(os.environ.get("MOFUSION_CLASSIFIER_CACHE", Path.home() / ".cache" / "mofusion" / "classifiers"))
 
 
 def train_classifier(train: Sequence[LabelledClip], skeleton: Skeleton, cfg: ClassifierConfig | None = None,

@@ -1,0 +1,87 @@
+"""Music features (AIST++'s 35-d set at the motion's frame rate): beats on a click track, frame counts,
+windows, the per-song cache, and one-line errors for bad audio."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from mofusion.formats import music as M
+from mofusion.formats.audio import AudioError, write_wav
+
+SR = 22050
+
+
+def click_track(bpm: float, seconds: float, offset: float, sr: int = SR) -> tuple[np.ndarray, np.ndarray]:
+    """(waveform, click times in s): 20 ms 1 kHz decaying bursts every 60 / bpm s from ``offset``."""
+    t = np.arange(int(sr * seconds)) / sr
+    y = np.zeros_like(t, dtype=np.float32)
+    clicks = np.arange(offset, seconds - 0.05, 60.0 / bpm)
+    n = int(0.02 * sr)
+    burst = (np.sin(2 * np.pi * 1000 * t[:n]) * np.exp(-np.arange(n) / (0.004 * sr))).astype(np.float32)
+    for c in clicks:
+        i = int(round(c * sr))
+        y[i: i + n] += burst
+    return y, clicks
+
+
+@pytest.fixture(scope="module")
+def track():
+    return click_track(120.0, 8.0, 0.25)
+
+
+@pytest.mark.parametrize("fps", [30.0, 12.5])
+def test_beats_sit_on_the_clicks_within_one_frame(track, fps):
+    y, clicks = track
+    f = M.music_features(y, SR, M.MusicFeatureOptions(fps=fps))
+    assert f.shape == (int(np.floor(8.0 * fps)) + 1, M.MUSIC_DIM) and f.dtype == np.float32
+    beats = np.flatnonzero(f[:, M.BEATS]) / fps
+    assert len(beats) >= len(clicks) - 3  # the tracker may trim a beat at either end
+    assert max(np.abs(clicks - b).min() for b in beats) * fps <= 1.0
+    assert set(np.unique(f[:, [M.PEAKS, M.BEATS]])) <= {0.0, 1.0}
+    assert np.isfinite(f).all()
+
+
+def test_windows_match_the_motion_and_pad_past_the_song(track):
+    f = M.music_features(track[0], SR, M.MusicFeatureOptions(fps=12.5))
+    x, m = M.music_window(f, 10, 48)
+    assert x.shape == (48, 35) and m.all() and np.array_equal(x, f[10:58])
+    x, m = M.music_window(f, f.shape[0] - 8, 20)  # past the end: padded, masked
+    assert m.sum() == 8 and not x[8:].any() and np.array_equal(x[:8], f[-8:])
+    x, m = M.music_window(f, -3, 5)  # before the start
+    assert list(m) == [False, False, False, True, True]
+
+
+def test_files_of_any_format_and_rate_are_cached_by_content(tmp_path, track, monkeypatch):
+    import soundfile
+
+    y, _ = track
+    ogg = tmp_path / "song.ogg"
+    soundfile.write(str(ogg), np.repeat(y[:, None], 2, 1), SR, format="OGG")  # stereo Ogg Vorbis
+    wav = tmp_path / "song44k.wav"
+    write_wav(wav, np.interp(np.arange(int(len(y) * 44100 / SR)) * SR / 44100, np.arange(len(y)), y), 44100)
+    cache = tmp_path / "cache"
+    a = M.load_music_features(ogg, cache_dir=cache)
+    b = M.load_music_features(wav, cache_dir=cache)
+    assert a.shape == b.shape == (241, 35)
+    assert np.abs(np.flatnonzero(a[:, M.BEATS])[:, None] - np.flatnonzero(b[:, M.BEATS])[None]).min(1).max() <= 1
+    assert len(list(cache.glob("*.npy"))) == 2
+    monkeypatch.setattr(M, "music_features", lambda *a, **k: pytest.fail("the cache was not used"))
+    (tmp_path / "renamed.ogg").write_bytes(ogg.read_bytes())
+    assert np.array_equal(M.load_music_features(tmp_path / "renamed.ogg", cache_dir=cache), a)  # by content
+    # other options are another entry
+    assert M.music_cache_key(ogg, M.MusicFeatureOptions(fps=12.5)) != M.music_cache_key(ogg, M.MusicFeatureOptions())
+
+
+def test_bad_audio_gets_a_one_line_error_naming_the_file(tmp_path):
+    silent = tmp_path / "silent.wav"
+    write_wav(silent, np.zeros(SR * 2, dtype=np.float32), SR)
+    short = tmp_path / "short.wav"
+    write_wav(short, click_track(120.0, 0.1, 0.0)[0], SR)
+    corrupt = tmp_path / "corrupt.ogg"
+    corrupt.write_bytes(b"OggS" + bytes(range(200)))
+    for path, what in ((silent, "silent"), (short, "too short"), (corrupt, "cannot read audio"),
+                       (tmp_path / "missing.ogg", "no such audio file")):
+        with pytest.raises(AudioError, match=what) as e:
+            M.load_music_features(path, cache_dir=tmp_path / "cache")
+        assert str(path) in str(e.value) and "\n" not in str(e.value)
