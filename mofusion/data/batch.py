@@ -16,16 +16,21 @@ class Conditions:
         music: (B, S) float32 waveform windows aligned with the motion windows, zero-padded; or None.
         music_mask: (B, S) bool, True on real samples; None with ``music``.
         sample_rate: Hz of ``music`` (0 without music).
+        music_features: (B, N, 35) AIST++ music features aligned with the motion frames (``data.music_features``),
+            zero where a sample has none or its song has ended; or None.
+        music_features_mask: (B, N) bool, True on real feature frames; None with ``music_features``.
     """
 
     text: list[str | None] | None = None
     music: torch.Tensor | None = None
     music_mask: torch.Tensor | None = None
     sample_rate: int = 0
+    music_features: torch.Tensor | None = None
+    music_features_mask: torch.Tensor | None = None
 
     @property
     def empty(self) -> bool:
-        return self.text is None and self.music is None
+        return self.text is None and self.music is None and self.music_features is None
 
     def has(self, kind: str) -> torch.Tensor:
         """(B,) bool: which samples carry a condition of ``kind`` ("text" or "music")."""
@@ -33,9 +38,10 @@ class Conditions:
             n = len(self.text) if self.text is not None else (0 if self.music is None else self.music.shape[0])
             return torch.tensor([t is not None for t in self.text] if self.text is not None else [False] * n)
         if kind == "music":
-            if self.music is None:
+            mask = self.music_features_mask if self.music_features is not None else self.music_mask
+            if mask is None:
                 return torch.zeros(len(self.text or []), dtype=torch.bool)
-            return self.music_mask.any(1).cpu()
+            return mask.any(1).cpu()
         raise ValueError(f"unknown condition kind {kind!r}")
 
     def select(self, idx: list[int]) -> "Conditions":
@@ -45,15 +51,22 @@ class Conditions:
             text=None if self.text is None else [self.text[i] for i in idx],
             music=None if self.music is None else self.music.index_select(0, ix.to(self.music.device)),
             music_mask=None if self.music_mask is None else self.music_mask.index_select(0, ix.to(self.music_mask.device)),
-            sample_rate=self.sample_rate)
+            sample_rate=self.sample_rate,
+            music_features=None if self.music_features is None else self.music_features.index_select(
+                0, ix.to(self.music_features.device)),
+            music_features_mask=None if self.music_features_mask is None else self.music_features_mask.index_select(
+                0, ix.to(self.music_features_mask.device)))
+
+    def _map(self, fn) -> "Conditions":
+        f = lambda t: None if t is None else fn(t)  # noqa: E731
+        return replace(self, music=f(self.music), music_mask=f(self.music_mask),
+                       music_features=f(self.music_features), music_features_mask=f(self.music_features_mask))
 
     def to(self, device) -> "Conditions":
-        mv = lambda t: None if t is None else t.to(device, non_blocking=True)  # noqa: E731
-        return replace(self, music=mv(self.music), music_mask=mv(self.music_mask))
+        return self._map(lambda t: t.to(device, non_blocking=True))
 
     def pin_memory(self) -> "Conditions":
-        pin = lambda t: None if t is None else t.pin_memory()  # noqa: E731
-        return replace(self, music=pin(self.music), music_mask=pin(self.music_mask))
+        return self._map(lambda t: t.pin_memory())
 
 
 @dataclass

@@ -143,6 +143,46 @@ class PreparedCorpus:
         c = self.clips[i]
         return self.features[c.start: c.start + c.length]
 
+    def music_features(self) -> tuple[np.ndarray, dict[int, tuple[int, int]]]:
+        """AIST++'s 35-d music features (:mod:`mofusion.formats.music`) at the corpus's frame rate for every
+        stored track, back to back, and ``music_start -> (first row, rows)`` per track. Computed from
+        ``music.npy`` on first use, then kept in the corpus folder (written atomically), so only music runs
+        pay for them. A silent or too-short track is skipped (logged and counted in ``music_skipped``)."""
+        if getattr(self, "_music_features", None) is not None:
+            return self._music_features
+        from mofusion.formats.audio import AudioError
+        from mofusion.formats.music import MUSIC_DIM, MUSIC_FEATURES_VERSION, MusicFeatureOptions, music_features
+        from mofusion.utils.io import atomic_np_savez
+
+        if self.music is None:
+            raise DataError(f"{self.name}: this corpus has no music")
+        path = self.path / f"music_features-v{MUSIC_FEATURES_VERSION}.npz"
+        if path.exists():
+            z = np.load(path)
+            feats, table = z["features"], z["table"]
+        else:
+            spans = sorted({(c.music_start, c.music_length) for c in self.clips if c.music_start >= 0})
+            parts, rows, table, skipped = [], 0, [], 0
+            for start, length in spans:
+                owner = next(c.id for c in self.clips if c.music_start == start)
+                try:
+                    f = music_features(np.asarray(self.music[start: start + length]), self.music_sr,
+                                       MusicFeatureOptions(fps=self.fps), name=f"{self.name}:{owner} (its music)")
+                except AudioError as e:
+                    log.warning("%s: music skipped", e)
+                    skipped += 1
+                    continue
+                parts.append(f)
+                table.append((start, rows, f.shape[0]))
+                rows += f.shape[0]
+            feats = np.concatenate(parts) if parts else np.zeros((0, MUSIC_DIM), np.float32)
+            table = np.asarray(table, dtype=np.int64).reshape(-1, 3)
+            atomic_np_savez(path, features=feats, table=table)
+            if skipped:
+                log.warning("%s: %d music tracks skipped", self.name, skipped)
+        self._music_features = (feats, {int(a): (int(b), int(c)) for a, b, c in table})
+        return self._music_features
+
     @property
     def lengths(self) -> np.ndarray:
         return np.array([c.length for c in self.clips], dtype=np.int64)

@@ -60,6 +60,8 @@ class DataConfig:
         strict: a clip that cannot be read stops prepare instead of being skipped.
         seed: seeds every draw, with the step and the rank.
         music_sr: audio sample rate (Hz).
+        music_features: batches also carry AIST++'s 35-d music features aligned with the motion frames
+            (``Conditions.music_features``), computed once per corpus from its stored music.
     """
 
     sources: Dict[str, Any] = field(default_factory=lambda: {"builtin": {}})
@@ -81,6 +83,7 @@ class DataConfig:
     strict: bool = False
     seed: int = 0
     music_sr: int = 22050
+    music_features: bool = False
 
 
 DATA_KEYS = tuple(f.name for f in fields(DataConfig) if f.name != "sources")

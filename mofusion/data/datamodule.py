@@ -49,10 +49,37 @@ class Pool:
         return self.corpus.name
 
 
+def _music_feature_windows(pools_clips, w: int, fps: float, lengths: list[int] | None):
+    """(B, w, 35) music features aligned with the picked windows' frames and their (B, w) mask; None when no
+    picked clip has music. Frame k of a window starting at ``start`` reads the track's feature row
+    ``round(music_offset * fps) + start + k``."""
+    from mofusion.formats.music import MUSIC_DIM, music_window
+
+    feats = torch.zeros(len(pools_clips), w, MUSIC_DIM)
+    mask = torch.zeros(len(pools_clips), w, dtype=torch.bool)
+    any_music = False
+    for b, (pool, ci, start) in enumerate(pools_clips):
+        rec = pool.corpus.clips[ci]
+        if rec.music_start < 0 or pool.corpus.music is None:
+            continue
+        table, spans = pool.corpus.music_features()
+        if rec.music_start not in spans:  # a track skipped as silent or too short
+            continue
+        row, rows = spans[rec.music_start]
+        x, m = music_window(table[row: row + rows], int(round(rec.music_offset * fps)) + start, w)
+        if lengths is not None:
+            m[lengths[b]:] = False
+            x[lengths[b]:] = 0.0
+        feats[b], mask[b] = torch.from_numpy(x), torch.from_numpy(m)
+        any_music = any_music or bool(m.any())
+    return (feats, mask) if any_music else (None, None)
+
+
 def _conditions(pools_clips: list[tuple[Pool, int, int]], w: int, fps: float, rng, music_sr: int,
-                lengths: list[int] | None = None) -> Conditions:
+                lengths: list[int] | None = None, music_features: bool = False) -> Conditions:
     """Sentences and music windows of the picked clips. ``lengths``: real frames per sample (clip mode);
-    music beyond a sample's own frames is masked out."""
+    music beyond a sample's own frames is masked out. ``music_features``: also the AIST++ features of
+    the music, frame-aligned with the motion (:func:`_music_feature_windows`)."""
     texts, any_text, waves = [], False, []
     for b, (pool, ci, start) in enumerate(pools_clips):
         rec = pool.corpus.clips[ci]
@@ -85,7 +112,9 @@ def _conditions(pools_clips: list[tuple[Pool, int, int]], w: int, fps: float, rn
                 music[b, : len(seg)] = torch.from_numpy(seg)
                 mask[b, lo:hi] = True  # real audio where the track covers the window
         sr = music_sr
-    return Conditions(text=texts if any_text else None, music=music, music_mask=mask, sample_rate=sr)
+    mf, mfm = _music_feature_windows(pools_clips, w, fps, lengths) if music_features else (None, None)
+    return Conditions(text=texts if any_text else None, music=music, music_mask=mask, sample_rate=sr,
+                      music_features=mf, music_features_mask=mfm)
 
 
 class WindowBatches(Dataset):
@@ -128,7 +157,7 @@ class WindowBatches(Dataset):
         x = np.stack([p.corpus.features[p.corpus.clips[ci].start + st: p.corpus.clips[ci].start + st + w]
                       for p, ci, st in picks])
         feats = self.norm.normalize(torch.from_numpy(x))
-        cond = _conditions(picks, w, cfg.fps, rng, cfg.music_sr)
+        cond = _conditions(picks, w, cfg.fps, rng, cfg.music_sr, music_features=cfg.music_features)
         return MotionBatch(
             features=feats, mask=torch.ones(len(picks), w, dtype=torch.bool), skeleton=self.skeleton_id, fps=cfg.fps,
             conditions=cond, source=[p.name for p, _, _ in picks],
@@ -161,7 +190,7 @@ class ClipBatches(Dataset):
             mask[b, :real] = True
         rng = np.random.default_rng([self.cfg.seed, 2, i])
         cond = _conditions([(p, ci, 0) for _, p, ci in batch], n, self.cfg.fps, rng, self.cfg.music_sr,
-                           lengths=[real for real, _, _ in batch])
+                           lengths=[real for real, _, _ in batch], music_features=self.cfg.music_features)
         return MotionBatch(features=x, mask=mask, skeleton=self.skeleton_id, fps=self.cfg.fps, conditions=cond,
                            source=[p.name for _, p, _ in batch], clip_id=[p.corpus.clips[ci].id for _, p, ci in batch],
                            start=torch.zeros(len(batch), dtype=torch.long))

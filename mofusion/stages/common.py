@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from contextlib import contextmanager
+from contextlib import contextmanager, nullcontext
 from dataclasses import replace
 
 import numpy as np
@@ -178,12 +178,14 @@ def condition_tokens(encoders, cond, keep: torch.Tensor):
     B = keep.shape[0]
     parts = []
     for kind, enc in encoders.items():
-        if getattr(cond, kind, None) is None:
+        if not bool(cond.has(kind).any()):
             continue
         use = (cond.has(kind).to(keep.device) & keep).nonzero().flatten().tolist()
         if not use:
             continue
-        with torch.no_grad():
+        # frozen encoders (text) run without a graph; a trainable one (music's projection) keeps it
+        frozen = not any(p.requires_grad for p in enc.parameters())
+        with torch.no_grad() if frozen else nullcontext():
             tok, m = enc(cond.select(use))
         tokens = tok.new_zeros(B, tok.shape[1], tok.shape[2])
         mask = torch.zeros(B, tok.shape[1], dtype=torch.bool, device=tok.device)

@@ -132,6 +132,34 @@ def test_music_windows_follow_the_motion(tmp_path):
         assert torch.allclose(cond.music[k][valid][: len(seg)], torch.from_numpy(seg)[: int(valid.sum())], atol=1e-4)
 
 
+def test_music_features_are_frame_aligned_with_the_motion(tmp_path):
+    """data.music_features: AIST++ features per motion frame; every kick of the built-in dances (their beats,
+    labels["beats"], in seconds of the clip's track) has an onset peak within one frame, in window
+    coordinates. (librosa's beat tracker may lock onto the off-beat clicks instead: the beat column's phase
+    is the tracker's, so the onsets are what checks the alignment.)"""
+    dm = _dm(tmp_path, overrides=["builtin.num_clips=56", "builtin.kinds=[dance]", "batch_size=4",
+                                  "music_features=true", "min_frames=40"])
+    corpus = dm.corpora["builtin"]
+    b = dm.train_dataset()[0]
+    cond = b.conditions
+    assert cond.music_features.shape == (4, b.num_frames, 35) and cond.music_features_mask.shape == (4, b.num_frames)
+    assert (corpus.path / "music_features-v1.npz").exists()  # computed once, kept with the corpus
+    checked = 0
+    for k in range(4):
+        rec = next(c for c in corpus.clips if c.id == b.clip_id[k])
+        truth = (np.array([float(x) for x in rec.labels["beats"].split()]) - rec.music_offset) * b.fps - int(b.start[k])
+        onsets = np.flatnonzero(cond.music_features[k, :, 33].numpy())
+        assert cond.music_features_mask[k].float().mean() > 0.9 and len(onsets)
+        for t in truth[(truth >= 2) & (truth <= b.num_frames - 3)]:
+            assert np.abs(onsets - t).min() <= 1.0, (b.clip_id[k], t, onsets)
+            checked += 1
+    assert checked >= 4
+    sub = cond.select([2, 0])
+    assert torch.equal(sub.music_features[1], cond.music_features[0]) and sub.has("music").all()
+    plain = _dm(tmp_path, overrides=["builtin.num_clips=56", "builtin.kinds=[dance]", "batch_size=4"])
+    assert plain.train_dataset()[0].conditions.music_features is None  # off by default: nothing computed
+
+
 def test_config_errors_name_the_key(tmp_path):
     with pytest.raises(DataError, match="bogus.*valid keys.*num_clips"):
         compose_data("builtin", ["data.bogus=1"])
