@@ -88,6 +88,16 @@ class TextConfig:
 
 
 @dataclass
+class MusicConfig:
+    """Music conditioning of pretraining: with ``enabled``, clips with music train with their AIST++
+    features (``data.music_features`` is turned on) through :class:`~mofusion.nn.encoders.MusicEncoder`
+    (its projection trains with the denoiser), dropped with probability ``diffusion.cond_drop``
+    independently of the text."""
+
+    enabled: bool = False
+
+
+@dataclass
 class Text2MotionConfig:
     """Text-to-motion fine-tuning: L1 on the x0 prediction (the paper's loss) with the root features
     (position and velocities) weighted by ``root_weight``; the sentence is dropped with probability

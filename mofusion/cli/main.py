@@ -277,17 +277,22 @@ def _cmd_generate(args) -> int:
     for flag, v in (("--num", args.num), ("--steps", args.steps)):
         if v < 1:
             raise MoFusionError(f"{flag} {v}: must be at least 1")
-    if not (math.isfinite(args.seconds) and 0 < args.seconds <= 600):
+    if args.seconds is not None and not (math.isfinite(args.seconds) and 0 < args.seconds <= 600):
         raise MoFusionError(f"--seconds {args.seconds:g}: give a duration above 0 and at most 600")
+    if args.music and not Path(args.music).is_file():
+        raise MoFusionError(f"--music {args.music}: no such audio file")
     if not math.isfinite(args.guidance):
         raise MoFusionError(f"--guidance {args.guidance}: must be a finite number")
     if not Path(args.ckpt).exists():
         raise MoFusionError(f"--ckpt {args.ckpt}: no such checkpoint")
     paths, per_clip = generate(args.ckpt, prompts, args.seconds, args.num, args.guidance, args.steps,
-                               Path(args.out), seed=args.seed, progress=not args.no_progress)
-    print(f"wrote {len(paths)} clips ({len(prompts)} prompts x {args.num}, {args.seconds:g} s, guidance "
-          f"{args.guidance:g}, {args.steps} steps) to {args.out}: BVH on the checkpoint's skeleton and .npz "
-          f"(features, positions, the prompt); {per_clip:.2f} s per clip")
+                               Path(args.out), seed=args.seed, progress=not args.no_progress, music=args.music)
+    length = "the whole song" if args.seconds is None and args.music else f"{args.seconds or 4.0:g} s"
+    what = f"{len(prompts)} prompts x {args.num}" if prompts else f"{args.num} clips"
+    music = f", music {args.music}" if args.music else ""
+    print(f"wrote {len(paths)} clips ({what}, {length}{music}, guidance {args.guidance:g}, {args.steps} steps) to "
+          f"{args.out}: BVH on the checkpoint's skeleton and .npz (features, positions, the prompt); "
+          f"{per_clip:.2f} s per clip")
     for p in paths:
         print(f"  {p}")
     return 0
@@ -369,13 +374,14 @@ def build_parser() -> argparse.ArgumentParser:
     ib.add_argument("--seed", type=int, default=0)
     ib.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
     ib.set_defaults(func=_cmd_inbetween)
-    gen = sub.add_parser("generate", help="text to motion from a text-trained checkpoint, as BVH and .npz",
+    gen = sub.add_parser("generate", help="text (and / or music) to motion from a text- or music-trained checkpoint, as BVH and .npz",
                          description='e.g. mofusion generate --ckpt C --text "a person walks in a happy way" '
                          "--seconds 4 --num 3 --guidance 2.5 --out DIR")
     gen.add_argument("--ckpt", required=True, help="a pretraining checkpoint trained with text.enabled=true")
     gen.add_argument("--text", action="append", help="a prompt (repeatable)")
     gen.add_argument("--text-file", default=None, help="one prompt per line; all prompts go in one batch")
-    gen.add_argument("--seconds", type=float, default=4.0)
+    gen.add_argument("--music", default=None, help="a song (any format libsndfile reads): dance to it (music.enabled)")
+    gen.add_argument("--seconds", type=float, default=None, help="default 4; with --music the whole song")
     gen.add_argument("--num", type=int, default=1, help="clips per prompt")
     gen.add_argument("--guidance", type=float, default=2.5, help="classifier-free guidance scale (1: none, 0: no text)")
     gen.add_argument("--steps", type=int, default=50, help="respaced sampling steps (T or more: the full chain)")

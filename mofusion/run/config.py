@@ -21,7 +21,8 @@ from omegaconf import OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
 from mofusion.data.config import compose_data, conf_dir
-from mofusion.configs import AdapterConfig, DiffusionConfig, InbetweenConfig, OptimConfig, Text2MotionConfig, TextConfig
+from mofusion.configs import (AdapterConfig, DiffusionConfig, InbetweenConfig, MusicConfig, OptimConfig,
+                              Text2MotionConfig, TextConfig)
 from mofusion.errors import ConfigError, MoFusionError
 from mofusion.nn.denoiser import DenoiserConfig
 
@@ -123,6 +124,7 @@ class ExperimentConfig:
     inbetween: InbetweenConfig = field(default_factory=InbetweenConfig)
     pipeline: PipelineConfig = field(default_factory=PipelineConfig)
     text: TextConfig = field(default_factory=TextConfig)
+    music: MusicConfig = field(default_factory=MusicConfig)
     text2motion: Text2MotionConfig = field(default_factory=Text2MotionConfig)
 
 

@@ -6,7 +6,7 @@ import logging
 import os
 import re
 import time
-from dataclasses import asdict
+from dataclasses import asdict, replace
 from pathlib import Path
 
 import lightning as L
@@ -51,14 +51,14 @@ def load_weights(module: torch.nn.Module, state: dict, path: str, what: str) -> 
 
 def write_samples(module: PretrainModule, out: Path, num: int, frames: int, steps: int | None, seed: int = 0,
                   progress: bool = False, text: list[str] | None = None, guidance: float = 1.0,
-                  names: list[str] | None = None) -> list[Path]:
-    """Sample ``num`` clips (conditioned on ``text``, one sentence per clip, with guidance scale
-    ``guidance``), decode them through FK on the module's skeleton, write ``<name>.bvh`` and ``<name>.npz``
-    (default names ``sample_XX``)."""
+                  names: list[str] | None = None, music=None) -> list[Path]:
+    """Sample ``num`` clips (conditioned on ``text``, one sentence per clip, and / or ``music`` (features
+    (num, frames, 35), mask), with guidance scale ``guidance``), decode them through FK on the module's
+    skeleton, write ``<name>.bvh`` and ``<name>.npz`` (default names ``sample_XX``)."""
     names = names or [f"sample_{i:02d}" for i in range(num)]
     g = torch.Generator(device=module.device).manual_seed(seed)
     x = module.sample(num, frames, steps=steps, generator=g, progress=progress, text=text,
-                      guidance=guidance).float().cpu()
+                      guidance=guidance, music=music).float().cpu()
     out.mkdir(parents=True, exist_ok=True)
     skel, fps = module.skeleton, float(module.meta["fps"])
     paths = []
@@ -78,36 +78,69 @@ def prompt_slug(prompt: str, k: int) -> str:
     return f"{'_'.join(words) or 'prompt'}_{k:02d}"
 
 
-def generate(ckpt: str, prompts: list[str], seconds: float, num: int, guidance: float, steps: int | None, out: Path,
-             seed: int = 0, progress: bool = True) -> tuple[list[Path], float]:
-    """``mofusion generate``: ``num`` clips per prompt, ``seconds`` long, from a text-trained pretraining or a
-    text-to-motion checkpoint, in one batch; returns (BVH paths, seconds of wall time per clip)."""
-    if not prompts:
-        raise MoFusionError("no prompt: give --text \"a person walks\" or --text-file FILE")
+def generate(ckpt: str, prompts: list[str], seconds: float | None, num: int, guidance: float, steps: int | None,
+             out: Path, seed: int = 0, progress: bool = True, music: str | None = None) -> tuple[list[Path], float]:
+    """``mofusion generate``: ``num`` clips per prompt (or ``num`` clips of the song alone), ``seconds`` long
+    (None with ``music``: the whole song, in one window), from a text- and / or music-trained pretraining
+    or a text-to-motion checkpoint, in one batch; returns (BVH paths, seconds of wall time per clip)."""
+    if not prompts and not music:
+        raise MoFusionError("no prompt: give --text \"a person walks\", --text-file FILE or --music SONG")
     for i, p in enumerate(prompts):
         if not p.strip():
             raise MoFusionError(f"prompt {i + 1} is empty")
     module = load_stage(ckpt, expect=("pretrain", "finetune_text2motion"),
-                        hint="mofusion generate needs a text-trained pretraining or text-to-motion checkpoint")
-    if "text" not in module.encoders:
+                        hint="mofusion generate needs a text- or music-trained pretraining or a text-to-motion checkpoint")
+    if prompts and "text" not in module.encoders:
         raise MoFusionError(f"{ckpt}: trained without text (text.enabled=false); train with text.enabled=true")
+    if music and "music" not in module.encoders:
+        raise MoFusionError(f"{ckpt}: trained without music (music.enabled=false); train with music.enabled=true")
     steps = steps if steps is not None and steps < module.schedule.T else None
-    frames = int(round(seconds * float(module.meta["fps"])))
+    fps = float(module.meta["fps"])
+    window = None
+    if music:
+        from mofusion.formats.music import MusicFeatureOptions, load_music_features, music_window
+
+        feats = load_music_features(music, MusicFeatureOptions(fps=fps))
+        frames = feats.shape[0] if seconds is None else int(round(seconds * fps))
+        window = music_window(feats, 0, frames)
+    else:
+        frames = int(round((4.0 if seconds is None else seconds) * fps))
     if frames < 1:
-        raise MoFusionError(f"--seconds {seconds:g}: at {module.meta['fps']:g} fps that is no frame")
-    text = [p for p in prompts for _ in range(num)]
-    names = [prompt_slug(p, k) for p in prompts for k in range(num)]
+        raise MoFusionError(f"--seconds {seconds:g}: at {fps:g} fps that is no frame")
+    if prompts:
+        text = [p for p in prompts for _ in range(num)]
+        names = [prompt_slug(p, k) for p in prompts for k in range(num)]
+    else:
+        text, names = None, [prompt_slug(f"music {Path(music).stem}", k) for k in range(num)]
     if len(set(names)) < len(names):  # prompts whose first words agree
         names = [f"{i:03d}_{n}" for i, n in enumerate(names)]
+    cond_music = None
+    if window is not None:
+        n = len(names)
+        cond_music = (torch.from_numpy(window[0])[None].expand(n, -1, -1).contiguous(),
+                      torch.from_numpy(window[1])[None].expand(n, -1).contiguous())
     t0 = time.perf_counter()
-    paths = write_samples(module, out, len(text), frames, steps, seed=seed, progress=progress, text=text,
-                          guidance=guidance, names=names)
+    paths = write_samples(module, out, len(names), frames, steps, seed=seed, progress=progress, text=text,
+                          guidance=guidance, names=names, music=cond_music)
     return paths, (time.perf_counter() - t0) / len(paths)
+
+
+def music_statistics_frames(dm) -> torch.Tensor:
+    """The music feature frames (F, 35) of every corpus with music, for the music encoder's standardisation;
+    a one-line error when music conditioning finds no music at all."""
+    tables = [torch.from_numpy(np.asarray(c.music_features()[0])) for c in dm.corpora.values() if c.music is not None]
+    tables = [t for t in tables if t.shape[0]]
+    if not tables:
+        raise ConfigError(f"music.enabled=true, but none of the sources {sorted(dm.corpora)} has music "
+                          "(the built-in corpus's dance clips do, as does aistpp)")
+    return torch.cat(tables)
 
 
 def run_pretrain(cfg: ExperimentConfig) -> Path:
     if cfg.run.threads:
         torch.set_num_threads(int(cfg.run.threads))
+    if cfg.music.enabled and not cfg.data.music_features:  # the music encoder reads the features
+        cfg = replace(cfg, data=replace(cfg.data, music_features=True))
 
     with run_folder(cfg) as run_dir:
         if launch_rank() == 0:
@@ -125,6 +158,8 @@ def _pretrain(cfg: ExperimentConfig, run_dir: Path) -> Path:
     module = PretrainModule(**module_config(cfg), data_meta=data_meta(dm), seed=cfg.run.seed,
                             total_steps=total, run_config=to_dict(cfg))
     module.set_normalizer(dm.normalizer)
+    if "music" in module.encoders:
+        module.encoders["music"].fit(music_statistics_frames(dm))
     if cfg.run.init_from:
         load_init(module, cfg.run.init_from, what="the pretraining model")
         module.parent = parent_of(cfg.run.init_from)

@@ -169,18 +169,21 @@ def set_native_normalizer(stage, norm: Normalizer, frames: torch.Tensor | None =
                               stage.adapter_cfg.canonical_stats, frames)
 
 
-def condition_tokens(encoders, cond, keep: torch.Tensor):
-    """:class:`~mofusion.nn.ConditionTokens` for the kept samples (``keep`` (B,) bool) that carry a condition
-    one of ``encoders`` (kind -> frozen encoder) reads; None, and no encoder call, when there are none.
-    Encoders run only on those samples; the tokens of several kinds are concatenated."""
-    if cond is None or cond.empty or not len(encoders) or not bool(keep.any()):
+def condition_tokens(encoders, cond, keep):
+    """:class:`~mofusion.nn.ConditionTokens` for the kept samples that carry a condition one of ``encoders``
+    (kind -> encoder) reads; None, and no encoder call, when there are none. ``keep``: (B,) bool for every
+    kind, or kind -> (B,) bool (each condition dropped on its own). Encoders run only on those samples;
+    the tokens of several kinds are concatenated."""
+    keeps = keep if isinstance(keep, dict) else {kind: keep for kind in encoders}
+    if cond is None or cond.empty or not len(encoders) or not any(bool(k.any()) for k in keeps.values()):
         return None
-    B = keep.shape[0]
+    B = next(iter(keeps.values())).shape[0]
     parts = []
     for kind, enc in encoders.items():
         if not bool(cond.has(kind).any()):
             continue
-        use = (cond.has(kind).to(keep.device) & keep).nonzero().flatten().tolist()
+        kk = keeps[kind]
+        use = (cond.has(kind).to(kk.device) & kk).nonzero().flatten().tolist()
         if not use:
             continue
         # frozen encoders (text) run without a graph; a trainable one (music's projection) keeps it
@@ -196,7 +199,7 @@ def condition_tokens(encoders, cond, keep: torch.Tensor):
         return None
     tokens = torch.cat([p[0] for p in parts], 1)
     mask = torch.cat([p[1] for p in parts], 1)
-    return ConditionTokens(tokens, mask, keep & mask.any(1))
+    return ConditionTokens(tokens, mask, mask.any(1))
 
 
 class CanonicalSampling:
@@ -206,16 +209,18 @@ class CanonicalSampling:
     @torch.no_grad()
     def sample(self, num: int, frames: int, steps: int | None = None, sampler: str = "respaced",
                generator: torch.Generator | None = None, progress: bool = False, text: list[str] | None = None,
-               guidance: float = 1.0) -> torch.Tensor:
+               guidance: float = 1.0, music: tuple[torch.Tensor, torch.Tensor] | None = None) -> torch.Tensor:
         """Samples, denormalised features (num, frames, D) of the stage's skeleton, with ``steps`` model calls (None: all T,
         ancestral); ``progress`` shows a bar of model calls.
 
         ``text`` (num sentences) conditions them, with classifier-free guidance of scale ``guidance``:
         ``x0_u + w (x0_c - x0_u)`` (as MDM and EDGE; w = 1 is plain conditional sampling, w = 0 ignores the
-        text). Without ``text`` the samples are unconditional.
+        text). Without ``text`` the samples are unconditional. ``music``: (features (num, frames, 35), mask
+        (num, frames)) conditions them on music too (a music-trained checkpoint); guidance then mixes the
+        unconditional prediction with the one conditioned on everything given.
         """
         net = self.eval_denoiser()
-        cond_net = self._guided(net, num, text, guidance)
+        cond_net = self._guided(net, num, text, guidance, music)
         T = self.schedule.T
         if steps is None or steps >= T:
             s = SAMPLERS["ancestral"](self.schedule)
@@ -233,17 +238,23 @@ class CanonicalSampling:
         backbone's own here; a stage with a skeleton adapter maps them out through it)."""
         return self.backbone.denormalize(x)
 
-    def _guided(self, net, num: int, text: list[str] | None, w: float):
-        """``(x_t, t, mask) -> x0``: unconditional, conditional on ``text``, or guided with scale ``w``."""
-        if text is None:
+    def _guided(self, net, num: int, text: list[str] | None, w: float, music=None):
+        """``(x_t, t, mask) -> x0``: unconditional, conditional on ``text`` and / or ``music``, or guided with
+        scale ``w``."""
+        if text is None and music is None:
             return lambda x, t, m: net(x, t, m, None)
-        if "text" not in self.encoders:
+        if text is not None and "text" not in self.encoders:
             raise ConfigError("this checkpoint was trained without text (text.enabled=false): sample without --text")
-        if len(text) != num:
+        if music is not None and "music" not in self.encoders:
+            raise ConfigError("this checkpoint was trained without music (music.enabled=false): sample without --music")
+        if text is not None and len(text) != num:
             raise ValueError(f"{len(text)} sentences for {num} samples")
-        tokens, tmask = self.encoders["text"](Conditions(text=list(text)))
-        cond = ConditionTokens(tokens.to(self.device), tmask.to(self.device), torch.ones(num, dtype=torch.bool,
-                                                                                          device=self.device))
+        feats, fmask = (None, None) if music is None else (music[0].to(self.device), music[1].to(self.device))
+        conds = Conditions(text=None if text is None else list(text), music_features=feats, music_features_mask=fmask)
+        with torch.no_grad():
+            cond = condition_tokens(self.encoders, conds, torch.ones(num, dtype=torch.bool, device=self.device))
+        if cond is None:  # the music window holds no real frame
+            return lambda x, t, m: net(x, t, m, None)
         if w == 1.0:
             return lambda x, t, m: net(x, t, m, cond)
         if w == 0.0:  # x0_u + 0 (x0_c - x0_u): the unconditional model, one call a step

@@ -22,9 +22,9 @@ from mofusion.data.batch import Conditions, MotionBatch
 from mofusion.motion.features import CODEC_VERSION, FeatureSpec, Normalizer
 from mofusion.nn import ConditionEncoder, ConditionTokens
 from mofusion.skeleton.skeleton import Skeleton
-from mofusion.configs import OptimConfig, TextConfig
+from mofusion.configs import MusicConfig, OptimConfig, TextConfig
 from mofusion.errors import ConfigError
-from mofusion.nn.encoders import TextEncoder
+from mofusion.nn.encoders import MusicEncoder, TextEncoder
 from mofusion.nn.backbone import Backbone
 from mofusion.stages.checkpoint import StageModule, register_stage
 from mofusion.stages.common import (CanonicalSampling, adamw_warmup_cosine, condition_tokens, diffusion_inputs, masked_mse,
@@ -47,11 +47,13 @@ class PretrainModule(StageModule, CanonicalSampling):
     ``optim``: :class:`OptimConfig`; ``data_meta``: :func:`data_meta`; ``total_steps`` sets the LR anneal."""
 
     def __init__(self, model: dict, diffusion: dict, optim: dict, data_meta: dict, seed: int = 0,
-                 total_steps: int = 1000, run_config: dict | None = None, text: dict | None = None):
+                 total_steps: int = 1000, run_config: dict | None = None, text: dict | None = None,
+                 music: dict | None = None):
         super().__init__()
         self.save_hyperparameters()
         self.optim_cfg = OptimConfig(**optim)
         self.text_cfg = TextConfig(**(text or {}))
+        self.music_cfg = MusicConfig(**(music or {}))
         self.meta = dict(data_meta)
         encoder = TextEncoder(self.text_cfg.path, self.text_cfg.max_length) if self.text_cfg.enabled else None
         if encoder is not None:  # the cross-attention's width is the encoder's, never typed in
@@ -65,6 +67,8 @@ class PretrainModule(StageModule, CanonicalSampling):
         self.encoders = torch.nn.ModuleDict()
         if encoder is not None:
             self.add_encoder(encoder)
+        if self.music_cfg.enabled:  # its width is the cross-attention's: the text encoder's, or model.cond_dim
+            self.add_encoder(MusicEncoder(self.model_cfg.cond_dim))
         self._t_last = None
 
     # ------------------------------------------------------------------ data statistics
@@ -97,14 +101,23 @@ class PretrainModule(StageModule, CanonicalSampling):
 
     # ------------------------------------------------------------------ conditions
     def add_encoder(self, encoder: ConditionEncoder) -> None:
-        """Attach a frozen encoder for one condition kind; its width must be ``model.cond_dim``."""
+        """Attach an encoder for one condition kind; its width must be ``model.cond_dim``. A frozen
+        encoder (text) stays frozen; the music encoder's projection trains with the denoiser."""
         if encoder.dim != self.model_cfg.cond_dim:
             raise ValueError(f"{encoder.kind} encoder gives {encoder.dim}-d tokens; model.cond_dim is "
                              f"{self.model_cfg.cond_dim}")
-        encoder.requires_grad_(False).eval()
+        if not isinstance(encoder, MusicEncoder):
+            encoder.requires_grad_(False).eval()
         self.encoders[encoder.kind] = encoder
 
-    def encode_conditions(self, cond: Conditions, keep: torch.Tensor) -> ConditionTokens | None:
+    @property
+    def trained(self) -> torch.nn.Module:
+        """What the optimiser steps: the denoiser, and the encoders' trainable parts where there are any."""
+        if not any(p.requires_grad for p in self.encoders.parameters()):
+            return self.denoiser
+        return torch.nn.ModuleDict({"denoiser": self.denoiser, "encoders": self.encoders})
+
+    def encode_conditions(self, cond: Conditions, keep) -> ConditionTokens | None:
         """Condition tokens for the kept samples that have a condition an encoder reads (:func:`condition_tokens`)."""
         return condition_tokens(self.encoders, cond, keep)
 
@@ -117,9 +130,13 @@ class PretrainModule(StageModule, CanonicalSampling):
         g = step_generator(self.seed, self.global_step, self._rank(), x0.device)
         t, noise, x_t = diffusion_inputs(self.schedule, x0, g)
         keep = torch.rand(x0.shape[0], generator=g, device=x0.device) >= self.diffusion_cfg.cond_drop
-        pred = self.denoiser(x_t, t, batch.mask, self.encode_conditions(batch.conditions, keep))
-        if len(self.encoders):
-            self.log("train/cond_kept", keep.float().mean(), batch_size=x0.shape[0])
+        keeps = {kind: keep for kind in self.encoders}
+        if "music" in self.encoders and len(self.encoders) > 1:  # each condition dropped on its own
+            keeps["music"] = torch.rand(x0.shape[0], generator=g, device=x0.device) >= self.diffusion_cfg.cond_drop
+        pred = self.denoiser(x_t, t, batch.mask, self.encode_conditions(batch.conditions, keeps))
+        for kind, k in keeps.items():
+            self.log("train/cond_kept" if kind == "text" or len(keeps) == 1 else f"train/cond_kept_{kind}",
+                     k.float().mean(), batch_size=x0.shape[0])
         per = masked_mse(pred, x0, batch.mask)
         loss = per.mean()
         B = x0.shape[0]
@@ -181,11 +198,11 @@ class PretrainModule(StageModule, CanonicalSampling):
 
     # ------------------------------------------------------------------ optimisation
     def configure_optimizers(self):
-        return adamw_warmup_cosine(self.denoiser, self.optim_cfg, int(self.hparams.total_steps), self.device.type,
+        return adamw_warmup_cosine(self.trained, self.optim_cfg, int(self.hparams.total_steps), self.device.type,
                                    self._trainer)
 
 
 def module_config(cfg) -> dict:
     """Plain-dict arguments of :class:`PretrainModule` from dataclass configs."""
     return {"model": asdict(cfg.model), "diffusion": asdict(cfg.diffusion), "optim": asdict(cfg.optim),
-            "text": asdict(cfg.text)}
+            "text": asdict(cfg.text), "music": asdict(cfg.music)}

@@ -308,3 +308,55 @@ def test_text_conditioned_pretraining_and_guided_sampling(tmp_path):
     assert main(["generate", "--ckpt", str(plain / "checkpoints" / "last.ckpt"), "--text", "a person walks",
                  "--out", str(tmp_path / "bad")]) == 2
     assert not (tmp_path / "bad").exists()
+
+
+def test_pretraining_with_text_and_music_drops_each_on_its_own(tmp_path):
+    """music.enabled: the built-in dances' music features go through the music encoder, whose projection
+    trains with the denoiser; text and music are dropped independently (both logged)."""
+    import csv
+
+    from mofusion.stages.checkpoint import load_stage
+
+    run = run_pretrain(_cfg(tmp_path, "text.enabled=true", "music.enabled=true", "trainer.max_steps=12",
+                            "trainer.val_check_interval=12", "trainer.log_every_n_steps=1", "logger=csv",
+                            "run.num_samples=0", "run.plot=false", "trainer.precision=32-true", "run.name=music"))
+    rows = [r for r in csv.DictReader(open(run / "csv" / "metrics.csv")) if r.get("train/cond_kept_music")]
+    assert len(rows) == 12
+    text, music = (np.array([float(r[k]) for r in rows]) for k in ("train/cond_kept", "train/cond_kept_music"))
+    assert not np.array_equal(text, music) and 0.2 < music.mean() < 0.8  # separate draws, p = 0.5
+    ck = torch.load(run / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=False)
+    sd = ck["state_dict"]
+    assert "encoders.music.proj.weight" in sd and float(sd["encoders.music.std"].min()) >= 0.1
+    n_opt = sum(len(g["params"]) for g in ck["optimizer_states"][0]["param_groups"])
+    m = load_stage(run / "checkpoints" / "last.ckpt", expect="pretrain")
+    assert n_opt == sum(1 for p in m.denoiser.parameters()) + 2  # the projection's weight and bias train too
+    assert torch.equal(m.encoders["music"].proj.weight, sd["encoders.music.proj.weight"])
+    # generation from a song (and from a song with a prompt), the whole song in one window; read back by name
+    from mofusion.cli.main import main
+    from mofusion.formats.audio import write_wav
+    from mofusion.skeleton import canonical_skeleton
+    from tests.bvh_oracle import world_by_name
+    from tests.formats.test_music import click_track
+
+    song = tmp_path / "song.wav"
+    write_wav(song, click_track(110.0, 3.0, 0.2)[0], 22050)
+    out = tmp_path / "dance"
+    ck = str(run / "checkpoints" / "last.ckpt")
+    assert main(["generate", "--ckpt", ck, "--music", str(song), "--num", "2", "--steps", "2", "--out", str(out),
+                 "--no-progress"]) == 0
+    assert main(["generate", "--ckpt", ck, "--music", str(song), "--text", "a person dances", "--seconds", "2",
+                 "--steps", "2", "--guidance", "2", "--out", str(tmp_path / "both"), "--no-progress"]) == 0
+    files = sorted(out.glob("*.bvh"))
+    assert len(files) == 2 and len(list((tmp_path / "both").glob("*.bvh"))) == 1
+    z = np.load(files[0].with_suffix(".npz"))
+    assert z["positions"].shape[0] == int(np.floor(3.0 * 12.5)) + 1  # the whole song
+    seen = world_by_name(files[0])
+    names = canonical_skeleton().joint_names
+    assert max(np.abs(seen[n] - z["positions"][:, k]).max() for k, n in enumerate(names)) < 1e-4
+    text_only = run_pretrain(_cfg(tmp_path, "text.enabled=true", "trainer.max_steps=1", "logger=none",
+                                  "run.num_samples=0", "run.plot=false", "run.name=textonly"))
+    assert main(["generate", "--ckpt", str(text_only / "checkpoints" / "last.ckpt"), "--music", str(song),
+                 "--out", str(tmp_path / "x")]) == 2
+    with pytest.raises(ConfigError, match="none of the sources"):
+        run_pretrain(_cfg(tmp_path, "music.enabled=true", "data.builtin.kinds=[walk]", "trainer.max_steps=1",
+                          "logger=none", "run.num_samples=0", "run.name=nomusic"))
