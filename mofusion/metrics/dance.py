@@ -1,4 +1,5 @@
-"""Beat Alignment Score (BAS) for music-to-dance, in the two variants the literature uses.
+"""Dance metrics: the Beat Alignment Score (BAS), in the two variants the literature uses, and EDGE's
+Physical Foot Contact score (PFC).
 
 Kinematic beats are the local minima of the mean joint speed, smoothed by a Gaussian (Li et al. 2021,
 AIST++ / FACT; Siyao et al. 2022, Bailando's ``calc_db``: ``gaussian_filter(speed, 5)`` on 30 fps
@@ -74,6 +75,55 @@ class BeatAlignmentScore(Metric):
             P = P.detach().cpu().numpy() if isinstance(P, torch.Tensor) else np.asarray(P)
             kb = kinematic_beats(P, fps, self.smooth_s)
             self.total += beat_alignment(kb, np.asarray(mb, float), self.sigma, self.variant)
+            self.count += 1
+
+    def compute(self) -> torch.Tensor:
+        return (self.total / self.count.clamp_min(1)).float()
+
+
+def physical_foot_contact(positions: np.ndarray, fps: float, feet: tuple[int, int, int, int],
+                          up: int = 1) -> float:
+    """EDGE's Physical Foot Contact score (Tseng et al. 2023, sec. 5.1 and ``calc_physical_score``) of one
+    sequence (N, J, 3) in metres: the mean over frames of ``a_root * min(v_left) * min(v_right)``, where
+    ``a_root`` is the root's acceleration (its vertical part clamped below at 0: falling needs no contact,
+    being pushed up or sideways does) divided by its maximum over the sequence, and ``v_*`` the horizontal displacement per frame of
+    each foot's two joints (``feet``: left ankle, left toe, right ankle, right toe), the slower one
+    counting. Lower is better: whenever the body accelerates, some foot should be planted. ``up``: the
+    vertical axis (Y here; EDGE's data is Z-up)."""
+    P = np.asarray(positions, dtype=np.float64)
+    if P.shape[0] < 3:
+        return 0.0
+    flat = [i for i in range(3) if i != up]
+    v = (P[1:, 0] - P[:-1, 0]) * fps
+    a = (v[1:] - v[:-1]) * fps
+    a[:, up] = np.maximum(a[:, up], 0.0)
+    a = np.linalg.norm(a, axis=-1)
+    if a.max() <= 0:
+        return 0.0
+    a = a / a.max()
+    f = P[:, list(feet)][:, :, flat]
+    fv = np.linalg.norm(f[2:] - f[1:-1], axis=-1)  # (N - 2, 4), metres per frame
+    left, right = np.minimum(fv[:, 0], fv[:, 1]), np.minimum(fv[:, 2], fv[:, 3])
+    return float((left * right * a).mean())
+
+
+class PhysicalFootContact(Metric):
+    """Mean PFC over sequences (:func:`physical_foot_contact`); ``feet`` as there (canonical skeleton:
+    L_ankle, L_foot, R_ankle, R_foot)."""
+
+    higher_is_better = False
+    full_state_update = False
+
+    def __init__(self, feet: tuple[int, int, int, int] = (7, 10, 8, 11), up: int = 1, **kw):
+        super().__init__(**kw)
+        self.feet, self.up = tuple(feet), int(up)
+        self.add_state("total", default=torch.tensor(0.0, dtype=torch.float64), dist_reduce_fx="sum")
+        self.add_state("count", default=torch.tensor(0.0, dtype=torch.float64), dist_reduce_fx="sum")
+
+    def update(self, positions, fps: float) -> None:
+        for P in positions:
+            P = P.detach().cpu().numpy() if isinstance(P, torch.Tensor) else np.asarray(P)
+            self.total += physical_foot_contact(P, fps, self.feet, self.up)
             self.count += 1
 
     def compute(self) -> torch.Tensor:

@@ -57,3 +57,30 @@ def test_the_metric_averages_sequences():
     assert float(m.compute()) == pytest.approx((on + off) / 2, rel=1e-5)
     with pytest.raises(ValueError, match="variant"):
         BeatAlignmentScore("both")
+
+
+def test_physical_foot_contact_by_hand():
+    from mofusion.metrics.dance import PhysicalFootContact, physical_foot_contact
+
+    feet = (7, 10, 8, 11)  # L_ankle, L_foot, R_ankle, R_foot
+    t = np.arange(31) / FPS
+    rest = canonical_skeleton().rest_positions()
+    # the whole body skating forward with constant acceleration: a_root / max = 1 on every frame, so the
+    # score is the mean of (foot displacement per frame)^2 over frames 1..N-2
+    skate = np.repeat(rest[None], len(t), 0)
+    skate[..., 2] += (1.5 * t ** 2)[:, None]
+    x = 1.5 * t ** 2
+    expect = np.mean((x[2:] - x[1:-1]) ** 2)
+    assert physical_foot_contact(skate, FPS, feet) == pytest.approx(expect, rel=1e-9)
+    # the same body with its left foot planted: no cost
+    planted = skate.copy()
+    planted[:, [7, 10]] = skate[0, [7, 10]]
+    assert physical_foot_contact(planted, FPS, feet) == 0.0
+    # free fall with sliding feet: the downward acceleration is clamped, nothing pushes: no cost
+    fall = np.repeat(rest[None], len(t), 0)
+    fall[..., 1] -= (4.9 * t ** 2)[:, None]
+    fall[:, [7, 8, 10, 11], 0] += 0.3 * t[:, None]
+    assert physical_foot_contact(fall, FPS, feet) == 0.0
+    m = PhysicalFootContact()
+    m.update([skate, torch.as_tensor(planted)], FPS)
+    assert float(m.compute()) == pytest.approx(expect / 2, rel=1e-5)
