@@ -285,8 +285,11 @@ def _cmd_generate(args) -> int:
         raise MoFusionError(f"--guidance {args.guidance}: must be a finite number")
     if not Path(args.ckpt).exists():
         raise MoFusionError(f"--ckpt {args.ckpt}: no such checkpoint")
+    if args.gamma is not None and not (args.gamma >= 0):
+        raise MoFusionError(f"--gamma {args.gamma}: give a number >= 0 (inf: the fine signal alone)")
     paths, per_clip = generate(args.ckpt, prompts, args.seconds, args.num, args.guidance, args.steps,
-                               Path(args.out), seed=args.seed, progress=not args.no_progress, music=args.music)
+                               Path(args.out), seed=args.seed, progress=not args.no_progress, music=args.music,
+                               fine_prompts=list(args.text_fine or []), gamma=args.gamma)
     length = "the whole song" if args.seconds is None and args.music else f"{args.seconds or 4.0:g} s"
     what = f"{len(prompts)} prompts x {args.num}" if prompts else f"{args.num} clips"
     music = f", music {args.music}" if args.music else ""
@@ -380,6 +383,11 @@ def build_parser() -> argparse.ArgumentParser:
     gen.add_argument("--ckpt", required=True, help="a pretraining checkpoint trained with text.enabled=true")
     gen.add_argument("--text", action="append", help="a prompt (repeatable)")
     gen.add_argument("--text-file", default=None, help="one prompt per line; all prompts go in one batch")
+    gen.add_argument("--text-fine", action="append", default=None,
+                     help="alternating control's fine signal (with --gamma): one prompt, or one per --text")
+    gen.add_argument("--gamma", type=float, default=None,
+                     help="alternating control: the coarse signal (--text) with probability (t/T)^gamma at step t, "
+                     "else the fine one (--text-fine or --music); 0: coarse only, inf: fine only")
     gen.add_argument("--music", default=None, help="a song (any format libsndfile reads): dance to it (music.enabled)")
     gen.add_argument("--seconds", type=float, default=None, help="default 4; with --music the whole song")
     gen.add_argument("--num", type=int, default=1, help="clips per prompt")

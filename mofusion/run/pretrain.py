@@ -51,14 +51,16 @@ def load_weights(module: torch.nn.Module, state: dict, path: str, what: str) -> 
 
 def write_samples(module: PretrainModule, out: Path, num: int, frames: int, steps: int | None, seed: int = 0,
                   progress: bool = False, text: list[str] | None = None, guidance: float = 1.0,
-                  names: list[str] | None = None, music=None) -> list[Path]:
+                  names: list[str] | None = None, music=None, **mixing) -> list[Path]:
     """Sample ``num`` clips (conditioned on ``text``, one sentence per clip, and / or ``music`` (features
     (num, frames, 35), mask), with guidance scale ``guidance``), decode them through FK on the module's
-    skeleton, write ``<name>.bvh`` and ``<name>.npz`` (default names ``sample_XX``)."""
+    skeleton, write ``<name>.bvh`` and ``<name>.npz`` (default names ``sample_XX``). ``mixing``: the
+    alternating-control arguments of :meth:`CanonicalSampling.sample` (``fine_text``, ``fine_music``,
+    ``gamma``)."""
     names = names or [f"sample_{i:02d}" for i in range(num)]
     g = torch.Generator(device=module.device).manual_seed(seed)
     x = module.sample(num, frames, steps=steps, generator=g, progress=progress, text=text,
-                      guidance=guidance, music=music).float().cpu()
+                      guidance=guidance, music=music, **mixing).float().cpu()
     out.mkdir(parents=True, exist_ok=True)
     skel, fps = module.skeleton, float(module.meta["fps"])
     paths = []
@@ -79,10 +81,22 @@ def prompt_slug(prompt: str, k: int) -> str:
 
 
 def generate(ckpt: str, prompts: list[str], seconds: float | None, num: int, guidance: float, steps: int | None,
-             out: Path, seed: int = 0, progress: bool = True, music: str | None = None) -> tuple[list[Path], float]:
+             out: Path, seed: int = 0, progress: bool = True, music: str | None = None,
+             fine_prompts: list[str] | None = None, gamma: float | None = None) -> tuple[list[Path], float]:
     """``mofusion generate``: ``num`` clips per prompt (or ``num`` clips of the song alone), ``seconds`` long
     (None with ``music``: the whole song, in one window), from a text- and / or music-trained pretraining
-    or a text-to-motion checkpoint, in one batch; returns (BVH paths, seconds of wall time per clip)."""
+    or a text-to-motion checkpoint, in one batch; returns (BVH paths, seconds of wall time per clip).
+
+    ``gamma``: alternating control, the prompts coarse and the fine signal ``fine_prompts`` (one, or one
+    per prompt) or else the music."""
+    if gamma is not None and not prompts:
+        raise MoFusionError("--gamma mixes a coarse prompt (--text) with --text-fine or --music: give --text")
+    if gamma is not None and not fine_prompts and not music:
+        raise MoFusionError("--gamma needs a fine signal: --text-fine \"...\" or --music SONG")
+    if fine_prompts and gamma is None:
+        raise MoFusionError("--text-fine is the fine signal of alternating control: give --gamma too")
+    if fine_prompts and len(fine_prompts) not in (1, len(prompts)):
+        raise MoFusionError(f"{len(fine_prompts)} --text-fine prompts for {len(prompts)} prompts: give one, or one each")
     if not prompts and not music:
         raise MoFusionError("no prompt: give --text \"a person walks\", --text-file FILE or --music SONG")
     for i, p in enumerate(prompts):
@@ -119,9 +133,17 @@ def generate(ckpt: str, prompts: list[str], seconds: float | None, num: int, gui
         n = len(names)
         cond_music = (torch.from_numpy(window[0])[None].expand(n, -1, -1).contiguous(),
                       torch.from_numpy(window[1])[None].expand(n, -1).contiguous())
+    mixing = {}
+    if gamma is not None:
+        fine = fine_prompts * len(prompts) if fine_prompts and len(fine_prompts) == 1 else fine_prompts
+        if fine:  # two texts: the music (if any) stays with the coarse one
+            mixing = {"fine_text": [f for f in fine for _ in range(num)], "gamma": gamma, "alternation_seed": seed}
+        else:  # text coarse, music fine
+            mixing = {"fine_music": cond_music, "gamma": gamma, "alternation_seed": seed}
+            cond_music = None
     t0 = time.perf_counter()
     paths = write_samples(module, out, len(names), frames, steps, seed=seed, progress=progress, text=text,
-                          guidance=guidance, names=names, music=cond_music)
+                          guidance=guidance, names=names, music=cond_music, **mixing)
     return paths, (time.perf_counter() - t0) / len(paths)
 
 

@@ -209,18 +209,24 @@ class CanonicalSampling:
     @torch.no_grad()
     def sample(self, num: int, frames: int, steps: int | None = None, sampler: str = "respaced",
                generator: torch.Generator | None = None, progress: bool = False, text: list[str] | None = None,
-               guidance: float = 1.0, music: tuple[torch.Tensor, torch.Tensor] | None = None) -> torch.Tensor:
-        """Samples, denormalised features (num, frames, D) of the stage's skeleton, with ``steps`` model calls (None: all T,
-        ancestral); ``progress`` shows a bar of model calls.
+               guidance: float = 1.0, music: tuple[torch.Tensor, torch.Tensor] | None = None,
+               fine_text: list[str] | None = None, fine_music: tuple[torch.Tensor, torch.Tensor] | None = None,
+               gamma: float | None = None, alternation_seed: int = 0, hooks_out: list | None = None) -> torch.Tensor:
+        """Samples, denormalised features (num, frames, D) of the stage's skeleton, with ``steps`` model calls
+        (None: all T, ancestral); ``progress`` shows a bar of model calls.
 
         ``text`` (num sentences) conditions them, with classifier-free guidance of scale ``guidance``:
         ``x0_u + w (x0_c - x0_u)`` (as MDM and EDGE; w = 1 is plain conditional sampling, w = 0 ignores the
         text). Without ``text`` the samples are unconditional. ``music``: (features (num, frames, 35), mask
         (num, frames)) conditions them on music too (a music-trained checkpoint); guidance then mixes the
         unconditional prediction with the one conditioned on everything given.
+
+        ``gamma``: alternating control (:class:`~mofusion.tasks.alternating.AlternatingControl`): ``text`` /
+        ``music`` are the coarse signal, ``fine_text`` / ``fine_music`` the fine one, chosen per sample and
+        step with probability ``(t / T) ** gamma`` (draws seeded by ``alternation_seed``; the hook is
+        appended to ``hooks_out`` when given); guidance applies to whichever is drawn.
         """
         net = self.eval_denoiser()
-        cond_net = self._guided(net, num, text, guidance, music)
         T = self.schedule.T
         if steps is None or steps >= T:
             s = SAMPLERS["ancestral"](self.schedule)
@@ -229,8 +235,23 @@ class CanonicalSampling:
         D = self.backbone.feature_dim
         mask = torch.ones(num, frames, dtype=torch.bool, device=self.device)
         calls = len(s.default_steps())
-        with model_call_progress(lambda x, t, c: cond_net(x, t, mask), calls, f"sample {num}x{frames}", progress) as fn:
-            x = s.sample(fn, (num, frames, D), generator=generator, device=self.device)
+        hooks = None
+        if gamma is None:
+            cond_net = self._guided(net, num, text, guidance, music)
+            model = lambda x, t, c: cond_net(x, t, mask)  # noqa: E731
+        else:
+            from mofusion.tasks.alternating import AlternatingControl
+
+            coarse, fine = self._tokens(num, text, music), self._tokens(num, fine_text, fine_music)
+            if coarse is None or fine is None:
+                raise ConfigError("alternating control needs a coarse (--text / --music) and a fine signal "
+                                  "(--text-fine, or --music with --text)")
+            hooks = AlternatingControl(coarse, fine, gamma, T, alternation_seed)
+            if hooks_out is not None:
+                hooks_out.append(hooks)
+            model = lambda x, t, c: self._mix(net, x, t, mask, c, guidance)  # noqa: E731
+        with model_call_progress(model, calls, f"sample {num}x{frames}", progress) as fn:
+            x = s.sample(fn, (num, frames, D), generator=generator, device=self.device, hooks=hooks)
         return self.features_out(x)
 
     def features_out(self, x: torch.Tensor) -> torch.Tensor:
@@ -238,11 +259,18 @@ class CanonicalSampling:
         backbone's own here; a stage with a skeleton adapter maps them out through it)."""
         return self.backbone.denormalize(x)
 
-    def _guided(self, net, num: int, text: list[str] | None, w: float, music=None):
-        """``(x_t, t, mask) -> x0``: unconditional, conditional on ``text`` and / or ``music``, or guided with
-        scale ``w``."""
+    @staticmethod
+    def _mix(net, x, t, m, cond, w: float):
+        """One guided call: ``x0_u + w (x0_c - x0_u)`` (w = 1: conditional only; w = 0: unconditional only)."""
+        if w == 1.0:
+            return net(x, t, m, cond)
+        u = net(x, t, m, None)
+        return u if w == 0.0 else u + w * (net(x, t, m, cond) - u)
+
+    def _tokens(self, num: int, text: list[str] | None, music) -> ConditionTokens | None:
+        """Condition tokens of ``text`` and / or ``music`` for ``num`` samples; None when neither is given."""
         if text is None and music is None:
-            return lambda x, t, m: net(x, t, m, None)
+            return None
         if text is not None and "text" not in self.encoders:
             raise ConfigError("this checkpoint was trained without text (text.enabled=false): sample without --text")
         if music is not None and "music" not in self.encoders:
@@ -252,16 +280,12 @@ class CanonicalSampling:
         feats, fmask = (None, None) if music is None else (music[0].to(self.device), music[1].to(self.device))
         conds = Conditions(text=None if text is None else list(text), music_features=feats, music_features_mask=fmask)
         with torch.no_grad():
-            cond = condition_tokens(self.encoders, conds, torch.ones(num, dtype=torch.bool, device=self.device))
-        if cond is None:  # the music window holds no real frame
-            return lambda x, t, m: net(x, t, m, None)
-        if w == 1.0:
-            return lambda x, t, m: net(x, t, m, cond)
-        if w == 0.0:  # x0_u + 0 (x0_c - x0_u): the unconditional model, one call a step
-            return lambda x, t, m: net(x, t, m, None)
+            return condition_tokens(self.encoders, conds, torch.ones(num, dtype=torch.bool, device=self.device))
 
-        def guided(x, t, m):
-            u = net(x, t, m, None)
-            return u + w * (net(x, t, m, cond) - u)
-
-        return guided
+    def _guided(self, net, num: int, text: list[str] | None, w: float, music=None):
+        """``(x_t, t, mask) -> x0``: unconditional, conditional on ``text`` and / or ``music``, or guided with
+        scale ``w``."""
+        cond = self._tokens(num, text, music)
+        if cond is None:  # nothing given, or a music window with no real frame
+            return lambda x, t, m: net(x, t, m, None)
+        return lambda x, t, m: self._mix(net, x, t, m, cond, w)

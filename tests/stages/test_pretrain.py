@@ -346,8 +346,11 @@ def test_pretraining_with_text_and_music_drops_each_on_its_own(tmp_path):
                  "--no-progress"]) == 0
     assert main(["generate", "--ckpt", ck, "--music", str(song), "--text", "a person dances", "--seconds", "2",
                  "--steps", "2", "--guidance", "2", "--out", str(tmp_path / "both"), "--no-progress"]) == 0
+    assert main(["generate", "--ckpt", ck, "--music", str(song), "--text", "a person walks", "--gamma", "1",
+                 "--steps", "2", "--out", str(tmp_path / "mixed"), "--no-progress"]) == 0  # text coarse, music fine
     files = sorted(out.glob("*.bvh"))
     assert len(files) == 2 and len(list((tmp_path / "both").glob("*.bvh"))) == 1
+    assert len(list((tmp_path / "mixed").glob("*.bvh"))) == 1
     z = np.load(files[0].with_suffix(".npz"))
     assert z["positions"].shape[0] == int(np.floor(3.0 * 12.5)) + 1  # the whole song
     seen = world_by_name(files[0])

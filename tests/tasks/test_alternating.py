@@ -1,0 +1,90 @@
+"""Alternating control: gamma = inf and gamma = 0 are exactly the single signals, the draws are seeded and
+follow p_t = (t / T) ** gamma, and guidance applies to the drawn signal."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+import torch
+
+from mofusion.nn import ConditionTokens
+from mofusion.tasks.alternating import AlternatingControl
+
+
+@pytest.fixture(scope="module")
+def text_model(tmp_path_factory):
+    from mofusion.run.config import compose
+    from mofusion.run.pretrain import run_pretrain
+    from mofusion.stages.checkpoint import load_stage
+    from tests.stages.test_pretrain import TINY
+
+    tmp = tmp_path_factory.mktemp("alt")
+    run = run_pretrain(compose([*TINY, f"data.cache_dir={tmp / 'cache'}", f"run.out_dir={tmp / 'runs'}",
+                                "trainer.precision=32-true", "run.plot=false", "text.enabled=true",
+                                "trainer.max_steps=3", "trainer.val_check_interval=3", "logger=none",
+                                "run.num_samples=0", "run.name=pre"]))
+    m = load_stage(run / "checkpoints" / "last.ckpt", expect="pretrain")
+    m.path = run / "checkpoints" / "last.ckpt"
+    return m
+
+
+A = ["a person walks forward", "a person walks forward"]
+B = ["a person dances to a fast beat", "a person waves the right hand"]
+
+
+def _draw(m, **kw):
+    return m.sample(2, 12, steps=8, generator=torch.Generator().manual_seed(5), **kw)
+
+
+@pytest.mark.parametrize("w", [1.0, 2.5])
+def test_gamma_inf_and_zero_are_the_single_signals_exactly(text_model, w):
+    m = text_model
+    assert torch.equal(_draw(m, text=A, fine_text=B, gamma=math.inf, guidance=w), _draw(m, text=B, guidance=w))
+    assert torch.equal(_draw(m, text=A, fine_text=B, gamma=0.0, guidance=w), _draw(m, text=A, guidance=w))
+    mixed = _draw(m, text=A, fine_text=B, gamma=1.0, guidance=w)
+    assert not torch.equal(mixed, _draw(m, text=A, guidance=w)) and not torch.equal(mixed, _draw(m, text=B, guidance=w))
+
+
+def test_draws_are_seeded_and_follow_the_schedule(text_model):
+    m = text_model
+    runs = []
+    for _ in range(2):
+        hooks = []
+        x = _draw(m, text=A, fine_text=B, gamma=1.0, alternation_seed=3, hooks_out=hooks)
+        runs.append((x, [(t, u.clone()) for t, u in hooks[0].draws]))
+    assert torch.equal(runs[0][0], runs[1][0])
+    assert all(t1 == t2 and torch.equal(u1, u2) for (t1, u1), (t2, u2) in zip(runs[0][1], runs[1][1]))
+    ts = [t for t, _ in runs[0][1]]
+    assert ts == sorted(ts, reverse=True) and len(ts) == 8  # one draw per model call, t from T down
+    # many samples: the coarse fraction at step t is (t / T) ** gamma
+    T = 200
+    tok = lambda v: ConditionTokens(torch.full((4000, 3, 2), v), torch.ones(4000, 3, dtype=torch.bool),  # noqa: E731
+                                    torch.ones(4000, dtype=torch.bool))
+    h = AlternatingControl(tok(1.0), tok(2.0), gamma=2.0, T=T, seed=0)
+    from mofusion.diffusion.samplers.base import StepContext
+
+    for t in (200, 150, 50):
+        _, c = h.before_model(StepContext(0, t, t - 1, (t,)), torch.zeros(4000, 1, 1), torch.zeros(1), None)
+        frac = float((c.tokens[:, 0, 0] == 1.0).float().mean())
+        assert frac == pytest.approx((t / T) ** 2, abs=0.03)
+    assert h.probability(1) == pytest.approx(1 / T ** 2) and AlternatingControl(
+        tok(1.0), tok(2.0), math.inf, T).probability(T) == 0.0
+    with pytest.raises(ValueError, match="gamma"):
+        AlternatingControl(tok(1.0), tok(2.0), -1.0, T)
+
+
+def test_generate_mixes_two_texts_from_the_command_line(text_model, tmp_path, capsys):
+    from mofusion.cli.main import main
+
+    ck = str(text_model.path)
+    common = ["--num", "1", "--steps", "2", "--seconds", "1", "--no-progress"]
+    assert main(["generate", "--ckpt", ck, "--text", "a person walks", "--text-fine", "a person dances",
+                 "--gamma", "1", "--out", str(tmp_path / "mix"), *common]) == 0
+    assert len(list((tmp_path / "mix").glob("*.bvh"))) == 1
+    assert main(["generate", "--ckpt", ck, "--text", "a person walks", "--gamma", "1", "--out",
+                 str(tmp_path / "x"), *common]) == 2
+    assert "needs a fine signal" in capsys.readouterr().err
+    assert main(["generate", "--ckpt", ck, "--text", "a person walks", "--text-fine", "a person dances",
+                 "--out", str(tmp_path / "y"), *common]) == 2
+    assert "give --gamma too" in capsys.readouterr().err
