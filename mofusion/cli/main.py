@@ -289,7 +289,8 @@ def _cmd_generate(args) -> int:
         raise MoFusionError(f"--gamma {args.gamma}: give a number >= 0 (inf: the fine signal alone)")
     paths, per_clip = generate(args.ckpt, prompts, args.seconds, args.num, args.guidance, args.steps,
                                Path(args.out), seed=args.seed, progress=not args.no_progress, music=args.music,
-                               fine_prompts=list(args.text_fine or []), gamma=args.gamma)
+                               fine_prompts=list(args.text_fine or []), gamma=args.gamma,
+                               window_seconds=args.window_seconds, overlap_seconds=args.overlap_seconds)
     length = "the whole song" if args.seconds is None and args.music else f"{args.seconds or 4.0:g} s"
     what = f"{len(prompts)} prompts x {args.num}" if prompts else f"{args.num} clips"
     music = f", music {args.music}" if args.music else ""
@@ -388,6 +389,9 @@ def build_parser() -> argparse.ArgumentParser:
     gen.add_argument("--gamma", type=float, default=None,
                      help="alternating control: the coarse signal (--text) with probability (t/T)^gamma at step t, "
                      "else the fine one (--text-fine or --music); 0: coarse only, inf: fine only")
+    gen.add_argument("--window-seconds", type=float, default=None,
+                     help="longer clips go in overlapping windows of this length, each in-painted from the last")
+    gen.add_argument("--overlap-seconds", type=float, default=1.0, help="the in-painted overlap of --window-seconds")
     gen.add_argument("--music", default=None, help="a song (any format libsndfile reads): dance to it (music.enabled)")
     gen.add_argument("--seconds", type=float, default=None, help="default 4; with --music the whole song")
     gen.add_argument("--num", type=int, default=1, help="clips per prompt")

@@ -56,11 +56,16 @@ def write_samples(module: PretrainModule, out: Path, num: int, frames: int, step
     (num, frames, 35), mask), with guidance scale ``guidance``), decode them through FK on the module's
     skeleton, write ``<name>.bvh`` and ``<name>.npz`` (default names ``sample_XX``). ``mixing``: the
     alternating-control arguments of :meth:`CanonicalSampling.sample` (``fine_text``, ``fine_music``,
-    ``gamma``)."""
+    ``gamma``), or ``window=(frames, overlap)`` for :meth:`CanonicalSampling.sample_long`."""
     names = names or [f"sample_{i:02d}" for i in range(num)]
     g = torch.Generator(device=module.device).manual_seed(seed)
-    x = module.sample(num, frames, steps=steps, generator=g, progress=progress, text=text,
-                      guidance=guidance, music=music, **mixing).float().cpu()
+    window = mixing.pop("window", None)
+    if window is not None:  # overlapping in-painted windows
+        x = module.sample_long(num, frames, window[0], window[1], steps=steps, generator=g, text=text,
+                               guidance=guidance, music=music, progress=progress).float().cpu()
+    else:
+        x = module.sample(num, frames, steps=steps, generator=g, progress=progress, text=text,
+                          guidance=guidance, music=music, **mixing).float().cpu()
     out.mkdir(parents=True, exist_ok=True)
     skel, fps = module.skeleton, float(module.meta["fps"])
     paths = []
@@ -82,13 +87,17 @@ def prompt_slug(prompt: str, k: int) -> str:
 
 def generate(ckpt: str, prompts: list[str], seconds: float | None, num: int, guidance: float, steps: int | None,
              out: Path, seed: int = 0, progress: bool = True, music: str | None = None,
-             fine_prompts: list[str] | None = None, gamma: float | None = None) -> tuple[list[Path], float]:
+             fine_prompts: list[str] | None = None, gamma: float | None = None,
+             window_seconds: float | None = None, overlap_seconds: float = 1.0) -> tuple[list[Path], float]:
     """``mofusion generate``: ``num`` clips per prompt (or ``num`` clips of the song alone), ``seconds`` long
     (None with ``music``: the whole song, in one window), from a text- and / or music-trained pretraining
     or a text-to-motion checkpoint, in one batch; returns (BVH paths, seconds of wall time per clip).
 
     ``gamma``: alternating control, the prompts coarse and the fine signal ``fine_prompts`` (one, or one
-    per prompt) or else the music."""
+    per prompt) or else the music. ``window_seconds``: longer clips go in overlapping windows of that length,
+    each in-painted from the previous one's last ``overlap_seconds``."""
+    if window_seconds is not None and gamma is not None:
+        raise MoFusionError("--window-seconds and --gamma do not combine yet: pick one")
     if gamma is not None and not prompts:
         raise MoFusionError("--gamma mixes a coarse prompt (--text) with --text-fine or --music: give --text")
     if gamma is not None and not fine_prompts and not music:
@@ -141,6 +150,13 @@ def generate(ckpt: str, prompts: list[str], seconds: float | None, num: int, gui
         else:  # text coarse, music fine
             mixing = {"fine_music": cond_music, "gamma": gamma, "alternation_seed": seed}
             cond_music = None
+    if window_seconds is not None:
+        w, o = int(round(window_seconds * fps)), int(round(overlap_seconds * fps))
+        if not 0 < o < w:
+            raise MoFusionError(f"--window-seconds {window_seconds:g} and --overlap-seconds {overlap_seconds:g}: at "
+                                f"{fps:g} fps the overlap must be at least a frame and shorter than the window")
+        if frames > w:
+            mixing = {"window": (w, o)}
     t0 = time.perf_counter()
     paths = write_samples(module, out, len(names), frames, steps, seed=seed, progress=progress, text=text,
                           guidance=guidance, names=names, music=cond_music, **mixing)

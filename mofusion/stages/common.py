@@ -211,7 +211,8 @@ class CanonicalSampling:
                generator: torch.Generator | None = None, progress: bool = False, text: list[str] | None = None,
                guidance: float = 1.0, music: tuple[torch.Tensor, torch.Tensor] | None = None,
                fine_text: list[str] | None = None, fine_music: tuple[torch.Tensor, torch.Tensor] | None = None,
-               gamma: float | None = None, alternation_seed: int = 0, hooks_out: list | None = None) -> torch.Tensor:
+               gamma: float | None = None, alternation_seed: int = 0, hooks_out: list | None = None,
+               normalized: bool = False) -> torch.Tensor:
         """Samples, denormalised features (num, frames, D) of the stage's skeleton, with ``steps`` model calls
         (None: all T, ancestral); ``progress`` shows a bar of model calls.
 
@@ -224,7 +225,8 @@ class CanonicalSampling:
         ``gamma``: alternating control (:class:`~mofusion.tasks.alternating.AlternatingControl`): ``text`` /
         ``music`` are the coarse signal, ``fine_text`` / ``fine_music`` the fine one, chosen per sample and
         step with probability ``(t / T) ** gamma`` (draws seeded by ``alternation_seed``; the hook is
-        appended to ``hooks_out`` when given); guidance applies to whichever is drawn.
+        appended to ``hooks_out`` when given); guidance applies to whichever is drawn. ``normalized``: return
+        the sampler's normalised canonical features instead (what :meth:`sample_long` chains).
         """
         net = self.eval_denoiser()
         T = self.schedule.T
@@ -252,7 +254,45 @@ class CanonicalSampling:
             model = lambda x, t, c: self._mix(net, x, t, mask, c, guidance)  # noqa: E731
         with model_call_progress(model, calls, f"sample {num}x{frames}", progress) as fn:
             x = s.sample(fn, (num, frames, D), generator=generator, device=self.device, hooks=hooks)
-        return self.features_out(x)
+        return x if normalized else self.features_out(x)
+
+    @torch.no_grad()
+    def sample_long(self, num: int, frames: int, window: int, overlap: int, steps: int | None = None,
+                    sampler: str = "respaced", generator: torch.Generator | None = None, text: list[str] | None = None,
+                    guidance: float = 1.0, music: tuple[torch.Tensor, torch.Tensor] | None = None,
+                    independent: bool = False, progress: bool = False) -> torch.Tensor:
+        """``frames`` longer than one ``window``: overlapping windows (:func:`mofusion.tasks.long.window_starts`),
+        each after the first in-painted from the previous one's last frames (RePaint-style: the known frames
+        noised to the current step, since a pretrained model has not learnt clean per-token steps), each
+        conditioned on its own stretch of ``music``. ``independent``: the naive baseline, every window
+        sampled alone at the same places (each overwriting its predecessor's overlap). Returns denormalised
+        features (num, frames, D)."""
+        from mofusion.tasks.inpainting import KnownFrames, inpaint
+        from mofusion.tasks.long import window_starts
+
+        starts = window_starts(frames, window, overlap)
+        T = self.schedule.T
+        D = self.backbone.feature_dim
+        out = torch.zeros(num, frames, D, device=self.device)
+        net = self.eval_denoiser()
+        for k, a in enumerate(starts):
+            w = min(window, frames - a)
+            mus = None if music is None else (music[0][:, a: a + w], music[1][:, a: a + w])
+            if k == 0 or independent:
+                x = self.sample(num, w, steps, sampler, generator, progress, text, guidance, mus, normalized=True)
+            else:
+                s = SAMPLERS["ancestral"](self.schedule) if steps is None or steps >= T else SAMPLERS[sampler](self.schedule, steps)
+                known_to = starts[k - 1] + window  # the previous window's end
+                values = torch.zeros(num, w, D, device=self.device)
+                mask = torch.zeros(num, w, dtype=torch.bool, device=self.device)
+                values[:, : known_to - a] = out[:, a: known_to]
+                mask[:, : known_to - a] = True
+                cond_net = self._guided(net, num, text, guidance, mus)
+                fmask = torch.ones(num, w, dtype=torch.bool, device=self.device)
+                x = inpaint(lambda x_, t_, c_: cond_net(x_, t_, fmask), s, KnownFrames(values, mask),
+                            postprocessor="vanilla", step0=False, generator=generator)
+            out[:, a: a + w] = x
+        return self.features_out(out)
 
     def features_out(self, x: torch.Tensor) -> torch.Tensor:
         """The sampler's normalised canonical features -> the features of the stage's skeleton (the
