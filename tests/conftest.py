@@ -83,3 +83,19 @@ def write_lafan1_like(path, frames: int = 90, seed: int = 0, fps: float = 30.0, 
     path.parent.mkdir(parents=True, exist_ok=True)
     save_bvh(path, Motion(skel, R, trans, fps=fps, name=path.stem))
     return path
+
+
+@pytest.fixture(scope="session")
+def tiny_text_ckpt(tmp_path_factory) -> Path:
+    """A tiny text-conditioned pretraining checkpoint (3 steps on the built-in corpus), shared by the tests
+    of the text benchmarks, alternating control and long sequences."""
+    from mofusion.run.config import compose
+    from mofusion.run.pretrain import run_pretrain
+    from tests.stages.test_pretrain import TINY
+
+    tmp = tmp_path_factory.mktemp("textckpt")
+    run = run_pretrain(compose([*TINY, f"data.cache_dir={tmp / 'cache'}", f"run.out_dir={tmp / 'runs'}",
+                                "trainer.precision=32-true", "run.plot=false", "text.enabled=true",
+                                "trainer.max_steps=3", "trainer.val_check_interval=3", "logger=none",
+                                "run.num_samples=0", "run.name=pre"]))
+    return run / "checkpoints" / "last.ckpt"

@@ -87,18 +87,9 @@ def test_classifier_learns_is_cached_and_scores_only_the_scored_labels(tmp_path)
     assert other != rec.meta["key"]  # other clips, another entry
 
 
-@pytest.fixture(scope="module")
-def text_ckpt(tmp_path_factory):
-    from mofusion.run.config import compose
-    from mofusion.run.pretrain import run_pretrain
-    from tests.stages.test_pretrain import TINY
-
-    tmp = tmp_path_factory.mktemp("textckpt")
-    run = run_pretrain(compose([*TINY, f"data.cache_dir={tmp / 'cache'}", f"run.out_dir={tmp / 'runs'}",
-                                "trainer.precision=32-true", "run.plot=false", "text.enabled=true",
-                                "trainer.max_steps=2", "trainer.val_check_interval=2", "logger=none",
-                                "run.num_samples=0", "run.name=pre"]))
-    return run / "checkpoints" / "last.ckpt"
+@pytest.fixture
+def text_ckpt(tiny_text_ckpt):
+    return tiny_text_ckpt
 
 
 def _script(name: str):

@@ -13,19 +13,11 @@ from mofusion.tasks.alternating import AlternatingControl
 
 
 @pytest.fixture(scope="module")
-def text_model(tmp_path_factory):
-    from mofusion.run.config import compose
-    from mofusion.run.pretrain import run_pretrain
+def text_model(tiny_text_ckpt):
     from mofusion.stages.checkpoint import load_stage
-    from tests.stages.test_pretrain import TINY
 
-    tmp = tmp_path_factory.mktemp("alt")
-    run = run_pretrain(compose([*TINY, f"data.cache_dir={tmp / 'cache'}", f"run.out_dir={tmp / 'runs'}",
-                                "trainer.precision=32-true", "run.plot=false", "text.enabled=true",
-                                "trainer.max_steps=3", "trainer.val_check_interval=3", "logger=none",
-                                "run.num_samples=0", "run.name=pre"]))
-    m = load_stage(run / "checkpoints" / "last.ckpt", expect="pretrain")
-    m.path = run / "checkpoints" / "last.ckpt"
+    m = load_stage(tiny_text_ckpt, expect="pretrain")
+    m.path = tiny_text_ckpt
     return m
 
 
