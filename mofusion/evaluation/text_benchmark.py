@@ -77,7 +77,7 @@ def recognition_benchmark(split: str, checkpoints: dict[str, str], opts: Benchma
         f"{len(val)} validation, {len(train)} training clips for the baselines; evaluator {recognizer.meta['path']}")
     embed = t2m.text_embedder()
     methods = {"mean motion": from_fixed_rate(t2m.MeanMotion(_as_text_clips(train), skel)),
-               "retrieval": R.RetrievalMethod(train, lambda s: embed(s))}
+               "retrieval": R.RetrievalMethod(train, embed)}
     sweep: dict[str, dict] = {}
     chosen: dict[str, float] = {}
     for label, path in checkpoints.items():

@@ -230,10 +230,7 @@ class CanonicalSampling:
         """
         net = self.eval_denoiser()
         T = self.schedule.T
-        if steps is None or steps >= T:
-            s = SAMPLERS["ancestral"](self.schedule)
-        else:
-            s = SAMPLERS[sampler](self.schedule, steps)
+        s = self._sampler(steps, sampler)
         D = self.backbone.feature_dim
         mask = torch.ones(num, frames, dtype=torch.bool, device=self.device)
         calls = len(s.default_steps())
@@ -271,7 +268,6 @@ class CanonicalSampling:
         from mofusion.tasks.long import window_starts
 
         starts = window_starts(frames, window, overlap)
-        T = self.schedule.T
         D = self.backbone.feature_dim
         out = torch.zeros(num, frames, D, device=self.device)
         net = self.eval_denoiser()
@@ -281,7 +277,7 @@ class CanonicalSampling:
             if k == 0 or independent:
                 x = self.sample(num, w, steps, sampler, generator, progress, text, guidance, mus, normalized=True)
             else:
-                s = SAMPLERS["ancestral"](self.schedule) if steps is None or steps >= T else SAMPLERS[sampler](self.schedule, steps)
+                s = self._sampler(steps, sampler)
                 known_to = starts[k - 1] + window  # the previous window's end
                 values = torch.zeros(num, w, D, device=self.device)
                 mask = torch.zeros(num, w, dtype=torch.bool, device=self.device)
@@ -293,6 +289,12 @@ class CanonicalSampling:
                             postprocessor="vanilla", step0=False, generator=generator)
             out[:, a: a + w] = x
         return self.features_out(out)
+
+    def _sampler(self, steps: int | None, sampler: str):
+        """The chain: ``steps`` model calls of ``sampler``, or the full ancestral chain for None or T or more."""
+        if steps is None or steps >= self.schedule.T:
+            return SAMPLERS["ancestral"](self.schedule)
+        return SAMPLERS[sampler](self.schedule, steps)
 
     def features_out(self, x: torch.Tensor) -> torch.Tensor:
         """The sampler's normalised canonical features -> the features of the stage's skeleton (the
