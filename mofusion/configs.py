@@ -105,3 +105,10 @@ class Text2MotionConfig:
 
     root_weight: float = 1.0
     cond_drop: float = 0.1
+
+
+@dataclass
+class Music2DanceConfig(Text2MotionConfig):
+    """Music-to-dance fine-tuning: the same L1 on x0 with ``root_weight`` on the root features, the music
+    dropped with probability ``cond_drop`` so guidance keeps an unconditional model."""
+

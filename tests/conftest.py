@@ -99,3 +99,19 @@ def tiny_text_ckpt(tmp_path_factory) -> Path:
                                 "trainer.max_steps=3", "trainer.val_check_interval=3", "logger=none",
                                 "run.num_samples=0", "run.name=pre"]))
     return run / "checkpoints" / "last.ckpt"
+
+
+@pytest.fixture(scope="session")
+def tiny_music_ckpt(tmp_path_factory) -> Path:
+    """A tiny text- and music-conditioned pretraining checkpoint (3 steps on the built-in corpus), shared by
+    the tests of music-to-dance fine-tuning and the music benchmark."""
+    from mofusion.run.config import compose
+    from mofusion.run.pretrain import run_pretrain
+    from tests.stages.test_pretrain import TINY
+
+    tmp = tmp_path_factory.mktemp("musicckpt")
+    run = run_pretrain(compose([*TINY, f"data.cache_dir={tmp / 'cache'}", f"run.out_dir={tmp / 'runs'}",
+                                "trainer.precision=32-true", "run.plot=false", "text.enabled=true",
+                                "music.enabled=true", "trainer.max_steps=3", "trainer.val_check_interval=3",
+                                "logger=none", "run.num_samples=0", "run.name=pre"]))
+    return run / "checkpoints" / "last.ckpt"

@@ -211,9 +211,10 @@ def _cmd_adapt(args) -> int:
 
 def _cmd_finetune(args) -> int:
     from mofusion.run.inbetween import run_finetune_inbetween
-    from mofusion.run.text2motion import run_finetune_text2motion
+    from mofusion.run.text2motion import run_finetune_music2dance, run_finetune_text2motion
 
-    runners = {"finetune_inbetween": run_finetune_inbetween, "finetune_text2motion": run_finetune_text2motion}
+    runners = {"finetune_inbetween": run_finetune_inbetween, "finetune_text2motion": run_finetune_text2motion,
+               "finetune_music2dance": run_finetune_music2dance}
 
     def run(cfg):
         if cfg.stage not in runners:
@@ -225,8 +226,10 @@ def _cmd_finetune(args) -> int:
 
 def _cmd_row(args) -> int:
     from mofusion.run.inbetween import run_row
+    from mofusion.run.text2motion import run_condition_row
 
-    return _run_stage(args, "finetune_inbetween", run_row)
+    return _run_stage(args, "finetune_inbetween",
+                      lambda cfg: run_row(cfg) if cfg.stage == "finetune_inbetween" else run_condition_row(cfg))
 
 
 def _cmd_inbetween(args) -> int:
@@ -359,14 +362,16 @@ def build_parser() -> argparse.ArgumentParser:
                         "adapter=skeleton")
     ad.add_argument("overrides", nargs="*", help="group=name or key=value")
     ad.set_defaults(func=_cmd_adapt)
-    ft = sub.add_parser("finetune", help="fine-tuning: in-betweening (default) or experiment=finetune_text2motion",
+    ft = sub.add_parser("finetune", help="fine-tuning: in-betweening (default), experiment=finetune_text2motion or experiment=finetune_music2dance",
                         description="e.g. mofusion finetune experiment=finetune_inbetween init_from=WARMUP_CKPT")
     ft.add_argument("overrides", nargs="*", help="group=name or key=value")
     ft.add_argument("--print-config", action="store_true", help="print the composed config and exit")
     ft.set_defaults(func=_cmd_finetune)
-    rw = sub.add_parser("row", help="one ablation row end to end: warm-up, fine-tune, benchmark",
+    rw = sub.add_parser("row", help="one ablation row end to end: warm-up, fine-tune, benchmark (in-betweening, "
+                        "text-to-motion or music-to-dance)",
                         description="e.g. mofusion row experiment=row_adapter_skeleton init_from=PRETRAIN_CKPT")
     rw.add_argument("overrides", nargs="*", help="group=name or key=value")
+    rw.add_argument("--print-config", action="store_true", help="print the composed config and exit")
     rw.set_defaults(func=_cmd_row)
     ib = sub.add_parser("inbetween", help="fill the frames of a BVH that are not kept, with a fine-tuned model")
     ib.add_argument("--ckpt", required=True, help="a fine-tuning checkpoint (mofusion finetune or row)")

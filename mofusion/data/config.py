@@ -156,6 +156,10 @@ def compose_data(select: str | list[str] | None = None, overrides: list[str] | N
             raise DataError(f"unknown data key {key!r}; data-module keys: {sorted(DATA_KEYS)}; "
                             f"source keys go as data.<source>.<key> with sources {names}")
     base_sources = dict(top.pop("sources", {}) or {})
+    unselected = sorted(set(base_sources) - set(names))
+    if unselected:  # options for a source nobody picked would be dropped without a word
+        raise DataError(f"data.sources has options for {unselected}, which are not selected (selected: {names}); "
+                        f"pick them with data={','.join(names + unselected)}")
     schema = OmegaConf.structured(DataConfig)
     schema.sources = {}
     cfg = _merge(schema, OmegaConf.create(top), "data")

@@ -35,6 +35,7 @@ from torch import nn
 from torch.nn.utils.rnn import pack_padded_sequence
 
 from mofusion.evaluation.resample import upsample
+from mofusion.metrics.distributions import frechet_distance, mean_pairwise_distance  # noqa: F401 (re-exported)
 from mofusion.motion.features import invariant_positions
 from mofusion.skeleton.skeleton import Skeleton
 from mofusion.utils.io import atomic_torch_save
@@ -250,30 +251,6 @@ def train_classifier(train: Sequence[LabelledClip], skeleton: Skeleton, cfg: Cla
 
 
 # ----------------------------------------------------------------------------- metrics
-def frechet_distance(a: np.ndarray, b: np.ndarray) -> float:
-    """FID between two sets of feature vectors (n, d): ``|mu_a - mu_b|^2 + tr(S_a + S_b - 2 (S_a S_b)^1/2)``."""
-    from scipy import linalg
-
-    mu_a, mu_b = a.mean(0), b.mean(0)
-    sa, sb = np.cov(a, rowvar=False), np.cov(b, rowvar=False)
-    import warnings
-
-    with warnings.catch_warnings():  # a singular product (fewer samples than dimensions) still has a root
-        warnings.simplefilter("ignore", linalg.LinAlgWarning)
-        covmean = linalg.sqrtm(sa @ sb)
-    covmean = np.real(covmean)
-    return float(((mu_a - mu_b) ** 2).sum() + np.trace(sa + sb - 2 * covmean))
-
-
-def mean_pairwise_distance(f: np.ndarray) -> float:
-    """Mean Euclidean distance over all unordered pairs of rows of ``f`` (n, d), n >= 2."""
-    if f.shape[0] < 2:
-        return float("nan")
-    d = np.sqrt(np.maximum(((f[:, None] - f[None]) ** 2).sum(-1), 0.0))
-    n = f.shape[0]
-    return float(d.sum() / (n * (n - 1)))
-
-
 @dataclass
 class Scored:
     """A row's samples as the classifier saw them: per sample its query (test clip) index, prompt,

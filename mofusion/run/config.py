@@ -21,8 +21,8 @@ from omegaconf import OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
 from mofusion.data.config import compose_data, conf_dir
-from mofusion.configs import (AdapterConfig, DiffusionConfig, InbetweenConfig, MusicConfig, OptimConfig,
-                              Text2MotionConfig, TextConfig)
+from mofusion.configs import (AdapterConfig, DiffusionConfig, InbetweenConfig, Music2DanceConfig, MusicConfig,
+                              OptimConfig, Text2MotionConfig, TextConfig)
 from mofusion.errors import ConfigError, MoFusionError
 from mofusion.nn.denoiser import DenoiserConfig
 
@@ -92,10 +92,12 @@ class RunConfig:
 
 @dataclass
 class PipelineConfig:
-    """``mofusion row``: one row of an ablation table end to end, from a pretraining checkpoint: adapter
-    warm-up (``warmup_*``; skipped without an adapter), in-betweening fine-tuning (this experiment's
-    trainer and optim), then the in-betweening benchmark on ``benchmark_data`` (Bandai-Namco by default;
-    ``benchmark_root`` its folder) for each of ``postprocessors``, ``lengths``."""
+    """``mofusion row``: one row of an ablation table end to end, from a pretraining checkpoint. For
+    in-betweening: adapter warm-up (``warmup_*``; skipped without an adapter), fine-tuning (this
+    experiment's trainer and optim), then the in-betweening benchmark on ``benchmark_data`` (Bandai-Namco
+    by default; ``benchmark_root`` its folder) for each of ``postprocessors``, ``lengths``. For text and
+    music rows: fine-tuning, then the recognition benchmark on the experiment's Bandai-Namco split or the
+    music-to-dance benchmark, at ``guidance``."""
 
     warmup_steps: int = 300
     warmup_lr: float = 1.0e-3
@@ -106,6 +108,14 @@ class PipelineConfig:
     #: the benchmark's data: any registered source with a test split (lafan1 with benchmark_root=DIR)
     benchmark_data: str = "bandai"
     benchmark_root: Optional[str] = None
+    #: text and music rows (stages finetune_text2motion / finetune_music2dance): the guidance scales
+    #: scored (text: the one chosen on validation is marked), samples per test clip or song (None: the
+    #: benchmark's default, 10 / 4) and respaced sampling steps
+    guidance: List[float] = field(default_factory=lambda: [1.0, 2.5, 5.0])
+    samples: Optional[int] = None
+    sample_steps: int = 20
+    #: at most this many test and validation clips in a text row (quick checks)
+    limit: Optional[int] = None
 
 
 @dataclass
@@ -126,6 +136,7 @@ class ExperimentConfig:
     text: TextConfig = field(default_factory=TextConfig)
     music: MusicConfig = field(default_factory=MusicConfig)
     text2motion: Text2MotionConfig = field(default_factory=Text2MotionConfig)
+    music2dance: Music2DanceConfig = field(default_factory=Music2DanceConfig)
 
 
 def _load_group(group: str, name: str) -> dict:
@@ -205,6 +216,12 @@ def compose(argv: list[str], stage: str = "pretrain") -> ExperimentConfig:
             raise ConfigError(f"unknown key {bad[0]!r}; valid top-level keys: {sorted(k for k in cfg.keys())}")
         cfg = _merge(cfg, over, "overrides")
     out: ExperimentConfig = OmegaConf.to_object(cfg)
+    if "data" in picks and isinstance(exp_data.get("sources"), dict):
+        # data= on the command line picks the sources: the experiment's options for the others do not apply
+        from mofusion.data.config import parse_selection
+
+        chosen = set(parse_selection(picks["data"]))
+        exp_data = {**exp_data, "sources": {k: v for k, v in exp_data["sources"].items() if k in chosen}}
     try:
         out.data = compose_data(defaults.get("data", "builtin"), data_over, base=exp_data)
     except MoFusionError as e:

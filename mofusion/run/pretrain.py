@@ -91,7 +91,7 @@ def generate(ckpt: str, prompts: list[str], seconds: float | None, num: int, gui
              window_seconds: float | None = None, overlap_seconds: float = 1.0) -> tuple[list[Path], float]:
     """``mofusion generate``: ``num`` clips per prompt (or ``num`` clips of the song alone), ``seconds`` long
     (None with ``music``: the whole song, in one window), from a text- and / or music-trained pretraining
-    or a text-to-motion checkpoint, in one batch; returns (BVH paths, seconds of wall time per clip).
+    or a text-to-motion or music-to-dance checkpoint, in one batch; returns (BVH paths, seconds of wall time per clip).
 
     ``gamma``: alternating control, the prompts coarse and the fine signal ``fine_prompts`` (one, or one
     per prompt) or else the music. ``window_seconds``: longer clips go in overlapping windows of that length,
@@ -111,8 +111,9 @@ def generate(ckpt: str, prompts: list[str], seconds: float | None, num: int, gui
     for i, p in enumerate(prompts):
         if not p.strip():
             raise MoFusionError(f"prompt {i + 1} is empty")
-    module = load_stage(ckpt, expect=("pretrain", "finetune_text2motion"),
-                        hint="mofusion generate needs a text- or music-trained pretraining or a text-to-motion checkpoint")
+    module = load_stage(ckpt, expect=("pretrain", "finetune_text2motion", "finetune_music2dance"),
+                        hint="mofusion generate needs a text- or music-trained pretraining, or a text-to-motion or "
+                        "music-to-dance checkpoint")
     if prompts and "text" not in module.encoders:
         raise MoFusionError(f"{ckpt}: trained without text (text.enabled=false); train with text.enabled=true")
     if music and "music" not in module.encoders:

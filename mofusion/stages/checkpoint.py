@@ -37,7 +37,8 @@ META_KEYS = ("format", "stage", "codec_version", "feature_spec", "skeleton", "fp
 STAGES: dict[str, type] = {}
 #: the modules that define the built-in stages (imported on first use of the registry)
 BUILTIN_STAGE_MODULES = ("mofusion.stages.pretrain", "mofusion.stages.adapter_warmup",
-                         "mofusion.stages.finetune_inbetween", "mofusion.stages.finetune_text2motion")
+                         "mofusion.stages.finetune_inbetween", "mofusion.stages.finetune_text2motion",
+                         "mofusion.stages.finetune_music2dance")
 
 
 def register_stage(name: str):

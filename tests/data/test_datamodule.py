@@ -291,3 +291,20 @@ def test_clip_mode_music_mask_follows_each_clip(tmp_path):
                 assert not cond.music_mask[k, real:].any()
             else:
                 assert not cond.music_mask[k].any()
+
+
+def test_options_for_a_source_nobody_selected_are_an_error_not_dropped():
+    """An experiment naming options for a source its data selection leaves out used to lose them silently."""
+    from mofusion.data.config import compose_data
+    from mofusion.errors import DataError
+
+    with pytest.raises(DataError, match=r"options for \['builtin'\], which are not selected"):
+        compose_data("bandai", [], base={"sources": {"builtin": {"num_clips": 5}, "bandai": {}}})
+    cfg = compose_data("builtin,bandai", [], base={"sources": {"builtin": {"num_clips": 5}, "bandai": {"weight": 2.0}}})
+    assert cfg.sources["builtin"].num_clips == 5 and cfg.sources["bandai"].weight == 2.0
+    from mofusion.run.config import compose
+
+    # data= on the command line picks the sources: the experiment's options for the others do not apply
+    assert set(compose(["experiment=pretrain_joint", "data=builtin"]).data.sources) == {"builtin"}
+    j = compose(["experiment=pretrain_joint"])
+    assert set(j.data.sources) == {"builtin", "bandai"} and j.music.enabled and j.text.enabled

@@ -84,3 +84,104 @@ def test_physical_foot_contact_by_hand():
     m = PhysicalFootContact()
     m.update([skate, torch.as_tensor(planted)], FPS)
     assert float(m.compute()) == pytest.approx(expect / 2, rel=1e-5)
+
+
+# ------------------------------------------------------------------ AIST++ kinetic and geometric features
+from mofusion.metrics import dance as Dm  # noqa: E402
+
+
+def _kinetic_oracle(P, fps, w=2):
+    """A frame-by-frame transcription of fairmotion's KineticFeatures (the acceleration corrected)."""
+    dt, N, J = 1 / fps, len(P), P.shape[1]
+    out = []
+    for j in range(J):
+        kh = kv = ke = 0.0
+        for i in range(1, N):
+            d, c = np.zeros(3), 0
+            for o in range(-w, w + 1):
+                if i + o - 1 < 0 or i + o >= N:
+                    continue
+                d += P[i + o, j] - P[i + o - 1, j]
+                c += 1
+            v = d / (c * dt)
+            kh += v[0] ** 2 + v[2] ** 2
+            kv += v[1] ** 2
+            a, c = np.zeros(3), 0
+            for o in range(-w, w + 1):
+                if i + o - 1 < 0 or i + o + 1 >= N:
+                    continue
+                a += (P[i + o + 1, j] - 2 * P[i + o, j] + P[i + o - 1, j]) / dt ** 2
+                c += 1
+            ke += np.linalg.norm(a / c) if c else 0.0
+        out += [kh / (N - 1), kv / (N - 1), ke / (N - 1)]
+    return np.array(out)
+
+
+def test_kinetic_features_match_the_frame_by_frame_reference():
+    rng = np.random.default_rng(0)
+    P = np.cumsum(rng.normal(0, 0.01, (40, 22, 3)), axis=0)
+    np.testing.assert_allclose(Dm.kinetic_features(P, 30.0), _kinetic_oracle(P, 30.0), rtol=1e-5, atol=1e-6)
+
+
+def test_kinetic_features_of_uniform_motion_by_hand():
+    t = np.arange(30) / 30.0
+    v = np.array([0.3, -0.2, 0.4])  # m/s
+    P = np.zeros((30, 22, 3)) + t[:, None, None] * v
+    k = Dm.kinetic_features(P, 30.0).reshape(22, 3)
+    np.testing.assert_allclose(k[:, 0], 0.3 ** 2 + 0.4 ** 2, rtol=1e-5)
+    np.testing.assert_allclose(k[:, 1], 0.2 ** 2, rtol=1e-5)
+    np.testing.assert_allclose(k[:, 2], 0.0, atol=1e-4)
+
+
+def _pose(lying=False):
+    """The canonical rest pose (T-pose) in metres, standing, or rotated to lie face up along z."""
+    from mofusion.skeleton.canonical import canonical_skeleton
+
+    sk = canonical_skeleton()
+    p = np.zeros((22, 3))
+    for j, par in enumerate(sk.parents):
+        p[j] = sk.offsets[j] if par < 0 else p[par] + sk.offsets[j]
+    p[:, 1] -= p[:, 1].min()
+    if lying:
+        p = p[:, [0, 2, 1]] * [1, 1, -1]
+    return p
+
+
+def test_geometric_features_by_hand():
+    still = np.repeat(_pose()[None], 10, 0)
+    g = Dm.geometric_features(still, 30.0)
+    assert g.shape == (32,)
+    names = {"fast_rwrist": 12, "fast_lwrist": 13, "fast_root": 31, "lying": 28, "rknee_bent": 19, "lwrist_low": 30}
+    for k in ("fast_rwrist", "fast_lwrist", "fast_root", "lying"):
+        assert g[names[k]] == 0.0, k
+    assert g[names["rknee_bent"]] == 0.0  # the straight leg's hip-knee-ankle angle is 180 degrees, outside (0, 110)
+    assert g[names["lwrist_low"]] == 0.0  # T-pose wrists are far above 1.2 humerus lengths
+    lying = np.repeat(_pose(lying=True)[None], 10, 0)
+    assert Dm.geometric_features(lying, 30.0)[names["lying"]] == 1.0
+    assert Dm.geometric_features(lying, 30.0)[names["lwrist_low"]] == 1.0
+    moving = still + (np.arange(10) / 30.0 * 2.0)[:, None, None] * np.array([1.0, 0, 0])  # 2 m/s, over 2.3 hl/s
+    gm = Dm.geometric_features(moving, 30.0)
+    assert gm[names["fast_root"]] == 1.0 and gm[names["fast_rwrist"]] == 1.0
+
+
+def test_feature_fid_and_diversity():
+    rng = np.random.default_rng(1)
+    real = [np.cumsum(rng.normal(0, 0.01, (40, 22, 3)), 0) for _ in range(6)]
+    fid = Dm.DanceFID("kinetic")
+    fid.update(real, 30.0, real=True)
+    fid.update(real, 30.0)
+    assert float(fid.compute()) == pytest.approx(0.0, abs=1e-5)
+    fast = [r * 3 for r in real]
+    fid2 = Dm.DanceFID("kinetic")
+    fid2.update(real, 30.0, real=True)
+    fid2.update(fast, 30.0)
+    assert float(fid2.compute()) > 10
+    div = Dm.DanceDiversity("geometric")
+    div.update(real, 30.0, real=True)
+    div.update(real[:3], 30.0)
+    feats = Dm.normalise_features(np.stack([Dm.geometric_features(r, 30) for r in real]),
+                                  np.stack([Dm.geometric_features(r, 30) for r in real[:3]]))[1]
+    d = [np.linalg.norm(feats[a] - feats[b]) for a in range(3) for b in range(a + 1, 3)]
+    assert float(div.compute()) == pytest.approx(np.mean(d), rel=1e-5)
+    with pytest.raises(ValueError, match="at least 2 real"):
+        Dm.DanceFID("geometric").compute()

@@ -1,0 +1,130 @@
+"""Music-to-dance: Beat Alignment Score (both variants), PFC, FID_k / FID_g and Div_k / Div_g, with rows
+for the ground truth, the model unconditioned, the model with shuffled music and the model; long songs
+in in-painted against independent windows; and alternating control of text and music (the gamma curve).
+
+Held-out synthetic songs are made on the fly at tempos 75/80/150/160 bpm and first beats at 0.05/0.8 s
+(training draws: 90-140 bpm, 0.2-0.6 s); the real songs are the shared ones (never trained on). Intervals
+are bootstraps clustered by song (by prompt for content recognition). See
+mofusion/evaluation/music_benchmark.py and benchmarks/README.md (music-to-dance).
+
+Usage: python benchmarks/music2dance.py --ckpt PATH [--k 4] [--guidance 1,2.5] [--steps 20]
+       [--real-root ../shared/data/music] [--long-seconds 30 --window-seconds 8 --overlap-seconds 2]
+       [--mix-ckpt PATH --gammas 0.5,1,2,4 --mix-guidance 2.5] [--loggers csv] [--out outputs/music2dance.md]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+from pathlib import Path
+
+
+def _floats(s: str) -> list[float]:
+    return [float(x) for x in s.split(",") if x.strip()]
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--ckpt", required=True, help="a music-trained checkpoint (finetune_music2dance or pretrain)")
+    ap.add_argument("--k", type=int, default=4, help="samples per song")
+    ap.add_argument("--seconds", type=float, default=8.0, help="dance length")
+    ap.add_argument("--guidance", default="1,2.5", help="model rows' guidance scales")
+    ap.add_argument("--steps", type=int, default=20, help="respaced sampling steps")
+    ap.add_argument("--reference", type=int, default=48, help="size of FID's synthetic reference set")
+    ap.add_argument("--real-root", default=None, help="folder of real songs (default: ../shared/data/music if present)")
+    ap.add_argument("--no-real", action="store_true", help="skip the real songs")
+    ap.add_argument("--long-seconds", type=float, default=30.0, help="length of the long-song join test (0: skip)")
+    ap.add_argument("--window-seconds", type=float, default=8.0)
+    ap.add_argument("--overlap-seconds", type=float, default=2.0)
+    ap.add_argument("--mix-ckpt", default=None, help="a text- and music-trained checkpoint for alternating control")
+    ap.add_argument("--gammas", default="0.5,1,2,4")
+    ap.add_argument("--mix-guidance", type=float, default=2.5)
+    ap.add_argument("--boots", type=int, default=1000)
+    ap.add_argument("--classifier-steps", type=int, default=None, help="evaluator training steps (tests)")
+    ap.add_argument("--mix-limit", type=int, default=None, help="at most this many prompts per set (tests)")
+    ap.add_argument("--loggers", default="csv", help="comma list of csv, tensorboard, wandb (offline), none")
+    ap.add_argument("--log-dir", default="outputs/benchmarks")
+    ap.add_argument("--out", default="outputs/music2dance.md")
+    args = ap.parse_args(argv)
+    from dataclasses import replace
+
+    from mofusion.evaluation import music_benchmark as mb
+    from mofusion.evaluation.loggers import benchmark_loggers, log_rows
+    from mofusion.utils.io import atomic_write_text
+
+    for flag, p in (("--ckpt", args.ckpt), ("--mix-ckpt", args.mix_ckpt)):
+        if p and not Path(p).is_file():
+            raise SystemExit(f"{flag} {p}: no checkpoint file")
+    real_root = args.real_root
+    if real_root is None and not args.no_real:
+        default = Path(os.environ.get("MOFUSION_SHARED_DATA", Path(__file__).resolve().parents[1] / ".." / "shared" / "data")) / "music"
+        real_root = str(default) if default.is_dir() else None
+    if args.no_real:
+        real_root = None
+    try:
+        loggers = benchmark_loggers(args.loggers, args.log_dir, "music2dance")
+        guidance, gammas = tuple(_floats(args.guidance)), _floats(args.gammas)
+    except ValueError as e:
+        raise SystemExit(str(e)) from None
+    opts = mb.MusicBenchmarkOptions(seconds=args.seconds, k=args.k, guidance=guidance, steps=args.steps,
+                                    reference=args.reference, real_root=real_root, boots=args.boots)
+    results = mb.music_benchmark(args.ckpt, opts)
+    parts = ["## Music-to-dance", "", mb.markdown(results)]
+    if args.long_seconds > 0:
+        if real_root:
+            song = mb.shared_songs(real_root, args.long_seconds, opts.real_start)[0]
+        else:
+            song = mb.synthetic_songs(mb.HELD_OUT_BPM[:1], mb.HELD_OUT_OFFSETS[:1], args.long_seconds, "long")[0]
+        j = mb.long_sequence_joins(args.ckpt, song, args.window_seconds, args.overlap_seconds, args.k, args.steps)
+        results["long"] = j
+        parts += ["## Long songs in windows", "",
+                  f"{j['song']}, {j['seconds']:.0f} s in {j['window_s']:g} s windows with {j['overlap_s']:g} s overlap "
+                  f"({j['joins']} joins), {args.k} samples; joint acceleration (m/s^2) at the joins and inside:", "",
+                  "| windows | at joins | inside | ratio |", "| --- | --- | --- | --- |"]
+        for name in ("inpainted", "independent"):
+            r = j[name]
+            parts.append(f"| {name} | {r['at_joins']:.2f} | {r['inside']:.2f} | {r['ratio']:.2f} |")
+        parts.append("")
+    if args.mix_ckpt:
+        from mofusion.evaluation import recognition as R
+        from mofusion.evaluation.text2motion import bandai_labelled_clips
+
+        ev, skel = bandai_labelled_clips("bandai_evaluator")
+        cls = R.ClassifierConfig() if args.classifier_steps is None else replace(R.ClassifierConfig(),
+                                                                                steps=args.classifier_steps)
+        recognizer = R.train_classifier(ev["train"], skel, cls)
+        contents, styles = recognizer.scored_contents, recognizer.scored_styles
+        limit = args.mix_limit or len(contents)
+        sampler = mb.DanceSampler(args.mix_ckpt, guidance=args.mix_guidance, steps=args.steps)
+        val_songs = mb.synthetic_songs(mb.VAL_BPM, mb.VAL_OFFSETS, args.seconds, "validation")
+        val = mb.mixing_rows(sampler, recognizer, mb.mixing_prompts(contents, styles, 1)[:limit], val_songs, gammas,
+                             seed=1, boots=args.boots)
+        gamma = mb.choose_gamma(val["rows"], gammas)
+        test_songs = mb.shared_songs(real_root, args.seconds, opts.real_start) if real_root else \
+            mb.synthetic_songs(mb.HELD_OUT_BPM, mb.HELD_OUT_OFFSETS, args.seconds, "synthetic")
+        test = mb.mixing_rows(sampler, recognizer, mb.mixing_prompts(contents, styles, 0)[:limit], test_songs, gammas,
+                              seed=0, boots=args.boots)
+        test["chosen_gamma"] = gamma
+        test["passes"] = mb.mixing_passes(test["rows"][f"gamma={gamma:g}"])
+        results["mixing"] = {"validation": val, "test": test, "guidance": args.mix_guidance}
+        parts += ["## Alternating control: text coarse, music fine", "",
+                  f"Validation ({len(val_songs)} synthetic songs at {', '.join(f'{b:g}' for b in mb.VAL_BPM)} bpm):", "",
+                  mb.mixing_markdown(val), "", f"gamma = {gamma:g} chosen on validation. Test:", "",
+                  mb.mixing_markdown(test), "",
+                  f"At gamma = {gamma:g} the bars {'hold' if test['passes'] else 'do not all hold'}.", ""]
+    table = "\n".join(parts)
+    print(table)
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(out, table + "\n")
+    js = out.with_suffix(".json")
+    atomic_write_text(js, json.dumps(results, indent=1, default=float))
+    log_rows(loggers, mb.flat_metrics(results), {"ckpt": args.ckpt, "k": args.k, "steps": args.steps,
+                                                 "mix_ckpt": args.mix_ckpt or ""})
+    print(f"table: {out}, json: {js} ({results['wall_s']:.0f} s for the dance rows)")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

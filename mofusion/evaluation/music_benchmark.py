@@ -1,0 +1,504 @@
+"""The music-to-dance benchmark and the text-and-music mixing benchmark (alternating control).
+
+**Songs.** Held-out synthetic songs are made on the fly by the built-in corpus's beat synthesiser
+(:func:`mofusion.data.procedural.synth_beats`) at tempos and first-beat offsets outside the training
+draws (training: 90-140 bpm, first beat at 0.2-0.6 s; :data:`HELD_OUT_BPM`, :data:`HELD_OUT_OFFSETS`);
+validation songs (for choosing gamma) use other out-of-range values (:data:`VAL_BPM`, :data:`VAL_OFFSETS`).
+The real songs are the shared CC-BY / public-domain ones (``../shared/data/music``), never used in
+training, cropped to the benchmark's length from ``real_start`` seconds in.
+
+**Beats.** A synthetic song's music beats are the synthesiser's own beat times (its kicks). A real song's
+are librosa's (the features' one-hot beat column, :mod:`mofusion.formats.music`, on the 30-frames-a-second
+analysis grid), as AIST++ scores against extracted beats. librosa is not used for the synthetic songs
+because it locks onto their off-beat clicks or doubles their tempo on some of them (at 120 bpm its beats
+sit half a beat late; at 80 bpm it finds 21 beats in 8 s for 11), which would score a perfect dance low.
+
+**Motion.** Every motion is scored at 30 fps on the canonical skeleton (metres): the model's samples (and
+the ground truth, generated at the model's rate) are linearly upsampled from 12.5 fps, so both pass the
+same resampling. The ground truth of a synthetic song is the built-in generator's dance at that song's
+tempo and offset (its other parameters drawn per sample); real songs have none.
+
+**Rows.** ground truth (synthetic songs), the model unconditioned (w = 0: the music is ignored), the model
+with shuffled music (each dance scored against another song's beats: a cyclic shift within the song
+group), and the model. Metrics: both Beat Alignment Score variants and PFC per sample; FID_k, FID_g,
+Div_k, Div_g over the row's set, against a reference set of the built-in corpus's synthetic dances at
+training draws (the only dance reference this repository has; the ``aistpp`` source gives AIST++'s to
+users with the release). Intervals: 95% percentile bootstrap over songs (clusters: a song's samples
+move together); differences are paired by song.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, Sequence
+
+import numpy as np
+import torch
+
+from mofusion.evaluation.resample import upsample
+from mofusion.metrics.dance import (DanceDiversity, DanceFID, beat_alignment, kinematic_beats,
+                                    physical_foot_contact)
+
+FPS = 30.0
+#: held-out test tempos (bpm) and first-beat offsets (s): outside the training draws 90-140 bpm, 0.2-0.6 s
+HELD_OUT_BPM = (75.0, 80.0, 150.0, 160.0)
+HELD_OUT_OFFSETS = (0.05, 0.8)
+#: validation songs (choosing gamma): other out-of-range values
+VAL_BPM = (85.0, 145.0)
+VAL_OFFSETS = (0.1, 0.7)
+#: the feet of the canonical skeleton for PFC: L_ankle, L_foot, R_ankle, R_foot
+FEET = (7, 10, 8, 11)
+
+
+@dataclass
+class Song:
+    """A song cropped to the benchmark's length: mono waveform at ``sr`` Hz; ``group`` "synthetic",
+    "validation" or "real"; ``bpm`` / ``offset`` for the synthetic ones (None for real songs)."""
+
+    name: str
+    group: str
+    waveform: np.ndarray
+    sr: int
+    bpm: float | None = None
+    offset: float | None = None
+    #: the beat times (s) where they are known (synthetic songs)
+    true_beats: np.ndarray | None = None
+    _cache: dict = field(default_factory=dict, repr=False)
+
+    @property
+    def seconds(self) -> float:
+        return self.waveform.size / float(self.sr)
+
+    def features(self, fps: float) -> np.ndarray:
+        """(N, 35) AIST++ music features at ``fps`` (:func:`mofusion.formats.music.music_features`)."""
+        from mofusion.formats.music import MusicFeatureOptions, music_features
+
+        if fps not in self._cache:
+            self._cache[fps] = music_features(self.waveform, self.sr, MusicFeatureOptions(fps=fps), name=self.name)
+        return self._cache[fps]
+
+    def beats(self) -> np.ndarray:
+        """Music beat times (s): the known ones, else librosa's on the 30-frames-a-second analysis grid."""
+        from mofusion.formats.music import BEATS
+
+        if self.true_beats is not None:
+            return np.asarray(self.true_beats, dtype=np.float64)
+        return np.flatnonzero(self.features(FPS)[:, BEATS] > 0.5) / FPS
+
+
+def synthetic_songs(bpms: Sequence[float], offsets: Sequence[float], seconds: float, group: str) -> list[Song]:
+    """The built-in corpus's click-and-kick tracks at every (bpm, offset)."""
+    from mofusion.data.procedural import AUDIO_SR, synth_beats
+
+    out = []
+    for b in bpms:
+        for o in offsets:
+            wave, beats = synth_beats(seconds, b, o)
+            out.append(Song(f"{group}_{b:g}bpm_{o:g}s", group, wave, AUDIO_SR, b, o, beats))
+    return out
+
+
+def shared_songs(root: str | Path, seconds: float, start: float = 10.0) -> list[Song]:
+    """The real songs of ``root`` (every audio file libsndfile reads), each cropped to ``seconds`` from
+    ``start`` s (from 0 where the song is shorter)."""
+    from mofusion.formats.audio import read_audio
+
+    out = []
+    for p in sorted(Path(root).iterdir()):
+        if p.suffix.lower() not in (".ogg", ".wav", ".flac", ".mp3"):
+            continue
+        y, sr = read_audio(p)
+        a = int(start * sr) if y.size >= int((start + seconds) * sr) else 0
+        out.append(Song(p.stem, "real", np.asarray(y[a: a + int(round(seconds * sr))], dtype=np.float32), sr))
+    if not out:
+        raise FileNotFoundError(f"{root}: no audio files")
+    return out
+
+
+def _dance(bpm: float | None, offset: float | None, seconds: float, index: int, seed: int, fps: float) -> np.ndarray:
+    """A built-in dance (training-draw parameters, tempo and offset replaced where given), generated at
+    ``fps`` and upsampled to 30 fps: joint positions (M, 22, 3) metres."""
+    from mofusion.data import procedural as P
+
+    spec = P.clip_spec(index, seed, kinds=("dance",))
+    params = dict(spec.params)
+    if bpm is not None:
+        params["bpm"], params["offset"] = float(bpm), float(offset)
+    clip = P.generate(P.ClipSpec(index, "dance", float(seconds), params), fps=fps)
+    x = clip.motion.positions().numpy().astype(np.float64)
+    return x if abs(fps - FPS) < 1e-9 else upsample(x, fps, FPS)
+
+
+def ground_truth(songs: Sequence[Song], k: int, fps: float = 12.5, seed: int = 7) -> list[list[np.ndarray]]:
+    """``k`` built-in dances per synthetic song at its tempo and offset (other parameters drawn per sample)."""
+    return [[_dance(s.bpm, s.offset, s.seconds, 10_000 * i + j, seed, fps) for j in range(k)]
+            for i, s in enumerate(songs)]
+
+
+def reference_dances(n: int, seconds: float, fps: float = 12.5, seed: int = 11) -> list[np.ndarray]:
+    """FID's reference set: ``n`` built-in dances at training draws (tempo 90-140 bpm, offset 0.2-0.6 s)."""
+    return [_dance(None, None, seconds, i, seed, fps) for i in range(n)]
+
+
+class DanceSampler:
+    """A music- (and text-) trained checkpoint or stage module as a dance method: samples at its frame rate
+    with ``steps`` respaced steps and classifier-free guidance ``guidance``, decoded by FK, upsampled to 30
+    fps. bf16 autocast where bf16 is fast (:func:`mofusion.utils.hardware.bf16_is_fast`)."""
+
+    def __init__(self, ckpt, guidance: float = 1.0, steps: int | None = 20, bf16: bool | None = None):
+        from mofusion.stages.checkpoint import load_stage
+        from mofusion.utils.hardware import bf16_is_fast
+
+        self.module = ckpt if not isinstance(ckpt, (str, Path)) else load_stage(
+            ckpt, expect=("pretrain", "finetune_music2dance"), hint="the music benchmark needs a music-trained checkpoint")
+        if "music" not in self.module.encoders:
+            raise ValueError(f"{ckpt}: trained without music (music.enabled=false)")
+        self.guidance, self.steps = float(guidance), steps
+        self.fps = float(self.module.meta["fps"])
+        self.bf16 = bf16_is_fast("cpu")[0] if bf16 is None else bool(bf16)
+
+    def _music(self, songs: Sequence[Song], k: int) -> tuple[torch.Tensor, torch.Tensor, int]:
+        feats = [s.features(self.fps) for s in songs]
+        n = min(f.shape[0] for f in feats)
+        F = torch.from_numpy(np.stack([f[:n] for f in feats for _ in range(k)]))
+        return F, torch.ones(F.shape[:2], dtype=torch.bool), n
+
+    def generate(self, songs: Sequence[Song], k: int, seed: int, use_music: bool = True,
+                 text: Sequence[str] | None = None, gamma: float | None = None,
+                 guidance: float | None = None) -> list[list[np.ndarray]]:
+        """``k`` dances per song (its length), 30 fps. ``use_music=False``: unconditioned on the music (w = 0 for
+        it). ``text`` (one prompt per song): text-conditioned; with ``gamma``, alternating control with
+        the text coarse and the music fine (:class:`~mofusion.tasks.alternating.AlternatingControl`)."""
+        from mofusion.motion.features import decode
+
+        F, M, n = self._music(songs, k)
+        g = torch.Generator().manual_seed(int(seed))
+        w = self.guidance if guidance is None else float(guidance)
+        prompts = None if text is None else [t for t in text for _ in range(k)]
+        kw: dict = {"text": prompts, "guidance": w}
+        if gamma is not None:
+            if prompts is None:
+                raise ValueError("alternating control needs a text prompt per song (the coarse signal)")
+            kw.update(fine_music=(F, M), gamma=float(gamma), alternation_seed=int(seed))
+        elif use_music:
+            kw["music"] = (F, M)
+        elif prompts is None:
+            kw["guidance"] = 1.0  # nothing to guide: the unconditional model
+        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=self.bf16):
+            x = self.module.sample(len(songs) * k, n, steps=self.steps, generator=g, **kw)
+        skel = self.module.skeleton
+        flat = [upsample(decode(xi.double(), skel, self.fps).positions().numpy(), self.fps, FPS) for xi in x.float()]
+        return [flat[i * k:(i + 1) * k] for i in range(len(songs))]
+
+
+# --------------------------------------------------------------------------------------------- scoring
+@dataclass
+class DanceScores:
+    """Per sample: its song's index, both BAS variants (against ``beats_of``'s song) and PFC."""
+
+    song: np.ndarray
+    bas_kinematic: np.ndarray
+    bas_music: np.ndarray
+    pfc: np.ndarray
+    positions: list[np.ndarray]
+
+
+def score_dances(samples: list[list[np.ndarray]], beats: Sequence[np.ndarray],
+                 beats_of: Sequence[int] | None = None, sigma: float = 0.1) -> DanceScores:
+    """Score song i's samples against the beats of song ``beats_of[i]`` (default: its own)."""
+    song, bk, bm, pfc, pos = [], [], [], [], []
+    for i, group in enumerate(samples):
+        mb = beats[i if beats_of is None else beats_of[i]]
+        for x in group:
+            kb = kinematic_beats(x, FPS)
+            song.append(i)
+            bk.append(beat_alignment(kb, mb, sigma, "kinematic"))
+            bm.append(beat_alignment(kb, mb, sigma, "music"))
+            pfc.append(physical_foot_contact(x, FPS, FEET))
+            pos.append(x)
+    return DanceScores(np.array(song), np.array(bk), np.array(bm), np.array(pfc), pos)
+
+
+def shuffled(n: int) -> list[int]:
+    """A derangement of n songs (each scored against the next one's beats), n >= 2."""
+    if n < 2:
+        raise ValueError("shuffled music needs at least 2 songs")
+    return [(i + 1) % n for i in range(n)]
+
+
+METRICS = ("bas_kinematic", "bas_music", "pfc")
+
+
+def _per_song(s: DanceScores, key: str, n: int) -> np.ndarray:
+    v = getattr(s, key)
+    return np.array([v[s.song == i].mean() for i in range(n)])
+
+
+def summarize_dances(s: DanceScores, reference: Sequence[np.ndarray] | None, boots: int = 1000,
+                     seed: int = 0) -> dict:
+    """Means with song-clustered bootstrap intervals; FID_k / FID_g / Div_k / Div_g against ``reference``."""
+    n = int(s.song.max()) + 1
+    rng = np.random.default_rng(seed)
+    draws = rng.integers(0, n, (boots, n))
+    out: dict = {"samples": int(len(s.song)), "songs": n}
+    for key in METRICS:
+        per = _per_song(s, key, n)
+        out[key] = float(per.mean())
+        out[f"{key}_ci"] = [float(np.percentile(per[draws].mean(1), q)) for q in (2.5, 97.5)]
+    if reference is not None and len(s.positions) >= 2:
+        for kind, tag in (("kinetic", "k"), ("geometric", "g")):
+            fid, div = DanceFID(kind), DanceDiversity(kind)
+            for m in (fid, div):
+                m.update(list(reference), FPS, real=True)
+                m.update(s.positions, FPS)
+            out[f"fid_{tag}"] = float(fid.compute())
+            out[f"div_{tag}"] = float(div.compute())
+    return out
+
+
+def paired_song_difference(a: DanceScores, b: DanceScores, key: str, boots: int = 1000, seed: int = 0) -> dict:
+    """Mean of ``a`` minus ``b`` in ``key`` with a bootstrap interval over songs (paired: the same songs)."""
+    n = int(a.song.max()) + 1
+    d = _per_song(a, key, n) - _per_song(b, key, n)
+    rng = np.random.default_rng(seed)
+    bs = d[rng.integers(0, n, (boots, n))].mean(1)
+    return {"diff": float(d.mean()), "ci": [float(np.percentile(bs, q)) for q in (2.5, 97.5)]}
+
+
+# --------------------------------------------------------------------------------------------- the benchmark
+@dataclass
+class MusicBenchmarkOptions:
+    """``seconds``: dance length; ``k``: samples per song; ``guidance``: the model rows' scales; ``steps``:
+    respaced sampling steps; ``reference``: size of FID's reference set; ``real_root``: the shared songs
+    (None: skipped); ``real_start``: where their crops begin (s)."""
+
+    seconds: float = 8.0
+    k: int = 4
+    guidance: tuple[float, ...] = (1.0, 2.5)
+    steps: int | None = 20
+    reference: int = 48
+    real_root: str | None = None
+    real_start: float = 10.0
+    seed: int = 0
+    boots: int = 1000
+
+
+def music_benchmark(ckpt, opts: MusicBenchmarkOptions, log: Callable[[str], None] = print) -> dict:
+    """Every row on the held-out synthetic songs and (with ``real_root``) the shared real songs:
+    ``{group: {"rows": {row: summary}, "diffs": {...}}}``, plus the wall time."""
+    import time
+
+    t0 = time.perf_counter()
+    sampler = DanceSampler(ckpt, steps=opts.steps)
+    groups = {"synthetic": synthetic_songs(HELD_OUT_BPM, HELD_OUT_OFFSETS, opts.seconds, "synthetic")}
+    if opts.real_root:
+        groups["real"] = shared_songs(opts.real_root, opts.seconds, opts.real_start)
+    reference = reference_dances(opts.reference, opts.seconds, sampler.fps)
+    out: dict = {"options": {**opts.__dict__, "guidance": list(opts.guidance)}}
+    for gname, songs in groups.items():
+        beats = [s.beats() for s in songs]
+        rows: dict[str, DanceScores] = {}
+        if gname == "synthetic":
+            rows["ground truth"] = score_dances(ground_truth(songs, opts.k, sampler.fps), beats)
+        rows["unconditioned (w=0)"] = score_dances(sampler.generate(songs, opts.k, opts.seed, use_music=False), beats)
+        models = {}
+        for w in opts.guidance:
+            samples = sampler.generate(songs, opts.k, opts.seed, guidance=w)
+            models[w] = samples
+            rows[f"model w={w:g}"] = score_dances(samples, beats)
+            rows[f"model w={w:g}, shuffled music"] = score_dances(samples, beats, shuffled(len(songs)))
+        summary = {name: summarize_dances(s, reference, opts.boots, opts.seed) for name, s in rows.items()}
+        diffs = {}
+        for w in opts.guidance:
+            m = rows[f"model w={w:g}"]
+            for key in ("bas_kinematic", "bas_music"):
+                diffs[f"w={w:g} minus shuffled, {key}"] = paired_song_difference(
+                    m, rows[f"model w={w:g}, shuffled music"], key, opts.boots, opts.seed)
+                diffs[f"w={w:g} minus unconditioned, {key}"] = paired_song_difference(
+                    m, rows["unconditioned (w=0)"], key, opts.boots, opts.seed)
+        out[gname] = {"songs": [s.name for s in songs], "rows": summary, "diffs": diffs}
+        log(f"{gname}: {len(songs)} songs x {opts.k} samples scored ({time.perf_counter() - t0:.0f} s so far)")
+    out["wall_s"] = time.perf_counter() - t0
+    return out
+
+
+def long_sequence_joins(ckpt, song: Song, window_seconds: float, overlap_seconds: float, k: int = 4,
+                        steps: int | None = 20, seed: int = 0) -> dict:
+    """In-painted windows against independent ones on one long song: the joint acceleration at the joins
+    and inside the windows (m/s^2, at the model's rate), and the ratio (1 = no visible join)."""
+    from mofusion.motion.features import decode
+    from mofusion.tasks.long import join_discontinuity, joins
+
+    sampler = DanceSampler(ckpt, steps=steps)
+    mod, fps = sampler.module, sampler.fps
+    F = torch.from_numpy(np.repeat(song.features(fps)[None], k, 0))
+    M = torch.ones(F.shape[:2], dtype=torch.bool)
+    N, W, O = F.shape[1], int(round(window_seconds * fps)), int(round(overlap_seconds * fps))
+    at = joins(N, W, O)
+    out = {"song": song.name, "seconds": song.seconds, "window_s": window_seconds, "overlap_s": overlap_seconds,
+           "joins": len(at)}
+    for name, indep in (("inpainted", False), ("independent", True)):
+        g = torch.Generator().manual_seed(seed)
+        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=sampler.bf16):
+            x = mod.sample_long(k, N, W, O, steps=steps, generator=g, music=(F, M), independent=indep)
+        res = [join_discontinuity(decode(xi.double(), mod.skeleton, fps).positions().numpy(), fps, at)
+               for xi in x.float()]
+        a, b = float(np.mean([r[0] for r in res])), float(np.mean([r[1] for r in res]))
+        out[name] = {"at_joins": a, "inside": b, "ratio": a / b}
+    return out
+
+
+def markdown(results: dict) -> str:
+    """The tables of :func:`music_benchmark`."""
+    lines = []
+    for gname in ("synthetic", "real"):
+        if gname not in results:
+            continue
+        g = results[gname]
+        lines += [f"**{gname} songs** ({len(g['songs'])}: {', '.join(g['songs'])}); "
+                  f"{results['options']['k']} samples each, {results['options']['seconds']:g} s:", "",
+                  "| row | BAS (kinematic) | BAS (music) | PFC | FID_k | FID_g | Div_k | Div_g |",
+                  "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+        for name, r in g["rows"].items():
+            def ci(key):
+                return f"{r[key]:.3f} [{r[key + '_ci'][0]:.3f}, {r[key + '_ci'][1]:.3f}]"
+            lines.append(f"| {name} | {ci('bas_kinematic')} | {ci('bas_music')} | {r['pfc']:.4f} | "
+                         f"{r.get('fid_k', float('nan')):.2f} | {r.get('fid_g', float('nan')):.2f} | "
+                         f"{r.get('div_k', float('nan')):.2f} | {r.get('div_g', float('nan')):.2f} |")
+        lines.append("")
+        for name, d in g["diffs"].items():
+            lines.append(f"* {name}: {d['diff']:+.3f} [{d['ci'][0]:+.3f}, {d['ci'][1]:+.3f}]")
+        lines.append("")
+    return "\n".join(lines)
+
+
+def flat_metrics(results: dict) -> dict[str, float]:
+    """``{group/row/metric: value}`` for the loggers."""
+    out = {}
+    for gname in ("synthetic", "real"):
+        for row, r in results.get(gname, {}).get("rows", {}).items():
+            for k, v in r.items():
+                if isinstance(v, float):
+                    out[f"{gname}/{row}/{k}"] = v
+    return out
+
+
+# --------------------------------------------------------------------------------------------- mixing
+#: the mixing benchmark's prompt styles: test pairs each dataset-2 content with one style in turn;
+#: validation with the style after it
+def mixing_prompts(contents: Sequence[str], styles: Sequence[str], shift: int = 0) -> list[tuple[str, str]]:
+    """(sentence, content) per content, its style cycling through ``styles`` from ``shift`` (Bandai-Namco's
+    sentence template, :func:`mofusion.data.sources.bandai.sentence`)."""
+    from mofusion.data.sources.bandai import sentence
+
+    return [(sentence(c, styles[(i + shift) % len(styles)]), c) for i, c in enumerate(contents)]
+
+
+@dataclass
+class MixScores:
+    """Per (prompt, song) pair: prompt and song indices, the recognised content, both BAS variants against
+    its own song and against the next song's (shuffled)."""
+
+    prompt: np.ndarray
+    song: np.ndarray
+    content_ok: np.ndarray
+    bas: dict[str, np.ndarray]
+    bas_shuffled: dict[str, np.ndarray]
+
+
+def _score_mix(samples: list[np.ndarray], pairs: list[tuple[int, int]], prompts, songs, recognizer,
+               max_seconds: float) -> MixScores:
+    beats = [s.beats() for s in songs]
+    n30 = int(np.floor(max_seconds * FPS + 1e-9)) + 1
+    _, content, _ = recognizer([x[:n30] for x in samples])
+    ok = np.array([content[i] == prompts[p][1] for i, (p, _) in enumerate(pairs)])
+    bas = {v: [] for v in ("kinematic", "music")}
+    shuf = {v: [] for v in ("kinematic", "music")}
+    nxt = shuffled(len(songs))
+    for x, (_, j) in zip(samples, pairs):
+        kb = kinematic_beats(x, FPS)
+        for v in bas:
+            bas[v].append(beat_alignment(kb, beats[j], 0.1, v))
+            shuf[v].append(beat_alignment(kb, beats[nxt[j]], 0.1, v))
+    return MixScores(np.array([p for p, _ in pairs]), np.array([j for _, j in pairs]), ok,
+                     {v: np.array(a) for v, a in bas.items()}, {v: np.array(a) for v, a in shuf.items()})
+
+
+def _boot(values: np.ndarray, cluster: np.ndarray, boots: int, seed: int) -> tuple[float, list[float]]:
+    """Mean over clusters (each cluster's mean) with a cluster-bootstrap 95% interval."""
+    ids = np.unique(cluster)
+    per = np.array([values[cluster == c].mean() for c in ids])
+    rng = np.random.default_rng(seed)
+    bs = per[rng.integers(0, len(ids), (boots, len(ids)))].mean(1)
+    return float(per.mean()), [float(np.percentile(bs, q)) for q in (2.5, 97.5)]
+
+
+def mixing_rows(sampler: DanceSampler, recognizer, prompts: list[tuple[str, str]], songs: Sequence[Song],
+                gammas: Sequence[float], seed: int = 0, boots: int = 1000, max_seconds: float = 5.12) -> dict:
+    """Text-only, music-only and alternating control (text coarse, music fine) at each gamma on every
+    (prompt, song) pair, one sample each: content recognition (clustered by prompt), BAS against the
+    pair's song and against a shuffled one (clustered by song), and the bars' ratios and differences."""
+    pairs = [(p, j) for p in range(len(prompts)) for j in range(len(songs))]
+    pair_songs = [songs[j] for _, j in pairs]
+    texts = [prompts[p][0] for p, _ in pairs]
+
+    def run(**kw) -> MixScores:
+        flat = [g[0] for g in sampler.generate(pair_songs, 1, seed, **kw)]
+        return _score_mix(flat, pairs, prompts, songs, recognizer, max_seconds)
+
+    scores = {"text only": run(text=texts, use_music=False), "music only": run()}
+    for g in gammas:
+        scores[f"gamma={g:g}"] = run(text=texts, gamma=g)
+    rows = {}
+    text_acc = scores["text only"].content_ok.mean()
+    music_bas = {v: scores["music only"].bas[v].mean() for v in ("kinematic", "music")}
+    for name, s in scores.items():
+        r: dict = {}
+        r["content_acc"], r["content_acc_ci"] = _boot(s.content_ok.astype(float), s.prompt, boots, seed)
+        for v in ("kinematic", "music"):
+            r[f"bas_{v}"], r[f"bas_{v}_ci"] = _boot(s.bas[v], s.song, boots, seed)
+            r[f"bas_{v}_shuffled"] = float(s.bas_shuffled[v].mean())
+            r[f"matched_minus_shuffled_{v}"] = dict(zip(("diff", "ci"), _boot(s.bas[v] - s.bas_shuffled[v], s.song,
+                                                                              boots, seed)))
+            r[f"minus_text_only_{v}"] = dict(zip(("diff", "ci"), _boot(s.bas[v] - scores["text only"].bas[v], s.song,
+                                                                       boots, seed)))
+            r[f"bas_{v}_of_music_only"] = float(s.bas[v].mean() / max(music_bas[v], 1e-9))
+        r["content_of_text_only"] = float(s.content_ok.mean() / max(text_acc, 1e-9))
+        rows[name] = r
+    return {"pairs": len(pairs), "prompts": [p for p, _ in prompts], "songs": [s.name for s in songs], "rows": rows}
+
+
+def mixing_passes(r: dict) -> bool:
+    """The issue's bars for one gamma row: content >= 70% of text-only's, both BAS variants >= 80% of
+    music-only's and above text-only's and above shuffled (intervals excluding 0)."""
+    return (r["content_of_text_only"] >= 0.7 and all(r[f"bas_{v}_of_music_only"] >= 0.8 for v in ("kinematic", "music"))
+            and all(r[f"minus_text_only_{v}"]["ci"][0] > 0 and r[f"matched_minus_shuffled_{v}"]["ci"][0] > 0
+                    for v in ("kinematic", "music")))
+
+
+def choose_gamma(rows: dict, gammas: Sequence[float]) -> float:
+    """The gamma whose worse margin over the two ratio bars (content / 0.7, BAS / 0.8, the weaker variant)
+    is largest, on validation."""
+    def margin(g):
+        r = rows[f"gamma={g:g}"]
+        return min(r["content_of_text_only"] / 0.7,
+                   min(r[f"bas_{v}_of_music_only"] for v in ("kinematic", "music")) / 0.8)
+    return max(gammas, key=margin)
+
+
+def mixing_markdown(res: dict) -> str:
+    lines = [f"{res['pairs']} (prompt, song) pairs, one sample each; songs: {', '.join(res['songs'])}", "",
+             "| row | content acc | of text-only | BAS kin | of music-only | BAS music | of music-only | "
+             "kin minus text-only | kin matched minus shuffled |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    for name, r in res["rows"].items():
+        def ci(k):
+            return f"{r[k]:.3f} [{r[k + '_ci'][0]:.3f}, {r[k + '_ci'][1]:.3f}]"
+
+        def d(k):
+            return f"{r[k]['diff']:+.3f} [{r[k]['ci'][0]:+.3f}, {r[k]['ci'][1]:+.3f}]"
+        lines.append(f"| {name} | {ci('content_acc')} | {r['content_of_text_only']:.0%} | {ci('bas_kinematic')} | "
+                     f"{r['bas_kinematic_of_music_only']:.0%} | {ci('bas_music')} | {r['bas_music_of_music_only']:.0%} | "
+                     f"{d('minus_text_only_kinematic')} | {d('matched_minus_shuffled_kinematic')} |")
+    return "\n".join(lines)

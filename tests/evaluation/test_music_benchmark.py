@@ -1,0 +1,88 @@
+"""The music-to-dance and mixing benchmarks: scoring by hand on ground-truth dances, and tiny end-to-end
+runs of every row and of the command on a tiny text-and-music checkpoint."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from mofusion.evaluation import music_benchmark as mb
+
+
+def test_songs_are_outside_the_training_draws_and_carry_their_beats():
+    from mofusion.data.procedural import synth_beats
+
+    songs = mb.synthetic_songs(mb.HELD_OUT_BPM, mb.HELD_OUT_OFFSETS, 4.0, "synthetic")
+    assert len(songs) == 8 and all(not 90 <= s.bpm <= 140 and not 0.2 <= s.offset <= 0.6 for s in songs)
+    val = mb.synthetic_songs(mb.VAL_BPM, mb.VAL_OFFSETS, 4.0, "validation")
+    assert not {(s.bpm, s.offset) for s in val} & {(s.bpm, s.offset) for s in songs}
+    np.testing.assert_allclose(songs[0].beats(), synth_beats(4.0, songs[0].bpm, songs[0].offset)[1])
+    assert songs[0].features(12.5).shape == (int(4.0 * 12.5) + 1, 35)
+
+
+def test_ground_truth_dances_score_on_their_own_beats_and_not_on_shuffled_ones():
+    songs = mb.synthetic_songs((80.0, 150.0), (0.05,), 6.0, "t")
+    gt = mb.ground_truth(songs, 2)
+    assert gt[0][0].shape == (181, 22, 3)  # 6 s at 12.5 fps (76 frames), upsampled to 30 fps
+    beats = [s.beats() for s in songs]
+    own = mb.score_dances(gt, beats)
+    other = mb.score_dances(gt, beats, mb.shuffled(len(songs)))
+    assert own.bas_kinematic.min() > 0.95  # speed minima on the beats, within sigma
+    assert own.bas_kinematic.mean() > other.bas_kinematic.mean() + 0.3
+    s = mb.summarize_dances(own, mb.reference_dances(4, 6.0), boots=20)
+    assert s["songs"] == 2 and s["samples"] == 4 and s["bas_kinematic_ci"][0] <= s["bas_kinematic"] <= s["bas_kinematic_ci"][1]
+    assert np.isfinite([s["fid_k"], s["fid_g"], s["div_k"], s["div_g"]]).all()
+    d = mb.paired_song_difference(own, other, "bas_kinematic", boots=20)
+    assert d["diff"] == pytest.approx(own.bas_kinematic.mean() - other.bas_kinematic.mean())
+    with pytest.raises(ValueError, match="at least 2 songs"):
+        mb.shuffled(1)
+
+
+def test_the_music_benchmark_command_on_a_tiny_checkpoint(tmp_path, tiny_music_ckpt):
+    from benchmarks.music2dance import main
+
+    out = tmp_path / "m2d.md"
+    assert main(["--ckpt", str(tiny_music_ckpt), "--k", "1", "--guidance", "1", "--steps", "2", "--reference", "3",
+                 "--seconds", "3", "--no-real", "--long-seconds", "6", "--window-seconds", "3", "--overlap-seconds",
+                 "1", "--boots", "10", "--loggers", "csv", "--log-dir", str(tmp_path / "logs"), "--out", str(out)]) == 0
+    res = json.loads(out.with_suffix(".json").read_text())
+    rows = res["synthetic"]["rows"]
+    assert set(rows) == {"ground truth", "unconditioned (w=0)", "model w=1", "model w=1, shuffled music"}
+    assert rows["model w=1"]["samples"] == 8 and "fid_k" in rows["model w=1"]
+    assert res["long"]["joins"] == 2 and res["long"]["inpainted"]["at_joins"] > 0
+    assert "| ground truth |" in out.read_text()
+    assert (tmp_path / "logs" / "csv" / "music2dance" / "metrics.csv").exists()
+
+
+class _FirstContent:
+    """A recognizer double: every motion is recognised as ``content`` (the bookkeeping under test)."""
+
+    def __init__(self, content):
+        self.content = content
+
+    def __call__(self, motions):
+        n = len(motions)
+        return np.zeros((n, 2)), np.array([self.content] * n), np.array(["normal"] * n)
+
+
+def test_mixing_rows_bookkeeping_and_the_bars(tiny_music_ckpt):
+    sampler = mb.DanceSampler(str(tiny_music_ckpt), steps=2, bf16=False)
+    prompts = mb.mixing_prompts(["walk", "run"], ["happy", "sad"])
+    assert prompts[0] == ("a person walks happily", "walk") or prompts[0][1] == "walk"
+    songs = mb.synthetic_songs((80.0, 150.0), (0.05,), 3.0, "t")
+    res = mb.mixing_rows(sampler, _FirstContent("walk"), prompts, songs, [1.0], boots=20)
+    assert res["pairs"] == 4 and set(res["rows"]) == {"text only", "music only", "gamma=1"}
+    r = res["rows"]["gamma=1"]
+    assert r["content_acc"] == pytest.approx(0.5)  # half the prompts are walks
+    assert r["content_of_text_only"] == pytest.approx(1.0)
+    assert res["rows"]["music only"]["bas_kinematic_of_music_only"] == pytest.approx(1.0)
+    rows = {"gamma=1": {**r, "content_of_text_only": 0.9, "bas_kinematic_of_music_only": 0.85,
+                        "bas_music_of_music_only": 0.9},
+            "gamma=2": {**r, "content_of_text_only": 0.6, "bas_kinematic_of_music_only": 1.0,
+                        "bas_music_of_music_only": 1.0}}
+    assert mb.choose_gamma(rows, [1.0, 2.0]) == 1.0
+    good = {**rows["gamma=1"], **{f"{k}_{v}": {"diff": 0.1, "ci": [0.05, 0.2]}
+                                  for k in ("minus_text_only", "matched_minus_shuffled") for v in ("kinematic", "music")}}
+    assert mb.mixing_passes(good) and not mb.mixing_passes(rows["gamma=2"])

@@ -1,0 +1,74 @@
+"""Music-to-dance fine-tuning end to end on CPU: the same conditional body as text-to-motion, the music
+encoder handed off from the pretraining and trained on, generation from the stage."""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from mofusion.cli.main import main
+from mofusion.stages.checkpoint import file_sha256, load_stage, read_checkpoint
+from tests.stages.test_pretrain import TINY
+
+
+def test_music2dance_finetunes_hands_off_the_encoder_and_generates(tmp_path, capsys, tiny_music_ckpt,
+                                                                  tiny_text_ckpt):
+    common = [f"data.cache_dir={tmp_path / 'cache'}", f"run.out_dir={tmp_path / 'runs'}", "trainer.accelerator=cpu",
+              "trainer.enable_progress_bar=false", "trainer.precision=32-true", "run.plot=false", "logger=none"]
+    args = ["experiment=finetune_music2dance", f"init_from={tiny_music_ckpt}", *TINY, *common,
+            "data.builtin.num_clips=20", "data.min_frames=16", "data.max_frames=32", "trainer.val_check_interval=3",
+            "run.name=m2d"]
+    assert main(["finetune", *args, "trainer.max_steps=3"]) == 0
+    run = tmp_path / "runs" / "m2d"
+    ck = read_checkpoint(run / "checkpoints" / "last.ckpt", expect="finetune_music2dance")
+    assert ck.meta["parent"]["sha256"] == file_sha256(tiny_music_ckpt)
+    m = load_stage(run / "checkpoints" / "last.ckpt", expect="finetune_music2dance")
+    pre = load_stage(tiny_music_ckpt, expect="pretrain")
+    # the encoder's statistics are handed off unchanged; its projection trained on
+    assert torch.equal(m.encoder.mean, pre.encoders["music"].mean) and torch.equal(m.encoder.std, pre.encoders["music"].std)
+    assert not torch.equal(m.encoder.proj.weight, pre.encoders["music"].proj.weight)
+    assert set(m.encoders) == {"music"}
+    # generation from the fine-tuned stage, read back by joint name
+    from mofusion.formats.audio import write_wav
+    from mofusion.skeleton import canonical_skeleton
+    from tests.bvh_oracle import world_by_name
+    from tests.formats.test_music import click_track
+
+    song = tmp_path / "song.wav"
+    write_wav(song, click_track(120.0, 2.0, 0.1)[0], 22050)
+    out = tmp_path / "dance"
+    assert main(["generate", "--ckpt", str(run / "checkpoints" / "last.ckpt"), "--music", str(song), "--num", "1",
+                 "--steps", "2", "--out", str(out), "--no-progress"]) == 0
+    (b,) = sorted(out.glob("*.bvh"))
+    z, seen = np.load(b.with_suffix(".npz")), world_by_name(b)
+    from mofusion.formats.music import MusicFeatureOptions, load_music_features
+
+    assert z["positions"].shape[0] == load_music_features(song, MusicFeatureOptions(fps=12.5)).shape[0]  # the whole song
+    assert max(np.abs(seen[n] - z["positions"][:, k]).max() for k, n in enumerate(canonical_skeleton().joint_names)) < 1e-4
+    capsys.readouterr()
+    # a backbone pretrained without music gets a one-line error
+    assert main(["finetune", *args[:1], f"init_from={tiny_text_ckpt}", *args[2:], "run.name=bad",
+                 "trainer.max_steps=1"]) == 2
+    assert "pretrained without music" in capsys.readouterr().err
+    assert main(["finetune", *args, "data.builtin.kinds=[walk]", "run.name=nomusic", "trainer.max_steps=1"]) == 2
+    assert "needs clips with music" in capsys.readouterr().err
+
+
+def test_the_music_row_fine_tunes_once_and_benchmarks(tmp_path, capsys, tiny_music_ckpt):
+    import json
+
+    common = [f"data.cache_dir={tmp_path / 'cache'}", f"run.out_dir={tmp_path / 'runs'}", "trainer.accelerator=cpu",
+              "trainer.enable_progress_bar=false", "trainer.precision=32-true", "run.plot=false", "logger=csv"]
+    args = ["row", "experiment=row_music2dance", f"init_from={tiny_music_ckpt}", *TINY, *common,
+            "data.builtin.num_clips=20", "data.min_frames=16", "data.max_frames=32", "trainer.max_steps=2",
+            "trainer.val_check_interval=2", "pipeline.samples=1", "pipeline.guidance=[1.0]", "pipeline.sample_steps=2"]
+    assert main(args) == 0
+    bench = tmp_path / "runs" / "row_music2dance_bench"
+    res = json.loads((bench / "results.json").read_text())
+    assert "model w=1" in res["synthetic"]["rows"] and (bench / "table.md").exists()
+    assert (bench / "csv").exists() or any(bench.rglob("metrics.csv"))
+    capsys.readouterr()
+    assert main(args) == 0  # the finished fine-tuning is reused
+    assert "fine-tuning: reusing" in capsys.readouterr().out
+    assert main(["row", "experiment=row_text2motion", f"init_from={tiny_music_ckpt}", "data=builtin", *common]) == 2
+    assert "Bandai-Namco split" in capsys.readouterr().err
