@@ -27,6 +27,8 @@ def main(argv=None) -> int:
     ap.add_argument("--guidance", default="1,2.5,5", help="scales tried on validation and reported")
     ap.add_argument("--classifier-steps", type=int, default=None, help="evaluator training steps (tests)")
     ap.add_argument("--limit", type=int, default=None, help="at most this many test and validation clips (tests)")
+    ap.add_argument("--compose", action="store_true",
+                    help="composed guidance: sample each prompt from its content alone and its style alone")
     ap.add_argument("--boots", type=int, default=200)
     ap.add_argument("--cache-dir", default=None, help="prepared-corpus cache")
     ap.add_argument("--classifier-cache", default=None)
@@ -56,7 +58,8 @@ def main(argv=None) -> int:
         raise SystemExit(f"{e}") from None
     cls = R.ClassifierConfig() if args.classifier_steps is None else replace(R.ClassifierConfig(), steps=args.classifier_steps)
     opts = tb.BenchmarkOptions(k=args.k, steps=args.steps, guidance=guidance, boots=args.boots, classifier=cls,
-                               cache_dir=args.cache_dir, classifier_cache=args.classifier_cache, limit=args.limit)
+                               cache_dir=args.cache_dir, classifier_cache=args.classifier_cache, limit=args.limit,
+                               compose=args.compose)
     results = tb.recognition_benchmark(args.split, ckpts, opts)
     table = tb.markdown(results)
     print(table)

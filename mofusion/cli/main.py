@@ -242,6 +242,7 @@ def _cmd_inbetween(args) -> int:
     info = fill_bvh(args.ckpt, args.bvh, args.keep, args.out, postprocessor=args.post, steps=args.steps, seed=args.seed,
                     progress=not args.no_progress)
     print(info)
+    _render_next_to(args, [Path(args.out)], together=[args.bvh, args.out])  # input and result side by side
     return 0
 
 
@@ -262,6 +263,7 @@ def _cmd_sample(args) -> int:
                           progress=not args.no_progress)
     print(f"wrote {len(paths)} samples ({args.frames} frames at {module.meta['fps']:g} fps, "
           f"{args.steps} steps) to {args.out}: " + ", ".join(p.name for p in paths))
+    _render_next_to(args, paths)
     return 0
 
 
@@ -302,6 +304,49 @@ def _cmd_generate(args) -> int:
           f"{per_clip:.2f} s per clip")
     for p in paths:
         print(f"  {p}")
+    _render_next_to(args, paths)
+    return 0
+
+
+def _render_next_to(args, paths, together: list | None = None) -> None:
+    """``--render``: an MP4 next to each written BVH (``together``: one video of these side by side)."""
+    if not getattr(args, "render", False):
+        return
+    from mofusion.viz.render import render_bvh
+
+    jobs = [(together, paths[0].with_suffix(".mp4"))] if together else [([p], p.with_suffix(".mp4")) for p in paths]
+    for srcs, out in jobs:
+        render_bvh(srcs, out, progress=not getattr(args, "no_progress", False))
+        print(f"  render: {out}")
+
+
+def _cmd_edit(args) -> int:
+    from pathlib import Path
+
+    from mofusion.run.edit import edit_bvh
+
+    for flag, f in (("--ckpt", args.ckpt), ("--bvh", args.bvh)):
+        if not Path(f).is_file():
+            raise MoFusionError(f"{flag} {f}: no such file")
+    if args.text is not None and not args.text.strip():
+        raise MoFusionError("--text is empty")
+    joints = [j.strip() for j in args.joints.split(",") if j.strip()]
+    print(edit_bvh(args.ckpt, args.bvh, joints, args.frames, args.out, text=args.text, guidance=args.guidance,
+                   steps=args.steps, postprocessor=args.post, seed=args.seed))
+    _render_next_to(args, [Path(args.out)], together=[args.bvh, args.out])
+    return 0
+
+
+def _cmd_render(args) -> int:
+    from pathlib import Path
+
+    from mofusion.viz.render import render_bvh
+
+    for f in args.files:
+        if not Path(f).is_file():
+            raise MoFusionError(f"{f}: no such BVH file")
+    out = render_bvh(args.files, args.out, frame_counter=not args.no_frame_counter, progress=not args.no_progress)
+    print(f"wrote {out} ({len(args.files)} clip{'s' if len(args.files) > 1 else ''} side by side)")
     return 0
 
 
@@ -382,7 +427,32 @@ def build_parser() -> argparse.ArgumentParser:
     ib.add_argument("--steps", type=int, default=None, help="respaced sampling steps (default: the checkpoint's)")
     ib.add_argument("--seed", type=int, default=0)
     ib.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+    ib.add_argument("--render", action="store_true", help="also write OUT.mp4: the input and the result side by side")
     ib.set_defaults(func=_cmd_inbetween)
+    ed = sub.add_parser("edit", help="re-synthesise body parts over some frames of a BVH (zero-shot, any skeleton)",
+                        description="e.g. mofusion edit --ckpt PRETRAIN.ckpt --bvh IN.bvh --joints left_arm "
+                        "--frames 30-90 --text 'a person waves the left hand' --out OUT.bvh")
+    ed.add_argument("--ckpt", required=True, help="a pretraining checkpoint (with text for --text)")
+    ed.add_argument("--bvh", required=True, help="the clip, on its own skeleton")
+    ed.add_argument("--joints", required=True,
+                    help="comma list of parts (left_arm, right_arm, left_leg, right_leg, spine, head, root, upper_body, "
+                    "lower_body, trajectory) or joint names")
+    ed.add_argument("--frames", required=True, help="A-B, 0-based and inclusive, in the clip's frames")
+    ed.add_argument("--text", default=None, help="guide the edited part with a prompt")
+    ed.add_argument("--guidance", type=float, default=2.5)
+    ed.add_argument("--steps", type=int, default=50, help="respaced sampling steps")
+    ed.add_argument("--post", default="repaint", choices=["vanilla", "repaint"])
+    ed.add_argument("--seed", type=int, default=0)
+    ed.add_argument("--out", required=True)
+    ed.add_argument("--render", action="store_true", help="also write OUT.mp4: the input and the edit side by side")
+    ed.set_defaults(func=_cmd_edit)
+    rd = sub.add_parser("render", help="a stick-figure video (MP4 or GIF) of BVH clips side by side",
+                        description="e.g. mofusion render input.bvh edited.bvh --out clip.mp4")
+    rd.add_argument("files", nargs="+", help="BVH files (each on its own skeleton and units)")
+    rd.add_argument("--out", required=True, help="clip.mp4 (imageio-ffmpeg) or clip.gif (Pillow)")
+    rd.add_argument("--no-frame-counter", action="store_true", help="no frame number in the corner")
+    rd.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+    rd.set_defaults(func=_cmd_render)
     gen = sub.add_parser("generate", help="text (and / or music) to motion from a text- or music-trained checkpoint, as BVH and .npz",
                          description='e.g. mofusion generate --ckpt C --text "a person walks in a happy way" '
                          "--seconds 4 --num 3 --guidance 2.5 --out DIR")
@@ -405,6 +475,7 @@ def build_parser() -> argparse.ArgumentParser:
     gen.add_argument("--seed", type=int, default=0)
     gen.add_argument("--out", required=True)
     gen.add_argument("--no-progress", action="store_true")
+    gen.add_argument("--render", action="store_true", help="also write an MP4 next to each BVH")
     gen.set_defaults(func=_cmd_generate)
     sm = sub.add_parser("sample", help="sample clips from a checkpoint, as BVH (canonical skeleton, FK) and .npz")
     sm.add_argument("--ckpt", required=True)
@@ -414,6 +485,7 @@ def build_parser() -> argparse.ArgumentParser:
     sm.add_argument("--out", required=True)
     sm.add_argument("--seed", type=int, default=0)
     sm.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+    sm.add_argument("--render", action="store_true", help="also write an MP4 next to each BVH")
     sm.set_defaults(func=_cmd_sample)
     return p
 

@@ -209,8 +209,10 @@ class ModelMethod:
     joint positions in metres. Queries are grouped by length, one batch per length."""
 
     def __init__(self, ckpt, guidance: float = 1.0, steps: int | None = 20, batch: int = 512,
-                 bf16: bool | None = None):
-        """``ckpt``: a checkpoint path, or a stage module already loaded (several scales share one)."""
+                 bf16: bool | None = None, parts_of=None):
+        """``ckpt``: a checkpoint path, or a stage module already loaded (several scales share one).
+        ``parts_of``: prompt -> its parts (e.g. the action alone and the style alone): composed guidance
+        (:meth:`CanonicalSampling.sample`'s ``text_parts``) instead of guidance on the whole prompt."""
         from mofusion.stages.checkpoint import load_stage
         from mofusion.utils.hardware import bf16_is_fast
 
@@ -227,6 +229,7 @@ class ModelMethod:
                              "joints): the text benchmarks score canonical-skeleton models; retargeting a native "
                              "model's output for them is not built yet")
         self.guidance, self.steps, self.batch = float(guidance), steps, int(batch)
+        self.parts_of = parts_of
         self.fps = float(self.module.meta["fps"])
         self.bf16 = bf16_is_fast("cpu")[0] if bf16 is None else bool(bf16)
 
@@ -239,9 +242,15 @@ class ModelMethod:
             idx = [i for i, f in enumerate(frames) if f == L]
             for b in range(0, len(idx), self.batch):
                 part = idx[b: b + self.batch]
+                prompts = [texts[i] for i in part]
+                if self.parts_of is not None and self.guidance != 0.0:
+                    split = [self.parts_of(p) for p in prompts]
+                    kw = {"text_parts": [[sp[k] for sp in split] for k in range(len(split[0]))]}
+                else:
+                    kw = {"text": prompts}
                 with torch.autocast("cpu", dtype=torch.bfloat16, enabled=self.bf16):
-                    x = self.module.sample(len(part), int(L), steps=self.steps, generator=g,
-                                           text=[texts[i] for i in part], guidance=self.guidance)
+                    x = self.module.sample(len(part), int(L), steps=self.steps, generator=g, guidance=self.guidance,
+                                           **kw)
                 for i, xi in zip(part, x.float()):
                     out[i] = decode(xi.double(), skel, self.fps).positions().numpy()
         return out  # type: ignore[return-value]

@@ -38,6 +38,9 @@ class BenchmarkOptions:
     cache_dir: str | None = None
     classifier_cache: str | None = None
     limit: int | None = None  # at most this many test and validation clips (tests)
+    #: composed guidance: each prompt sampled from its content alone and its style alone (Bandai-Namco's
+    #: sentences of one label), ``x0_u + w sum (x0_part - x0_u)``, in place of guidance on the whole prompt
+    compose: bool = False
 
 
 def from_fixed_rate(method, fps: float = t2m.GEN_FPS):
@@ -75,6 +78,12 @@ def recognition_benchmark(split: str, checkpoints: dict[str, str], opts: Benchma
         raise ValueError(f"split {split}: {len(test)} test and {len(val)} validation clips the evaluator never saw")
     log(f"{split}: {len(test)} test clips scored ({dropped} more the evaluator trained on are not), "
         f"{len(val)} validation, {len(train)} training clips for the baselines; evaluator {recognizer.meta['path']}")
+    parts_of = None
+    if opts.compose:
+        from mofusion.data.sources.bandai import sentence
+
+        labels = {c.text: (c.content, c.style) for cl in data.values() for c in cl}
+        parts_of = lambda p: [sentence(labels[p][0], None), sentence(None, labels[p][1])]  # noqa: E731
     embed = t2m.text_embedder()
     methods = {"mean motion": from_fixed_rate(t2m.MeanMotion(_as_text_clips(train), skel)),
                "retrieval": R.RetrievalMethod(train, embed)}
@@ -85,7 +94,7 @@ def recognition_benchmark(split: str, checkpoints: dict[str, str], opts: Benchma
                           hint="text benchmarks need a text-trained checkpoint")  # loaded once, every scale
         val_rows = {}
         for w in opts.guidance:
-            m = t2m.ModelMethod(path, w, opts.steps)
+            m = t2m.ModelMethod(path, w, opts.steps, parts_of=parts_of)
             rows, _ = R.evaluate_rows(recognizer, val, {"m": m}, opts.k, opts.max_seconds, seed=opts.seed + 7,
                                       boots=0)
             val_rows[w] = rows["m"]
@@ -94,7 +103,7 @@ def recognition_benchmark(split: str, checkpoints: dict[str, str], opts: Benchma
         chosen[label] = max(opts.guidance, key=lambda w: val_rows[w]["content_acc"] + val_rows[w]["style_acc"])
         sweep[label] = {str(w): {k: v for k, v in r.items() if not k.endswith("_ci")} for w, r in val_rows.items()}
         for w in [0.0, *opts.guidance]:
-            methods[f"{label} w={w:g}"] = t2m.ModelMethod(path, w, opts.steps)
+            methods[f"{label} w={w:g}"] = t2m.ModelMethod(path, w, opts.steps, parts_of=parts_of)
     rows, scored = R.evaluate_rows(recognizer, test, methods, opts.k, opts.max_seconds, seed=opts.seed,
                                    boots=opts.boots)
     truth_c = np.array([c.content for c in test])

@@ -75,8 +75,8 @@ class CheckpointConfig:
 class RunConfig:
     """Where and how: ``out_dir/name``; ``resume``: None, "last", "auto" (continue the folder's last.ckpt
     when there is one, else start: the same command resumes a run a session's end cut off) or a checkpoint
-    path; samples and the loss plot written at the end; ``threads``: torch intra-op threads (None: torch's
-    default)."""
+    path; samples and the loss plot written at the end (``render``: and a GIF of the samples, which the
+    wandb logger gets as a video); ``threads``: torch intra-op threads (None: torch's default)."""
 
     name: Optional[str] = None
     out_dir: str = "runs"
@@ -88,6 +88,8 @@ class RunConfig:
     sample_steps: int = 50
     plot: bool = True
     threads: Optional[int] = None
+    #: also render the end-of-run samples side by side (``samples/samples.gif``), logged to wandb as a video
+    render: bool = False
 
 
 @dataclass

@@ -79,6 +79,21 @@ def write_samples(module: PretrainModule, out: Path, num: int, frames: int, step
     return paths
 
 
+def render_samples(paths: list[Path], out: Path, loggers=()) -> Path:
+    """The samples side by side as a GIF; a wandb logger among ``loggers`` gets it as a video (the file
+    itself, so no video library is needed)."""
+    from mofusion.viz.render import render_bvh
+
+    render_bvh(paths, out, progress=False)
+    print(f"render: {out}")
+    for lg in loggers:
+        if type(lg).__name__ == "WandbLogger":
+            import wandb
+
+            lg.experiment.log({"samples/video": wandb.Video(str(out), format="gif")})
+    return out
+
+
 def prompt_slug(prompt: str, k: int) -> str:
     """A file name for the k-th clip of ``prompt``: its first words, lower case, then the index."""
     words = re.findall(r"[a-z0-9]+", prompt.lower())[:6]
@@ -218,6 +233,8 @@ def _pretrain(cfg: ExperimentConfig, run_dir: Path) -> Path:
             saved = load_stage(last, expect="pretrain")
             paths = write_samples(saved, run_dir / "samples", cfg.run.num_samples, cfg.run.sample_frames, steps)
             print(f"samples: {len(paths)} BVH + npz in {run_dir / 'samples'} (from {last.name})")
+            if cfg.run.render:
+                render_samples(paths, run_dir / "samples" / "samples.gif", trainer.loggers)
         mark_finished(run_dir, int(trainer.global_step))
         ck = run_dir / "checkpoints"
         print(f"checkpoints: {ck} ({', '.join(sorted(p.name for p in ck.glob('*.ckpt')))})")

@@ -212,7 +212,7 @@ class CanonicalSampling:
                guidance: float = 1.0, music: tuple[torch.Tensor, torch.Tensor] | None = None,
                fine_text: list[str] | None = None, fine_music: tuple[torch.Tensor, torch.Tensor] | None = None,
                gamma: float | None = None, alternation_seed: int = 0, hooks_out: list | None = None,
-               normalized: bool = False) -> torch.Tensor:
+               normalized: bool = False, text_parts: list[list[str]] | None = None) -> torch.Tensor:
         """Samples, denormalised features (num, frames, D) of the stage's skeleton, with ``steps`` model calls
         (None: all T, ancestral); ``progress`` shows a bar of model calls.
 
@@ -227,7 +227,17 @@ class CanonicalSampling:
         step with probability ``(t / T) ** gamma`` (draws seeded by ``alternation_seed``; the hook is
         appended to ``hooks_out`` when given); guidance applies to whichever is drawn. ``normalized``: return
         the sampler's normalised canonical features instead (what :meth:`sample_long` chains).
+
+        ``text_parts``: composed guidance (Liu et al. 2022, Composable Diffusion, the conjunction): P lists of
+        num sentences, each a part of the prompt (e.g. its action alone, its style alone), mixed as
+        ``x0_u + w sum_k (x0_k - x0_u)`` with one model call per part and one unconditional; it replaces
+        ``text`` and does not combine with music or alternating control.
         """
+        if text_parts is not None:
+            if text is not None or music is not None or gamma is not None:
+                raise ConfigError("composed guidance (text_parts) replaces text, and takes no music or gamma")
+            return self._sample_composed(num, frames, steps, sampler, generator, progress, text_parts, guidance,
+                                         normalized)
         net = self.eval_denoiser()
         T = self.schedule.T
         s = self._sampler(steps, sampler)
@@ -289,6 +299,23 @@ class CanonicalSampling:
                             postprocessor="vanilla", step0=False, generator=generator)
             out[:, a: a + w] = x
         return self.features_out(out)
+
+    def _sample_composed(self, num, frames, steps, sampler, generator, progress, parts, w, normalized):
+        net = self.eval_denoiser()
+        s = self._sampler(steps, sampler)
+        mask = torch.ones(num, frames, dtype=torch.bool, device=self.device)
+        toks = [self._tokens(num, list(p), None) for p in parts]
+        if not toks:
+            raise ValueError("text_parts needs at least one part")
+
+        def model(x, t, c):
+            u = net(x, t, mask, None)
+            return u + w * sum(net(x, t, mask, tk) - u for tk in toks)
+
+        calls = len(s.default_steps())
+        with model_call_progress(model, calls, f"sample {num}x{frames}", progress) as fn:
+            x = s.sample(fn, (num, frames, self.backbone.feature_dim), generator=generator, device=self.device)
+        return x if normalized else self.features_out(x)
 
     def _sampler(self, steps: int | None, sampler: str):
         """The chain: ``steps`` model calls of ``sampler``, or the full ancestral chain for None or T or more."""

@@ -35,16 +35,31 @@ from mofusion.geometry import matrix_slerp, matrix_to_6d, sixd_to_matrix
 
 @dataclass
 class KnownFrames:
-    """Known frames in the sampler's space: ``values`` (B, N, D), ``mask`` (B, N) bool (True = known)."""
+    """Known values in the sampler's space: ``values`` (B, N, D) and ``mask`` (True = known), either per
+    frame (B, N) or per feature (B, N, D) (body-part editing: some joints of some frames)."""
 
     values: torch.Tensor
     mask: torch.Tensor
 
     def __post_init__(self):
-        if self.values.shape[:2] != self.mask.shape:
+        if self.mask.shape not in (self.values.shape[:2], self.values.shape):
             raise ValueError(f"KnownFrames: values {tuple(self.values.shape)} and mask {tuple(self.mask.shape)} "
-                             "disagree on (B, N)")
+                             "disagree: the mask is (B, N) per frame or (B, N, D) per feature")
         self.mask = self.mask.bool()
+
+    @property
+    def per_feature(self) -> bool:
+        return self.mask.dim() == 3
+
+    @property
+    def features(self) -> torch.Tensor:
+        """(B, N, D) bool: the known features (a per-frame mask broadcast)."""
+        return self.mask if self.per_feature else self.mask[..., None].expand_as(self.values)
+
+    @property
+    def frames(self) -> torch.Tensor:
+        """(B, N) bool: frames whose every feature is known (those may enter the model at step 0)."""
+        return self.mask.all(-1) if self.per_feature else self.mask
 
 
 @dataclass
@@ -127,20 +142,24 @@ class VanillaInpainting(SamplerHooks):
         self.schedule, self.generator = schedule, generator
 
     def correct(self, x0: torch.Tensor) -> torch.Tensor:
-        return torch.where(self.known.mask[..., None], self.known.values.to(x0), x0)
+        return torch.where(self.known.features, self.known.values.to(x0), x0)
 
     def before_model(self, ctx: StepContext, x_t, t, cond):
-        if self.step0:
-            t = torch.where(self.known.mask, torch.zeros_like(t), t)
+        if self.step0:  # only wholly known frames can enter clean: a token has one step
+            t = torch.where(self.known.frames, torch.zeros_like(t), t)
         return t, cond
 
     def after_model(self, ctx: StepContext, x_t, x0, transition):
         x0 = self.correct(x0)
         nxt = transition(x0)
-        m = self.known.mask[..., None]
-        if self.step0 or ctx.s == 0:
+        m = self.known.features
+        if (self.step0 and not self.known.per_feature) or ctx.s == 0:
             return x0, torch.where(m, self.known.values.to(nxt), nxt)
-        s = torch.full(self.known.mask.shape, ctx.s, dtype=torch.long, device=nxt.device)
+        if self.step0:  # wholly known frames clean, partly known ones noised to the next step
+            m_clean = self.known.frames[..., None].expand_as(m)
+            nxt = torch.where(m_clean, self.known.values.to(nxt), nxt)
+            m = m & ~m_clean
+        s = torch.full(self.known.values.shape[:2], ctx.s, dtype=torch.long, device=nxt.device)
         noise = torch.randn(nxt.shape, generator=self.generator, device=self.generator.device if self.generator
                             else nxt.device, dtype=nxt.dtype).to(nxt.device)
         return x0, torch.where(m, self.schedule.q_sample(self.known.values.to(nxt), s, noise), nxt)
@@ -149,13 +168,16 @@ class VanillaInpainting(SamplerHooks):
         """x_T: noise, with the known tokens clean when they enter at step 0."""
         if not self.step0:
             return noise
-        return torch.where(self.known.mask[..., None], self.known.values.to(noise), noise)
+        return torch.where(self.known.frames[..., None], self.known.values.to(noise), noise)
 
 
 class DeltaInpainting(VanillaInpainting):
     """Delta in-painting (eq. delta) on every x0 prediction; needs the features' :class:`FeatureLayout`."""
 
     def __init__(self, known: KnownFrames, layout: FeatureLayout, **kw):
+        if known.per_feature:
+            raise ValueError("delta in-painting interpolates whole known frames; a per-feature mask (body-part "
+                             "editing) takes vanilla or repaint")
         super().__init__(known, **kw)
         self.layout = FeatureLayout(layout.rotations, layout.mean.to(known.values), layout.std.to(known.values),
                                     layout.keep)

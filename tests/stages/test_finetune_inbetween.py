@@ -169,8 +169,12 @@ def test_every_shipped_row_config_composes():
     rows = sorted(p.stem for p in (conf_dir() / "experiment").glob("row_*.yaml"))
     assert {"row_adapter_skeleton", "row_adapter_mlp", "row_adapter_manual", "row_post_vanilla", "row_post_repaint",
             "row_post_delta"} <= set(rows)
+    conditional = {"row_text2motion": "finetune_text2motion", "row_music2dance": "finetune_music2dance"}
     for r in rows + ["finetune_inbetween"]:
         c = compose([f"experiment={r}"])
+        if r in conditional:  # the text and music rows: their own stages
+            assert c.stage == conditional[r]
+            continue
         assert c.stage == "finetune_inbetween" and c.data.min_frames >= c.inbetween.context + c.inbetween.max_gap + 1
     assert compose(["experiment=row_adapter_manual"]).adapter.kind == "none"
     assert compose(["experiment=row_post_repaint"]).pipeline.postprocessors == ["repaint"]

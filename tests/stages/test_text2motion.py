@@ -112,3 +112,39 @@ def test_text2motion_on_a_native_skeleton_through_the_warmed_up_adapter(tmp_path
     with pytest.raises(ConfigError, match="pretrained without text"):
         run_finetune_text2motion(compose(["experiment=finetune_text2motion", *TINY, *common, "data=builtin",
                                           f"init_from={plain / 'checkpoints' / 'last.ckpt'}", "run.name=bad2"]))
+
+
+def test_composed_guidance_with_one_part_is_plain_guidance_and_parts_add(tiny_text_ckpt):
+    """Composable Diffusion's conjunction: x0_u + w sum_k (x0_k - x0_u). One part is classifier-free
+    guidance on it, exactly; two parts match the formula built from single-part calls."""
+    m = load_stage(tiny_text_ckpt, expect="pretrain")
+    a, b = ["a person walks forward", "a person jumps"], ["a person moves slowly", "a person waves"]
+
+    def run(**kw):
+        return m.sample(2, 10, steps=3, generator=torch.Generator().manual_seed(0), normalized=True, **kw)
+
+    assert torch.equal(run(text_parts=[a], guidance=2.5), run(text=a, guidance=2.5))
+    # with the sampler's noise fixed, compare the composed model call with its formula at one step
+    x = torch.randn(2, 10, m.backbone.feature_dim, generator=torch.Generator().manual_seed(1))
+    t = torch.full((2,), 50)
+    mask = torch.ones(2, 10, dtype=torch.bool)
+    net = m.eval_denoiser()
+    u = net(x, t, mask, None)
+    ca, cb = (net(x, t, mask, m._tokens(2, p, None)) for p in (a, b))
+    calls = []
+    import mofusion.stages.common as C
+
+    orig = C.model_call_progress
+
+    def spy(model, calls_, desc, progress):
+        calls.append(model(x, t, None))
+        return orig(model, calls_, desc, progress)
+
+    C.model_call_progress = spy
+    try:
+        run(text_parts=[a, b], guidance=2.0)
+    finally:
+        C.model_call_progress = orig
+    torch.testing.assert_close(calls[0], u + 2.0 * ((ca - u) + (cb - u)), rtol=1e-5, atol=1e-5)
+    with pytest.raises(ConfigError, match="replaces text"):
+        run(text_parts=[a], text=a)

@@ -1,0 +1,104 @@
+"""Body-part editing: re-synthesise some joints over some frames, keeping every other feature known.
+
+The task drives the sampler through a per-feature mask (:class:`~mofusion.tasks.inpainting.KnownFrames`
+with a (B, N, D) mask) and in-painting hooks; nothing in the sampler knows about body parts.
+
+**Selections** are topology-group names of the skeleton (:func:`mofusion.skeleton.skeleton.topology_groups`:
+``root``, ``left_leg``, ``right_leg``, ``spine``, ``left_arm``, ``right_arm``, ``head``), the unions
+``upper_body`` (spine, arms, head) and ``lower_body`` (root, legs), ``trajectory`` (the root position
+and root velocity block), or joint names. A joint's 6D rotation and its rotation-invariant position are
+masked together; so are the positions of its descendants, which move with it (editing the spine moves
+the arms in space, though their rotations stay known).
+
+**In-painting** is zero-shot, for a pretrained model that never saw clean per-token steps: RePaint-style
+(the known features noised to the current step and replaced at every step, ``step0=False``), with
+``vanilla`` (a single pass) or ``repaint`` (RePaint's resampling jumps, Lugmayr et al. 2022).
+"""
+
+from __future__ import annotations
+
+from typing import Sequence
+
+import torch
+
+from mofusion.errors import ConfigError
+from mofusion.motion.features import FeatureSpec
+from mofusion.skeleton.skeleton import GROUP_NAMES, Skeleton, topology_groups
+
+#: selections that are unions of topology groups
+UNIONS = {"upper_body": ("spine", "left_arm", "right_arm", "head"), "lower_body": ("root", "left_leg", "right_leg")}
+TRAJECTORY = "trajectory"
+
+
+def select_joints(skeleton: Skeleton, names: Sequence[str]) -> tuple[list[int], bool]:
+    """Group or joint names -> (joint indices in tree order, whether the trajectory is selected). An
+    unknown name is an error listing the valid ones for this skeleton."""
+    groups = topology_groups(skeleton)
+    joints: set[int] = set()
+    trajectory = False
+    for n in names:
+        if n == TRAJECTORY:
+            trajectory = True
+        elif n in groups:
+            joints.update(groups[n])
+        elif n in UNIONS:
+            for g in UNIONS[n]:
+                joints.update(groups[g])
+        elif n in skeleton.joint_names:
+            joints.add(skeleton.joint_names.index(n))
+        else:
+            valid = [g for g in GROUP_NAMES if groups.get(g)] + list(UNIONS) + [TRAJECTORY]
+            raise ConfigError(f"--joints {n!r}: not a part or joint of skeleton {skeleton.name!r}; parts: "
+                              f"{', '.join(valid)}; joints: {', '.join(skeleton.joint_names)}")
+    if not joints and not trajectory:
+        raise ConfigError("--joints selects nothing: name a part or a joint")
+    return sorted(joints), trajectory
+
+
+def feature_mask(skeleton: Skeleton, joints: Sequence[int], trajectory: bool = False) -> torch.Tensor:
+    """(D,) bool of the features the selection re-synthesises (True): each selected joint's rotation,
+    its position and its descendants' positions, and the trajectory block when selected."""
+    spec = FeatureSpec(skeleton.num_joints)
+    m = torch.zeros(spec.dim, dtype=torch.bool)
+    r0, p0 = spec.rotations.start, spec.positions.start
+    moved: set[int] = set()
+    for j in joints:
+        m[r0 + 6 * j: r0 + 6 * j + 6] = True
+        moved.update(skeleton.subtree(j))
+    for j in moved:
+        m[p0 + 3 * j: p0 + 3 * j + 3] = True
+    if trajectory:
+        m[spec.root_position] = True
+        m[spec.root_velocity] = True
+    return m
+
+
+def edit_mask(frames: int, edit_frames: range, features: torch.Tensor) -> torch.Tensor:
+    """(N, D) bool: True where the features are re-synthesised (the selected features in ``edit_frames``)."""
+    out = torch.zeros(frames, features.numel(), dtype=torch.bool)
+    idx = [f for f in edit_frames if 0 <= f < frames]
+    if not idx:
+        raise ConfigError(f"--frames {edit_frames.start}-{edit_frames.stop - 1}: no frame inside the clip's {frames}")
+    out[idx] = features
+    return out
+
+
+@torch.no_grad()
+def edit(module, x: torch.Tensor, resynth: torch.Tensor, steps: int | None = 50, postprocessor: str = "repaint",
+         text: str | None = None, guidance: float = 1.0, generator: torch.Generator | None = None) -> torch.Tensor:
+    """Re-synthesise the features ``resynth`` (N, D) bool of one clip ``x`` (N, D), normalised canonical
+    features, with a pretrained :class:`~mofusion.stages.common.CanonicalSampling` module; every other
+    feature is returned exactly as given. ``text``: classifier-free guidance on a prompt (scale
+    ``guidance``) when the module has a text encoder."""
+    from mofusion.tasks.inpainting import KnownFrames, inpaint
+
+    if postprocessor not in ("vanilla", "repaint"):
+        raise ConfigError(f"editing in-paints with vanilla or repaint, not {postprocessor!r}")
+    N = x.shape[0]
+    net = module.eval_denoiser()
+    cond_net = module._guided(net, 1, None if text is None else [text], guidance)
+    fmask = torch.ones(1, N, dtype=torch.bool, device=x.device)
+    known = KnownFrames(x[None], ~resynth[None].to(x.device))
+    out = inpaint(lambda x_, t_, c_: cond_net(x_, t_, fmask), module._sampler(steps, "respaced"), known,
+                  postprocessor=postprocessor, step0=False, generator=generator)[0]
+    return torch.where(resynth.to(out.device), out, x)  # known features exactly as given

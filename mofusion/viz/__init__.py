@@ -1,0 +1,1 @@
+"""Renders: stick-figure videos of clips (matplotlib, Agg)."""

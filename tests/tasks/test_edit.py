@@ -1,0 +1,111 @@
+"""Body-part editing: selections and masks, per-feature in-painting keeping known features exactly, and
+the command on native skeletons read back by joint name with an independent reader."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from mofusion.cli.main import main
+from mofusion.errors import ConfigError
+from mofusion.motion.features import FeatureSpec
+from mofusion.skeleton import canonical_skeleton
+from mofusion.tasks.edit import edit, edit_mask, feature_mask, select_joints
+from tests.conftest import shared_path
+
+
+def test_selections_by_group_union_and_name_with_errors_listing_the_valid_ones():
+    sk = canonical_skeleton()
+    arm, traj = select_joints(sk, ["left_arm"])
+    assert [sk.joint_names[j] for j in arm] == ["L_collar", "L_shoulder", "L_elbow", "L_wrist"] and not traj
+    up, _ = select_joints(sk, ["upper_body"])
+    assert set(arm) < set(up) and sk.joint_names.index("L_knee") not in up
+    j, traj = select_joints(sk, ["R_knee", "trajectory"])
+    assert j == [sk.joint_names.index("R_knee")] and traj
+    with pytest.raises(ConfigError, match="parts: root, left_leg.*joints: pelvis"):
+        select_joints(sk, ["left_wing"])
+
+
+def test_feature_mask_joins_rotation_and_position_and_moves_descendants():
+    sk = canonical_skeleton()
+    spec = FeatureSpec(22)
+    e = sk.joint_names.index("L_elbow")
+    m = feature_mask(sk, [e])
+    r0, p0 = spec.rotations.start, spec.positions.start
+    assert m[r0 + 6 * e: r0 + 6 * e + 6].all() and m[p0 + 3 * e: p0 + 3 * e + 3].all()
+    w = sk.joint_names.index("L_wrist")
+    assert m[p0 + 3 * w: p0 + 3 * w + 3].all() and not m[r0 + 6 * w: r0 + 6 * w + 6].any()  # moves, keeps its rotation
+    assert not m[spec.root_position].any() and not m[spec.root_velocity].any()
+    assert int(m.sum()) == 6 + 3 * 2
+    t = feature_mask(sk, [], trajectory=True)
+    assert t[spec.root_position].all() and t[spec.root_velocity].all() and int(t.sum()) == 6
+    em = edit_mask(10, range(3, 6), m)
+    assert em[3:6].equal(m.expand(3, -1)) and not em[:3].any() and not em[6:].any()
+    with pytest.raises(ConfigError, match="no frame inside"):
+        edit_mask(10, range(20, 30), m)
+
+
+def test_per_feature_inpainting_returns_the_known_features_exactly(tiny_text_ckpt):
+    from mofusion.stages.checkpoint import load_stage
+    from mofusion.tasks.inpainting import KnownFrames, inpaint
+
+    m = load_stage(tiny_text_ckpt, expect="pretrain")
+    D = m.backbone.feature_dim
+    x = torch.randn(1, 12, D, generator=torch.Generator().manual_seed(0))
+    resynth = edit_mask(12, range(4, 9), feature_mask(m.skeleton, select_joints(m.skeleton, ["right_arm"])[0]))
+    known = KnownFrames(x, ~resynth[None])
+    net = m.eval_denoiser()
+    fm = torch.ones(1, 12, dtype=torch.bool)
+    for step0 in (False, True):
+        y = inpaint(lambda a, t, c: net(a, t, fm, None), m._sampler(5, "respaced"), known, "vanilla", step0=step0,
+                    generator=torch.Generator().manual_seed(1))
+        assert torch.equal(y[~resynth[None]], x[~resynth[None]])  # the sampler's own output, no mask applied after
+        assert not torch.allclose(y[resynth[None]], x[resynth[None]])
+    with pytest.raises(ValueError, match="per-feature mask"):
+        inpaint(lambda a, t, c: net(a, t, fm, None), m._sampler(5, "respaced"), known, "delta", layout=object())
+    out = edit(m, x[0], resynth, steps=3, text="a person waves", guidance=2.0, generator=torch.Generator().manual_seed(2))
+    assert torch.equal(out[~resynth], x[0][~resynth])
+
+
+def _channels_by_name(path):
+    from mofusion.formats.bvh import read_bvh
+
+    d = read_bvh(path)
+    return {n: d.joint_channels(j) for j, n in enumerate(d.names)}, d
+
+
+@pytest.mark.parametrize("clip,joints,frames", [
+    (("bandai-namco", "dataset-2", "data", "dataset-2_walk_normal_006.bvh"), "left_arm", (30, 90)),
+    (("cmu-xia", "xia_test", "angry_13_000.bvh"), "right_leg,trajectory", (20, 100)),
+])
+def test_edit_command_copies_every_unselected_channel_and_frame(tmp_path, tiny_text_ckpt, clip, joints, frames):
+    from mofusion.formats.bvh_motion import load_bvh
+    from mofusion.tasks.edit import TRAJECTORY
+    from tests.bvh_oracle import world_by_name
+
+    src = shared_path(*clip)
+    out = tmp_path / "edit.bvh"
+    a, b = frames
+    assert main(["edit", "--ckpt", str(tiny_text_ckpt), "--bvh", str(src), "--joints", joints, "--frames", f"{a}-{b}",
+                 "--text", "a person waves", "--steps", "3", "--out", str(out)]) == 0
+    before, _ = _channels_by_name(src)
+    after, _ = _channels_by_name(out)
+    sk = load_bvh(src).skeleton
+    names = joints.split(",")
+    sel, traj = select_joints(sk, [n for n in names if n != TRAJECTORY] + ([TRAJECTORY] if TRAJECTORY in names else []))
+    sel_names = {sk.joint_names[j] for j in sel}
+    outside = np.r_[0:a, b + 1:len(before[sk.joint_names[0]])]
+    for n, v in before.items():
+        assert np.array_equal(after[n][outside], v[outside]), n  # every frame outside the range, every joint
+        if n not in sel_names and not (traj and n in (sk.joint_names[0], list(before)[0])):
+            assert np.array_equal(after[n], v), n  # every channel of an unselected joint
+    assert any(not np.allclose(after[n][a:b + 1], before[n][a:b + 1]) for n in sel_names)
+    # the independent reader: joints outside the edited subtrees do not move in world space
+    w0, w1 = world_by_name(src), world_by_name(out)
+    moved = {sk.joint_names[k] for j in sel for k in sk.subtree(j)}
+    for n in w0:
+        if n not in moved and not traj:
+            np.testing.assert_allclose(w1[n], w0[n], rtol=1e-6, atol=1e-4, err_msg=n)  # bvhio is float32
+    assert main(["edit", "--ckpt", str(tiny_text_ckpt), "--bvh", str(src), "--joints", "left_wing", "--frames",
+                 "0-5", "--out", str(tmp_path / "x.bvh")]) == 2
