@@ -12,7 +12,9 @@ Fine-tuned models (``mofusion finetune`` or ``mofusion row``) join the table wit
 scores each post-processor with the same model, sampler (``--steps``, default the checkpoint's)
 and seeds (``--seeds``, scores averaged), then prints the improvement over Interp with a
 bootstrap 95% interval over test windows, and the boundary discontinuity. A checkpoint without
-an adapter (the manual-retargeting baseline) is scored through retargeting and back.
+an adapter (the manual-retargeting baseline) is scored through retargeting and back, as is a pretraining
+checkpoint never fine-tuned (zero-shot in-betweening: vanilla in-painting at every step of the respaced
+sampler, ``--post vanilla``).
 ``--ckpt LABEL=PATH`` names the rows ``LABEL/post``.
 
 Usage: python benchmarks/inbetween.py [--data bandai|lafan1] [--root DIR] [--methods zero_vel,interp]
@@ -83,12 +85,12 @@ def main():
 def _score_checkpoint(bench, results, label, path, args, lengths) -> list[str]:
     """Score one fine-tuned checkpoint with each post-processor (mean of the seeds) into ``results``."""
     from mofusion.evaluation import inbetween as ib
-    from mofusion.run.inbetween import load_finetuned
+    from mofusion.run.inbetween import load_inbetweener
 
     t0 = time.perf_counter()
-    module = load_finetuned(path)
+    module = load_inbetweener(path, args.steps or 50)  # a pretraining checkpoint: the zero-shot row
     plans = None
-    if module.adapter is None and module.skeleton.num_joints != bench.skeleton.num_joints:
+    if module.adapter is None and tuple(module.skeleton.joint_names) != tuple(bench.skeleton.joint_names):
         # the manual baseline: a model on the canonical skeleton, scored through retargeting and back
         from mofusion.data.config import compose_data
 

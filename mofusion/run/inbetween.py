@@ -83,6 +83,19 @@ def load_finetuned(path: str | Path):
                       hint="mofusion inbetween needs an in-betweening fine-tuned checkpoint: mofusion finetune or row")
 
 
+def load_inbetweener(path: str | Path, steps: int = 50):
+    """A fine-tuned in-betweening module, or a pretraining checkpoint as zero-shot in-betweening
+    (:class:`~mofusion.tasks.inbetween.ZeroShotInbetween`: vanilla in-painting at every respaced step)."""
+    from mofusion.stages.checkpoint import read_checkpoint
+    from mofusion.tasks.inbetween import ZeroShotInbetween
+
+    ck = read_checkpoint(path, expect=("finetune_inbetween", "pretrain"),
+                         hint="mofusion inbetween needs an in-betweening fine-tuning or a pretraining checkpoint")
+    if ck.stage == "pretrain":
+        return ZeroShotInbetween(load_stage(path, expect="pretrain"), steps)
+    return load_finetuned(path)
+
+
 def benchmark_module(module, postprocessors, seeds, lengths, data: str = "bandai", root: str | Path | None = None,
                      manual_plans=None, steps: int | None = None) -> dict:
     """In-betweening protocol scores of a fine-tuned module on any registered source's test split (default
@@ -156,7 +169,7 @@ def fill_bvh(ckpt: str, bvh: str, keep: str, out: str, postprocessor: str | None
     """``mofusion inbetween``: read ``bvh`` on the model's skeleton, fill the frames ``keep`` leaves out,
     write ``out`` on the input's skeleton with the kept frames copied unchanged."""
 
-    module = load_finetuned(ckpt)
+    module = load_inbetweener(ckpt)
     skel = module.skeleton
     # matched by name: a file holds its joints depth first, the model's skeleton may not
     m = load_bvh(bvh).conformed(skel, what=f"{bvh} (against the model's skeleton)")

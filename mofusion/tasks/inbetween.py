@@ -132,3 +132,57 @@ def unface(raw: torch.Tensor, skeleton: Skeleton, facing: Facing) -> torch.Tenso
     out = _apply(raw.double(), spec, R, torch.zeros_like(facing.offset))
     out[..., spec.root_position] += facing.offset[:, None]
     return out.to(raw.dtype)
+
+
+@dataclass
+class ZeroShotTask:
+    """What :func:`mofusion.run.inbetween.fill_bvh` and the benchmark read of a task: the post-processor and
+    the sampling steps."""
+
+    postprocessor: str = "vanilla"
+    sample_steps: int = 50
+
+
+class ZeroShotInbetween:
+    """In-betweening with a pretraining checkpoint that was never fine-tuned (the paper's zero-shot claim).
+
+    The pretrained model never saw clean tokens at step 0, so the known frames are in-painted the classical
+    way: at every step of the respaced sampler (``steps`` model calls; ``steps >= T`` is the full ancestral
+    chain) the x0 prediction's known frames are replaced and the next x's known frames are the known
+    values noised to the next step (vanilla, ``step0=False``). The same facing and blanking as the
+    fine-tuned stage: the context's last frame faces +X at the origin; root velocities of known frames
+    bordering the gap are unknowable and blanked. Exposes ``fill`` like
+    :class:`~mofusion.stages.finetune_inbetween.InbetweenFinetuneModule`, on the pretraining's skeleton."""
+
+    def __init__(self, module, steps: int = 50):
+        self.module = module
+        self.skeleton = module.skeleton
+        self.spec = FeatureSpec(self.skeleton.num_joints)
+        self.native_meta = {"fps": float(module.meta["fps"])}
+        self.task = ZeroShotTask(sample_steps=int(steps))
+        self.adapter = None
+
+    @torch.no_grad()
+    def fill(self, raw: torch.Tensor, known: torch.Tensor, postprocessor: str | None = None, steps: int | None = None,
+             generator: torch.Generator | None = None, progress: bool = False) -> torch.Tensor:
+        """Denormalised canonical features (B, N, D) with ``known`` (B, N) frames -> the same, gap filled
+        (``progress`` is accepted for the interface; the zero-shot chain shows no bar)."""
+        from mofusion.tasks.inpainting import KnownFrames, inpaint
+
+        post = postprocessor or "vanilla"
+        if post != "vanilla":
+            raise ValueError(f"zero-shot in-betweening in-paints with vanilla (the model has no step 0), not {post!r}")
+        m = self.module
+        dev = m.backbone.norm_mean.device
+        raw, known = raw.to(dev).double(), known.to(dev).bool()
+        first_gap = int((~known[0]).float().argmax()) if bool((~known[0]).any()) else known.shape[1]
+        faced, facing = face_frame(raw, self.skeleton, max(first_gap - 1, 0))
+        x = blank_unknowable(m.backbone.normalize(faced).float(), known, self.spec)
+        net = m.eval_denoiser()
+        fm = torch.ones(known.shape, dtype=torch.bool, device=dev)
+        sampler = m._sampler(steps or self.task.sample_steps, "respaced")
+
+        out = inpaint(lambda x_t, t, c: net(x_t, t, fm, None), sampler, KnownFrames(x, known), "vanilla",
+                      step0=False, generator=generator)
+        out = unface(m.backbone.denormalize(out).double(), self.skeleton, facing)
+        return torch.where(known[..., None], raw, out)
