@@ -337,6 +337,21 @@ def _cmd_edit(args) -> int:
     return 0
 
 
+def _cmd_ik(args) -> int:
+    from pathlib import Path
+
+    from mofusion.run.ik import ik_command
+
+    if not Path(args.skeleton).is_file():
+        raise MoFusionError(f"--skeleton {args.skeleton}: no such BVH file")
+    if args.ckpt and not Path(args.ckpt).is_file():
+        raise MoFusionError(f"--ckpt {args.ckpt}: no such checkpoint")
+    print(ik_command(args.ckpt, args.targets, args.skeleton, args.out, method=args.method, steps=args.steps,
+                     iters=args.iters, fps=args.fps, seed=args.seed))
+    _render_next_to(args, [Path(args.out)])
+    return 0
+
+
 def _cmd_render(args) -> int:
     from pathlib import Path
 
@@ -446,6 +461,20 @@ def build_parser() -> argparse.ArgumentParser:
     ed.add_argument("--out", required=True)
     ed.add_argument("--render", action="store_true", help="also write OUT.mp4: the input and the edit side by side")
     ed.set_defaults(func=_cmd_edit)
+    ik = sub.add_parser("ik", help="joint positions (all or sparse) -> a clip on a skeleton, with the diffusion prior",
+                        description="e.g. mofusion ik --ckpt PRETRAIN.ckpt --targets T.json --skeleton REF.bvh --out OUT.bvh")
+    ik.add_argument("--ckpt", default=None, help="a pretraining checkpoint (the prior; not needed for rest/random)")
+    ik.add_argument("--targets", required=True, help=".json {fps, unit, joints: {name: [[x,y,z],...]}} or .npy (N,J,3) m")
+    ik.add_argument("--skeleton", required=True, help="a BVH whose skeleton the clip is solved on")
+    ik.add_argument("--out", required=True)
+    ik.add_argument("--method", default="prior", choices=["prior", "rest", "random"],
+                    help="prior: in-paint, then refine; rest / random: refinement alone from that start")
+    ik.add_argument("--steps", type=int, default=50, help="in-painting steps")
+    ik.add_argument("--iters", type=int, default=300, help="FK-L1 refinement iterations")
+    ik.add_argument("--fps", type=float, default=None, help="the targets' frame rate (.npy, or JSON without fps)")
+    ik.add_argument("--seed", type=int, default=0)
+    ik.add_argument("--render", action="store_true", help="also write OUT.mp4")
+    ik.set_defaults(func=_cmd_ik)
     rd = sub.add_parser("render", help="a stick-figure video (MP4 or GIF) of BVH clips side by side",
                         description="e.g. mofusion render input.bvh edited.bvh --out clip.mp4")
     rd.add_argument("files", nargs="+", help="BVH files (each on its own skeleton and units)")

@@ -1,0 +1,161 @@
+"""Inverse kinematics with the diffusion prior (the paper's procedure): in-paint the rotations given the
+known positions, then refine by gradient descent on an L1 forward-kinematics loss to the targets.
+
+**Targets** are world positions (metres, Y up) of any subset of joints over the clip's frames: every joint
+(the paper's case) or sparse ones (feet, hands, head, pelvis).
+
+**How targets enter the codec.** The features hold root-relative positions with the heading taken from the
+hips and shoulders. When those four joints are targets the heading comes from them, as in the codec;
+otherwise it comes from the pelvis trajectory: the direction of its smoothed planar velocity, held where
+the pelvis is slower than 0.2 m/s (and +Z when it never moves). The known features are then the target
+joints' heading-free positions, the root position and the root velocity (when the pelvis is a target);
+rotations and every other joint are in-painted (RePaint-style, the known features noised to the current
+step, :func:`mofusion.tasks.edit.edit`).
+
+**Refinement** works in world space on the target skeleton: Adam on the 6D local rotations and the root
+position (fixed at the pelvis target when there is one), loss ``mean |FK(R, root)_j - target_j|`` over the target joints, plus a small pull towards the
+initial rotations (``prior_weight``) so joints the targets do not constrain (a bone's twist, unconstrained
+limbs) stay where the prior put them.
+
+**Baselines without the prior**: the same refinement from the rest pose, or from random rotations.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+
+from mofusion.geometry import matrix_to_6d, sixd_to_matrix
+from mofusion.motion.features import FeatureSpec, heading_angle, yaw_matrix
+from mofusion.skeleton.kinematics import forward_kinematics
+from mofusion.skeleton.skeleton import Skeleton
+
+#: the sparse target set, by canonical joint name
+SPARSE = ("pelvis", "L_ankle", "R_ankle", "L_foot", "R_foot", "L_wrist", "R_wrist", "head")
+
+
+@dataclass
+class IKTargets:
+    """World positions ``positions`` (N, K, 3) in metres of the joints ``joints`` (K indices into the
+    skeleton), at ``fps``."""
+
+    positions: torch.Tensor
+    joints: list[int]
+    fps: float
+
+
+def heading_from_targets(t: IKTargets, skeleton: Skeleton) -> torch.Tensor:
+    """(N,) yaw: from hips and shoulders when all four are targets, else from the pelvis trajectory."""
+    hj = list(skeleton.heading_joints())
+    if all(j in t.joints for j in hj):
+        full = torch.zeros(t.positions.shape[0], skeleton.num_joints, 3, dtype=t.positions.dtype)
+        full[:, t.joints] = t.positions
+        return heading_angle(skeleton.forward(full))
+    if 0 not in t.joints:
+        raise ValueError("IK targets need the pelvis (root) or both hips and shoulders, to place the heading")
+    root = t.positions[:, t.joints.index(0)]
+    v = torch.zeros_like(root)
+    v[1:-1] = (root[2:] - root[:-2]) * t.fps / 2
+    if len(root) > 1:
+        v[0], v[-1] = v[1] if len(root) > 2 else root[1] - root[0], v[-2] if len(root) > 2 else root[1] - root[0]
+    k = torch.tensor([1.0, 2.0, 3.0, 2.0, 1.0], dtype=v.dtype)
+    k = k / k.sum()
+    pad = torch.nn.functional.pad(v[:, [0, 2]].T[None], (2, 2), mode="replicate")
+    vs = torch.nn.functional.conv1d(pad, k.view(1, 1, -1).repeat(2, 1, 1), groups=2)[0].T
+    speed = vs.norm(dim=-1)
+    yaw = torch.zeros(len(root), dtype=v.dtype)
+    last = 0.0  # +Z (yaw 0 faces +Z in the codec's convention)
+    for i in range(len(root)):
+        if speed[i] > 0.2:
+            last = float(torch.atan2(vs[i, 0], vs[i, 1]))
+        yaw[i] = last
+    return yaw
+
+
+def ik_features(t: IKTargets, skeleton: Skeleton) -> tuple[torch.Tensor, torch.Tensor]:
+    """(denormalised features (N, D), known (N, D) bool) that encode the targets on ``skeleton``."""
+    spec = FeatureSpec(skeleton.num_joints)
+    N = t.positions.shape[0]
+    x = torch.zeros(N, spec.dim, dtype=torch.float64)
+    known = torch.zeros(N, spec.dim, dtype=torch.bool)
+    P = t.positions.double()
+    yaw = heading_from_targets(t, skeleton).double()
+    has_root = 0 in t.joints
+    root = P[:, t.joints.index(0)] if has_root else None
+    if has_root:
+        x[:, spec.root_position] = root
+        known[:, spec.root_position] = True
+        vel = torch.zeros(N, 3, dtype=torch.float64)
+        if N > 1:
+            d = root[1:] - root[:-1]
+            dl = torch.einsum("nij,nj->ni", yaw_matrix(-yaw[:-1]), d)
+            dyaw = torch.remainder(yaw[1:] - yaw[:-1] + torch.pi, 2 * torch.pi) - torch.pi
+            vel[:-1, 0], vel[:-1, 1], vel[:-1, 2] = dl[:, 0], dl[:, 2], dyaw
+            vel[:-1] *= t.fps
+            vel[-1] = vel[-2]
+        x[:, spec.root_velocity] = vel
+        known[:, spec.root_velocity] = True
+        rel = P.clone()
+        rel[..., [0, 2]] -= root[:, None, [0, 2]]
+        inv = torch.einsum("nij,nkj->nki", yaw_matrix(-yaw), rel)
+        p0 = spec.positions.start
+        for k, j in enumerate(t.joints):
+            x[:, p0 + 3 * j: p0 + 3 * j + 3] = inv[:, k]
+            known[:, p0 + 3 * j: p0 + 3 * j + 3] = True
+    return x, known
+
+
+def refine(skeleton: Skeleton, t: IKTargets, R0: torch.Tensor, root0: torch.Tensor, iters: int = 300,
+           lr: float = 0.02, prior_weight: float = 1e-3) -> tuple[torch.Tensor, torch.Tensor]:
+    """Adam on 6D local rotations (N, J, 6) and the root (N, 3) from ``R0`` (N, J, 3, 3) and ``root0``:
+    L1 FK loss (metres) to the targets plus ``prior_weight`` times the squared distance to the start; the
+    learning rate anneals to 1% of ``lr`` along a cosine, so the targets are met to millimetres."""
+    r6_0 = matrix_to_6d(R0.double()).detach()
+    r6 = r6_0.clone().requires_grad_(True)
+    N = R0.shape[0]
+    base = skeleton.translations(N, dtype=torch.float64) * skeleton.unit
+    # the root joint's position is the root translation: a pelvis target fixes it exactly (optimised with
+    # the rotations, L1 would trade it off against the other joints and settle centimetres away)
+    fixed = 0 in t.joints
+    root = (t.positions[:, t.joints.index(0)].double().clone() if fixed
+            else root0.double().clone().requires_grad_(True))
+    opt = torch.optim.Adam([r6] if fixed else [r6, root], lr=lr)
+    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, max(iters, 1), eta_min=lr * 0.01)
+    tgt = t.positions.double()
+    for _ in range(iters):
+        opt.zero_grad()
+        tr = base.clone()
+        tr[:, 0] = root
+        _, P = forward_kinematics(sixd_to_matrix(r6), tr, skeleton.parents)
+        loss = (P[:, t.joints] - tgt).abs().sum(-1).mean() + prior_weight * ((r6 - r6_0) ** 2).sum(-1).mean()
+        loss.backward()
+        opt.step()
+        sched.step()
+    return sixd_to_matrix(r6.detach()), root.detach()
+
+
+def initial_pose(skeleton: Skeleton, N: int, kind: str, t: IKTargets, seed: int = 0) -> tuple[torch.Tensor, torch.Tensor]:
+    """The prior-free starts: ``rest`` (identity rotations) or ``random`` (uniform rotations), the root at
+    the pelvis target (or the targets' centroid)."""
+    J = skeleton.num_joints
+    if kind == "rest":
+        R = torch.eye(3, dtype=torch.float64).expand(N, J, 3, 3).clone()
+    elif kind == "random":
+        g = torch.Generator().manual_seed(seed)
+        q = torch.randn(N, J, 4, generator=g, dtype=torch.float64)
+        q = q / q.norm(dim=-1, keepdim=True)
+        w, x, y, z = q.unbind(-1)
+        R = torch.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w),
+                         2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w),
+                         2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1).view(N, J, 3, 3)
+    else:
+        raise ValueError(f"initial pose {kind!r}: rest or random")
+    root = t.positions[:, t.joints.index(0)] if 0 in t.joints else t.positions.mean(1)
+    return R, root.double()
+
+
+def geodesic_deg(A: torch.Tensor, B: torch.Tensor) -> torch.Tensor:
+    """Angle (degrees) of ``A^T B`` for rotation matrices (..., 3, 3): the geodesic distance, twist included."""
+    tr = (A.transpose(-1, -2) @ B).diagonal(dim1=-2, dim2=-1).sum(-1)
+    return torch.rad2deg(torch.arccos(((tr - 1) / 2).clamp(-1.0, 1.0)))

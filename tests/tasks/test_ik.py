@@ -1,0 +1,100 @@
+"""IK: targets into the codec, the refinement by hand, and the command read back by joint name."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from mofusion.cli.main import main
+from mofusion.skeleton import canonical_skeleton
+from mofusion.tasks.ik import IKTargets, geodesic_deg, heading_from_targets, ik_features, initial_pose, refine
+
+
+def _walk(seconds=1.5, fps=30.0):
+    from mofusion.data import procedural as P
+
+    spec = P.clip_spec(0, 0)
+    return P.generate(P.ClipSpec(0, "walk", seconds, spec.params), fps=fps).motion
+
+
+def test_full_targets_encode_as_the_codec_does():
+    from mofusion.motion.features import FeatureSpec, encode
+
+    m = _walk()
+    P = m.positions().double()
+    t = IKTargets(P, list(range(22)), m.fps)
+    x, known = ik_features(t, m.skeleton)
+    spec = FeatureSpec(22)
+    ref = encode(m).double()
+    for sl in (spec.root_position, spec.positions, spec.root_velocity):
+        assert known[:, sl].all()
+        torch.testing.assert_close(x[:, sl], ref[:, sl], atol=1e-4, rtol=1e-4)
+    assert not known[:, spec.rotations].any()
+
+
+def test_sparse_heading_from_the_pelvis_trajectory():
+    sk = canonical_skeleton()
+    N = 40
+    root = torch.zeros(N, 3, dtype=torch.float64)
+    root[:, 0] = torch.arange(N) / 30.0 * 1.2  # walking along +X at 1.2 m/s: yaw +90 degrees
+    t = IKTargets(root[:, None], [0], 30.0)
+    yaw = heading_from_targets(t, sk)
+    torch.testing.assert_close(yaw, torch.full((N,), np.pi / 2, dtype=torch.float64), atol=1e-6, rtol=0)
+    still = IKTargets(torch.zeros(5, 1, 3, dtype=torch.float64), [0], 30.0)
+    assert torch.equal(heading_from_targets(still, sk), torch.zeros(5, dtype=torch.float64))
+    with pytest.raises(ValueError, match="pelvis"):
+        heading_from_targets(IKTargets(torch.zeros(5, 1, 3), [7], 30.0), sk)
+
+
+def test_refinement_lands_the_targets_from_the_rest_pose():
+    m = _walk(1.0)
+    sk = m.skeleton
+    P = m.positions().double()
+    joints = [0, 7, 8, 20, 21, 15]
+    t = IKTargets(P[:, joints], joints, m.fps)
+    R0, root0 = initial_pose(sk, P.shape[0], "rest", t)
+    R, root = refine(sk, t, R0, root0, iters=400, lr=0.02)
+    tr = sk.translations(R.shape[0], root)
+    from mofusion.skeleton.kinematics import forward_kinematics
+
+    _, Q = forward_kinematics(R, tr, sk.parents)
+    e = (Q[:, joints] - P[:, joints]).norm(dim=-1)
+    # from the rest pose a few frames may settle in a local optimum (a bent limb the wrong way): that is the
+    # prior-free baseline's weakness, not the solver's; the rest land to a fraction of a millimetre
+    assert float(e.median()) < 1e-3 and float((e < 0.01).float().mean()) > 0.9
+    assert float(geodesic_deg(R0, R0).max()) < 1e-4
+    assert float(geodesic_deg(torch.eye(3)[None], torch.tensor([[[0.0, -1, 0], [1, 0, 0], [0, 0, 1]]])).item()) == pytest.approx(90.0, abs=1e-4)
+
+
+def test_ik_command_with_the_prior_and_without(tmp_path, tiny_text_ckpt, capsys):
+    from mofusion.formats.bvh_motion import save_bvh
+    from tests.bvh_oracle import world_by_name
+
+    m = _walk(1.0)
+    ref = tmp_path / "ref.bvh"
+    save_bvh(ref, m)
+    P = m.positions().double().numpy()
+    names = ["pelvis", "L_ankle", "R_ankle", "L_wrist", "R_wrist", "head"]
+    idx = [m.skeleton.joint_names.index(n) for n in names]
+    tj = tmp_path / "t.json"
+    tj.write_text(json.dumps({"fps": 30, "unit": "cm", "joints": {n: (P[:, i] * 100).tolist() for n, i in zip(names, idx)}}))
+    for method in ("prior", "rest"):
+        out = tmp_path / f"{method}.bvh"
+        assert main(["ik", "--ckpt", str(tiny_text_ckpt), "--targets", str(tj), "--skeleton", str(ref), "--out", str(out),
+                     "--method", method, "--steps", "3", "--iters", "300"]) == 0
+        seen = world_by_name(out)
+        err = np.array([np.linalg.norm(seen[n] - P[:, i], axis=-1) for n, i in zip(names, idx)])
+        assert np.median(err) < 0.005, (method, err.max())  # metres: the targets land
+        if method == "prior":  # the prior's start avoids the rest pose's local optima (bent-back limbs)
+            assert (err < 0.01).mean() > 0.9, err.max()
+    assert "target error mean" in capsys.readouterr().out
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps({"fps": 30, "joints": {"tail": [[0, 0, 0]]}}))
+    assert main(["ik", "--targets", str(bad), "--skeleton", str(ref), "--out", str(tmp_path / "x.bvh"),
+                 "--method", "rest"]) == 2
+    assert "joint 'tail' is not in the skeleton" in capsys.readouterr().err
+    assert main(["ik", "--targets", str(tj), "--skeleton", str(ref), "--out", str(tmp_path / "x.bvh")]) == 2
+    assert "needs --ckpt" in capsys.readouterr().err
