@@ -15,7 +15,6 @@ Usage: python benchmarks/ik.py --ckpt PRETRAIN_CKPT [--limit 10] [--seconds 4] [
 from __future__ import annotations
 
 import argparse
-import json
 import time
 from pathlib import Path
 
@@ -41,7 +40,7 @@ def main(argv=None) -> int:
     from mofusion.skeleton.retarget import RetargetPlan
     from mofusion.stages.checkpoint import load_stage
     from mofusion.tasks.ik import SPARSE, IKTargets, geodesic_deg
-    from mofusion.utils.io import atomic_write_text
+    from mofusion.utils.io import write_table_and_json
 
     root = Path(args.root) if args.root else default_data_root() / "bandai-namco"
     files = sorted((root / "dataset-2" / "data").glob("*_006.bvh"))[: args.limit]
@@ -111,10 +110,7 @@ def main(argv=None) -> int:
     summary["seconds"] = time.perf_counter() - t0
     table = "\n".join(lines)
     print(table)
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(out, table + "\n")
-    atomic_write_text(out.with_suffix(".json"), json.dumps(summary, indent=1))
+    out = write_table_and_json(args.out, table, summary)
     print(f"table: {out} ({summary['seconds']:.0f} s)")
     return 0
 

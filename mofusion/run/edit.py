@@ -44,39 +44,30 @@ def parse_frames(spec: str, num_frames: int) -> range:
     return range(lo, hi + 1)
 
 
-def edit_bvh(ckpt: str, bvh: str, joints: list[str], frames: str, out: str, text: str | None = None,
-             guidance: float = 2.5, steps: int | None = 50, postprocessor: str = "repaint", seed: int = 0,
-             context_s: float = 4.0) -> str:
-    """Edit ``bvh`` (see the module docstring); returns a summary line."""
-    from mofusion.formats.bvh import read_bvh, write_bvh
-    from mofusion.formats.bvh_motion import motion_from_bvh, motion_to_bvh
+def edit_motion(module, src, sel: list[int], trajectory: bool, span: range, text: str | None = None,
+                guidance: float = 2.5, steps: int | None = 50, postprocessor: str = "repaint", seed: int = 0,
+                context_s: float = 4.0, reference=None):
+    """The edited clip on ``src``'s skeleton (a :class:`~mofusion.skeleton.motion.Motion`), every frame:
+    steps 1-3 of the module docstring. ``reference`` (default ``src``) supplies what inverse retargeting
+    takes from the clip (unmapped joints, segment corrections): a benchmark hiding a part passes a clip
+    without the hidden truth."""
     from mofusion.motion.features import decode, encode, resample
     from mofusion.skeleton.retarget import RetargetPlan, inverse_retarget, retarget
-    from mofusion.stages.checkpoint import load_stage
-    from mofusion.tasks.edit import edit, edit_mask, feature_mask, select_joints
+    from mofusion.tasks.edit import edit, edit_mask, feature_mask
 
-    t0 = time.perf_counter()
-    module = load_stage(ckpt, expect="pretrain", hint="zero-shot editing uses a pretraining checkpoint")
-    if text is not None and "text" not in module.encoders:
-        raise MoFusionError(f"{ckpt}: trained without text (text.enabled=false); edit without --text")
-    data = read_bvh(bvh)
-    src = motion_from_bvh(data, name=Path(bvh).stem)
-    span = parse_frames(frames, src.num_frames)
-    sel, trajectory = select_joints(src.skeleton, joints)
     plan = RetargetPlan.fit(src.skeleton, [src])
     canon = retarget(src, plan)
     fps = float(module.meta["fps"])
     # the model's window: the edited span with context on both sides, on the model's frame grid
     a = max(0, int(np.floor((span.start / src.fps - context_s) * fps)))
-    b = int(np.ceil((span.stop - 1) / src.fps * fps + context_s * fps))
     low = resample(canon, fps)
-    b = min(b, low.num_frames - 1)
+    b = min(int(np.ceil((span.stop - 1) / src.fps * fps + context_s * fps)), low.num_frames - 1)
     win = low.slice(a, b + 1)
     x = module.backbone.normalize(encode(win).float())
     # canonical joints the selection maps to (mapping: canonical -> source joint)
     cj = sorted(t for t, s_ in plan.mapping.items() if s_ in set(sel))
     if not cj and not trajectory:
-        raise MoFusionError(f"--joints {','.join(joints)}: none of the selected joints maps to the canonical skeleton")
+        raise MoFusionError("none of the selected joints maps to the canonical skeleton")
     lo_f = int(np.floor(span.start / src.fps * fps)) - a
     hi_f = int(np.ceil((span.stop - 1) / src.fps * fps)) - a
     resynth = edit_mask(x.shape[0], range(max(lo_f, 0), hi_f + 1), feature_mask(module.skeleton, cj, trajectory))
@@ -92,8 +83,29 @@ def edit_bvh(ckpt: str, bvh: str, joints: list[str], frames: str, out: str, text
     R[start:start + n] = hi_res.rotations[:n].to(R.dtype)
     T[start:start + n, 0] = hi_res.translations[:n, 0].to(T.dtype)
     full = type(canon)(canon.skeleton, R, T, fps=canon.fps, name=canon.name)
-    back = inverse_retarget(full, plan, reference=src)
+    return inverse_retarget(full, plan, reference=src if reference is None else reference)
+
+
+def edit_bvh(ckpt: str, bvh: str, joints: list[str], frames: str, out: str, text: str | None = None,
+             guidance: float = 2.5, steps: int | None = 50, postprocessor: str = "repaint", seed: int = 0,
+             context_s: float = 4.0) -> str:
+    """Edit ``bvh`` (see the module docstring); returns a summary line."""
+    from mofusion.formats.bvh import read_bvh, write_bvh
+    from mofusion.formats.bvh_motion import motion_from_bvh, motion_to_bvh
+    from mofusion.stages.checkpoint import load_stage
+    from mofusion.tasks.edit import select_joints
+
+    t0 = time.perf_counter()
+    module = load_stage(ckpt, expect="pretrain", hint="zero-shot editing uses a pretraining checkpoint")
+    if text is not None and "text" not in module.encoders:
+        raise MoFusionError(f"{ckpt}: trained without text (text.enabled=false); edit without --text")
+    data = read_bvh(bvh)
+    src = motion_from_bvh(data, name=Path(bvh).stem)
+    span = parse_frames(frames, src.num_frames)
+    sel, trajectory = select_joints(src.skeleton, joints)
+    back = edit_motion(module, src, sel, trajectory, span, text, guidance, steps, postprocessor, seed, context_s)
     new = motion_to_bvh(back)
+    fps = float(module.meta["fps"])
     # copy the input, replace only the selected joints' rotation channels (and the root's positions)
     result = copy.deepcopy(data)
     names_in = list(data.names)

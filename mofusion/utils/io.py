@@ -55,3 +55,14 @@ def atomic_write_bytes(path, data: bytes) -> None:
 
 def atomic_write_text(path, text: str) -> None:
     atomic_write_bytes(path, text.encode("utf-8"))
+
+
+def write_table_and_json(out: str | os.PathLike, table: str, results: dict) -> Path:
+    """A benchmark's markdown ``out`` and its JSON beside it (``out`` with .json), both written atomically."""
+    import json
+
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(out, table + "\n")
+    atomic_write_text(out.with_suffix(".json"), json.dumps(results, indent=1, default=float))
+    return out
