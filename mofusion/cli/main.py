@@ -360,7 +360,14 @@ def _cmd_render(args) -> int:
     for f in args.files:
         if not Path(f).is_file():
             raise MoFusionError(f"{f}: no such BVH file")
-    out = render_bvh(args.files, args.out, frame_counter=not args.no_frame_counter, progress=not args.no_progress)
+    try:
+        w, h = (int(v) for v in args.size.lower().split("x"))
+    except ValueError:
+        raise MoFusionError(f"--size {args.size}: give WIDTHxHEIGHT in pixels, e.g. 480x360") from None
+    if not (16 <= w <= 4096 and 16 <= h <= 4096) or not 0 < args.max_fps <= 120:
+        raise MoFusionError(f"--size {args.size} / --max-fps {args.max_fps:g}: 16-4096 pixels a side, 0-120 fps")
+    out = render_bvh(args.files, args.out, frame_counter=not args.no_frame_counter, progress=not args.no_progress,
+                     size=(w, h), max_fps=args.max_fps)
     print(f"wrote {out} ({len(args.files)} clip{'s' if len(args.files) > 1 else ''} side by side)")
     return 0
 
@@ -480,6 +487,8 @@ def build_parser() -> argparse.ArgumentParser:
     rd.add_argument("files", nargs="+", help="BVH files (each on its own skeleton and units)")
     rd.add_argument("--out", required=True, help="clip.mp4 (imageio-ffmpeg) or clip.gif (Pillow)")
     rd.add_argument("--no-frame-counter", action="store_true", help="no frame number in the corner")
+    rd.add_argument("--size", default="480x360", help="WIDTHxHEIGHT in pixels")
+    rd.add_argument("--max-fps", type=float, default=30.0, help="faster clips show every k-th frame (real time kept)")
     rd.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
     rd.set_defaults(func=_cmd_render)
     gen = sub.add_parser("generate", help="text (and / or music) to motion from a text- or music-trained checkpoint, as BVH and .npz",
