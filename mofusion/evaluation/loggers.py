@@ -9,17 +9,21 @@ LOGGERS = ("csv", "tensorboard", "wandb")
 
 
 def benchmark_loggers(names: str, log_dir: str, run_name: str) -> list:
-    """Lightning loggers from a comma list of ``csv``, ``tensorboard``, ``wandb`` (``none`` or empty: no logger)."""
+    """Lightning loggers from a comma list of ``csv``, ``tensorboard``, ``wandb`` (``none`` or empty: no logger).
+    Each run of a benchmark gets a new version folder (``<log_dir>/csv/<run_name>/version_K``): a rerun
+    never deletes an earlier run's rows."""
+    import os as _os
+
     out = []
     for name in [x.strip() for x in names.split(",") if x.strip() and x.strip() != "none"]:
         if name == "csv":
             from lightning.pytorch.loggers import CSVLogger
 
-            out.append(CSVLogger(log_dir, name="csv", version=run_name))
+            out.append(CSVLogger(_os.path.join(log_dir, "csv"), name=run_name))
         elif name == "tensorboard":
             from lightning.pytorch.loggers import TensorBoardLogger
 
-            out.append(TensorBoardLogger(log_dir, name="tensorboard", version=run_name))
+            out.append(TensorBoardLogger(_os.path.join(log_dir, "tensorboard"), name=run_name))
         elif name == "wandb":
             from lightning.pytorch.loggers import WandbLogger
 

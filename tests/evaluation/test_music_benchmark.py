@@ -53,7 +53,13 @@ def test_the_music_benchmark_command_on_a_tiny_checkpoint(tmp_path, tiny_music_c
     assert rows["model w=1"]["samples"] == 8 and "fid_k" in rows["model w=1"]
     assert res["long"]["joins"] == 2 and res["long"]["inpainted"]["at_joins"] > 0
     assert "| ground truth |" in out.read_text()
-    assert (tmp_path / "logs" / "csv" / "music2dance" / "metrics.csv").exists()
+    assert (tmp_path / "logs" / "csv" / "music2dance" / "version_0" / "metrics.csv").exists()
+    assert main(["--ckpt", str(tiny_music_ckpt), "--k", "1", "--guidance", "1", "--steps", "2", "--reference", "3",
+                 "--seconds", "3", "--no-real", "--long-seconds", "0", "--boots", "10", "--loggers", "csv",
+                 "--log-dir", str(tmp_path / "logs"), "--out", str(out)]) == 0
+    # a rerun logs beside the first run, never over it
+    assert (tmp_path / "logs" / "csv" / "music2dance" / "version_0" / "metrics.csv").exists()
+    assert (tmp_path / "logs" / "csv" / "music2dance" / "version_1" / "metrics.csv").exists()
 
 
 class _FirstContent:

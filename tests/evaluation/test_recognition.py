@@ -119,7 +119,8 @@ def test_recognition_benchmark_end_to_end(tmp_path, text_ckpt):
     assert res["chosen"]["tiny"] in (1.0, 2.0) and "(chosen)" in out.read_text()
     # no held-out pair's clip that the evaluator trained on is scored: takes 004-006 only
     assert res["dropped_seen"] == 21
-    rows = list(csv.DictReader(open(tmp_path / "logs" / "csv" / "text_recognition-bandai_compositional" / "metrics.csv")))
+    rows = list(csv.DictReader(open(tmp_path / "logs" / "csv" / "text_recognition-bandai_compositional" / "version_0"
+                                    / "metrics.csv")))
     assert "text_recognition/bandai_compositional/retrieval/content_acc" in rows[0]
 
 
