@@ -206,7 +206,8 @@ def bandai_labelled_clips(split: str = "bandai", cache_dir: str | None = None, f
 class ModelMethod:
     """A text-trained checkpoint (pretraining or ``finetune_text2motion``) as a method: samples at its
     frame rate with classifier-free guidance ``guidance`` and ``steps`` respaced steps, decoded by FK to
-    joint positions in metres. Queries are grouped by length, one batch per length."""
+    joint positions in metres on the canonical skeleton (a native-skeleton model's output retargeted
+    there). Queries are grouped by length, one batch per length."""
 
     def __init__(self, ckpt, guidance: float = 1.0, steps: int | None = 20, batch: int = 512,
                  bf16: bool | None = None, parts_of=None):
@@ -223,11 +224,10 @@ class ModelMethod:
         from mofusion.skeleton import canonical_skeleton
 
         names = self.module.skeleton.joint_names
-        if tuple(names) != tuple(canonical_skeleton().joint_names):
-            # the protocols compare joints on the canonical skeleton, by index
-            raise ValueError(f"the checkpoint generates on skeleton {self.module.skeleton.name!r} ({len(names)} "
-                             "joints): the text benchmarks score canonical-skeleton models; retargeting a native "
-                             "model's output for them is not built yet")
+        # the protocols compare joints on the canonical skeleton, by index: a model fine-tuned on a native
+        # skeleton is scored after its output is retargeted there (a plan fitted on the decoded rig's rest pose)
+        self.native = tuple(names) != tuple(canonical_skeleton().joint_names)
+        self.plan = None
         self.guidance, self.steps, self.batch = float(guidance), steps, int(batch)
         self.parts_of = parts_of
         self.fps = float(self.module.meta["fps"])
@@ -252,7 +252,13 @@ class ModelMethod:
                     x = self.module.sample(len(part), int(L), steps=self.steps, generator=g, guidance=self.guidance,
                                            **kw)
                 for i, xi in zip(part, x.float()):
-                    out[i] = decode(xi.double(), skel, self.fps).positions().numpy()
+                    m = decode(xi.double(), skel, self.fps)  # metres: the decoded rig's unit is 1
+                    if self.native:
+                        from mofusion.skeleton.retarget import RetargetPlan, retarget
+
+                        self.plan = self.plan or RetargetPlan.fit(m.skeleton)
+                        m = retarget(m, self.plan)
+                    out[i] = m.positions().numpy()
         return out  # type: ignore[return-value]
 
     def __call__(self, prompts, seconds, k, seed):

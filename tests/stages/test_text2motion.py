@@ -57,6 +57,14 @@ def test_text2motion_finetunes_resumes_and_loads(tmp_path, capsys):
     assert "no checkpoint there" in capsys.readouterr().err
 
 
+def decode_first(module, prompt: str) -> np.ndarray:
+    """The same seeded sample as ModelMethod's first, decoded on the module's own skeleton (metres)."""
+    from mofusion.motion.features import decode
+
+    x = module.sample(1, 10, steps=2, generator=torch.Generator().manual_seed(0), text=[prompt], guidance=1.0)
+    return decode(x[0].double(), module.skeleton, float(module.meta["fps"])).positions().numpy()
+
+
 def test_text2motion_on_a_native_skeleton_through_the_warmed_up_adapter(tmp_path, capsys):
     """Pretraining (text, canonical) -> adapter warm-up (native, the encoder's identity carried) -> text
     fine-tuning through the adapter -> generate on the native skeleton, read back by joint name."""
@@ -101,8 +109,17 @@ def test_text2motion_on_a_native_skeleton_through_the_warmed_up_adapter(tmp_path
     assert max(np.abs(seen[n] - z["positions"][:, k]).max() for k, n in enumerate(m.skeleton.joint_names)) < 1e-4
     from mofusion.evaluation.text2motion import ModelMethod
 
-    with pytest.raises(ValueError, match="score canonical-skeleton models"):  # its joints would be misread
-        ModelMethod(m)
+    # the text benchmarks score it on the canonical skeleton, its output retargeted there (joints by index)
+    from mofusion.skeleton import canonical_skeleton
+
+    method = ModelMethod(m, guidance=1.0, steps=2, bf16=False)
+    (x,) = method.generate(["a person walks forward"], [10], seed=0)
+    assert method.plan is not None
+    assert x.shape == (10, len(canonical_skeleton().joint_names), 3) and np.isfinite(x).all()
+    # the retargeted pelvis is the native hips' trajectory (decoded in metres) scaled by the plan
+    own = decode_first(m, "a person walks forward")
+    assert np.allclose(x[:, 0, [0, 2]], own[:, 0, [0, 2]] * method.plan.scale, atol=1e-4)
+    assert 0.5 < method.plan.scale < 2.0 and 0.3 < float(x[:, 0, 1].mean()) < 2.0  # a body-sized rig, in metres
     # the hand-offs fail loudly: a warm-up without an adapter, a pretraining without text
     with pytest.raises(ConfigError, match="adapter warm-up, but adapter.kind=none"):
         run_finetune_text2motion(compose(["experiment=finetune_text2motion", f"init_from={wck}", *tiny, *native,
