@@ -18,7 +18,6 @@ data:
   sources:
     builtin: {}
     bandai:
-      split: bandai_text_pretrain
-      weight: 2.0
+      weight: 2.0  # its split, bandai_text_pretrain, comes from pretrain_text
 run:
   name: joint_pretrain

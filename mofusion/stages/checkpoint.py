@@ -126,7 +126,8 @@ def read_checkpoint(path: str | Path, expect: str | tuple[str, ...] | None = Non
                           f"{CODEC_VERSION}; re-prepare the data and retrain, or use the release that wrote it")
     stage = meta["stage"]
     if want and stage not in want:
-        raise ConfigError(f"{path}: a {stage} checkpoint; expected {wanted}" + (f" ({hint})" if hint else ""))
+        article = "an" if str(stage)[:1].lower() in "aeiou" else "a"
+        raise ConfigError(f"{path}: {article} {stage} checkpoint; expected {wanted}" + (f" ({hint})" if hint else ""))
     return StageCheckpoint(path, stage, meta, dict(ck.get("hyper_parameters") or {}), ck.get("state_dict") or {})
 
 

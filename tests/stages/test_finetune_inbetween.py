@@ -194,12 +194,11 @@ def test_inbetween_command(runs, tmp_path, capsys):
     assert main(["inbetween", "--ckpt", str(tmp_path / "nope.ckpt"), "--bvh", src, "--keep", "0", "--out",
                  str(tmp_path / "y.bvh")]) == 2
     capsys.readouterr()
-    for stage, run in (("pretrain", "pre"), ("adapter_warmup", "warm")):  # not fine-tuned: said so, in one line
-        assert main(["inbetween", "--ckpt", str(runs[run] / "checkpoints" / "last.ckpt"), "--bvh", src, "--keep", "0",
-                     "--out", str(tmp_path / "y.bvh")]) == 2
-        err = capsys.readouterr().err
-        assert err.count("\n") == 1 and f"a {stage} checkpoint; expected finetune_inbetween (mofusion inbetween needs " \
-            "an in-betweening fine-tuned checkpoint" in err
+    # a warm-up is neither a fine-tuning nor a pretraining (which in-betweens zero-shot): said so, in one line
+    assert main(["inbetween", "--ckpt", str(runs["warm"] / "checkpoints" / "last.ckpt"), "--bvh", src, "--keep", "0",
+                 "--out", str(tmp_path / "y.bvh")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "an adapter_warmup checkpoint; expected finetune_inbetween or pretrain" in err
     assert main(["inbetween", "--ckpt", ckpt, "--bvh", src, "--keep", "9-0", "--out", str(tmp_path / "y.bvh")]) == 2
     assert "reversed range" in capsys.readouterr().err and not (tmp_path / "y.bvh").exists()
 
