@@ -37,7 +37,8 @@ def test_every_stage_writes_the_block_and_the_reader_checks_it(runs, tmp_path): 
             assert ck.meta["parent"] == {"path": str(p.resolve()), "sha256": file_sha256(p)}
         assert type(load_stage(path)).stage_name == stage
         for other in set(STAGES.values()) - {stage}:  # the wrong stage: one line naming the file and both stages
-            with pytest.raises(ConfigError, match=rf"^{path}: a {stage} checkpoint; expected {other}$"):
+            article = "an" if stage[0] in "aeiou" else "a"
+            with pytest.raises(ConfigError, match=rf"^{path}: {article} {stage} checkpoint; expected {other}$"):
                 read_checkpoint(path, expect=other)
     # an older format, no block at all, not a checkpoint
     ck = torch.load(runs["pre"] / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=False)
