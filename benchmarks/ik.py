@@ -47,6 +47,7 @@ def main(argv=None) -> int:
     if not files:
         raise SystemExit(f"{root}: no dataset-2 take-006 clips")
     module = load_stage(args.ckpt, expect="pretrain", hint="the IK prior is a pretraining checkpoint")
+    train_files = sorted((root / "dataset-2" / "data").glob("*_001.bvh"))
     t0 = time.perf_counter()
     per: dict = {}
     for f in files:
@@ -54,7 +55,10 @@ def main(argv=None) -> int:
         m = m.slice(0, min(m.num_frames, int(round(args.seconds * m.fps)) + 1))
         skel = m.skeleton
         _, P = forward_kinematics(m.rotations, m.translations * skel.unit, skel.parents)
-        plan = RetargetPlan.fit(skel)
+        # the rig's plan fitted on training clips of the same rig (take 001 of every dataset-2 pair: never the
+        # test take), which fixes its bones' twists as `mofusion data prepare` does; the rest pose alone cannot
+        train = [t_ for t_ in (load_bvh(p_) for p_ in train_files) if t_.skeleton.signature() == skel.signature()]
+        plan = RetargetPlan.fit(skel, [t_.slice(0, min(t_.num_frames, 90)) for t_ in train[:8]] or None)
         # the sparse set's canonical joints, on this skeleton through the retargeting map (canonical -> native)
         sparse = sorted({plan.mapping[i] for i, n in enumerate(module.skeleton.joint_names)
                          if n in SPARSE and i in plan.mapping})
@@ -64,7 +68,7 @@ def main(argv=None) -> int:
             t = IKTargets(P[:, joints].double(), joints, float(m.fps))
             others = [j for j in range(skel.num_joints) if j not in joints]
             for method in ("prior", "rest", "random"):
-                R, r = solve(module, skel, t, method, args.steps, args.iters)
+                R, r = solve(module, skel, t, method, args.steps, args.iters, plan=plan)
                 tr = skel.translations(R.shape[0], dtype=torch.float64)
                 tr[:, 0] = r / skel.unit
                 _, Q = forward_kinematics(R, tr * skel.unit, skel.parents)

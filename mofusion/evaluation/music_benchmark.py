@@ -328,17 +328,20 @@ def long_sequence_joins(ckpt, song: Song, window_seconds: float, overlap_seconds
     """In-painted windows against independent ones on one long song: the joint acceleration at the joins
     and inside the windows (m/s^2, at the model's rate), and the ratio (1 = no visible join)."""
     from mofusion.motion.features import decode
-    from mofusion.tasks.long import join_discontinuity, joins
+    from mofusion.tasks.long import join_discontinuity, joins, window_starts
 
     sampler = DanceSampler(ckpt, steps=steps)
     mod, fps = sampler.module, sampler.fps
     F = torch.from_numpy(np.repeat(song.features(fps)[None], k, 0))
     M = torch.ones(F.shape[:2], dtype=torch.bool)
     N, W, O = F.shape[1], int(round(window_seconds * fps)), int(round(overlap_seconds * fps))
-    at = joins(N, W, O)
+    # each kind's seam: in-painted windows begin their own frames where the previous window ends (the
+    # overlap before it is the previous window's, copied); an independent window overwrites from its start
+    seams = {"inpainted": joins(N, W, O), "independent": window_starts(N, W, O)[1:]}
     out = {"song": song.name, "seconds": song.seconds, "window_s": window_seconds, "overlap_s": overlap_seconds,
-           "joins": len(at)}
+           "joins": len(seams["inpainted"])}
     for name, indep in (("inpainted", False), ("independent", True)):
+        at = seams[name]
         g = torch.Generator().manual_seed(seed)
         with torch.autocast("cpu", dtype=torch.bfloat16, enabled=sampler.bf16):
             x = mod.sample_long(k, N, W, O, steps=steps, generator=g, music=(F, M), independent=indep)

@@ -78,9 +78,12 @@ def _resample_targets(t: IKTargets, fps: float) -> IKTargets:
     return IKTargets(t.positions[i0] * (1 - a) + t.positions[i1] * a, t.joints, fps)
 
 
-def prior_start(module, skeleton: Skeleton, t: IKTargets, steps: int = 50, seed: int = 0) -> tuple[torch.Tensor, torch.Tensor]:
+def prior_start(module, skeleton: Skeleton, t: IKTargets, steps: int = 50, seed: int = 0,
+                plan=None) -> tuple[torch.Tensor, torch.Tensor]:
     """The prior's solution on ``skeleton``: (local rotations (N, J, 3, 3), root (N, 3) metres) at the
-    targets' rate, in-painted on the canonical skeleton (see the module docstring)."""
+    targets' rate, in-painted on the canonical skeleton (see the module docstring). ``plan``: the rig's
+    retargeting plan (default: fitted on its rest pose alone; one fitted on clips of the rig also knows its
+    bones' twists)."""
     from mofusion.motion.features import decode, resample
     from mofusion.skeleton.motion import Motion
     from mofusion.skeleton.retarget import RetargetPlan, inverse_retarget
@@ -89,7 +92,7 @@ def prior_start(module, skeleton: Skeleton, t: IKTargets, steps: int = 50, seed:
     canon = module.skeleton
     native = tuple(skeleton.joint_names) != tuple(canon.joint_names)
     if native:
-        plan = RetargetPlan.fit(skeleton)
+        plan = plan or RetargetPlan.fit(skeleton)
         src_to_t = {s: c for c, s in plan.mapping.items()}
         cj, cp = [], []
         for k, j in enumerate(t.joints):
@@ -119,12 +122,12 @@ def prior_start(module, skeleton: Skeleton, t: IKTargets, steps: int = 50, seed:
 
 
 def solve(module, skeleton: Skeleton, t: IKTargets, method: str = "prior", steps: int = 50, iters: int = 300,
-          seed: int = 0) -> tuple[torch.Tensor, torch.Tensor]:
+          seed: int = 0, plan=None) -> tuple[torch.Tensor, torch.Tensor]:
     """IK by ``method``: ``prior`` (in-painting, then refinement), ``rest`` or ``random`` (refinement alone)."""
     if method == "prior":
         if module is None:
             raise MoFusionError("IK with the prior needs a pretraining checkpoint (--ckpt)")
-        R0, root0 = prior_start(module, skeleton, t, steps, seed)
+        R0, root0 = prior_start(module, skeleton, t, steps, seed, plan)
     else:
         R0, root0 = initial_pose(skeleton, t.positions.shape[0], method, t, seed)
     return refine(skeleton, t, R0, root0, iters=iters)

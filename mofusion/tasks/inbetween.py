@@ -149,7 +149,10 @@ class ZeroShotInbetween:
     The pretrained model never saw clean tokens at step 0, so the known frames are in-painted the classical
     way: at every step of the respaced sampler (``steps`` model calls; ``steps >= T`` is the full ancestral
     chain) the x0 prediction's known frames are replaced and the next x's known frames are the known
-    values noised to the next step (vanilla, ``step0=False``). The same facing and blanking as the
+    values noised to the next step (vanilla, ``step0=False``); ``delta`` corrects each x0 prediction by the
+    paper's delta in-painting instead (the gap follows the interpolation of the known frames' offsets),
+    which keeps the trajectory: the pretrained model's absolute root positions drift by metres inside a gap
+    although its poses and velocities are sound. The same facing and blanking as the
     fine-tuned stage: the context's last frame faces +X at the origin; root velocities of known frames
     bordering the gap are unknowable and blanked. Exposes ``fill`` like
     :class:`~mofusion.stages.finetune_inbetween.InbetweenFinetuneModule`, on the pretraining's skeleton."""
@@ -167,11 +170,12 @@ class ZeroShotInbetween:
              generator: torch.Generator | None = None, progress: bool = False) -> torch.Tensor:
         """Denormalised canonical features (B, N, D) with ``known`` (B, N) frames -> the same, gap filled
         (``progress`` is accepted for the interface; the zero-shot chain shows no bar)."""
-        from mofusion.tasks.inpainting import KnownFrames, inpaint
+        from mofusion.tasks.inpainting import FeatureLayout, KnownFrames, inpaint
 
         post = postprocessor or "vanilla"
-        if post != "vanilla":
-            raise ValueError(f"zero-shot in-betweening in-paints with vanilla (the model has no step 0), not {post!r}")
+        if post not in ("vanilla", "delta"):
+            raise ValueError(f"zero-shot in-betweening in-paints with vanilla or delta (with the known frames noised: "
+                             f"the model has no step 0), not {post!r}")
         m = self.module
         dev = m.backbone.norm_mean.device
         raw, known = raw.to(dev).double(), known.to(dev).bool()
@@ -182,7 +186,9 @@ class ZeroShotInbetween:
         fm = torch.ones(known.shape, dtype=torch.bool, device=dev)
         sampler = m._sampler(steps or self.task.sample_steps, "respaced")
 
-        out = inpaint(lambda x_t, t, c: net(x_t, t, fm, None), sampler, KnownFrames(x, known), "vanilla",
+        layout = FeatureLayout(self.spec.rotations, m.backbone.norm_mean.float(), m.backbone.norm_std.float(),
+                               keep=(self.spec.root_velocity,))
+        out = inpaint(lambda x_t, t, c: net(x_t, t, fm, None), sampler, KnownFrames(x, known), post, layout=layout,
                       step0=False, generator=generator)
         out = unface(m.backbone.denormalize(out).double(), self.skeleton, facing)
         return torch.where(known[..., None], raw, out)

@@ -27,5 +27,7 @@ def test_inbetween_command_on_a_pretraining_checkpoint(tmp_path, tiny_text_ckpt,
                                    a[n][list(range(10)) + list(range(25, 41))], atol=1e-3, err_msg=n)
     assert max(np.abs(b[n][10:25] - a[n][10:25]).max() for n in a) > 1e-3  # the gap was re-synthesised
     assert main(["inbetween", "--ckpt", str(tiny_text_ckpt), "--bvh", str(src), "--keep", "0-9,25-40", "--post",
-                 "delta", "--out", str(out)]) == 2
-    assert "vanilla" in capsys.readouterr().err
+                 "delta", "--steps", "3", "--out", str(out)]) == 0
+    assert main(["inbetween", "--ckpt", str(tiny_text_ckpt), "--bvh", str(src), "--keep", "0-9,25-40", "--post",
+                 "repaint", "--out", str(out)]) == 2
+    assert "vanilla or delta" in capsys.readouterr().err
