@@ -69,15 +69,20 @@ def main(argv=None) -> int:
     from mofusion.utils.io import write_table_and_json
 
     root = Path(args.root) if args.root else default_data_root() / "bandai-namco"
-    files = sorted((root / "dataset-2" / "data").glob("*_006.bvh"))[: args.limit]
+    # one clip per content, the style turning with it (the take's 70 files sorted are content-major: 7 styles
+    # each), so every kind of motion is in the set; clips too short for the range are skipped and counted
+    every = sorted((root / "dataset-2" / "data").glob("*_006.bvh"))
+    files = [every[k * 7 + k % 7] for k in range(len(every) // 7)][: args.limit]
     module = load_stage(args.ckpt, expect="pretrain", hint="zero-shot editing uses a pretraining checkpoint")
     a, b = (int(v) for v in args.frames.split("-"))
     t0 = time.perf_counter()
     parts = {"left arm": ["left_arm"], "legs": ["left_leg", "right_leg"]}
+    skipped: list[str] = []
     res: dict = {p: {"edit_cm": [], "interp_cm": [], "edit_jump": [], "truth_jump": [], "interp_jump": []} for p in parts}
     for f in files:
         truth = load_bvh(f)
         if truth.num_frames < b + 3:
+            skipped.append(f.stem)
             continue
         sk = truth.skeleton
         P_t = truth.positions().numpy() * sk.unit
@@ -101,11 +106,12 @@ def main(argv=None) -> int:
             r["truth_jump"].append(edge_jump(P_t[:, moved], edges, truth.fps))
         print(f"{f.stem}: done ({time.perf_counter() - t0:.0f} s)")
     rng = np.random.default_rng(0)
-    lines = [f"Bandai-Namco dataset-2 take 006, {len(files)} clips, native skeleton; parts hidden over frames {a}-{b} "
+    lines = [f"Bandai-Namco dataset-2 take 006, {len(files) - len(skipped)} clips (one per content; {len(skipped)} "
+             f"shorter than the range skipped), native skeleton; parts hidden over frames {a}-{b} "
              f"at 30 fps; {args.ckpt}, {args.post}, {args.steps} steps.", "",
              "| part | edit error (cm) | interp error (cm) | reduction [95% CI] | edge jump edit / truth | interp / truth |",
              "| --- | --- | --- | --- | --- | --- |"]
-    summary: dict = {"clips": [f.stem for f in files], "per_clip": res}
+    summary: dict = {"clips": [f.stem for f in files if f.stem not in skipped], "skipped": skipped, "per_clip": res}
     for pname, r in res.items():
         e, i = np.array(r["edit_cm"]), np.array(r["interp_cm"])
         n = len(e)
