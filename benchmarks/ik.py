@@ -25,7 +25,7 @@ import torch
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--ckpt", required=True, help="a pretraining checkpoint (the prior)")
-    ap.add_argument("--limit", type=int, default=10, help="test clips (dataset-2 take 006, in name order)")
+    ap.add_argument("--limit", type=int, default=10, help="test clips (dataset-2 take 006, one per content)")
     ap.add_argument("--seconds", type=float, default=4.0, help="each clip's first seconds")
     ap.add_argument("--iters", type=int, default=300, help="refinement iterations")
     ap.add_argument("--steps", type=int, default=50, help="in-painting steps")
@@ -43,7 +43,9 @@ def main(argv=None) -> int:
     from mofusion.utils.io import write_table_and_json
 
     root = Path(args.root) if args.root else default_data_root() / "bandai-namco"
-    files = sorted((root / "dataset-2" / "data").glob("*_006.bvh"))[: args.limit]
+    # one clip per content, the style turning with it (the sorted take is content-major, 7 styles each)
+    every = sorted((root / "dataset-2" / "data").glob("*_006.bvh"))
+    files = [every[k * 7 + k % 7] for k in range(len(every) // 7)][: args.limit]
     if not files:
         raise SystemExit(f"{root}: no dataset-2 take-006 clips")
     module = load_stage(args.ckpt, expect="pretrain", hint="the IK prior is a pretraining checkpoint")
