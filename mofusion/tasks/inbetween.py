@@ -151,8 +151,9 @@ class ZeroShotInbetween:
     chain) the x0 prediction's known frames are replaced and the next x's known frames are the known
     values noised to the next step (vanilla, ``step0=False``); ``delta`` corrects each x0 prediction by the
     paper's delta in-painting instead (the gap follows the interpolation of the known frames' offsets),
-    which keeps the trajectory: the pretrained model's absolute root positions drift by metres inside a gap
-    although its poses and velocities are sound. The same facing and blanking as the
+    which keeps the trajectory at the gap's borders. Inside a gap the pretrained model's absolute root
+    positions drift by metres although its poses and root velocities are sound, so the gap's root (x, z)
+    is re-integrated from its predicted velocities (:func:`integrated_gap_roots`). The same facing and blanking as the
     fine-tuned stage: the context's last frame faces +X at the origin; root velocities of known frames
     bordering the gap are unknowable and blanked. Exposes ``fill`` like
     :class:`~mofusion.stages.finetune_inbetween.InbetweenFinetuneModule`, on the pretraining's skeleton."""
@@ -191,4 +192,43 @@ class ZeroShotInbetween:
         out = inpaint(lambda x_t, t, c: net(x_t, t, fm, None), sampler, KnownFrames(x, known), post, layout=layout,
                       step0=False, generator=generator)
         out = unface(m.backbone.denormalize(out).double(), self.skeleton, facing)
-        return torch.where(known[..., None], raw, out)
+        out = torch.where(known[..., None], raw, out)
+        return integrated_gap_roots(out, known, self.skeleton, self.native_meta["fps"])
+
+
+def integrated_gap_roots(x: torch.Tensor, known: torch.Tensor, skeleton: Skeleton, fps: float) -> torch.Tensor:
+    """Denormalised features (B, N, D) whose unknown frames' root (x, z) is re-integrated from their root
+    velocity features, from the last known frame before each gap (its heading from its joints), the drift
+    to the first known frame after it spread linearly over the gap (a gap at the end is not closed)."""
+    from mofusion.motion.features import decode, heading_angle, integrate_root
+
+    spec = FeatureSpec(skeleton.num_joints)
+    out = x.clone()
+    B, N = known.shape
+    for bi in range(B):
+        k = known[bi].tolist()
+        f = 0
+        while f < N:
+            if k[f] or f == 0:
+                f += 1
+                continue
+            a = f - 1  # the last known frame
+            e = f
+            while e < N and not k[e]:
+                e += 1
+            if not k[a]:
+                f = e
+                continue
+            end = min(e, N - 1)
+            seg = out[bi, a:end + 1].double()
+            P = decode(seg[:1], skeleton, fps).positions()
+            yaw0 = heading_angle(skeleton.forward(P))[0]
+            tr = integrate_root(seg, spec, fps, yaw0)
+            if e < N:  # close the loop on the next known frame
+                miss = seg[-1, spec.root_position] - tr[-1]
+                w = torch.linspace(0, 1, tr.shape[0], dtype=tr.dtype)[:, None]
+                tr = tr + w * miss
+            out[bi, a + 1:e, 0] = tr[1:e - a, 0].to(out.dtype)
+            out[bi, a + 1:e, 2] = tr[1:e - a, 2].to(out.dtype)
+            f = e
+    return out

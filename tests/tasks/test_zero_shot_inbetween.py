@@ -31,3 +31,26 @@ def test_inbetween_command_on_a_pretraining_checkpoint(tmp_path, tiny_text_ckpt,
     assert main(["inbetween", "--ckpt", str(tiny_text_ckpt), "--bvh", str(src), "--keep", "0-9,25-40", "--post",
                  "repaint", "--out", str(out)]) == 2
     assert "vanilla or delta" in capsys.readouterr().err
+
+
+def test_gap_roots_are_integrated_from_the_velocities_and_close_on_the_next_known_frame():
+    """A straight walk at 1 m/s along +Z whose gap roots were scrambled: re-integration restores them."""
+    import torch
+
+    from mofusion.data import procedural as P
+    from mofusion.motion.features import FeatureSpec, encode
+    from mofusion.tasks.inbetween import integrated_gap_roots
+
+    m = P.generate(P.clip_spec(0, 0), fps=30.0).motion
+    x = encode(m).double()[None, :40]
+    spec = FeatureSpec(22)
+    known = torch.ones(1, 40, dtype=torch.bool)
+    known[0, 10:30] = False
+    bad = x.clone()
+    bad[0, 10:30, 0] += 3.0  # metres of drift in x
+    bad[0, 10:30, 2] -= 2.0
+    fixed = integrated_gap_roots(bad, known, m.skeleton, 30.0)
+    err = (fixed[0, 10:30, [0, 2]] - x[0, 10:30, [0, 2]]).abs().max()
+    assert float(err) < 0.02  # the encoder's own velocities integrate back to its trajectory
+    assert torch.equal(fixed[0, known[0]], bad[0, known[0]])
+    assert torch.equal(fixed[..., 3:], bad[..., 3:]) and torch.equal(fixed[..., 1], bad[..., 1])
