@@ -110,5 +110,9 @@ class Text2MotionConfig:
 @dataclass
 class Music2DanceConfig(Text2MotionConfig):
     """Music-to-dance fine-tuning: the same L1 on x0 with ``root_weight`` on the root features, the music
-    dropped with probability ``cond_drop`` so guidance keeps an unconditional model."""
+    dropped with probability ``cond_drop`` so guidance keeps an unconditional model. ``frame_cond``: the
+    backbone gains the frame-aligned music path (:class:`~mofusion.nn.denoiser.DenoiserConfig`'s
+    ``frame_cond``, zero-initialised) and trains it here."""
+
+    frame_cond: bool = False
 

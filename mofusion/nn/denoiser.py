@@ -46,6 +46,9 @@ class DenoiserConfig:
     cond_dim: int = 384
     num_steps: int = 200
     dropout: float = 0.0
+    #: a frame-aligned condition path: frame k's condition token (music) is projected and added to motion
+    #: token k, besides cross-attention; zero-initialised, so a backbone gains it without changing
+    frame_cond: bool = False
 
 
 PRESETS: dict[str, DenoiserConfig] = {
@@ -67,11 +70,13 @@ def preset(name: str, **overrides) -> DenoiserConfig:
 @dataclass
 class ConditionTokens:
     """Encoded conditions. tokens (B, M, C); mask (B, M) bool, True on real tokens; keep (B,) bool,
-    False where the condition is dropped (classifier-free training) or absent."""
+    False where the condition is dropped (classifier-free training) or absent. ``frame`` (B, N, C): the
+    frame-aligned tokens (music: token k is motion frame k), zero where absent or dropped; or None."""
 
     tokens: torch.Tensor
     mask: torch.Tensor
     keep: torch.Tensor
+    frame: torch.Tensor | None = None
 
 
 class ConditionEncoder(nn.Module):
@@ -160,6 +165,7 @@ class Denoiser(nn.Module):
         self.in_proj = nn.Linear(self.in_dim, w)
         self.step_embedding = nn.Embedding(cfg.num_steps + 1, w)
         self.cond_proj = nn.Linear(cfg.cond_dim, w)
+        self.frame_proj = nn.Linear(cfg.cond_dim, w) if cfg.frame_cond else None
         self.blocks = nn.ModuleList(Block(cfg) for _ in range(cfg.layers))
         self.norm = nn.LayerNorm(w)
         self.out_proj = nn.Linear(w, self.in_dim)
@@ -167,6 +173,8 @@ class Denoiser(nn.Module):
         # and starts from a checkpoint where it was not initialises it from row 1
         self.register_buffer("known_step_trained", torch.zeros((), dtype=torch.bool))
         self.apply(self._init)
+        if self.frame_proj is not None:  # zero: a backbone gains the path without changing
+            nn.init.zeros_(self.frame_proj.weight)
 
     @staticmethod
     def _init(m: nn.Module):
@@ -205,6 +213,8 @@ class Denoiser(nn.Module):
                 # dropped rows attend to everything (never a fully masked row) and are gated to zero
                 ctx_mask = cond.mask | ~keep[:, None]
                 gate = keep.to(h.dtype)[:, None, None]
+            if self.frame_proj is not None and cond.frame is not None and cond.frame.shape[1] == N:
+                h = h + self.frame_proj(cond.frame.to(h.dtype))
         for blk in self.blocks:
             h = blk(h, mask, ctx, ctx_mask, gate)
         return self.out_proj(self.norm(h))

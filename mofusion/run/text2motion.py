@@ -46,8 +46,12 @@ def _backbone(src) -> dict:
 
 def _hand_off(module: ConditionalFinetuneModule, src, dm, cfg: ExperimentConfig, path: str) -> None:
     """Weights and statistics from the source stage: the denoiser (its EMA where it kept one), the
-    backbone's normaliser, the adapter (from a warm-up) or fresh, and the averages restarted there."""
-    load_weights(module.backbone.denoiser, src.backbone.eval_denoiser().state_dict(), path, "the denoiser")
+    backbone's normaliser, the adapter (from a warm-up) or fresh, and the averages restarted there. A
+    frame-aligned path the source lacks (``frame_cond``) keeps its zero initialisation."""
+    state = dict(src.backbone.eval_denoiser().state_dict())
+    if module.backbone.denoiser.frame_proj is not None and "frame_proj.weight" not in state:
+        state.update({f"frame_proj.{k}": v for k, v in module.backbone.denoiser.frame_proj.state_dict().items()})
+    load_weights(module.backbone.denoiser, state, path, "the denoiser")
     module.backbone.set_normalizer(src.backbone.normalizer)
     src_adapter = getattr(src, "adapter", None)
     if module.adapter is None:

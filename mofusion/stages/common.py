@@ -179,6 +179,7 @@ def condition_tokens(encoders, cond, keep):
         return None
     B = next(iter(keeps.values())).shape[0]
     parts = []
+    frame = None
     for kind, enc in encoders.items():
         if not bool(cond.has(kind).any()):
             continue
@@ -195,11 +196,13 @@ def condition_tokens(encoders, cond, keep):
         idx = torch.as_tensor(use, device=tok.device)
         tokens[idx], mask[idx] = tok, m.to(tok.device)
         parts.append((tokens, mask))
+        if getattr(enc, "frame_aligned", False):  # token k is motion frame k (zero where dropped or absent)
+            frame = tokens * mask[..., None].to(tokens.dtype)
     if not parts:
         return None
     tokens = torch.cat([p[0] for p in parts], 1)
     mask = torch.cat([p[1] for p in parts], 1)
-    return ConditionTokens(tokens, mask, mask.any(1))
+    return ConditionTokens(tokens, mask, mask.any(1), frame)
 
 
 class CanonicalSampling:

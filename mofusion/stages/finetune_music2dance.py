@@ -24,5 +24,7 @@ class Music2DanceFinetuneModule(ConditionalFinetuneModule):
                  seed: int = 0, total_steps: int = 1000, run_config: dict | None = None):
         super().__init__()
         self.save_hyperparameters()
-        self.build(backbone, MusicEncoder(int(backbone["model"]["cond_dim"])), Music2DanceConfig(**task), adapter,
-                   native_meta, optim, seed)
+        cfg = Music2DanceConfig(**task)
+        if cfg.frame_cond:  # the backbone gains the zero-initialised frame-aligned music path
+            backbone = {**backbone, "model": {**backbone["model"], "frame_cond": True}}
+        self.build(backbone, MusicEncoder(int(backbone["model"]["cond_dim"])), cfg, adapter, native_meta, optim, seed)

@@ -26,7 +26,7 @@ def _pad(c: ConditionTokens, M: int) -> ConditionTokens:
         return c
     tokens = torch.cat([c.tokens, c.tokens.new_zeros(B, M - m, C)], 1)
     mask = torch.cat([c.mask, torch.zeros(B, M - m, dtype=torch.bool, device=c.mask.device)], 1)
-    return ConditionTokens(tokens, mask, c.keep)
+    return ConditionTokens(tokens, mask, c.keep, c.frame)
 
 
 class AlternatingControl(SamplerHooks):
@@ -60,6 +60,13 @@ class AlternatingControl(SamplerHooks):
         if not bool(use.any()):
             return t, self.fine
         u = use.to(self._c.tokens.device)
+        fc, ff = self._c.frame, self._f.frame
+        frame = None
+        if fc is not None or ff is not None:  # the frame-aligned tokens follow the drawn signal too
+            ref = fc if fc is not None else ff
+            fc = fc if fc is not None else torch.zeros_like(ref)
+            ff = ff if ff is not None else torch.zeros_like(ref)
+            frame = torch.where(u[:, None, None], fc, ff)
         return t, ConditionTokens(torch.where(u[:, None, None], self._c.tokens, self._f.tokens),
                                   torch.where(u[:, None], self._c.mask, self._f.mask),
-                                  torch.where(u, self._c.keep, self._f.keep))
+                                  torch.where(u, self._c.keep, self._f.keep), frame)

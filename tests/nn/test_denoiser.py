@@ -7,6 +7,7 @@ import torch
 
 from mofusion.motion.features import FeatureSpec
 from mofusion.nn import ConditionTokens, Denoiser, preset
+from mofusion.nn.denoiser import DenoiserConfig
 
 D = FeatureSpec(22).dim
 
@@ -85,3 +86,28 @@ def test_known_step_row_initialisation():
     m.train()
     m(torch.randn(1, 4, D), torch.zeros(1, 4, dtype=torch.long), torch.ones(1, 4, dtype=torch.bool))
     assert bool(m.known_step_trained) and not m.init_known_step_from_first()
+
+
+def test_the_frame_aligned_path_starts_as_a_no_op_and_then_reads_each_frame():
+    """frame_cond: frame k's condition token is projected and added to motion token k. Zero-initialised, a
+    backbone gains it without changing; once trained, frame k's token moves frame k's output most."""
+    from mofusion.nn import ConditionTokens
+
+    torch.manual_seed(0)
+    cfg = DenoiserConfig(layers=1, heads=2, width=32, ffn=64, cond_dim=16)
+    plain = Denoiser(cfg, 30)
+    framed = Denoiser(DenoiserConfig(**{**cfg.__dict__, "frame_cond": True}), 30)
+    missing = framed.load_state_dict(plain.state_dict(), strict=False).missing_keys
+    assert sorted(missing) == ["frame_proj.bias", "frame_proj.weight"]
+    x, t = torch.randn(2, 8, 30), torch.full((2,), 50)
+    tok = torch.randn(2, 8, 16)
+    c = ConditionTokens(tok, torch.ones(2, 8, dtype=torch.bool), torch.ones(2, dtype=torch.bool), frame=tok)
+    with torch.no_grad():
+        assert torch.equal(framed(x, t, None, c), plain(x, t, None, c))  # zero-initialised: exactly the same
+        framed.frame_proj.weight.normal_()
+        base = framed(x, t, None, c)
+        bumped = tok.clone()
+        bumped[:, 3] += 1.0
+        moved = framed(x, t, None, ConditionTokens(tok, c.mask, c.keep, frame=bumped)) - base
+    per_frame = moved.abs().sum(-1)
+    assert bool((per_frame.argmax(1) == 3).all())  # the additive path is local in time

@@ -28,6 +28,13 @@ def test_music2dance_finetunes_hands_off_the_encoder_and_generates(tmp_path, cap
     assert torch.equal(m.encoder.mean, pre.encoders["music"].mean) and torch.equal(m.encoder.std, pre.encoders["music"].std)
     assert not torch.equal(m.encoder.proj.weight, pre.encoders["music"].proj.weight)
     assert set(m.encoders) == {"music"}
+    # the shipped experiment gains the frame-aligned path (zero-initialised, trained here); off, there is none
+    fp = m.backbone.denoiser.frame_proj
+    assert fp is not None and float(fp.weight.abs().max()) > 0
+    assert "frame_proj.weight" not in pre.backbone.denoiser.state_dict()
+    assert main(["finetune", *args, "trainer.max_steps=2", "music2dance.frame_cond=false", "run.name=m2d_plain"]) == 0
+    mp = load_stage(tmp_path / "runs" / "m2d_plain" / "checkpoints" / "last.ckpt", expect="finetune_music2dance")
+    assert mp.backbone.denoiser.frame_proj is None
     # generation from the fine-tuned stage, read back by joint name
     from mofusion.formats.audio import write_wav
     from mofusion.skeleton import canonical_skeleton

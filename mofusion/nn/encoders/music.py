@@ -20,6 +20,8 @@ class MusicEncoder(ConditionEncoder):
     """``Conditions.music_features`` (B, N, 35) and their mask -> ``(tokens (B, N, dim), mask (B, N))``."""
 
     kind = "music"
+    #: token k carries motion frame k: a denoiser with ``frame_cond`` also adds it to motion token k
+    frame_aligned = True
 
     def __init__(self, dim: int, in_dim: int = MUSIC_DIM):
         super().__init__()
