@@ -388,11 +388,10 @@ def flat_metrics(results: dict) -> dict[str, float]:
 
 
 # --------------------------------------------------------------------------------------------- mixing
-#: the mixing benchmark's prompt styles: test pairs each dataset-2 content with one style in turn;
-#: validation with the style after it
 def mixing_prompts(contents: Sequence[str], styles: Sequence[str], shift: int = 0) -> list[tuple[str, str]]:
     """(sentence, content) per content, its style cycling through ``styles`` from ``shift`` (Bandai-Namco's
-    sentence template, :func:`mofusion.data.sources.bandai.sentence`)."""
+    sentence template, :func:`mofusion.data.sources.bandai.sentence`): the test prompts use shift 0, the
+    validation prompts the style after it."""
     from mofusion.data.sources.bandai import sentence
 
     return [(sentence(c, styles[(i + shift) % len(styles)]), c) for i, c in enumerate(contents)]

@@ -63,14 +63,11 @@ def heading_from_targets(t: IKTargets, skeleton: Skeleton) -> torch.Tensor:
     k = k / k.sum()
     pad = torch.nn.functional.pad(v[:, [0, 2]].T[None], (2, 2), mode="replicate")
     vs = torch.nn.functional.conv1d(pad, k.view(1, 1, -1).repeat(2, 1, 1), groups=2)[0].T
-    speed = vs.norm(dim=-1)
-    yaw = torch.zeros(len(root), dtype=v.dtype)
-    last = 0.0  # +Z (yaw 0 faces +Z in the codec's convention)
-    for i in range(len(root)):
-        if speed[i] > 0.2:
-            last = float(torch.atan2(vs[i, 0], vs[i, 1]))
-        yaw[i] = last
-    return yaw
+    moving = vs.norm(dim=-1) > 0.2
+    raw = torch.atan2(vs[:, 0], vs[:, 1])
+    # each frame takes the heading of the last moving frame at or before it; +Z (yaw 0) before any
+    idx = torch.where(moving, torch.arange(len(root)), torch.full((len(root),), -1)).cummax(0).values
+    return torch.where(idx >= 0, raw[idx.clamp_min(0)], torch.zeros_like(raw))
 
 
 def ik_features(t: IKTargets, skeleton: Skeleton) -> tuple[torch.Tensor, torch.Tensor]:

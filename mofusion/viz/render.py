@@ -95,9 +95,9 @@ def render(tracks: Sequence[Track], out: str | os.PathLike, frame_counter: bool 
         bones.append([ax.plot([], [], [], color=c, lw=2.2, solid_capstyle="round")[0]
                       for j, p in enumerate(t.parents) if p >= 0])
     label = ax.text2D(0.02, 0.95, "", transform=ax.transAxes, fontsize=9) if frame_counter else None
-    names = ax.text2D(0.02, 0.02, "  |  ".join(t.label for t in tracks), transform=ax.transAxes, fontsize=7,
-                      color="#555555") if len(tracks) > 1 else None
-    del names
+    if len(tracks) > 1:  # which clip is which
+        ax.text2D(0.02, 0.02, "  |  ".join(t.label for t in tracks), transform=ax.transAxes, fontsize=7,
+                  color="#555555")
 
     def draw(f: int) -> np.ndarray:
         cx, cz, half = float(centres[f, 0]), float(centres[f, 2]), float(halves[f])

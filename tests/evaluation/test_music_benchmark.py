@@ -76,7 +76,7 @@ class _FirstContent:
 def test_mixing_rows_bookkeeping_and_the_bars(tiny_music_ckpt):
     sampler = mb.DanceSampler(str(tiny_music_ckpt), steps=2, bf16=False)
     prompts = mb.mixing_prompts(["walk", "run"], ["happy", "sad"])
-    assert prompts[0] == ("a person walks happily", "walk") or prompts[0][1] == "walk"
+    assert prompts == [("a person walks happily", "walk"), ("a person runs sadly", "run")]
     songs = mb.synthetic_songs((80.0, 150.0), (0.05,), 3.0, "t")
     res = mb.mixing_rows(sampler, _FirstContent("walk"), prompts, songs, [1.0], boots=20)
     assert res["pairs"] == 4 and set(res["rows"]) == {"text only", "music only", "gamma=1"}
