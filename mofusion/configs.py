@@ -40,7 +40,8 @@ class DiffusionConfig:
 @dataclass
 class InbetweenConfig:
     """The stage's task options: the layout, the losses, and the sampling used by validation and the
-    benchmark (``postprocessor`` vanilla|repaint|delta, ``sample_steps`` respaced steps, RePaint's
+    benchmark (``postprocessor`` vanilla|repaint|delta, ``sampler`` respaced|ddim|ancestral with
+    ``sample_steps`` steps (ancestral: the full chain whatever the steps), RePaint's
     ``repaint_jump`` and ``repaint_repeats``, ``seeds`` whose scores are averaged). ``bf16_sampling``
     runs the denoiser's calls under bf16 autocast (2-3x faster on AMX CPUs and on GPUs, about 3x slower on
     CPUs without bf16 units); None picks it where bf16 is fast (:func:`mofusion.utils.hardware.bf16_is_fast`).
@@ -54,7 +55,9 @@ class InbetweenConfig:
     fk: float = 1.0
     foot: float = 1.0
     postprocessor: str = "delta"
-    sample_steps: int = 50
+    sampler: str = "respaced"
+    #: chosen on the validation take (benchmarks/README.md, "Sampler steps"): respaced 10 with delta
+    sample_steps: int = 10
     repaint_jump: int = 5
     repaint_repeats: int = 2
     bf16_sampling: Optional[bool] = None

@@ -30,8 +30,6 @@ data:
   fps: 30.0
   min_frames: 56   # context + max_gap + target_frames
   max_frames: 56
-inbetween:
-  sample_steps: 20
 run:
   name: inbetween_skeleton
   num_samples: 0

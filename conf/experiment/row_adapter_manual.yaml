@@ -9,3 +9,6 @@ data:
   skeleton: canonical
 run:
   name: inbetween_manual
+# the tables in benchmarks/README.md were made at 20 respaced steps (the shipped default is now 10)
+inbetween:
+  sample_steps: 20

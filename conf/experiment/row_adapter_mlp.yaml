@@ -6,3 +6,6 @@ defaults:
   adapter: mlp
 run:
   name: inbetween_mlp
+# the tables in benchmarks/README.md were made at 20 respaced steps (the shipped default is now 10)
+inbetween:
+  sample_steps: 20

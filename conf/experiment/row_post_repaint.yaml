@@ -4,3 +4,6 @@
 extends: finetune_inbetween
 pipeline:
   postprocessors: [repaint]
+# the tables in benchmarks/README.md were made at 20 respaced steps (the shipped default is now 10)
+inbetween:
+  sample_steps: 20

@@ -232,6 +232,28 @@ def _cmd_row(args) -> int:
                       lambda cfg: run_row(cfg) if cfg.stage == "finetune_inbetween" else run_condition_row(cfg))
 
 
+def _cmd_sweep(args) -> int:
+    from mofusion.run.sweep import dry_run, run_sweep
+
+    def run(cfg):
+        if args.dry_run:
+            print(dry_run(args.overrides, cfg))
+            return None
+        return run_sweep(args.overrides, cfg)
+
+    return _run_stage(args, "finetune_inbetween", run)
+
+
+def _cmd_report(args) -> int:
+    from mofusion.run.sweep import report
+
+    metrics = args.metrics.split(",") if args.metrics else None
+    path = report(args.runs, args.out, metrics, args.loggers)
+    print(path.read_text())
+    print(f"summary: {path.parent} (summary.md, summary.csv, metrics_vs_parameters.png, losses.png)")
+    return 0
+
+
 def _cmd_inbetween(args) -> int:
     from pathlib import Path
 
@@ -440,6 +462,20 @@ def build_parser() -> argparse.ArgumentParser:
     rw.add_argument("overrides", nargs="*", help="group=name or key=value")
     rw.add_argument("--print-config", action="store_true", help="print the composed config and exit")
     rw.set_defaults(func=_cmd_row)
+    sw = sub.add_parser("sweep", help="a grid of rows (model presets x pretrained/scratch) run one after another, "
+                        "skipping finished rows and resuming interrupted ones, with a summary table and plots",
+                        description="e.g. mofusion sweep experiment=ablation_size_pretrain [--dry-run]")
+    sw.add_argument("overrides", nargs="*", help="group=name or key=value (sweep.presets=[nano,tiny], ...)")
+    sw.add_argument("--dry-run", action="store_true", help="print the rows, their steps and disk, and exit")
+    sw.add_argument("--print-config", action="store_true", help="print the composed config and exit")
+    sw.set_defaults(func=_cmd_sweep)
+    rp = sub.add_parser("report", help="regenerate a sweep's summary (tables, plots, logger entries) from "
+                        "finished rows, without training", description="e.g. mofusion report runs/ablation_size_pretrain")
+    rp.add_argument("runs", nargs="+", help="sweep folders or row benchmark folders (holding row.json)")
+    rp.add_argument("--out", default=None, help="where the summary goes (default: the first folder)")
+    rp.add_argument("--metrics", default=None, help="comma list as L2Q@30 (default: sweep.metrics' default)")
+    rp.add_argument("--loggers", default="csv", help="comma list of csv, tensorboard, wandb (offline), none")
+    rp.set_defaults(func=_cmd_report)
     ib = sub.add_parser("inbetween", help="fill the frames of a BVH that are not kept, with a fine-tuned model")
     ib.add_argument("--ckpt", required=True, help="a fine-tuning checkpoint (mofusion finetune or row)")
     ib.add_argument("--bvh", required=True, help="input clip on the model's skeleton, at the model's fps")

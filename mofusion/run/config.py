@@ -61,6 +61,8 @@ class LoggerConfig:
     tensorboard: bool = False
     wandb_mode: Optional[str] = None
     project: str = "mofusion"
+    #: runs that belong together (a sweep's rows): wandb's group, and a ``group`` hyperparameter in every logger
+    group: Optional[str] = None
 
 
 @dataclass
@@ -121,6 +123,22 @@ class PipelineConfig:
 
 
 @dataclass
+class SweepConfig:
+    """``mofusion sweep``: a grid of ``mofusion row`` runs, model ``presets`` x ``inits`` (``pretrained``: from
+    a pretraining of that preset, run once per preset and shared by its rows; ``scratch``: the same fine-tuning
+    from a random backbone). Each preset's pretraining is ``pretrain_experiment`` with ``pretrain_overrides``
+    (key=value, e.g. a step budget). The rows and the summary live in ``run.out_dir/<run.name>``; the loggers'
+    group is ``logger.group`` (default: the sweep's name). ``metrics``: the summary's headline columns and
+    plots, as ``L2Q@30`` (the first post-processor's scores)."""
+
+    presets: List[str] = field(default_factory=lambda: ["nano", "micro", "tiny"])
+    inits: List[str] = field(default_factory=lambda: ["pretrained", "scratch"])
+    pretrain_experiment: str = "inbetween_pretrain"
+    pretrain_overrides: List[str] = field(default_factory=list)
+    metrics: List[str] = field(default_factory=lambda: ["L2Q@15", "L2Q@30", "L2P@15", "L2P@30"])
+
+
+@dataclass
 class ExperimentConfig:
     stage: str = "pretrain"
     preset: str = "tiny"
@@ -139,6 +157,7 @@ class ExperimentConfig:
     music: MusicConfig = field(default_factory=MusicConfig)
     text2motion: Text2MotionConfig = field(default_factory=Text2MotionConfig)
     music2dance: Music2DanceConfig = field(default_factory=Music2DanceConfig)
+    sweep: SweepConfig = field(default_factory=SweepConfig)
 
 
 def _load_group(group: str, name: str) -> dict:
@@ -260,6 +279,9 @@ def check_ranges(cfg: ExperimentConfig) -> None:
     need(r.sample_steps >= 1, "run.sample_steps", r.sample_steps, "at least 1")
     need(d.num_steps >= 1, "diffusion.num_steps", d.num_steps, "at least 1")
     need(0 <= d.cond_drop <= 1, "diffusion.cond_drop", d.cond_drop, "a probability in [0, 1]")
+    from mofusion.diffusion.samplers import SAMPLERS
+    need(cfg.inbetween.sampler in SAMPLERS, "inbetween.sampler", cfg.inbetween.sampler, f"one of {sorted(SAMPLERS)}")
+    need(cfg.inbetween.sample_steps >= 1, "inbetween.sample_steps", cfg.inbetween.sample_steps, "at least 1")
 
 
 def to_dict(cfg: ExperimentConfig) -> dict:

@@ -33,17 +33,42 @@ def _backbone_hparams(src) -> dict:
     return {k: hp[k] for k in ("model", "diffusion", "optim", "data_meta")}
 
 
+#: ``init_from=scratch``: fine-tune a randomly initialised backbone (the paper's "not pretrained" column)
+SCRATCH = "scratch"
+
+
+def scratch_backbone(cfg: ExperimentConfig) -> dict:
+    """The backbone hyperparameters of a from-scratch fine-tuning: the experiment's own model, diffusion and
+    optim, on the canonical skeleton at the data's frame rate (what a pretraining would have handed off)."""
+    from mofusion.motion.features import CODEC_VERSION
+    from mofusion.skeleton import canonical_skeleton
+
+    canon = canonical_skeleton()
+    meta = {"feature_dim": FeatureSpec(canon.num_joints).dim, "num_joints": canon.num_joints,
+            "skeleton": canon.to_dict(), "skeleton_id": "canonical", "fps": float(cfg.data.fps),
+            "codec_version": CODEC_VERSION, "sources": []}
+    return {"model": asdict(cfg.model), "diffusion": asdict(cfg.diffusion), "optim": asdict(cfg.optim),
+            "data_meta": meta}
+
+
 def run_finetune_inbetween(cfg: ExperimentConfig) -> Path:
-    """Fine-tune for in-betweening from ``init_from`` (a warm-up checkpoint, or a pretraining one for
-    ``adapter.kind=none``); writes ``finished.json`` when training completes."""
+    """Fine-tune for in-betweening from ``init_from`` (a warm-up checkpoint, a pretraining one for
+    ``adapter.kind=none``, or ``scratch``: a random backbone with the adapter trained jointly, no warm-up);
+    writes ``finished.json`` when training completes."""
     if cfg.run.threads:
         torch.set_num_threads(int(cfg.run.threads))
     if not cfg.run.init_from:
-        raise ConfigError("in-betweening fine-tuning starts from a warm-up (or pretraining) checkpoint: init_from=PATH")
+        raise ConfigError("in-betweening fine-tuning starts from a warm-up (or pretraining) checkpoint: init_from=PATH "
+                          f"(or init_from={SCRATCH} for a randomly initialised backbone)")
     need = cfg.inbetween.context + cfg.inbetween.max_gap + cfg.inbetween.target_frames
     if cfg.data.min_frames < need:
         raise ConfigError(f"data.min_frames={cfg.data.min_frames}: in-betweening windows need context + max_gap + "
                           f"target_frames = {need} frames")
+    if cfg.run.init_from == SCRATCH:
+        if cfg.adapter.kind == "skeleton" and cfg.adapter.canonical_stats == "backbone":
+            raise ConfigError(f"init_from={SCRATCH} has no backbone statistics: use adapter.canonical_stats=data")
+        with run_folder(cfg) as run_dir:
+            return _finetune_inbetween(cfg, run_dir, None)
     expect = ("adapter_warmup", "pretrain")
     read_checkpoint(cfg.run.init_from, expect=expect)  # the one-line error before any folder or data work
     with run_folder(cfg) as run_dir:
@@ -51,7 +76,7 @@ def run_finetune_inbetween(cfg: ExperimentConfig) -> Path:
 
 
 def _finetune_inbetween(cfg: ExperimentConfig, run_dir: Path, src) -> Path:
-    backbone = _backbone_hparams(src)
+    backbone = scratch_backbone(cfg) if src is None else _backbone_hparams(src)
     L.seed_everything(cfg.run.seed, workers=True, verbose=False)
     dm = MotionDataModule(cfg.data)
     dm.open()
@@ -59,15 +84,28 @@ def _finetune_inbetween(cfg: ExperimentConfig, run_dir: Path, src) -> Path:
     module = InbetweenFinetuneModule(backbone=backbone, adapter=asdict(cfg.adapter), native_meta=data_meta(dm),
                                      inbetween=asdict(cfg.inbetween), optim=asdict(cfg.optim), seed=cfg.run.seed,
                                      total_steps=total, run_config=to_dict(cfg))
-    stage = load_finetune_init(module, src, cfg.run.init_from)
-    warmed = stage == "adapter_warmup"  # the adapter keeps the canonical statistics it was warmed up with
-    module.set_native_normalizer(dm.normalizer, None if warmed else canonical_frames(dm, cfg.adapter),
-                                 keep_canonical=warmed)
+    if src is None:
+        stage = SCRATCH
+        module.parent = None
+        # no pretraining statistics: the canonical normaliser is the data's own, seen through the adapter's
+        # initial map (the adapter's canonical statistics when it fits them, the data's without an adapter)
+        module.set_native_normalizer(dm.normalizer, canonical_frames(dm, cfg.adapter))
+        if module.adapter is None:
+            module.backbone.set_normalizer(dm.normalizer)
+        elif hasattr(module.adapter, "tgt_mean"):
+            module.backbone.norm_mean.copy_(module.adapter.tgt_mean)
+            module.backbone.norm_std.copy_(module.adapter.tgt_std)
+    else:
+        stage = load_finetune_init(module, src, cfg.run.init_from)
+        warmed = stage == "adapter_warmup"  # the adapter keeps the canonical statistics it was warmed up with
+        module.set_native_normalizer(dm.normalizer, None if warmed else canonical_frames(dm, cfg.adapter),
+                                     keep_canonical=warmed)
     module.reset_ema()  # the averages start at the handed-off weights with their statistics
     trainer, history = build_trainer(cfg, run_dir)
     if trainer.is_global_zero:
         n = sum(p.numel() for p in module.net.parameters())
-        print(f"run folder: {run_dir}\nfine-tuning from the {stage} checkpoint ({cfg.run.init_from}), adapter "
+        origin = "a randomly initialised backbone" if src is None else f"the {stage} checkpoint ({cfg.run.init_from})"
+        print(f"run folder: {run_dir}\nfine-tuning from {origin}, adapter "
               f"{cfg.adapter.kind}, {n / 1e6:.2f}M trainable parameters, data {', '.join(cfg.data.sources)} "
               f"({cfg.data.skeleton}) at {cfg.data.fps:g} fps")
     trainer.fit(module, datamodule=dm, ckpt_path=resume_path(cfg, run_dir))
@@ -110,16 +148,19 @@ def benchmark_module(module, postprocessors, seeds, lengths, data: str = "bandai
 
 
 def run_row(cfg: ExperimentConfig) -> Path:
-    """Warm-up (with an adapter), fine-tune, benchmark: each step reuses a finished run of the same name."""
+    """Warm-up (with an adapter), fine-tune, benchmark: each step reuses a finished run of the same name.
+    ``init_from=scratch`` fine-tunes a random backbone with its adapter jointly, no warm-up. The benchmark's
+    loggers get the row's hyperparameters (the resolved config's keys that rows differ in, and the parameter
+    count) under ``logger.group``; returns the benchmark folder."""
 
     if not cfg.run.init_from:
-        raise ConfigError("mofusion row starts from a pretraining checkpoint: init_from=PATH")
+        raise ConfigError(f"mofusion row starts from a pretraining checkpoint: init_from=PATH (or init_from={SCRATCH})")
     name = cfg.run.name or f"row_{cfg.adapter.kind}"
     out = Path(cfg.run.out_dir)
     pretrain_ckpt = cfg.run.init_from
     t0 = time.perf_counter()
     init = pretrain_ckpt
-    if cfg.adapter.kind != "none":
+    if cfg.adapter.kind != "none" and pretrain_ckpt != SCRATCH:
         wdir = out / f"{name}_warmup"
         last = wdir / "checkpoints" / "last.ckpt"
         if not (wdir / "finished.json").exists():
@@ -155,13 +196,39 @@ def run_row(cfg: ExperimentConfig) -> Path:
     tag = "+".join(cfg.pipeline.postprocessors)
     table = ib.write_report(results, bdir / f"{tag}.json", bdir / f"{tag}.md",
                             loggers=build_loggers(replace(cfg, run=replace(cfg.run, name=bdir.name)), bdir),
-                            hparams={"row": cfg.run.name, "adapter": cfg.adapter.kind, "postprocessors": tag,
-                                     "benchmark": cfg.pipeline.benchmark_data},
+                            hparams={"row": cfg.run.name, "group": cfg.logger.group or "", "preset": cfg.preset,
+                                     "init": "scratch" if pretrain_ckpt == SCRATCH else "pretrained",
+                                     "parameters": module.denoiser.num_parameters(), "adapter": cfg.adapter.kind,
+                                     "postprocessors": tag, "benchmark": cfg.pipeline.benchmark_data,
+                                     "finetune_steps": cfg.trainer.max_steps, "config": to_dict(cfg)},
                             lengths=tuple(cfg.pipeline.lengths))
     print(table)
     print(ib.improvement_lines(results, cfg.pipeline.postprocessors))
+    write_row_record(bdir, cfg, name=name, results=f"{tag}.json", parameters=module.denoiser.num_parameters(),
+                     pretrain=pretrain_ckpt, warmup_steps=0 if init == pretrain_ckpt else cfg.pipeline.warmup_steps,
+                     finetune=fdir, seconds=time.perf_counter() - t0)
     print(f"row {name}: {time.perf_counter() - t0:.0f} s; results in {bdir}")
     return bdir
+
+
+def write_row_record(bdir: Path, cfg: ExperimentConfig, *, name: str, results: str, parameters: int, pretrain: str,
+                     warmup_steps: int, finetune: Path, seconds: float) -> None:
+    """``row.json`` beside a row's benchmark: what ``mofusion report`` tabulates (preset, init, parameters, the
+    steps of each stage, the results file, the fine-tuning folder with its loss log)."""
+    import json
+
+    from mofusion.utils.io import atomic_write_text
+
+    pre_steps = 0
+    if pretrain != SCRATCH:
+        done = Path(pretrain).parent.parent / "finished.json"
+        pre_steps = int(json.loads(done.read_text())["global_step"]) if done.exists() else None
+    rec = {"row": name, "group": cfg.logger.group, "preset": cfg.preset, "parameters": int(parameters),
+           "init": "scratch" if pretrain == SCRATCH else "pretrained", "pretrain": pretrain, "pretrain_steps": pre_steps,
+           "warmup_steps": int(warmup_steps), "finetune_steps": int(cfg.trainer.max_steps),
+           "postprocessors": list(cfg.pipeline.postprocessors), "lengths": list(cfg.pipeline.lengths),
+           "results": results, "finetune": str(finetune), "seconds": round(float(seconds), 1)}
+    atomic_write_text(bdir / "row.json", json.dumps(rec, indent=1))
 
 
 def fill_bvh(ckpt: str, bvh: str, keep: str, out: str, postprocessor: str | None = None, steps: int | None = None,

@@ -190,7 +190,8 @@ def build_loggers(cfg: ExperimentConfig, run_dir: Path) -> list:
         # the id names this folder on this machine: same-named runs elsewhere stay separate runs
         rid = f"{run_dir.name}-{hashlib.sha1(str(run_dir.resolve()).encode()).hexdigest()[:8]}"
         out.append(WandbLogger(project=lc.project, name=run_dir.name, save_dir=str(run_dir), offline=mode == "offline",
-                               mode=mode, id=rid, resume="allow" if step is not None else None))
+                               mode=mode, id=rid, resume="allow" if step is not None else None,
+                               **({"group": lc.group} if lc.group else {})))
     if lc.tensorboard:
         import importlib.util
 

@@ -14,7 +14,7 @@ from mofusion.configs import OptimConfig
 from mofusion.diffusion import CosineSchedule
 from mofusion.motion.features import Normalizer
 from mofusion.data.batch import Conditions
-from mofusion.diffusion.samplers import SAMPLERS
+from mofusion.diffusion.samplers import make_sampler
 from mofusion.errors import ConfigError
 from mofusion.nn import ConditionTokens
 from mofusion.nn.adapter import SkeletonAdapter
@@ -322,9 +322,7 @@ class CanonicalSampling:
 
     def _sampler(self, steps: int | None, sampler: str):
         """The chain: ``steps`` model calls of ``sampler``, or the full ancestral chain for None or T or more."""
-        if steps is None or steps >= self.schedule.T:
-            return SAMPLERS["ancestral"](self.schedule)
-        return SAMPLERS[sampler](self.schedule, steps)
+        return make_sampler(self.schedule, sampler, steps)
 
     def features_out(self, x: torch.Tensor) -> torch.Tensor:
         """The sampler's normalised canonical features -> the features of the stage's skeleton (the

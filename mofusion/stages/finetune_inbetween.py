@@ -24,7 +24,7 @@ from __future__ import annotations
 import torch
 
 from mofusion.data.batch import MotionBatch
-from mofusion.diffusion.samplers import SAMPLERS
+from mofusion.diffusion.samplers import make_sampler
 from mofusion.motion.features import FeatureSpec, Normalizer, foot_contacts
 from mofusion.nn.adapter import SkeletonAdapter
 from mofusion.skeleton.skeleton import Skeleton
@@ -235,7 +235,7 @@ class InbetweenFinetuneModule(StageModule):
         given = blank_unknowable(x, known, self.spec)
         denoiser, adapter = self._parts(use_ema=True)
         xc = self._enc(adapter, given)
-        sampler = SAMPLERS["respaced"](self.schedule, steps or task.sample_steps)
+        sampler = make_sampler(self.schedule, task.sampler, steps or task.sample_steps)
         # the chain's features are normalised with the adapter's canonical statistics (fitted to the native
         # data, or the backbone's), which delta needs to slerp actual rotations; root velocities of the border
         # frames are blanked (unknowable), so delta must not pull towards them

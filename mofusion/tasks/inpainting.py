@@ -113,9 +113,10 @@ def interpolate_known(x: torch.Tensor, mask: torch.Tensor, layout: FeatureLayout
     return lin, R
 
 
-def delta_correct(pred: torch.Tensor, known: KnownFrames, layout: FeatureLayout) -> torch.Tensor:
-    """Delta in-painting of one x0 prediction (B, N, D), normalised in and out (see the module docstring)."""
-    lin_k, R_k = interpolate_known(known.values, known.mask, layout)
+def delta_correct(pred: torch.Tensor, known: KnownFrames, layout: FeatureLayout, known_interp=None) -> torch.Tensor:
+    """Delta in-painting of one x0 prediction (B, N, D), normalised in and out (see the module docstring).
+    ``known_interp``: :func:`interpolate_known` of the known values, which a sampler's every step shares."""
+    lin_k, R_k = known_interp if known_interp is not None else interpolate_known(known.values, known.mask, layout)
     lin_p, R_p = interpolate_known(pred, known.mask, layout)
     raw = pred * layout.std + layout.mean
     out = raw + (lin_k - lin_p)
@@ -181,9 +182,11 @@ class DeltaInpainting(VanillaInpainting):
         super().__init__(known, **kw)
         self.layout = FeatureLayout(layout.rotations, layout.mean.to(known.values), layout.std.to(known.values),
                                     layout.keep)
+        # the known frames' interpolation is the same at every step: computed once per chain
+        self.known_interp = interpolate_known(self.known.values, self.known.mask, self.layout)
 
     def correct(self, x0: torch.Tensor) -> torch.Tensor:
-        return delta_correct(x0, self.known, self.layout).to(x0.dtype)
+        return delta_correct(x0, self.known, self.layout, self.known_interp).to(x0.dtype)
 
 
 POSTPROCESSORS = ("vanilla", "repaint", "delta")

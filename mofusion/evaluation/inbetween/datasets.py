@@ -11,8 +11,12 @@ from mofusion.evaluation.inbetween.protocol import ClipArrays, clip_arrays
 from mofusion.skeleton.skeleton import Skeleton
 
 
-def source_clips(name: str, root: str | None = None, **options) -> tuple[list[ClipArrays], list[ClipArrays], Skeleton, float]:
+def source_clips(name: str, root: str | None = None, held_out: str = "test",
+                 **options) -> tuple[list[ClipArrays], list[ClipArrays], Skeleton, float]:
     """(train, test, skeleton, fps) of source ``name`` on its native skeleton (file units).
+
+    ``held_out="val"`` scores the validation split instead (choosing options there keeps the test split
+    unseen); the other held-out split is left out of both lists either way.
 
     ``root`` and ``options`` override the source's configuration (``conf/data/<name>.yaml``). The
     skeleton and fps are the first clip's: one topology per source, offsets travel with each clip's
@@ -26,13 +30,13 @@ def source_clips(name: str, root: str | None = None, **options) -> tuple[list[Cl
     for item in source.items():
         clip = source.load(item)
         split = assign_split(clip.id, clip.split, rules)
-        if split == "val":
+        if split in ("val", "test") and split != held_out:
             continue
         if skel is None:
             skel, fps = clip.motion.skeleton, float(clip.motion.fps)
-        (test if split == "test" else train).append(clip_arrays(clip.motion, clip.id))
+        (test if split == held_out else train).append(clip_arrays(clip.motion, clip.id))
     if not test or not train:
-        raise DataError(f"{name}: the benchmark needs training and test clips under {source.root}; found "
+        raise DataError(f"{name}: the benchmark needs training and {held_out} clips under {source.root}; found "
                         f"{len(train)} and {len(test)} (the source's split decides)")
     return train, test, skel, fps
 
