@@ -4,6 +4,7 @@ line up with the runs' metrics in a dashboard (CSV always readable; wandb offlin
 from __future__ import annotations
 
 import os
+import sys
 
 LOGGERS = ("csv", "tensorboard", "wandb")
 
@@ -40,6 +41,11 @@ def log_rows(loggers, metrics: dict[str, float], hparams: dict | None = None) ->
     for lg in loggers:
         lg.log_hyperparams(dict(hparams or {}))
         lg.log_metrics({k: float(v) for k, v in metrics.items()}, step=0)
+        if hasattr(lg, "log_table"):  # wandb: the scores as a table too, one row per metric
+            lg.log_table("scores", columns=["metric", "value"], data=[[k, float(v)] for k, v in sorted(metrics.items())])
         lg.save()
         if hasattr(lg, "finalize"):
             lg.finalize("success")
+    wandb = sys.modules.get("wandb")  # Lightning leaves the wandb run open: the next logger would reuse it
+    if any(type(lg).__name__ == "WandbLogger" for lg in loggers) and getattr(wandb, "run", None) is not None:
+        wandb.finish()

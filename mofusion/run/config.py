@@ -230,8 +230,10 @@ def compose(argv: list[str], stage: str = "pretrain") -> ExperimentConfig:
     if rest:
         try:
             over = OmegaConf.from_dotlist(rest)
-        except OmegaConfBaseException as e:
-            raise ConfigError(f"bad override in {rest}: {e}") from None
+        except Exception as e:  # omegaconf's errors, and yaml's for a malformed list or dict value
+            msg = str(e).replace("\n", " ")
+            raise ConfigError(f"bad override in {rest}: {msg} (quote items that hold '=' or brackets: "
+                              "key=[\"a=1\",\"b=[2]\"])") from None
         bad = [k for k in over.keys() if k not in cfg or k == "data"]
         if bad:
             raise ConfigError(f"unknown key {bad[0]!r}; valid top-level keys: {sorted(k for k in cfg.keys())}")

@@ -83,7 +83,40 @@ def edit_motion(module, src, sel: list[int], trajectory: bool, span: range, text
     R[start:start + n] = hi_res.rotations[:n].to(R.dtype)
     T[start:start + n, 0] = hi_res.translations[:n, 0].to(T.dtype)
     full = type(canon)(canon.skeleton, R, T, fps=canon.fps, name=canon.name)
-    return inverse_retarget(full, plan, reference=src if reference is None else reference)
+    back = inverse_retarget(full, plan, reference=src if reference is None else reference)
+    return meet_borders(back, src, sel, span, trajectory)
+
+
+def meet_borders(edited, src, sel: list[int], span: range, trajectory: bool = False):
+    """The edit made to meet the clip at the span's borders, at the clip's own rate: for each selected joint,
+    the rotation offsets ``R_src R_edit^T`` at the frame before and the frame after the span are slerped
+    across it and applied (the root's position offsets lerped, with ``trajectory``), so the written channels
+    continue the kept frames without a step. The model works at its own rate (12.5 fps) and its resampled
+    output misses the clip's frames in between; delta in-painting (the paper's) at the clip's rate. A span
+    touching the clip's first or last frame takes the one border it has."""
+    from mofusion.geometry import matrix_slerp
+
+    N = src.num_frames
+    lo, hi = span.start - 1, span.stop  # the kept frames around the span
+    if lo < 0 and hi >= N:
+        return edited
+    R = edited.rotations.clone().double()
+    T = edited.translations.clone().double()
+    Rs, Ts = src.rotations.double(), src.translations.double()
+    f = torch.arange(span.start, span.stop, dtype=torch.float64)
+    w = (f - lo) / (hi - lo) if (lo >= 0 and hi < N) else torch.zeros_like(f)
+    a = lo if lo >= 0 else hi
+    b = hi if hi < N else lo
+    for j in sel:
+        off_a = Rs[a, j] @ R[a, j].transpose(-1, -2)
+        off_b = Rs[b, j] @ R[b, j].transpose(-1, -2)
+        off = matrix_slerp(off_a.expand(len(f), 3, 3), off_b.expand(len(f), 3, 3), w[:, None])
+        R[span.start:span.stop, j] = off @ R[span.start:span.stop, j]
+    if trajectory:
+        d_a, d_b = Ts[a, 0] - T[a, 0], Ts[b, 0] - T[b, 0]
+        T[span.start:span.stop, 0] += d_a + (d_b - d_a) * w[:, None]
+    return type(edited)(edited.skeleton, R.to(edited.rotations.dtype), T.to(edited.translations.dtype),
+                        fps=edited.fps, name=edited.name)
 
 
 def edit_bvh(ckpt: str, bvh: str, joints: list[str], frames: str, out: str, text: str | None = None,

@@ -92,13 +92,21 @@ def edit(module, x: torch.Tensor, resynth: torch.Tensor, steps: int | None = 50,
     ``guidance``) when the module has a text encoder."""
     from mofusion.tasks.inpainting import KnownFrames, inpaint
 
-    if postprocessor not in ("vanilla", "repaint"):
-        raise ConfigError(f"editing in-paints with vanilla or repaint, not {postprocessor!r}")
+    from mofusion.motion.features import FeatureSpec
+    from mofusion.tasks.inpainting import FeatureLayout
+
+    if postprocessor not in ("vanilla", "repaint", "delta"):
+        raise ConfigError(f"editing in-paints with vanilla, repaint or delta, not {postprocessor!r}")
     N = x.shape[0]
     net = module.eval_denoiser()
     cond_net = module._guided(net, 1, None if text is None else [text], guidance)
     fmask = torch.ones(1, N, dtype=torch.bool, device=x.device)
     known = KnownFrames(x[None], ~resynth[None].to(x.device))
+    # delta: the edited channels' offsets to the clip at the range's borders are interpolated across it, so
+    # the edit meets the kept frames without a seam (root velocities stay as predicted)
+    spec = FeatureSpec(int(module.meta["num_joints"]))
+    bb = module.backbone
+    layout = FeatureLayout(spec.rotations, bb.norm_mean.float(), bb.norm_std.float(), keep=(spec.root_velocity,))
     out = inpaint(lambda x_, t_, c_: cond_net(x_, t_, fmask), module._sampler(steps, "respaced"), known,
-                  postprocessor=postprocessor, step0=False, generator=generator)[0]
+                  postprocessor=postprocessor, layout=layout, step0=False, generator=generator)[0]
     return torch.where(resynth.to(out.device), out, x)  # known features exactly as given

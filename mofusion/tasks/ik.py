@@ -103,11 +103,56 @@ def ik_features(t: IKTargets, skeleton: Skeleton) -> tuple[torch.Tensor, torch.T
     return x, known
 
 
+def target_error(skeleton: Skeleton, t: IKTargets, R: torch.Tensor, root: torch.Tensor) -> torch.Tensor:
+    """(N,) the largest target joint's position error (metres) per frame of local rotations R (N, J, 3, 3)."""
+    tr = skeleton.translations(R.shape[0], dtype=torch.float64) * skeleton.unit
+    tr[:, 0] = root.double()
+    _, P = forward_kinematics(R.double(), tr, skeleton.parents)
+    return (P[:, t.joints] - t.positions.double()).norm(dim=-1).amax(-1)
+
+
 def refine(skeleton: Skeleton, t: IKTargets, R0: torch.Tensor, root0: torch.Tensor, iters: int = 300,
-           lr: float = 0.02, prior_weight: float = 1e-3) -> tuple[torch.Tensor, torch.Tensor]:
+           lr: float = 0.02, prior_weight: float = 1e-3, restarts: int = 3,
+           tol: float = 0.005) -> tuple[torch.Tensor, torch.Tensor]:
     """Adam on 6D local rotations (N, J, 6) and the root (N, 3) from ``R0`` (N, J, 3, 3) and ``root0``:
     L1 FK loss (metres) to the targets plus ``prior_weight`` times the squared distance to the start; the
-    learning rate anneals to 1% of ``lr`` along a cosine, so the targets are met to millimetres."""
+    learning rate anneals to 1% of ``lr`` along a cosine, so the targets are met to millimetres.
+
+    Frames are independent, and a few settle in a local minimum (a limb bent the wrong way misses its
+    target by decimetres). Up to ``restarts`` times, every frame whose worst target is more than ``tol``
+    metres off (and more than twice the clip's median) starts again from the poses of its neighbours (the nearest frame within ``tol`` on each side,
+    and the adjacent frames), and keeps the solution that lands closest, when it lands closer."""
+    R, root = _descend(skeleton, t, R0, root0, iters, lr, prior_weight)
+    N = R.shape[0]
+    idx = torch.arange(N)
+    for _ in range(restarts):
+        err = target_error(skeleton, t, R, root)
+        # a clip whose targets no pose meets to ``tol`` (another rig's bone lengths) restarts its outliers
+        bad = err > max(tol, 2 * float(err.median()))
+        if not bool(bad.any()):
+            break
+        b = idx[bad]
+        good = idx[~bad]
+        left = torch.where(good[None] < b[:, None], good[None], -1).amax(1)
+        right = torch.where(good[None] > b[:, None], good[None], N).amin(1)
+        sources = [left.where(left >= 0, right), right.where(right < N, left), (b - 1).clamp(0, N - 1),
+                   (b + 1).clamp(0, N - 1)]
+        sub = IKTargets(t.positions[bad], t.joints, t.fps)
+        best_err, best_R, best_root = err[bad], R[bad], root[bad]
+        for src in sources:
+            R2, root2 = _descend(skeleton, sub, R[src], root[bad], iters, lr, prior_weight)
+            e2 = target_error(skeleton, sub, R2, root2)
+            better = e2 < best_err
+            best_R = torch.where(better[:, None, None, None], R2, best_R)
+            best_root = torch.where(better[:, None], root2, best_root)
+            best_err = torch.minimum(e2, best_err)
+        R[bad], root[bad] = best_R, best_root
+    return R, root
+
+
+def _descend(skeleton: Skeleton, t: IKTargets, R0: torch.Tensor, root0: torch.Tensor, iters: int, lr: float,
+             prior_weight: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """One annealed Adam descent of :func:`refine` from ``R0``, ``root0``."""
     r6_0 = matrix_to_6d(R0.double()).detach()
     r6 = r6_0.clone().requires_grad_(True)
     N = R0.shape[0]
@@ -129,7 +174,7 @@ def refine(skeleton: Skeleton, t: IKTargets, R0: torch.Tensor, root0: torch.Tens
         loss.backward()
         opt.step()
         sched.step()
-    return sixd_to_matrix(r6.detach()), root.detach()
+    return sixd_to_matrix(r6.detach()), root.detach().clone()
 
 
 def initial_pose(skeleton: Skeleton, N: int, kind: str, t: IKTargets, seed: int = 0) -> tuple[torch.Tensor, torch.Tensor]:

@@ -176,17 +176,28 @@ class DeltaInpainting(VanillaInpainting):
     """Delta in-painting (eq. delta) on every x0 prediction; needs the features' :class:`FeatureLayout`."""
 
     def __init__(self, known: KnownFrames, layout: FeatureLayout, **kw):
-        if known.per_feature:
-            raise ValueError("delta in-painting interpolates whole known frames; a per-feature mask (body-part "
-                             "editing) takes vanilla or repaint")
         super().__init__(known, **kw)
         self.layout = FeatureLayout(layout.rotations, layout.mean.to(known.values), layout.std.to(known.values),
                                     layout.keep)
+        # per feature (body-part editing): the features known at every frame are copied; the others must share
+        # one pattern of known frames, across which delta interpolates their offsets (the edited range's borders)
+        self.whole, self.frame_known = None, known
+        if known.per_feature:
+            whole = known.mask.all(1, keepdim=True)  # (B, 1, D): features known at every frame
+            partial = ~whole.expand_as(known.mask)
+            pattern = torch.where(partial, known.mask, True).all(-1)  # (B, N): frames where every feature is known
+            if bool((known.mask != (whole | pattern[..., None])).any()):
+                raise ValueError("delta in-painting with a per-feature mask needs the edited features to share one "
+                                 "range of frames (as body-part editing's masks do); use vanilla or repaint")
+            self.whole, self.frame_known = whole, KnownFrames(known.values, pattern)
         # the known frames' interpolation is the same at every step: computed once per chain
-        self.known_interp = interpolate_known(self.known.values, self.known.mask, self.layout)
+        self.known_interp = interpolate_known(self.known.values, self.frame_known.mask, self.layout)
 
     def correct(self, x0: torch.Tensor) -> torch.Tensor:
-        return delta_correct(x0, self.known, self.layout, self.known_interp).to(x0.dtype)
+        out = delta_correct(x0, self.frame_known, self.layout, self.known_interp).to(x0.dtype)
+        if self.whole is not None:
+            out = torch.where(self.whole, self.known.values.to(out), out)
+        return out
 
 
 POSTPROCESSORS = ("vanilla", "repaint", "delta")

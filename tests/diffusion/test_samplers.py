@@ -176,3 +176,16 @@ def golden_run(name: str) -> torch.Tensor:
     sampler = {"ancestral_200": AncestralSampler(s), "respaced_20": RespacedSampler(s, 20), "ddim_20": DDIMSampler(s, 20)}[name]
     out = sampler.sample(dummy_model, (1, 3, 2), generator=torch.Generator().manual_seed(1234))
     return out.double()
+
+
+def test_make_sampler_picks_the_chain():
+    from mofusion.diffusion.samplers import make_sampler
+
+    s = CosineSchedule(T)
+    assert isinstance(make_sampler(s, "ddim", 10), DDIMSampler) and len(make_sampler(s, "ddim", 10).default_steps()) == 10
+    assert type(make_sampler(s, "respaced", 20)) is RespacedSampler
+    for kind, steps in (("ancestral", 10), ("respaced", None), ("ddim", T), ("respaced", T + 5)):
+        full = make_sampler(s, kind, steps)
+        assert type(full) is AncestralSampler and full.default_steps() == list(range(T, 0, -1))
+    with pytest.raises(ValueError, match="unknown sampler 'euler'"):
+        make_sampler(s, "euler", 10)

@@ -111,6 +111,15 @@ def test_sweep_grid_skips_resumes_records_failures_and_summarises(tmp_path, monk
     out_dir = tmp_path / "report"
     assert main(["report", str(root), "--out", str(out_dir), "--metrics", "L2Q@5"]) == 0
     assert "nano_scratch" in (out_dir / "summary.md").read_text() and (out_dir / "losses.png").exists()
+    # every logger: TensorBoard's hparams view gets one version per row, wandb (offline) a summary run
+    monkeypatch.setenv("WANDB_MODE", "offline")
+    assert main(["report", str(root), "--out", str(tmp_path / "r3"), "--loggers", "csv,tensorboard,wandb",
+                 "--metrics", "L2Q@5,L2P@5"]) == 0
+    tb = tmp_path / "r3" / "summary_logs" / "tensorboard"
+    assert sorted(p.name for p in tb.iterdir()) == ["micro_pretrained", "micro_scratch", "nano_pretrained",
+                                                    "nano_scratch"]
+    assert all(any(q.name.startswith("events.out") for q in p.iterdir()) for p in tb.iterdir())
+    assert list((tmp_path / "r3" / "summary_logs" / "wandb").glob("offline-run-*"))
     assert main(["report", str(tmp_path / "nope")]) == 2
     assert main(["report", str(root), "--metrics", "L2Q@45", "--out", str(tmp_path / "r2")]) == 2
     assert "no L2Q at n=45" in capsys.readouterr().err

@@ -125,6 +125,13 @@ def test_fill_is_seeded_and_batched_equals_unbatched(runs):
     b = m.fill(raw, known, "delta", 3, torch.Generator().manual_seed(0))
     assert torch.equal(a, b)
     assert torch.allclose(a[known], raw[known])
+    # inbetween.sampler picks the chain: DDIM (deterministic after x_T) differs from respaced ancestral steps
+    from dataclasses import replace
+
+    m.task = replace(m.task, sampler="ddim")
+    c = m.fill(raw, known, "delta", 3, torch.Generator().manual_seed(0))
+    assert not torch.allclose(c, a) and torch.allclose(c[known], raw[known])
+    m.task = replace(m.task, sampler="respaced")
 
 
 def test_bf16_sampling_auto_follows_the_hardware(runs, monkeypatch):

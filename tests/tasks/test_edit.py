@@ -62,10 +62,13 @@ def test_per_feature_inpainting_returns_the_known_features_exactly(tiny_text_ckp
                     generator=torch.Generator().manual_seed(1))
         assert torch.equal(y[~resynth[None]], x[~resynth[None]])  # the sampler's own output, no mask applied after
         assert not torch.allclose(y[resynth[None]], x[resynth[None]])
-    with pytest.raises(ValueError, match="per-feature mask"):
-        inpaint(lambda a, t, c: net(a, t, fm, None), m._sampler(5, "respaced"), known, "delta", layout=object())
     out = edit(m, x[0], resynth, steps=3, text="a person waves", guidance=2.0, generator=torch.Generator().manual_seed(2))
     assert torch.equal(out[~resynth], x[0][~resynth])
+    # delta editing: the same guarantee, and the edited channels differ from the RePaint-style edit's
+    d = edit(m, x[0], resynth, steps=3, postprocessor="delta", generator=torch.Generator().manual_seed(2))
+    assert torch.equal(d[~resynth], x[0][~resynth]) and not torch.allclose(d[resynth], out[resynth])
+    with pytest.raises(Exception, match="vanilla, repaint or delta"):
+        edit(m, x[0], resynth, steps=3, postprocessor="slerp")
 
 
 def _channels_by_name(path):

@@ -62,9 +62,13 @@ def test_refinement_lands_the_targets_from_the_rest_pose():
 
     _, Q = forward_kinematics(R, tr, sk.parents)
     e = (Q[:, joints] - P[:, joints]).norm(dim=-1)
-    # from the rest pose a few frames may settle in a local optimum (a bent limb the wrong way): that is the
-    # prior-free baseline's weakness, not the solver's; the rest land to a fraction of a millimetre
-    assert float(e.median()) < 1e-3 and float((e < 0.01).float().mean()) > 0.9
+    # from the rest pose a few frames settle in a local optimum (a bent limb the wrong way); restarted from
+    # their nearest landed frame they land too, every frame within a centimetre, most to a fraction of a millimetre
+    assert float(e.median()) < 1e-3 and float(e.max()) < 0.01
+    R1, root1 = refine(sk, t, R0, root0, iters=400, lr=0.02, restarts=0)
+    _, Q1 = forward_kinematics(R1, sk.translations(R1.shape[0], root1), sk.parents)
+    e1 = (Q1[:, joints] - P[:, joints]).norm(dim=-1)
+    assert float(e1.max()) > float(e.max())  # without restarts some frames stay stuck: the restarts did it
     assert float(geodesic_deg(R0, R0).max()) < 1e-4
     assert float(geodesic_deg(torch.eye(3)[None], torch.tensor([[[0.0, -1, 0], [1, 0, 0], [0, 0, 1]]])).item()) == pytest.approx(90.0, abs=1e-4)
 

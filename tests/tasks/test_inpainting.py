@@ -133,3 +133,43 @@ def test_delta_leaves_kept_slices_as_predicted():
     out = delta_correct(pred, KnownFrames(vals, mask), keep)
     assert torch.equal(out[..., 6:9], pred[..., 6:9])
     assert torch.allclose(out[..., :6], delta_correct(pred, KnownFrames(vals, mask), layout)[..., :6])
+
+
+def test_delta_hook_shares_the_known_interpolation_across_steps():
+    from mofusion.tasks.inpainting import DeltaInpainting, interpolate_known
+
+    B, N, J = 2, 9, 2
+    layout, D = _layout(J)
+    known = KnownFrames(_random_features(B, N, J, 3, seed=3), torch.tensor([[1, 1, 0, 0, 0, 0, 0, 1, 1]] * B).bool())
+    hook = DeltaInpainting(known, layout)
+    lin, R = interpolate_known(known.values, known.mask, layout)
+    assert torch.equal(hook.known_interp[0], lin) and torch.equal(hook.known_interp[1], R)
+    for seed in (4, 5):  # two different predictions: the cached path is the uncached one exactly
+        pred = _random_features(B, N, J, 3, seed=seed)
+        assert torch.equal(hook.correct(pred), delta_correct(pred, known, layout).to(pred.dtype))
+
+
+def test_delta_with_a_per_feature_mask_copies_whole_features_and_interpolates_the_edited_ones():
+    from mofusion.tasks.inpainting import DeltaInpainting
+
+    B, N, J = 1, 9, 2
+    layout, D = _layout(J)
+    values = _random_features(B, N, J, 3, seed=6)
+    frames = torch.tensor([[1, 1, 1, 0, 0, 0, 0, 1, 1]]).bool()
+    mask = torch.ones(B, N, D, dtype=torch.bool)
+    edited = list(range(6, 12)) + [12]  # the second joint's rotation and one extra feature
+    mask[:, :, edited] = frames[..., None]
+    hook = DeltaInpainting(KnownFrames(values, mask), layout)
+    pred = _random_features(B, N, J, 3, seed=7)
+    out = hook.correct(pred)
+    whole = [d for d in range(D) if d not in edited]
+    assert torch.equal(out[..., whole], values[..., whole])  # unselected features exactly as given
+    ref = delta_correct(pred, KnownFrames(values, frames), layout)
+    assert torch.allclose(out[..., edited], ref[..., edited])
+    assert torch.allclose(out[frames][:, edited], values[frames][:, edited])
+    bad = mask.clone()
+    bad[:, 4, 13] = False  # another feature with another range of frames
+    import pytest
+
+    with pytest.raises(ValueError, match="share one range"):
+        DeltaInpainting(KnownFrames(values, bad), layout)
