@@ -54,7 +54,7 @@ def main(argv=None) -> int:
     ap.add_argument("--limit", type=int, default=10)
     ap.add_argument("--frames", default="30-90", help="the hidden range (30 fps frames, inclusive)")
     ap.add_argument("--steps", type=int, default=50)
-    ap.add_argument("--post", default="repaint", choices=["vanilla", "repaint", "delta"])
+    ap.add_argument("--post", default="delta", choices=["vanilla", "repaint", "delta"])
     ap.add_argument("--text-case", action="store_true", help="also the text-guided case (needs the evaluator)")
     ap.add_argument("--guidance", type=float, default=2.5)
     ap.add_argument("--boots", type=int, default=1000)

@@ -15,7 +15,7 @@ timeout 200 python benchmarks/gpu_check.py --out "$OUT/gpu_check" 2>&1 | tail -3
 timeout 330 python -m mofusion sweep experiment=ablation_size_pretrain sweep.presets=[small] \
   data.bandai.datasets=[2] trainer.accelerator=gpu trainer.devices=1 trainer.max_steps=600 optim.total_steps=600 \
   pipeline.warmup_steps=100 checkpoint.save_top_k=0 \
-  'sweep.pretrain_overrides=["trainer.max_steps=1000","optim.total_steps=1000","data.bandai.datasets=[2]","checkpoint.save_top_k=0"]' \
+  'sweep.pretrain_overrides=["data=bandai","trainer.max_steps=1000","optim.total_steps=1000","data.bandai.datasets=[2]","checkpoint.save_top_k=0"]' \
   run.out_dir=/tmp/gpu_runs run.name=ablation trainer.enable_progress_bar=false 2>&1 | grep -v Warning | tail -40
 # checkpoints stay on the device (hundreds of MB each); the tables, plots and row records come back
 mkdir -p "$OUT/ablation"

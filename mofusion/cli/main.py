@@ -499,7 +499,7 @@ def build_parser() -> argparse.ArgumentParser:
     ed.add_argument("--text", default=None, help="guide the edited part with a prompt")
     ed.add_argument("--guidance", type=float, default=2.5)
     ed.add_argument("--steps", type=int, default=50, help="respaced sampling steps")
-    ed.add_argument("--post", default="repaint", choices=["vanilla", "repaint", "delta"])
+    ed.add_argument("--post", default="delta", choices=["vanilla", "repaint", "delta"])
     ed.add_argument("--seed", type=int, default=0)
     ed.add_argument("--out", required=True)
     ed.add_argument("--render", action="store_true", help="also write OUT.mp4: the input and the edit side by side")

@@ -135,6 +135,8 @@ class SweepConfig:
     inits: List[str] = field(default_factory=lambda: ["pretrained", "scratch"])
     pretrain_experiment: str = "inbetween_pretrain"
     pretrain_overrides: List[str] = field(default_factory=list)
+    #: a folder holding finished ``pretrain_<preset>`` runs to share (another sweep's): None, this sweep's own
+    pretrain_from: Optional[str] = None
     metrics: List[str] = field(default_factory=lambda: ["L2Q@15", "L2Q@30", "L2P@15", "L2P@30"])
 
 

@@ -45,7 +45,7 @@ def parse_frames(spec: str, num_frames: int) -> range:
 
 
 def edit_motion(module, src, sel: list[int], trajectory: bool, span: range, text: str | None = None,
-                guidance: float = 2.5, steps: int | None = 50, postprocessor: str = "repaint", seed: int = 0,
+                guidance: float = 2.5, steps: int | None = 50, postprocessor: str = "delta", seed: int = 0,
                 context_s: float = 4.0, reference=None):
     """The edited clip on ``src``'s skeleton (a :class:`~mofusion.skeleton.motion.Motion`), every frame:
     steps 1-3 of the module docstring. ``reference`` (default ``src``) supplies what inverse retargeting
@@ -120,7 +120,7 @@ def meet_borders(edited, src, sel: list[int], span: range, trajectory: bool = Fa
 
 
 def edit_bvh(ckpt: str, bvh: str, joints: list[str], frames: str, out: str, text: str | None = None,
-             guidance: float = 2.5, steps: int | None = 50, postprocessor: str = "repaint", seed: int = 0,
+             guidance: float = 2.5, steps: int | None = 50, postprocessor: str = "delta", seed: int = 0,
              context_s: float = 4.0) -> str:
     """Edit ``bvh`` (see the module docstring); returns a summary line."""
     from mofusion.formats.bvh import read_bvh, write_bvh

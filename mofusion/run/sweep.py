@@ -114,12 +114,13 @@ def dry_run(argv: list[str], cfg: ExperimentConfig) -> str:
              "|---|---|---|---|---|---|---|---|---|"]
     total_disk, total_steps = 0, 0
     for preset in dict.fromkeys(r.preset for r in rows):
-        pre = pretrain_config(cfg, preset, root, group)
+        proot = Path(cfg.sweep.pretrain_from) if cfg.sweep.pretrain_from else root
+        pre = pretrain_config(cfg, preset, proot, group)
         n = _parameters(pre)
         files = 1 + pre.checkpoint.save_top_k
         if any(r.preset == preset and r.init == "pretrained" for r in rows):
-            disk = 16 * n * files
-            done = (root / f"pretrain_{preset}" / "finished.json").exists()
+            done = (proot / f"pretrain_{preset}" / "finished.json").exists()
+            disk = 0 if done else 16 * n * files
             lines.append(f"| pretrain_{preset} | {preset} | {n / 1e6:.2f}M | | {pre.trainer.max_steps} | | | "
                          f"{disk / 2**20:.0f} MiB | {'done' if done else 'to run'} |")
             total_disk += disk
@@ -167,8 +168,9 @@ def run_sweep(argv: list[str], cfg: ExperimentConfig) -> Path:
         try:
             if row.init == "pretrained":
                 if row.preset not in pretrained:
-                    pcfg = pretrain_config(cfg, row.preset, root, group)
-                    pdir = root / f"pretrain_{row.preset}"
+                    proot = Path(cfg.sweep.pretrain_from) if cfg.sweep.pretrain_from else root
+                    pcfg = pretrain_config(cfg, row.preset, proot, group)
+                    pdir = proot / f"pretrain_{row.preset}"
                     try:
                         if not (pdir / "finished.json").exists():
                             print(f"[sweep] pretraining {row.preset} ({pcfg.trainer.max_steps} steps) in {pdir}")
@@ -259,12 +261,45 @@ def summary_table(rows: list[dict], metrics: list[str]) -> tuple[str, list[list]
     data = [[r["row"], r["preset"], r["parameters"], r["init"], r["pretrain_steps"] or 0, r["warmup_steps"],
              r["finetune_steps"], *[round(metric_value(r, m), 4) for m in metrics]] for r in rows]
     if rows:
-        data.append(["interp", "", 0, "", 0, 0, 0, *[round(metric_value(rows[0], m, "interp"), 4) for m in metrics]])
+        data.append(["interp", "", "", "", "", "", "", *[round(metric_value(rows[0], m, "interp"), 4) for m in metrics]])
     md = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for d in data:
         md.append("| " + " | ".join(f"{v / 1e6:.2f}M" if i == 2 and v else (f"{v:.3f}" if isinstance(v, float) else str(v))
                                     for i, v in enumerate(d)) + " |")
     return "\n".join(md), [head, *data]
+
+
+def gap_table(rows: list[dict], metrics: list[str]) -> str:
+    """Pretrained against scratch at each preset with both rows: ``1 - pretrained / scratch`` of the
+    per-window errors (positive: pretraining helps) with a 95% bootstrap interval over test windows, for
+    the L2Q / L2P metrics; and the boundary discontinuity (m/s) of both at the longest gap."""
+    from mofusion.evaluation.inbetween.report import bootstrap_improvement
+
+    paired = [m for m in metrics if m.split("@")[0] in ("L2Q", "L2P")]
+    by = {(r["preset"], r["init"]): r for r in rows}
+    presets = sorted({r["preset"] for r in rows}, key=lambda p: min(r["parameters"] for r in rows if r["preset"] == p))
+    longest = max((m.split("@")[1] for m in paired), key=int, default=None)
+    head = ["preset", "parameters", *[f"{m} gain" for m in paired]]
+    if longest:
+        head.append(f"jump@{longest} pretrained / scratch (m/s)")
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for p in presets:
+        a, b = by.get((p, "pretrained")), by.get((p, "scratch"))
+        if not (a and b):
+            continue
+        cells = [p, f"{a['parameters'] / 1e6:.2f}M"]
+        for m in paired:
+            name, n = m.split("@")
+            pa = a["scores"][a["postprocessors"][0]]["per_window"][name][n]
+            pb = b["scores"][b["postprocessors"][0]]["per_window"][name][n]
+            est, lo, hi = bootstrap_improvement(pa, pb)
+            cells.append(f"{100 * est:+.1f}% [{100 * lo:+.1f}, {100 * hi:+.1f}]")
+        if longest:
+            ja = a["scores"][a["postprocessors"][0]]["discontinuity"][longest]
+            jb = b["scores"][b["postprocessors"][0]]["discontinuity"][longest]
+            cells.append(f"{ja:.3f} / {jb:.3f}")
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) if len(lines) > 2 else ""
 
 
 def write_summary(dirs: list[Path], out: Path, metrics: list[str], loggers: dict | None = None) -> Path:
@@ -274,14 +309,19 @@ def write_summary(dirs: list[Path], out: Path, metrics: list[str], loggers: dict
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    import matplotlib.ticker
 
     rows = collect_rows(dirs)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     md, table = summary_table(rows, metrics)
     note = ("Scores of each row's first post-processor, mean over its seeds (lower is better); pretrain steps are "
-            "shared by a preset's pretrained rows. Scratch rows train only their fine-tuning steps.")
-    atomic_write_text(out / "summary.md", f"{note}\n\n{md}\n")
+            "shared by a preset's pretrained rows. Scratch rows train only their fine-tuning steps; interp is the "
+            "benchmark's interpolation baseline.")
+    gaps = gap_table(rows, metrics)
+    gap_note = ("\n\nPretrained against scratch, paired over test windows (positive: the pretrained row's error "
+                f"is lower; 95% bootstrap intervals):\n\n{gaps}\n" if gaps else "\n")
+    atomic_write_text(out / "summary.md", f"{note}\n\n{md}\n{gap_note}")
     buf = io.StringIO()
     csv.writer(buf).writerows(table)
     atomic_write_text(out / "summary.csv", buf.getvalue())
@@ -295,6 +335,9 @@ def write_summary(dirs: list[Path], out: Path, metrics: list[str], loggers: dict
         if rows:
             ax.axhline(metric_value(rows[0], m, "interp"), color="grey", lw=0.8, ls=":", label="interp")
         ax.set_xscale("log")
+        sizes = sorted({r["parameters"] / 1e6 for r in rows})
+        ax.set_xticks(sizes, [f"{v:.2g}" for v in sizes])
+        ax.xaxis.set_minor_locator(matplotlib.ticker.NullLocator())
         ax.set_xlabel("parameters (M)")
         ax.set_title(m)
         ax.grid(alpha=0.3)

@@ -12,7 +12,9 @@ the arms in space, though their rotations stay known).
 
 **In-painting** is zero-shot, for a pretrained model that never saw clean per-token steps: RePaint-style
 (the known features noised to the current step and replaced at every step, ``step0=False``), with
-``vanilla`` (a single pass) or ``repaint`` (RePaint's resampling jumps, Lugmayr et al. 2022).
+``vanilla`` (a single pass), ``repaint`` (RePaint's resampling jumps, Lugmayr et al. 2022) or ``delta``
+(the default: the paper's delta in-painting on the edited features, whose offsets to the clip at the
+edited range's borders are interpolated across it; measured in benchmarks/README.md, "Zero-shot results").
 """
 
 from __future__ import annotations
@@ -84,7 +86,7 @@ def edit_mask(frames: int, edit_frames: range, features: torch.Tensor) -> torch.
 
 
 @torch.no_grad()
-def edit(module, x: torch.Tensor, resynth: torch.Tensor, steps: int | None = 50, postprocessor: str = "repaint",
+def edit(module, x: torch.Tensor, resynth: torch.Tensor, steps: int | None = 50, postprocessor: str = "delta",
          text: str | None = None, guidance: float = 1.0, generator: torch.Generator | None = None) -> torch.Tensor:
     """Re-synthesise the features ``resynth`` (N, D) bool of one clip ``x`` (N, D), normalised canonical
     features, with a pretrained :class:`~mofusion.stages.common.CanonicalSampling` module; every other

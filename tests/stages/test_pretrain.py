@@ -112,7 +112,7 @@ def test_init_from_fails_loudly_on_a_mismatched_model(tmp_path):
 def test_config_errors_list_valid_keys():
     with pytest.raises(ConfigError, match="Key 'maxsteps' not in 'TrainerConfig'.*'max_steps'.*valid keys of trainer"):
         compose(["trainer.maxsteps=3"])
-    with pytest.raises(ConfigError, match="model=huge: no .*model/huge.yaml; valid: \\['paper', 'small', 'tiny'\\]"):
+    with pytest.raises(ConfigError, match="model=huge: no .*model/huge.yaml; valid: \\['micro', 'nano', 'paper', 'small', 'tiny'\\]"):
         compose(["model=huge"])
     with pytest.raises(ConfigError, match="could not be converted to Integer"):
         compose(["trainer.max_steps=lots"])
