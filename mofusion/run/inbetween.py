@@ -150,8 +150,8 @@ def benchmark_module(module, postprocessors, seeds, lengths, data: str = "bandai
 def run_row(cfg: ExperimentConfig) -> Path:
     """Warm-up (with an adapter), fine-tune, benchmark: each step reuses a finished run of the same name.
     ``init_from=scratch`` fine-tunes a random backbone with its adapter jointly, no warm-up. The benchmark's
-    loggers get the row's hyperparameters (the resolved config's keys that rows differ in, and the parameter
-    count) under ``logger.group``; returns the benchmark folder."""
+    loggers get the row's hyperparameters (group, preset, init, parameter count and the whole resolved
+    config) and its scores; ``row.json`` records it for ``mofusion report``. Returns the benchmark folder."""
 
     if not cfg.run.init_from:
         raise ConfigError(f"mofusion row starts from a pretraining checkpoint: init_from=PATH (or init_from={SCRATCH})")
