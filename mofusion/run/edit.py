@@ -107,11 +107,12 @@ def meet_borders(edited, src, sel: list[int], span: range, trajectory: bool = Fa
     w = (f - lo) / (hi - lo) if (lo >= 0 and hi < N) else torch.zeros_like(f)
     a = lo if lo >= 0 else hi
     b = hi if hi < N else lo
-    for j in sel:
-        off_a = Rs[a, j] @ R[a, j].transpose(-1, -2)
-        off_b = Rs[b, j] @ R[b, j].transpose(-1, -2)
-        off = matrix_slerp(off_a.expand(len(f), 3, 3), off_b.expand(len(f), 3, 3), w[:, None])
-        R[span.start:span.stop, j] = off @ R[span.start:span.stop, j]
+    if sel:  # every selected joint at once: offsets (J, 3, 3) at each border, slerped over the span's frames
+        off_a = Rs[a, sel] @ R[a, sel].transpose(-1, -2)
+        off_b = Rs[b, sel] @ R[b, sel].transpose(-1, -2)
+        L, J = len(f), len(sel)
+        off = matrix_slerp(off_a.expand(L, J, 3, 3), off_b.expand(L, J, 3, 3), w[:, None, None].expand(L, J, 1))
+        R[span.start:span.stop, sel] = off @ R[span.start:span.stop, sel]
     if trajectory:
         d_a, d_b = Ts[a, 0] - T[a, 0], Ts[b, 0] - T[b, 0]
         T[span.start:span.stop, 0] += d_a + (d_b - d_a) * w[:, None]

@@ -120,8 +120,9 @@ def refine(skeleton: Skeleton, t: IKTargets, R0: torch.Tensor, root0: torch.Tens
 
     Frames are independent, and a few settle in a local minimum (a limb bent the wrong way misses its
     target by decimetres). Up to ``restarts`` times, every frame whose worst target is more than ``tol``
-    metres off (and more than twice the clip's median) starts again from the poses of its neighbours (the nearest frame within ``tol`` on each side,
-    and the adjacent frames), and keeps the solution that lands closest, when it lands closer."""
+    metres off (and more than twice the clip's median) starts again from four neighbours' poses (the nearest
+    landed frame on each side, and the adjacent frames), all in one batched descent, and keeps the solution
+    that lands closest, when it lands closer."""
     R, root = _descend(skeleton, t, R0, root0, iters, lr, prior_weight)
     N = R.shape[0]
     idx = torch.arange(N)
@@ -131,22 +132,20 @@ def refine(skeleton: Skeleton, t: IKTargets, R0: torch.Tensor, root0: torch.Tens
         bad = err > max(tol, 2 * float(err.median()))
         if not bool(bad.any()):
             break
-        b = idx[bad]
-        good = idx[~bad]
+        b, good = idx[bad], idx[~bad]
         left = torch.where(good[None] < b[:, None], good[None], -1).amax(1)
         right = torch.where(good[None] > b[:, None], good[None], N).amin(1)
-        sources = [left.where(left >= 0, right), right.where(right < N, left), (b - 1).clamp(0, N - 1),
-                   (b + 1).clamp(0, N - 1)]
-        sub = IKTargets(t.positions[bad], t.joints, t.fps)
-        best_err, best_R, best_root = err[bad], R[bad], root[bad]
-        for src in sources:
-            R2, root2 = _descend(skeleton, sub, R[src], root[bad], iters, lr, prior_weight)
-            e2 = target_error(skeleton, sub, R2, root2)
-            better = e2 < best_err
-            best_R = torch.where(better[:, None, None, None], R2, best_R)
-            best_root = torch.where(better[:, None], root2, best_root)
-            best_err = torch.minimum(e2, best_err)
-        R[bad], root[bad] = best_R, best_root
+        sources = torch.cat([left.where(left >= 0, right), right.where(right < N, left), (b - 1).clamp(0, N - 1),
+                             (b + 1).clamp(0, N - 1)])
+        k = len(sources) // len(b)
+        sub = IKTargets(t.positions[bad].repeat(k, 1, 1), t.joints, t.fps)
+        R2, root2 = _descend(skeleton, sub, R[sources], root[bad].repeat(k, 1), iters, lr, prior_weight)
+        e2 = target_error(skeleton, sub, R2, root2).view(k, -1)
+        pick = e2.argmin(0)  # the best of the k starts, per frame
+        cols = torch.arange(len(b))
+        R2, root2 = R2.view(k, len(b), *R2.shape[1:])[pick, cols], root2.view(k, len(b), 3)[pick, cols]
+        better = e2[pick, cols] < err[bad]
+        R[b[better]], root[b[better]] = R2[better], root2[better]
     return R, root
 
 

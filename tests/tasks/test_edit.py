@@ -112,3 +112,36 @@ def test_edit_command_copies_every_unselected_channel_and_frame(tmp_path, tiny_t
             np.testing.assert_allclose(w1[n], w0[n], rtol=1e-6, atol=1e-4, err_msg=n)  # bvhio is float32
     assert main(["edit", "--ckpt", str(tiny_text_ckpt), "--bvh", str(src), "--joints", "left_wing", "--frames",
                  "0-5", "--out", str(tmp_path / "x.bvh")]) == 2
+
+
+def test_meet_borders_removes_a_constant_offset_exactly(tmp_path):
+    """An edit that is the clip with one constant extra rotation on its selected joints: the border offsets
+    are that rotation's inverse on both sides, so meeting the borders gives back the clip (scipy oracle)."""
+    from scipy.spatial.transform import Rotation
+
+    from mofusion.formats.bvh_motion import load_bvh
+    from mofusion.run.edit import meet_borders
+    from tests.conftest import write_lafan1_like
+
+    src = load_bvh(write_lafan1_like(tmp_path / "a.bvh", frames=40))
+    sel = [3, 7]
+    Q = torch.as_tensor(Rotation.from_rotvec([0.3, -0.2, 0.5]).as_matrix(), dtype=src.rotations.dtype)
+    R = src.rotations.clone()
+    R[:, sel] = Q @ R[:, sel]
+    edited = type(src)(src.skeleton, R, src.translations.clone(), fps=src.fps)
+    span = range(10, 30)
+    out = meet_borders(edited, src, sel, span)
+    torch.testing.assert_close(out.rotations[span.start:span.stop, sel], src.rotations[span.start:span.stop, sel],
+                               atol=1e-6, rtol=0)
+    # outside the span and on unselected joints nothing moves
+    assert torch.equal(out.rotations[:10], edited.rotations[:10])
+    others = [j for j in range(src.skeleton.num_joints) if j not in sel]
+    assert torch.equal(out.rotations[:, others], edited.rotations[:, others])
+    # different offsets at the two borders: the span meets each border's kept frame's value continuously
+    R2 = src.rotations.clone()
+    ramp = torch.as_tensor(Rotation.from_rotvec(np.linspace([0, 0, 0], [0, 0.6, 0], 40)).as_matrix(),
+                           dtype=src.rotations.dtype)
+    R2[:, sel] = ramp[:, None] @ R2[:, sel]
+    out2 = meet_borders(type(src)(src.skeleton, R2, src.translations.clone(), fps=src.fps), src, sel, span)
+    step_in = (out2.rotations[10, sel] - src.rotations[9, sel]).abs().max()
+    assert step_in < (R2[10, sel] - src.rotations[9, sel]).abs().max()
