@@ -8,12 +8,14 @@ across the hidden frames. Metrics: the part's joint-position error against the t
 frames (cm; every joint the part moves), and the velocity jump at the two edges of the range (the change
 of joint velocity across the edge frame, m/s) against the truth's own jump there.
 
-**With text** (``--text-case``): the walks of the test take (one per style) get their left arm edited
-over frames 30-150 with "a person waves the left hand"; the shared recognition classifier
+**With text** (``--text-case``): clips of the test take (every style of a content) get one arm edited over
+the whole clip but its first and last 8 frames with a prompt that asks for another content of that arm (``TEXT_CASES``: a raised hand made to
+wave, a wave made a raised hand, and a wave on a walk); the shared recognition classifier
 (`mofusion.evaluation.recognition`, the text benchmark's evaluator) scores how often it recognises the
 prompt's content in the edited clips against the unedited ones.
 
-Usage: python benchmarks/edit.py --ckpt PRETRAIN_CKPT [--limit 10] [--steps 50] [--text-case] [--out outputs/edit.md]
+Usage: python benchmarks/edit.py --ckpt PRETRAIN_CKPT [--limit 10] [--per-content 1] [--steps 50] [--text-case]
+       [--guidance 2.5] [--take 006] [--out outputs/edit.md]
 """
 
 from __future__ import annotations
@@ -39,6 +41,31 @@ def slerp_part(m, joints: list[int], a: int, b: int):
     return type(m)(m.skeleton, R, m.translations.clone(), fps=m.fps, name=m.name)
 
 
+#: the text cases: (the clips' content, the part edited, the content the prompt asks for). The arm moves
+#: that tell these contents apart (a raised hand against a waving one), and the last, the issue's example,
+#: a wave on a walk, where the legs the edit keeps still walk.
+TEXT_CASES = [("raise-up-left-hand", "left_arm", "wave-left-hand"),
+              ("raise-up-right-hand", "right_arm", "wave-right-hand"),
+              ("wave-left-hand", "left_arm", "raise-up-left-hand"),
+              ("wave-right-hand", "right_arm", "raise-up-right-hand"),
+              ("walk", "left_arm", "wave-left-hand")]
+#: the named cases of the issue's bar, pooled in their own row: a wave made a raised hand, with either hand;
+#: chosen on the validation take 005, the only cases whose edits the classifier told apart there
+#: (benchmarks/README.md, editing)
+NAMED = [("wave-left-hand", "left_arm", "raise-up-left-hand"), ("wave-right-hand", "right_arm", "raise-up-right-hand")]
+
+
+#: kept frames at each end of a text case's clip (30 fps)
+MARGIN = 8
+
+
+def _paired_ci(a: np.ndarray, b: np.ndarray, rng, boots: int) -> tuple[float, float]:
+    """95% bootstrap interval of mean(a) - mean(b), resampling the pairs (clips)."""
+    d = rng.integers(0, len(a), (boots, len(a)))
+    lo, hi = np.percentile(a[d].mean(1) - b[d].mean(1), [2.5, 97.5])
+    return float(lo), float(hi)
+
+
 def edge_jump(P: np.ndarray, edges: list[int], fps: float) -> float:
     """Mean over ``edges`` and joints of |v(e) - v(e - 1)| with v(f) = (P[f] - P[f - 1]) fps (m/s)."""
     out = []
@@ -48,15 +75,26 @@ def edge_jump(P: np.ndarray, edges: list[int], fps: float) -> float:
     return float(np.mean(out))
 
 
+def near_jump(P: np.ndarray, edges: list[int], fps: float, k: int = 8) -> float:
+    """The largest :func:`edge_jump` over the frames within ``k`` of each edge (m/s): where meeting the
+    borders' velocity (:func:`mofusion.run.edit.meet_borders`) spreads the change of speed."""
+    return float(np.mean([max(edge_jump(P, [f], fps) for f in range(max(e - k, 2), min(e + k + 1, len(P))))
+                          for e in edges]))
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--ckpt", required=True, help="a pretraining checkpoint")
-    ap.add_argument("--limit", type=int, default=10)
+    ap.add_argument("--limit", type=int, default=10, help="contents (one clip each, times --per-content)")
+    ap.add_argument("--per-content", type=int, default=1, help="styles per content (1-7)")
     ap.add_argument("--frames", default="30-90", help="the hidden range (30 fps frames, inclusive)")
     ap.add_argument("--steps", type=int, default=50)
     ap.add_argument("--post", default="delta", choices=["vanilla", "repaint", "delta"])
+    ap.add_argument("--blend-s", default="0.5", help="meet_borders' velocity blends to compare, seconds (0: position only)")
+    ap.add_argument("--parts", default="left arm,legs", help="the reconstruction's parts (left arm, legs)")
     ap.add_argument("--text-case", action="store_true", help="also the text-guided case (needs the evaluator)")
-    ap.add_argument("--guidance", type=float, default=2.5)
+    ap.add_argument("--guidance", default="8", help="text cases' guidance scales, comma-separated (0: the edit without the prompt)")
+    ap.add_argument("--take", default="006", help="the take scored (005: validation, to choose --guidance and --blend-s)")
     ap.add_argument("--boots", type=int, default=1000)
     ap.add_argument("--root", default=None)
     ap.add_argument("--out", default="outputs/edit.md")
@@ -71,14 +109,26 @@ def main(argv=None) -> int:
     root = Path(args.root) if args.root else default_data_root() / "bandai-namco"
     # one clip per content, the style turning with it (the take's 70 files sorted are content-major: 7 styles
     # each), so every kind of motion is in the set; clips too short for the range are skipped and counted
-    every = sorted((root / "dataset-2" / "data").glob("*_006.bvh"))
-    files = [every[k * 7 + k % 7] for k in range(len(every) // 7)][: args.limit]
+    every = sorted((root / "dataset-2" / "data").glob(f"*_{args.take}.bvh"))
+    # --per-content K takes K styles of each content (turning with it), for tighter intervals
+    files = [every[k * 7 + (k + i) % 7] for i in range(args.per_content) for k in range(len(every) // 7)]
+    files = sorted(files[: args.limit * args.per_content])
     module = load_stage(args.ckpt, expect="pretrain", hint="zero-shot editing uses a pretraining checkpoint")
     a, b = (int(v) for v in args.frames.split("-"))
     t0 = time.perf_counter()
-    parts = {"left arm": ["left_arm"], "legs": ["left_leg", "right_leg"]}
+    blends = [float(v) for v in str(args.blend_s).split(",") if v.strip()]
+    # rows: each part with each velocity blend of meet_borders (0: position only; BLEND_S the default)
+    from mofusion.run.edit import BLEND_S
+
+    def row_name(part: str, s_: float) -> str:  # the shipped blend's rows carry the part's name alone
+        return part if s_ == BLEND_S else (f"{part}, position only" if s_ == 0 else f"{part}, velocity blend {s_:g} s")
+
+    parts = {row_name(p, s_): (names, s_) for s_ in blends
+             for p, names in (("left arm", ["left_arm"]), ("legs", ["left_leg", "right_leg"]))
+             if p in args.parts.split(",")}
     skipped: list[str] = []
-    res: dict = {p: {"edit_cm": [], "interp_cm": [], "edit_jump": [], "truth_jump": [], "interp_jump": []} for p in parts}
+    res: dict = {p: {"edit_cm": [], "interp_cm": [], "edit_jump": [], "truth_jump": [], "interp_jump": [],
+                     "edit_near": [], "truth_near": []} for p in parts}
     for f in files:
         truth = load_bvh(f)
         if truth.num_frames < b + 3:
@@ -86,12 +136,12 @@ def main(argv=None) -> int:
             continue
         sk = truth.skeleton
         P_t = truth.positions().numpy() * sk.unit
-        for pname, names in parts.items():
+        for pname, (names, blend) in parts.items():
             sel, _ = select_joints(sk, names)
             moved = sorted({k for j in sel for k in sk.subtree(j)})
             hidden = slerp_part(truth, sel, a, b)
             edited = edit_motion(module, hidden, sel, False, range(a, b + 1), steps=args.steps,
-                                 postprocessor=args.post, reference=hidden)
+                                 postprocessor=args.post, reference=hidden, blend_s=blend)
             R = hidden.rotations.clone()
             R[a:b + 1, sel] = edited.rotations[a:b + 1, sel].to(R.dtype)
             out = type(truth)(sk, R, hidden.translations, fps=truth.fps)
@@ -104,28 +154,35 @@ def main(argv=None) -> int:
             r["edit_jump"].append(edge_jump(P_e[:, moved], edges, truth.fps))
             r["interp_jump"].append(edge_jump(P_i[:, moved], edges, truth.fps))
             r["truth_jump"].append(edge_jump(P_t[:, moved], edges, truth.fps))
+            r["edit_near"].append(near_jump(P_e[:, moved], edges, truth.fps))
+            r["truth_near"].append(near_jump(P_t[:, moved], edges, truth.fps))
         print(f"{f.stem}: done ({time.perf_counter() - t0:.0f} s)")
     rng = np.random.default_rng(0)
-    lines = [f"Bandai-Namco dataset-2 take 006, {len(files) - len(skipped)} clips (one per content; {len(skipped)} "
+    lines = [f"Bandai-Namco dataset-2 take {args.take}, {len(files) - len(skipped)} clips ({args.per_content} per content; {len(skipped)} "
              f"shorter than the range skipped), native skeleton; parts hidden over frames {a}-{b} "
              f"at 30 fps; {args.ckpt}, {args.post}, {args.steps} steps.", "",
-             "| part | edit error (cm) | interp error (cm) | reduction [95% CI] | edge jump edit / truth | interp / truth |",
-             "| --- | --- | --- | --- | --- | --- |"]
+             "| part | edit error (cm) | interp error (cm) | reduction [95% CI] | edge jump edit / truth | interp / truth "
+             "| largest jump within 8 frames of the edges, edit / truth |",
+             "| --- | --- | --- | --- | --- | --- | --- |"]
     summary: dict = {"clips": [f.stem for f in files if f.stem not in skipped], "skipped": skipped, "per_clip": res}
     for pname, r in res.items():
         e, i = np.array(r["edit_cm"]), np.array(r["interp_cm"])
         n = len(e)
+        if n == 0:  # --limit 0: the text cases alone
+            continue
         d = rng.integers(0, n, (args.boots, n))
         red = 1 - e[d].mean(1) / i[d].mean(1)
         lo, hi = np.percentile(red, [2.5, 97.5])
         jr = np.mean(r["edit_jump"]) / np.mean(r["truth_jump"])
         ji = np.mean(r["interp_jump"]) / np.mean(r["truth_jump"])
+        jn = np.mean(r["edit_near"]) / np.mean(r["truth_near"])
         summary[pname] = {"edit_cm": float(e.mean()), "interp_cm": float(i.mean()),
                           "reduction": float(1 - e.mean() / i.mean()), "reduction_ci": [float(lo), float(hi)],
-                          "jump_ratio": float(jr), "interp_jump_ratio": float(ji)}
+                          "jump_ratio": float(jr), "interp_jump_ratio": float(ji), "near_jump_ratio": float(jn)}
         lines.append(f"| {pname} | {e.mean():.2f} | {i.mean():.2f} | {1 - e.mean() / i.mean():+.0%} [{lo:+.0%}, {hi:+.0%}] "
-                     f"| {jr:.2f} | {ji:.2f} |")
+                     f"| {jr:.2f} | {ji:.2f} | {jn:.2f} |")
     if args.text_case:
+        from mofusion.data.sources.bandai import sentence
         from mofusion.evaluation import recognition as R
         from mofusion.evaluation.text2motion import bandai_labelled_clips
         from mofusion.motion.features import resample
@@ -133,30 +190,56 @@ def main(argv=None) -> int:
 
         ev, canon = bandai_labelled_clips("bandai_evaluator")
         rec = R.train_classifier(ev["train"], canon, R.ClassifierConfig())
-        walks = sorted((root / "dataset-2" / "data").glob("dataset-2_walk_*_006.bvh"))
-        prompt, want = "a person waves the left hand", "wave-left-hand"
-        hits_e, hits_u = [], []
-        for f in walks:
-            m = load_bvh(f)
-            sel, _ = select_joints(m.skeleton, ["left_arm"])
-            hi_ = min(150, m.num_frames - 2)
-            ed = edit_motion(module, m, sel, False, range(30, hi_ + 1), text=prompt, guidance=args.guidance,
-                             steps=args.steps, postprocessor=args.post)
-            for mot, hits in ((ed, hits_e), (m, hits_u)):
-                plan = RetargetPlan.fit(mot.skeleton, [mot])
-                c = resample(retarget(mot, plan), 30.0)
-                P = c.positions().numpy()[30: hi_ + 1]
-                _, content, _ = rec([P])
-                hits.append(float(content[0] == want))
-        he, hu = np.array(hits_e), np.array(hits_u)
-        d = rng.integers(0, len(he), (args.boots, len(he)))
-        diff = he[d].mean(1) - hu[d].mean(1)
-        lo, hi = np.percentile(diff, [2.5, 97.5])
-        summary["text"] = {"prompt": prompt, "clips": [f.stem for f in walks], "edited": float(he.mean()),
-                           "unedited": float(hu.mean()), "diff_ci": [float(lo), float(hi)]}
-        lines += ["", f"With text ('{prompt}', left arm, frames 30-150, guidance {args.guidance:g}) on the "
-                  f"{len(walks)} take-006 walks: the classifier says {want} for {he.mean():.0%} of the edited clips "
-                  f"and {hu.mean():.0%} of the unedited ones; difference {he.mean() - hu.mean():+.0%} [{lo:+.0%}, {hi:+.0%}]."]
+        lines += ["", f"With text (the part over every frame but the first and last {MARGIN}, take {args.take}, {args.steps} "
+                  f"steps): how often the shared classifier (content, whole clip) says the prompt's content, edited "
+                  "against unedited; the prompt is "
+                  "the training sentence of the new content in the clip's own style.",
+                  "", "| guidance | clips | part | prompt's content | edited | unedited | difference [95% CI] |",
+                  "| --- | --- | --- | --- | --- | --- | --- |"]
+        summary["text"] = {}
+        for w in [float(v) for v in str(args.guidance).split(",") if v.strip()]:
+            pooled_e, pooled_u, named_e, named_u = [], [], [], []
+            for base, part, want in TEXT_CASES:
+                clips = sorted((root / "dataset-2" / "data").glob(f"dataset-2_{base}_*_{args.take}.bvh"))
+                hits_e, hits_u = [], []
+                for f in clips:
+                    m = load_bvh(f)
+                    prompt = sentence(want, f.stem.split("_")[2])  # the clip's own style
+                    sel, _ = select_joints(m.skeleton, [part])
+                    # the arm over the whole clip but its first and last MARGIN frames (these contents' clips
+                    # are 1.3-9 s; the kept ends anchor the edit), the classifier over the whole clip
+                    span = range(MARGIN, m.num_frames - MARGIN)
+                    # w = 0: the same edit without the prompt (what re-synthesis alone does to the content)
+                    ed = edit_motion(module, m, sel, False, span, text=prompt if w > 0 else None,
+                                     guidance=w if w > 0 else 1.0, steps=args.steps, postprocessor=args.post)
+                    for mot, hits in ((ed, hits_e), (m, hits_u)):
+                        plan = RetargetPlan.fit(mot.skeleton, [mot])
+                        c = resample(retarget(mot, plan), 30.0)
+                        _, content, _ = rec([c.positions().numpy()])
+                        hits.append(float(content[0] == want))
+                he, hu = np.array(hits_e), np.array(hits_u)
+                pooled_e += hits_e
+                pooled_u += hits_u
+                if (base, part, want) in NAMED:
+                    named_e += hits_e
+                    named_u += hits_u
+                lo, hi = _paired_ci(he, hu, rng, args.boots)
+                key = f"w={w:g}: {base} -> {want}"
+                summary["text"][key] = {"part": part, "clips": [f.stem for f in clips], "edited": float(he.mean()),
+                                        "unedited": float(hu.mean()), "diff_ci": [lo, hi], "hits_edited": hits_e,
+                                        "hits_unedited": hits_u}
+                lines.append(f"| {w:g} | {base} ({len(clips)}) | {part} | {want} | {he.mean():.0%} | {hu.mean():.0%} "
+                             f"| {he.mean() - hu.mean():+.0%} [{lo:+.0%}, {hi:+.0%}] |")
+                print(f"text {key}: {he.mean():.0%} edited, {hu.mean():.0%} unedited ({time.perf_counter() - t0:.0f} s)")
+            for label, (e_, u_) in (("all", (pooled_e, pooled_u)), ("named (wave -> raise)", (named_e, named_u))):
+                he, hu = np.array(e_), np.array(u_)
+                if not len(he):
+                    continue
+                lo, hi = _paired_ci(he, hu, rng, args.boots)
+                summary["text"][f"w={w:g}: {label}"] = {"edited": float(he.mean()), "unedited": float(hu.mean()),
+                                                        "diff_ci": [lo, hi]}
+                lines.append(f"| {w:g} | {label} ({len(he)}) | | | {he.mean():.0%} | {hu.mean():.0%} | "
+                             f"{he.mean() - hu.mean():+.0%} [{lo:+.0%}, {hi:+.0%}] |")
     summary["seconds"] = time.perf_counter() - t0
     table = "\n".join(lines)
     print(table)

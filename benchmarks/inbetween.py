@@ -43,11 +43,13 @@ def main():
     ap.add_argument("--seeds", default="0,1,2", help="sampling seeds, scores averaged")
     ap.add_argument("--steps", type=int, default=None, help="respaced sampling steps (default: the checkpoint's)")
     ap.add_argument("--lengths", default="5,15,30,45")
+    ap.add_argument("--split", choices=["val", "test"], default="test",
+                    help="the held-out take scored (val: Bandai-Namco take 005, to choose options such as --steps)")
     args = ap.parse_args()
     from mofusion.evaluation import inbetween as ib
 
     t0 = time.perf_counter()
-    train, test, skel, fps = ib.source_clips(args.data, args.root)
+    train, test, skel, fps = ib.source_clips(args.data, args.root, held_out=args.split)
     facing = args.facing or ib.facing_rule(args.data)
     bench = ib.Benchmark.build(train, test, skel, fps, facing=facing)
     unknown = [m for m in args.methods.split(",") if m not in ib.METHODS]

@@ -354,7 +354,7 @@ def _cmd_edit(args) -> int:
         raise MoFusionError("--text is empty")
     joints = [j.strip() for j in args.joints.split(",") if j.strip()]
     print(edit_bvh(args.ckpt, args.bvh, joints, args.frames, args.out, text=args.text, guidance=args.guidance,
-                   steps=args.steps, postprocessor=args.post, seed=args.seed))
+                   steps=args.steps, postprocessor=args.post, seed=args.seed, blend_s=args.blend_s))
     _render_next_to(args, [Path(args.out)], together=[args.bvh, args.out])
     return 0
 
@@ -497,9 +497,12 @@ def build_parser() -> argparse.ArgumentParser:
                     "lower_body, trajectory) or joint names")
     ed.add_argument("--frames", required=True, help="A-B, 0-based and inclusive, in the clip's frames")
     ed.add_argument("--text", default=None, help="guide the edited part with a prompt")
-    ed.add_argument("--guidance", type=float, default=2.5)
+    ed.add_argument("--guidance", type=float, default=8.0,
+                    help="text guidance scale (8: chosen on the validation take, benchmarks/README.md editing)")
     ed.add_argument("--steps", type=int, default=50, help="respaced sampling steps")
     ed.add_argument("--post", default="delta", choices=["vanilla", "repaint", "delta"])
+    ed.add_argument("--blend-s", type=float, default=0.5,
+                    help="seconds over which the edit meets the kept frames' velocity at each border (0: position only)")
     ed.add_argument("--seed", type=int, default=0)
     ed.add_argument("--out", required=True)
     ed.add_argument("--render", action="store_true", help="also write OUT.mp4: the input and the edit side by side")

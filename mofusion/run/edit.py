@@ -32,6 +32,10 @@ import torch
 from mofusion.errors import MoFusionError
 
 
+#: meet_borders' velocity blend, seconds: chosen on Bandai-Namco's validation take (benchmarks/README.md, editing)
+BLEND_S = 0.5
+
+
 def parse_frames(spec: str, num_frames: int) -> range:
     """``A-B`` (inclusive, 0-based) or ``A`` -> range; an error names the spec and the clip's length."""
     try:
@@ -46,11 +50,11 @@ def parse_frames(spec: str, num_frames: int) -> range:
 
 def edit_motion(module, src, sel: list[int], trajectory: bool, span: range, text: str | None = None,
                 guidance: float = 2.5, steps: int | None = 50, postprocessor: str = "delta", seed: int = 0,
-                context_s: float = 4.0, reference=None):
+                context_s: float = 4.0, reference=None, blend_s: float = BLEND_S):
     """The edited clip on ``src``'s skeleton (a :class:`~mofusion.skeleton.motion.Motion`), every frame:
     steps 1-3 of the module docstring. ``reference`` (default ``src``) supplies what inverse retargeting
     takes from the clip (unmapped joints, segment corrections): a benchmark hiding a part passes a clip
-    without the hidden truth."""
+    without the hidden truth. ``blend_s``: :func:`meet_borders`' velocity blend, seconds (0: position only)."""
     from mofusion.motion.features import decode, encode, resample
     from mofusion.skeleton.retarget import RetargetPlan, inverse_retarget, retarget
     from mofusion.tasks.edit import edit, edit_mask, feature_mask
@@ -84,17 +88,27 @@ def edit_motion(module, src, sel: list[int], trajectory: bool, span: range, text
     T[start:start + n, 0] = hi_res.translations[:n, 0].to(T.dtype)
     full = type(canon)(canon.skeleton, R, T, fps=canon.fps, name=canon.name)
     back = inverse_retarget(full, plan, reference=src if reference is None else reference)
-    return meet_borders(back, src, sel, span, trajectory)
+    return meet_borders(back, src, sel, span, trajectory, blend_s=blend_s)
 
 
-def meet_borders(edited, src, sel: list[int], span: range, trajectory: bool = False):
-    """The edit made to meet the clip at the span's borders, at the clip's own rate: for each selected joint,
-    the rotation offsets ``R_src R_edit^T`` at the frame before and the frame after the span are slerped
-    across it and applied (the root's position offsets lerped, with ``trajectory``), so the written channels
-    continue the kept frames without a step. The model works at its own rate (12.5 fps) and its resampled
-    output misses the clip's frames in between; delta in-painting (the paper's) at the clip's rate. A span
-    touching the clip's first or last frame takes the one border it has."""
-    from mofusion.geometry import matrix_slerp
+def meet_borders(edited, src, sel: list[int], span: range, trajectory: bool = False, blend_s: float = BLEND_S):
+    """The edit made to meet the clip at the span's borders, at the clip's own rate. The model works at its
+    own rate (12.5 fps) and its resampled output misses the clip's frames in between; delta in-painting (the
+    paper's) at the clip's rate.
+
+    1. **Position:** for each selected joint, the rotation offsets ``R_src R_edit^T`` at the frame before and
+       the frame after the span are slerped across it and applied (the root's position offsets lerped, with
+       ``trajectory``), so the written channels continue the kept frames without a step.
+    2. **Velocity** (``blend_s`` > 0): at each border the edit's first (last) per-frame rotation step is
+       corrected to the step of the two kept frames beside it (the clip continued at constant velocity),
+       ``C = V_src V_edit^T``, and the correction fades out over ``blend_s`` seconds into the span (at most
+       half of it) as ``C^g(k)``, ``g(k) = k (1 - (k - 1) / K)^2``: g(1) = 1 meets the step, g(K + 1) = 0
+       with zero slope (a C1 blend). ``BLEND_S`` (0.5 s) was chosen on the validation take (benchmarks/README.md,
+       editing): it lowers the edges' velocity jump for arms and legs without changing the reconstruction.
+
+    A span touching the clip's first or last frame takes the one border it has; a border with a single kept
+    frame beside it meets position only."""
+    from mofusion.geometry import axis_angle_to_matrix, matrix_slerp, matrix_to_axis_angle
 
     N = src.num_frames
     lo, hi = span.start - 1, span.stop  # the kept frames around the span
@@ -116,13 +130,33 @@ def meet_borders(edited, src, sel: list[int], span: range, trajectory: bool = Fa
     if trajectory:
         d_a, d_b = Ts[a, 0] - T[a, 0], Ts[b, 0] - T[b, 0]
         T[span.start:span.stop, 0] += d_a + (d_b - d_a) * w[:, None]
+    K = min(int(round(blend_s * src.fps)), len(span) // (2 if (lo >= 0 and hi < N) else 1))
+    if K >= 1:
+        k = torch.arange(1, K + 1, dtype=torch.float64)
+        g = k * (1 - (k - 1) / K) ** 2  # (K,)
+        borders = []  # (frames, kept step, edit's step, kept root step, edit's root step, counted backwards)
+        if lo >= 1:  # frames lo+1 .. lo+K, counted from the start border
+            borders.append((lo + k.long(), Rs[lo] @ Rs[lo - 1].transpose(-1, -2), R[lo + 1] @ Rs[lo].transpose(-1, -2),
+                            Ts[lo, 0] - Ts[lo - 1, 0], T[lo + 1, 0] - Ts[lo, 0], False))
+        if hi + 1 < N:  # frames hi-1 .. hi-K, counted back from the end border
+            borders.append((hi - k.long(), Rs[hi + 1] @ Rs[hi].transpose(-1, -2), Rs[hi] @ R[hi - 1].transpose(-1, -2),
+                            Ts[hi + 1, 0] - Ts[hi, 0], Ts[hi, 0] - T[hi - 1, 0], True))
+        js = torch.as_tensor(sel, dtype=torch.long)
+        for frames, v_src, v_out, u_src, u_out, backward in borders:
+            if sel:  # C V_out = V_src going in (C left-multiplied); V_out C^T = V_src coming out
+                C = (v_src[sel] @ v_out[sel].transpose(-1, -2) if not backward
+                     else v_src[sel].transpose(-1, -2) @ v_out[sel])
+                c = matrix_to_axis_angle(C)  # (J, 3)
+                R[frames[:, None], js] = axis_angle_to_matrix(g[:, None, None] * c) @ R[frames[:, None], js]
+            if trajectory:
+                T[frames, 0] += g[:, None] * ((u_src - u_out) if not backward else (u_out - u_src))
     return type(edited)(edited.skeleton, R.to(edited.rotations.dtype), T.to(edited.translations.dtype),
                         fps=edited.fps, name=edited.name)
 
 
 def edit_bvh(ckpt: str, bvh: str, joints: list[str], frames: str, out: str, text: str | None = None,
-             guidance: float = 2.5, steps: int | None = 50, postprocessor: str = "delta", seed: int = 0,
-             context_s: float = 4.0) -> str:
+             guidance: float = 8.0, steps: int | None = 50, postprocessor: str = "delta", seed: int = 0,
+             context_s: float = 4.0, blend_s: float = BLEND_S) -> str:
     """Edit ``bvh`` (see the module docstring); returns a summary line."""
     from mofusion.formats.bvh import read_bvh, write_bvh
     from mofusion.formats.bvh_motion import motion_from_bvh, motion_to_bvh
@@ -137,7 +171,8 @@ def edit_bvh(ckpt: str, bvh: str, joints: list[str], frames: str, out: str, text
     src = motion_from_bvh(data, name=Path(bvh).stem)
     span = parse_frames(frames, src.num_frames)
     sel, trajectory = select_joints(src.skeleton, joints)
-    back = edit_motion(module, src, sel, trajectory, span, text, guidance, steps, postprocessor, seed, context_s)
+    back = edit_motion(module, src, sel, trajectory, span, text, guidance, steps, postprocessor, seed, context_s,
+                       blend_s=blend_s)
     new = motion_to_bvh(back)
     fps = float(module.meta["fps"])
     # copy the input, replace only the selected joints' rotation channels (and the root's positions)

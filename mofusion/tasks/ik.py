@@ -12,7 +12,8 @@ joints' heading-free positions, the root position and the root velocity (when th
 rotations and every other joint are in-painted (RePaint-style, the known features noised to the current
 step, :func:`mofusion.tasks.edit.edit`).
 
-**Refinement** works in world space on the target skeleton: Adam on the 6D local rotations and the root
+**Refinement** works in world space on the target skeleton, from the in-painted start and from that start
+with its bones swung onto the targets (closed form; each frame keeps the better): Adam on the 6D local rotations and the root
 position (fixed at the pelvis target when there is one), loss ``mean |FK(R, root)_j - target_j|`` over the target joints, plus a small pull towards the
 initial rotations (``prior_weight``) so joints the targets do not constrain (a bone's twist, unconstrained
 limbs) stay where the prior put them.
@@ -112,34 +113,50 @@ def target_error(skeleton: Skeleton, t: IKTargets, R: torch.Tensor, root: torch.
 
 
 def refine(skeleton: Skeleton, t: IKTargets, R0: torch.Tensor, root0: torch.Tensor, iters: int = 300,
-           lr: float = 0.02, prior_weight: float = 1e-3, restarts: int = 3,
-           tol: float = 0.005) -> tuple[torch.Tensor, torch.Tensor]:
+           lr: float = 0.02, prior_weight: float = 1e-3, restarts: int = 6,
+           tol: float = 0.005, restart_iters: int = 3) -> tuple[torch.Tensor, torch.Tensor]:
     """Adam on 6D local rotations (N, J, 6) and the root (N, 3) from ``R0`` (N, J, 3, 3) and ``root0``:
     L1 FK loss (metres) to the targets plus ``prior_weight`` times the squared distance to the start; the
     learning rate anneals to 1% of ``lr`` along a cosine, so the targets are met to millimetres.
 
-    Frames are independent, and a few settle in a local minimum (a limb bent the wrong way misses its
-    target by decimetres). Up to ``restarts`` times, every frame whose worst target is more than ``tol``
-    metres off (and more than twice the clip's median) starts again from four neighbours' poses (the nearest
-    landed frame on each side, and the adjacent frames), all in one batched descent, and keeps the solution
-    that lands closest, when it lands closer."""
-    R, root = _descend(skeleton, t, R0, root0, iters, lr, prior_weight)
-    N = R.shape[0]
+    Frames are independent, and some settle in a local minimum (a limb bent the wrong way misses its
+    target by centimetres to decimetres). So the descent runs from two starts in one batch, ``R0`` and
+    ``R0`` with its bones swung onto the targets (:func:`swing_to_targets`: the start's twists, the targets'
+    bone directions; exact for full targets), and each frame keeps the one that lands closer. Then, up to
+    ``restarts`` times, every frame whose worst target is more than ``tol`` metres off (and more than twice
+    the clip's median, which bounds the cost where no pose meets the targets) starts again from its own pose
+    and four neighbours' (the nearest landed frame on each
+    side, and the adjacent frames), all in one batched descent of ``restart_iters`` times ``iters``
+    iterations, and keeps the solution that lands closest, when it lands closer."""
+    N = R0.shape[0]
     idx = torch.arange(N)
+    swung = swing_to_targets(skeleton, t, R0)
+    if torch.equal(swung, R0.double()):  # no target has a target child: nothing to swing
+        R, root = _descend(skeleton, t, R0, root0, iters, lr, prior_weight)
+    else:  # both starts in one batched descent; each frame keeps the one that lands closer
+        two = IKTargets(t.positions.repeat(2, 1, 1), t.joints, t.fps)
+        R2, root2 = _descend(skeleton, two, torch.cat([R0.double(), swung]), root0.double().repeat(2, 1), iters, lr,
+                             prior_weight)
+        pick = target_error(skeleton, two, R2, root2).view(2, N).argmin(0)
+        R, root = R2.view(2, N, *R2.shape[1:])[pick, idx], root2.view(2, N, 3)[pick, idx]
     for _ in range(restarts):
         err = target_error(skeleton, t, R, root)
-        # a clip whose targets no pose meets to ``tol`` (another rig's bone lengths) restarts its outliers
+        # a clip whose targets no pose meets to ``tol`` (another rig's bone lengths) restarts its outliers only
         bad = err > max(tol, 2 * float(err.median()))
         if not bool(bad.any()):
             break
         b, good = idx[bad], idx[~bad]
-        left = torch.where(good[None] < b[:, None], good[None], -1).amax(1)
-        right = torch.where(good[None] > b[:, None], good[None], N).amin(1)
-        sources = torch.cat([left.where(left >= 0, right), right.where(right < N, left), (b - 1).clamp(0, N - 1),
-                             (b + 1).clamp(0, N - 1)])
+        g = torch.cat([good, torch.tensor([-1, N])])  # sentinels: no landed frame on that side
+        left = torch.where(g[None] < b[:, None], g[None], -1).amax(1)
+        right = torch.where(g[None] > b[:, None], g[None], N).amin(1)
+        # the frame itself too: a limb near full extension converges slowly (its bend's gradient vanishes), and
+        # the longer descent of a restart (``restart_iters``) lands it
+        near_l = left.where(left >= 0, right.where(right < N, b))  # no landed frame anywhere: the frame itself
+        near_r = right.where(right < N, left.where(left >= 0, b))
+        sources = torch.cat([b, near_l, near_r, (b - 1).clamp(0, N - 1), (b + 1).clamp(0, N - 1)])
         k = len(sources) // len(b)
         sub = IKTargets(t.positions[bad].repeat(k, 1, 1), t.joints, t.fps)
-        R2, root2 = _descend(skeleton, sub, R[sources], root[bad].repeat(k, 1), iters, lr, prior_weight)
+        R2, root2 = _descend(skeleton, sub, R[sources], root[bad].repeat(k, 1), restart_iters * iters, lr, prior_weight)
         e2 = target_error(skeleton, sub, R2, root2).view(k, -1)
         pick = e2.argmin(0)  # the best of the k starts, per frame
         cols = torch.arange(len(b))
@@ -147,6 +164,35 @@ def refine(skeleton: Skeleton, t: IKTargets, R0: torch.Tensor, root0: torch.Tens
         better = e2[pick, cols] < err[bad]
         R[b[better]], root[b[better]] = R2[better], root2[better]
     return R, root
+
+
+def swing_to_targets(skeleton: Skeleton, t: IKTargets, R: torch.Tensor) -> torch.Tensor:
+    """Local rotations R (N, J, 3, 3) with their bones swung onto the targets: from the root down, a joint
+    that is a target and has target children (bones of non-zero length) turns its global rotation by the
+    smallest rotation taking its bone onto the target bone (one child), or by the best-fit rotation of its
+    bones (several, Kabsch), so those children's directions are the targets'. Twist about a single bone,
+    and every joint without such targets, keep R's local rotations (the prior's, in :func:`refine`).
+    With every joint a target on the targets' own rig this lands every joint exactly: the closed-form
+    start that frees a frame the descent left in a local minimum (a limb bent the wrong way)."""
+    from mofusion.geometry import best_fit_rotation, minimal_rotation
+
+    parents = list(skeleton.parents)
+    assert all(p < j for j, p in enumerate(parents)), "parents come before their children"
+    off = torch.as_tensor(skeleton.offsets * skeleton.unit, dtype=torch.float64)
+    tgt = {j: t.positions[:, k].double() for k, j in enumerate(t.joints)}
+    R = R.double().clone()
+    G = torch.empty_like(R)
+    for j, p in enumerate(parents):
+        Gj = R[:, j] if p < 0 else G[:, p] @ R[:, j]
+        kids = [c for c in skeleton.children[j] if c in tgt and float(off[c].norm()) > 1e-6]
+        if j in tgt and kids:
+            src = torch.einsum("nij,kj->nki", Gj, off[kids])  # (N, K, 3) the bones as R has them
+            dst = torch.stack([tgt[c] - tgt[j] for c in kids], 1)  # the bones as the targets have them
+            D = minimal_rotation(src[:, 0], dst[:, 0]) if len(kids) == 1 else best_fit_rotation(src, dst)
+            Gj = D @ Gj
+            R[:, j] = Gj if p < 0 else G[:, p].transpose(-1, -2) @ Gj
+        G[:, j] = Gj
+    return R
 
 
 def _descend(skeleton: Skeleton, t: IKTargets, R0: torch.Tensor, root0: torch.Tensor, iters: int, lr: float,

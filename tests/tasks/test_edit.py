@@ -130,7 +130,7 @@ def test_meet_borders_removes_a_constant_offset_exactly(tmp_path):
     R[:, sel] = Q @ R[:, sel]
     edited = type(src)(src.skeleton, R, src.translations.clone(), fps=src.fps)
     span = range(10, 30)
-    out = meet_borders(edited, src, sel, span)
+    out = meet_borders(edited, src, sel, span, blend_s=0.0)  # position only
     torch.testing.assert_close(out.rotations[span.start:span.stop, sel], src.rotations[span.start:span.stop, sel],
                                atol=1e-6, rtol=0)
     # outside the span and on unselected joints nothing moves
@@ -142,6 +142,44 @@ def test_meet_borders_removes_a_constant_offset_exactly(tmp_path):
     ramp = torch.as_tensor(Rotation.from_rotvec(np.linspace([0, 0, 0], [0, 0.6, 0], 40)).as_matrix(),
                            dtype=src.rotations.dtype)
     R2[:, sel] = ramp[:, None] @ R2[:, sel]
-    out2 = meet_borders(type(src)(src.skeleton, R2, src.translations.clone(), fps=src.fps), src, sel, span)
+    out2 = meet_borders(type(src)(src.skeleton, R2, src.translations.clone(), fps=src.fps), src, sel, span,
+                        blend_s=0.0)
     step_in = (out2.rotations[10, sel] - src.rotations[9, sel]).abs().max()
     assert step_in < (R2[10, sel] - src.rotations[9, sel]).abs().max()
+
+
+def test_meet_borders_velocity_blend_meets_the_kept_frames_step(tmp_path):
+    """``blend_s`` > 0: an edit turning at its own rate gets, at each border, the per-frame rotation step of
+    the two kept frames beside it (scipy oracle for the steps; the file keeps the frames outside the span),
+    the root's positions too (trajectory); the middle of the span is the position-met edit alone."""
+    from scipy.spatial.transform import Rotation
+
+    from mofusion.formats.bvh_motion import load_bvh
+    from mofusion.run.edit import meet_borders
+    from tests.conftest import write_lafan1_like
+
+    src = load_bvh(write_lafan1_like(tmp_path / "a.bvh", frames=60))
+    sel = [3, 7]
+    spin = torch.as_tensor(Rotation.from_rotvec(np.linspace([0, 0, 0], [0.9, 0.4, -0.3], 60)).as_matrix(),
+                           dtype=src.rotations.dtype)
+    R = src.rotations.clone()
+    R[:, sel] = spin[:, None] @ R[:, sel]
+    T = src.translations.clone()
+    T[:, 0] += torch.linspace(0, 0.5, 60, dtype=T.dtype)[:, None] * torch.tensor([1.0, 0.0, 0.5], dtype=T.dtype)
+    edited = type(src)(src.skeleton, R, T, fps=src.fps)
+    span = range(20, 40)
+    out = meet_borders(edited, src, sel, span, trajectory=True, blend_s=0.25)
+
+    def step(Ra, Rb):
+        return Rotation.from_matrix(Rb.numpy()) * Rotation.from_matrix(Ra.numpy()).inv()
+
+    Ro, Rs = out.rotations, src.rotations
+    for j in sel:
+        assert (step(Rs[19, j], Ro[20, j]) * step(Rs[18, j], Rs[19, j]).inv()).magnitude() < 1e-6, j
+        assert (step(Ro[39, j], Rs[40, j]) * step(Rs[40, j], Rs[41, j]).inv()).magnitude() < 1e-6, j
+    To, Ts = out.translations[:, 0], src.translations[:, 0]
+    torch.testing.assert_close(To[20] - Ts[19], Ts[19] - Ts[18], atol=1e-9, rtol=0)
+    torch.testing.assert_close(Ts[40] - To[39], Ts[41] - Ts[40], atol=1e-9, rtol=0)
+    plain = meet_borders(edited, src, sel, span, trajectory=True, blend_s=0.0)
+    assert (step(Rs[19, sel[0]], plain.rotations[20, sel[0]]) * step(Rs[18, sel[0]], Rs[19, sel[0]]).inv()).magnitude() > 1e-3
+    torch.testing.assert_close(out.rotations[30, sel], plain.rotations[30, sel], atol=1e-12, rtol=0)

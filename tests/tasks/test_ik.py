@@ -10,7 +10,8 @@ import torch
 
 from mofusion.cli.main import main
 from mofusion.skeleton import canonical_skeleton
-from mofusion.tasks.ik import IKTargets, geodesic_deg, heading_from_targets, ik_features, initial_pose, refine
+from mofusion.tasks.ik import (IKTargets, geodesic_deg, heading_from_targets, ik_features, initial_pose, refine,
+                               swing_to_targets, target_error)
 
 
 def _walk(seconds=1.5, fps=30.0):
@@ -102,3 +103,27 @@ def test_ik_command_with_the_prior_and_without(tmp_path, tiny_text_ckpt, capsys)
     assert "joint 'tail' is not in the skeleton" in capsys.readouterr().err
     assert main(["ik", "--targets", str(tj), "--skeleton", str(ref), "--out", str(tmp_path / "x.bvh")]) == 2
     assert "needs --ckpt" in capsys.readouterr().err
+
+
+def test_swing_lands_full_targets_exactly_from_a_random_pose():
+    """Every joint a target: the bones swung onto the targets from random rotations land every joint to
+    1e-9 m (closed-form FK as the oracle); joints with no
+    target child keep their local rotations exactly."""
+    m = _walk(0.5)
+    sk = m.skeleton
+    P = m.positions().double()
+    full = IKTargets(P, list(range(sk.num_joints)), m.fps)
+    R0, root0 = initial_pose(sk, P.shape[0], "random", full, seed=3)
+    R = swing_to_targets(sk, full, R0)
+    assert float(target_error(sk, full, R, root0).max()) < 1e-9
+    assert float(target_error(sk, full, R0, root0).max()) > 0.1
+    sparse = [0, 7, 8, 10, 11]  # pelvis, ankles, feet: only the ankles have target children
+    t = IKTargets(P[:, sparse], sparse, m.fps)
+    Rs = swing_to_targets(sk, t, R0)
+    others = [j for j in range(sk.num_joints) if j not in (7, 8)]
+    assert torch.equal(Rs[:, others], R0[:, others].double())
+    assert not torch.allclose(Rs[:, [7, 8]], R0[:, [7, 8]].double())
+    # the refinement descends from both starts: with full targets every frame lands (the swung start), from random
+    R1, root1 = refine(sk, full, R0, root0, iters=100)
+    assert float(target_error(sk, full, R1, root1).max()) < 2e-3
+
