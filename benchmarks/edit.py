@@ -8,14 +8,16 @@ across the hidden frames. Metrics: the part's joint-position error against the t
 frames (cm; every joint the part moves), and the velocity jump at the two edges of the range (the change
 of joint velocity across the edge frame, m/s) against the truth's own jump there.
 
-**With text** (``--text-case``): clips of the test take (every style of a content) get one arm edited over
-the whole clip but its first and last 8 frames with a prompt that asks for another content of that arm (``TEXT_CASES``: a raised hand made to
-wave, a wave made a raised hand, and a wave on a walk); the shared recognition classifier
-(`mofusion.evaluation.recognition`, the text benchmark's evaluator) scores how often it recognises the
-prompt's content in the edited clips against the unedited ones.
+**With text** (``--text-case``): clips of the take (every style of a content) get one arm edited over the
+whole clip but its first and last 8 frames, with a prompt that asks for another content of that arm
+(``TEXT_CASES``: a raised hand made to wave, a wave made a raised hand, and a wave on a walk); the shared
+recognition classifier (`mofusion.evaluation.recognition`, the text benchmark's evaluator) scores how
+often it recognises the prompt's content in the edited clips against the unedited ones. Guidance 0 is
+the same edit without the prompt: what re-synthesis alone does to the content.
 
-Usage: python benchmarks/edit.py --ckpt PRETRAIN_CKPT [--limit 10] [--per-content 1] [--steps 50] [--text-case]
-       [--guidance 2.5] [--take 006] [--out outputs/edit.md]
+Usage: python benchmarks/edit.py --ckpt PRETRAIN_CKPT [--limit 10] [--per-content 1] [--steps 50]
+       [--blend-s 0,0.5] [--parts "left arm,legs"] [--text-case --guidance 0,8] [--take 006|005]
+       [--out outputs/edit.md]
 """
 
 from __future__ import annotations
@@ -90,10 +92,12 @@ def main(argv=None) -> int:
     ap.add_argument("--frames", default="30-90", help="the hidden range (30 fps frames, inclusive)")
     ap.add_argument("--steps", type=int, default=50)
     ap.add_argument("--post", default="delta", choices=["vanilla", "repaint", "delta"])
-    ap.add_argument("--blend-s", default="0.5", help="meet_borders' velocity blends to compare, seconds (0: position only)")
+    ap.add_argument("--blend-s", default=None,
+                    help="meet_borders' velocity blends to compare, seconds (0: position only; default BLEND_S)")
     ap.add_argument("--parts", default="left arm,legs", help="the reconstruction's parts (left arm, legs)")
     ap.add_argument("--text-case", action="store_true", help="also the text-guided case (needs the evaluator)")
-    ap.add_argument("--guidance", default="8", help="text cases' guidance scales, comma-separated (0: the edit without the prompt)")
+    ap.add_argument("--guidance", default=None,
+                    help="text cases' guidance scales, comma-separated (0: the edit without the prompt; default EDIT_GUIDANCE)")
     ap.add_argument("--take", default="006", help="the take scored (005: validation, to choose --guidance and --blend-s)")
     ap.add_argument("--boots", type=int, default=1000)
     ap.add_argument("--root", default=None)
@@ -116,9 +120,10 @@ def main(argv=None) -> int:
     module = load_stage(args.ckpt, expect="pretrain", hint="zero-shot editing uses a pretraining checkpoint")
     a, b = (int(v) for v in args.frames.split("-"))
     t0 = time.perf_counter()
-    blends = [float(v) for v in str(args.blend_s).split(",") if v.strip()]
+    from mofusion.run.edit import BLEND_S, EDIT_GUIDANCE
+
+    blends = [float(v) for v in str(BLEND_S if args.blend_s is None else args.blend_s).split(",") if v.strip()]
     # rows: each part with each velocity blend of meet_borders (0: position only; BLEND_S the default)
-    from mofusion.run.edit import BLEND_S
 
     def row_name(part: str, s_: float) -> str:  # the shipped blend's rows carry the part's name alone
         return part if s_ == BLEND_S else (f"{part}, position only" if s_ == 0 else f"{part}, velocity blend {s_:g} s")
@@ -197,7 +202,7 @@ def main(argv=None) -> int:
                   "", "| guidance | clips | part | prompt's content | edited | unedited | difference [95% CI] |",
                   "| --- | --- | --- | --- | --- | --- | --- |"]
         summary["text"] = {}
-        for w in [float(v) for v in str(args.guidance).split(",") if v.strip()]:
+        for w in [float(v) for v in str(EDIT_GUIDANCE if args.guidance is None else args.guidance).split(",") if v.strip()]:
             pooled_e, pooled_u, named_e, named_u = [], [], [], []
             for base, part, want in TEXT_CASES:
                 clips = sorted((root / "dataset-2" / "data").glob(f"dataset-2_{base}_*_{args.take}.bvh"))

@@ -353,8 +353,9 @@ def _cmd_edit(args) -> int:
     if args.text is not None and not args.text.strip():
         raise MoFusionError("--text is empty")
     joints = [j.strip() for j in args.joints.split(",") if j.strip()]
-    print(edit_bvh(args.ckpt, args.bvh, joints, args.frames, args.out, text=args.text, guidance=args.guidance,
-                   steps=args.steps, postprocessor=args.post, seed=args.seed, blend_s=args.blend_s))
+    given = {k: v for k, v in (("guidance", args.guidance), ("blend_s", args.blend_s)) if v is not None}
+    print(edit_bvh(args.ckpt, args.bvh, joints, args.frames, args.out, text=args.text, steps=args.steps,
+                   postprocessor=args.post, seed=args.seed, **given))
     _render_next_to(args, [Path(args.out)], together=[args.bvh, args.out])
     return 0
 
@@ -497,12 +498,13 @@ def build_parser() -> argparse.ArgumentParser:
                     "lower_body, trajectory) or joint names")
     ed.add_argument("--frames", required=True, help="A-B, 0-based and inclusive, in the clip's frames")
     ed.add_argument("--text", default=None, help="guide the edited part with a prompt")
-    ed.add_argument("--guidance", type=float, default=8.0,
-                    help="text guidance scale (8: chosen on the validation take, benchmarks/README.md editing)")
+    ed.add_argument("--guidance", type=float, default=None,
+                    help="text guidance scale (default mofusion.run.edit.EDIT_GUIDANCE, 8: chosen on the validation take)")
     ed.add_argument("--steps", type=int, default=50, help="respaced sampling steps")
     ed.add_argument("--post", default="delta", choices=["vanilla", "repaint", "delta"])
-    ed.add_argument("--blend-s", type=float, default=0.5,
-                    help="seconds over which the edit meets the kept frames' velocity at each border (0: position only)")
+    ed.add_argument("--blend-s", type=float, default=None,
+                    help="seconds over which the edit meets the kept frames' velocity at each border (0: position "
+                         "only; default mofusion.run.edit.BLEND_S, 0.5)")
     ed.add_argument("--seed", type=int, default=0)
     ed.add_argument("--out", required=True)
     ed.add_argument("--render", action="store_true", help="also write OUT.mp4: the input and the edit side by side")

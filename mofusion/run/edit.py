@@ -32,8 +32,10 @@ import torch
 from mofusion.errors import MoFusionError
 
 
-#: meet_borders' velocity blend, seconds: chosen on Bandai-Namco's validation take (benchmarks/README.md, editing)
+#: meet_borders' velocity blend (seconds) and the text guidance scale of ``mofusion edit``: both chosen on
+#: Bandai-Namco's validation take 005 (benchmarks/README.md, editing)
 BLEND_S = 0.5
+EDIT_GUIDANCE = 8.0
 
 
 def parse_frames(spec: str, num_frames: int) -> range:
@@ -155,7 +157,7 @@ def meet_borders(edited, src, sel: list[int], span: range, trajectory: bool = Fa
 
 
 def edit_bvh(ckpt: str, bvh: str, joints: list[str], frames: str, out: str, text: str | None = None,
-             guidance: float = 8.0, steps: int | None = 50, postprocessor: str = "delta", seed: int = 0,
+             guidance: float = EDIT_GUIDANCE, steps: int | None = 50, postprocessor: str = "delta", seed: int = 0,
              context_s: float = 4.0, blend_s: float = BLEND_S) -> str:
     """Edit ``bvh`` (see the module docstring); returns a summary line."""
     from mofusion.formats.bvh import read_bvh, write_bvh

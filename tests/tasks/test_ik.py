@@ -106,9 +106,9 @@ def test_ik_command_with_the_prior_and_without(tmp_path, tiny_text_ckpt, capsys)
 
 
 def test_swing_lands_full_targets_exactly_from_a_random_pose():
-    """Every joint a target: the bones swung onto the targets from random rotations land every joint to
-    1e-9 m (closed-form FK as the oracle); joints with no
-    target child keep their local rotations exactly."""
+    """Every joint a target: the bones swung onto the targets from random rotations land every joint on the
+    clip's own positions to 1e-9 m; with sparse targets, joints with no target child keep their local
+    rotations exactly."""
     m = _walk(0.5)
     sk = m.skeleton
     P = m.positions().double()
