@@ -202,13 +202,23 @@ def main(argv=None) -> int:
                   "", "| guidance | clips | part | prompt's content | edited | unedited | difference [95% CI] |",
                   "| --- | --- | --- | --- | --- | --- | --- |"]
         summary["text"] = {}
+
+        def says(mot) -> str:  # the classifier's content for a clip on its own skeleton (canonical, 30 fps)
+            plan = RetargetPlan.fit(mot.skeleton, [mot])
+            return rec([resample(retarget(mot, plan), 30.0).positions().numpy()])[1][0]
+
+        # each case's clips, read and classified unedited once for every guidance scale
+        cases = []
+        for base, part, want in TEXT_CASES:
+            files_ = sorted((root / "dataset-2" / "data").glob(f"dataset-2_{base}_*_{args.take}.bvh"))
+            clips = [(f, load_bvh(f)) for f in files_]
+            cases.append((base, part, want, [f for f, _ in clips], [m for _, m in clips],
+                          [float(says(m) == want) for _, m in clips]))
         for w in [float(v) for v in str(EDIT_GUIDANCE if args.guidance is None else args.guidance).split(",") if v.strip()]:
             pooled_e, pooled_u, named_e, named_u = [], [], [], []
-            for base, part, want in TEXT_CASES:
-                clips = sorted((root / "dataset-2" / "data").glob(f"dataset-2_{base}_*_{args.take}.bvh"))
-                hits_e, hits_u = [], []
-                for f in clips:
-                    m = load_bvh(f)
+            for base, part, want, clips, motions, hits_u in cases:
+                hits_e = []
+                for f, m in zip(clips, motions):
                     prompt = sentence(want, f.stem.split("_")[2])  # the clip's own style
                     sel, _ = select_joints(m.skeleton, [part])
                     # the arm over the whole clip but its first and last MARGIN frames (these contents' clips
@@ -217,11 +227,7 @@ def main(argv=None) -> int:
                     # w = 0: the same edit without the prompt (what re-synthesis alone does to the content)
                     ed = edit_motion(module, m, sel, False, span, text=prompt if w > 0 else None,
                                      guidance=w if w > 0 else 1.0, steps=args.steps, postprocessor=args.post)
-                    for mot, hits in ((ed, hits_e), (m, hits_u)):
-                        plan = RetargetPlan.fit(mot.skeleton, [mot])
-                        c = resample(retarget(mot, plan), 30.0)
-                        _, content, _ = rec([c.positions().numpy()])
-                        hits.append(float(content[0] == want))
+                    hits_e.append(float(says(ed) == want))
                 he, hu = np.array(hits_e), np.array(hits_u)
                 pooled_e += hits_e
                 pooled_u += hits_u

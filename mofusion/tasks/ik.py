@@ -146,14 +146,13 @@ def refine(skeleton: Skeleton, t: IKTargets, R0: torch.Tensor, root0: torch.Tens
         if not bool(bad.any()):
             break
         b, good = idx[bad], idx[~bad]
-        g = torch.cat([good, torch.tensor([-1, N])])  # sentinels: no landed frame on that side
-        left = torch.where(g[None] < b[:, None], g[None], -1).amax(1)
-        right = torch.where(g[None] > b[:, None], g[None], N).amin(1)
+        # (at most half the frames exceed twice the median, so a landed frame exists on one side at least)
+        left = torch.where(good[None] < b[:, None], good[None], -1).amax(1)
+        right = torch.where(good[None] > b[:, None], good[None], N).amin(1)
         # the frame itself too: a limb near full extension converges slowly (its bend's gradient vanishes), and
         # the longer descent of a restart (``restart_iters``) lands it
-        near_l = left.where(left >= 0, right.where(right < N, b))  # no landed frame anywhere: the frame itself
-        near_r = right.where(right < N, left.where(left >= 0, b))
-        sources = torch.cat([b, near_l, near_r, (b - 1).clamp(0, N - 1), (b + 1).clamp(0, N - 1)])
+        sources = torch.cat([b, left.where(left >= 0, right), right.where(right < N, left), (b - 1).clamp(0, N - 1),
+                             (b + 1).clamp(0, N - 1)])
         k = len(sources) // len(b)
         sub = IKTargets(t.positions[bad].repeat(k, 1, 1), t.joints, t.fps)
         R2, root2 = _descend(skeleton, sub, R[sources], root[bad].repeat(k, 1), restart_iters * iters, lr, prior_weight)
