@@ -18,7 +18,8 @@ sampler, ``--post vanilla``).
 ``--ckpt LABEL=PATH`` names the rows ``LABEL/post``.
 
 Usage: python benchmarks/inbetween.py [--data bandai|lafan1] [--root DIR] [--methods zero_vel,interp]
-       [--ckpt [LABEL=]PATH ...] [--post delta] [--seeds 0,1,2] [--lengths 5,15,30,45]
+       [--ckpt [LABEL=]PATH ...] [--post delta] [--seeds 0,1,2] [--steps K] [--strength 1,0.5]
+       [--split val|test] [--lengths 5,15,30,45]
        [--json PATH] [--out table.md]
 """
 
@@ -42,6 +43,10 @@ def main():
     ap.add_argument("--post", default="delta", help="post-processors for --ckpt: vanilla,repaint,delta")
     ap.add_argument("--seeds", default="0,1,2", help="sampling seeds, scores averaged")
     ap.add_argument("--steps", type=int, default=None, help="respaced sampling steps (default: the checkpoint's)")
+    ap.add_argument("--strength", default=None,
+                    help="pretraining checkpoints (zero-shot): comma list of chain strengths, each its own rows "
+                    "LABEL@s/post (1 starts from noise, below 1 from the interpolation noised part-way; default: "
+                    "the zero-shot default)")
     ap.add_argument("--lengths", default="5,15,30,45")
     ap.add_argument("--split", choices=["val", "test"], default="test",
                     help="the held-out take scored (val: Bandai-Namco take 005, to choose options such as --steps)")
@@ -59,9 +64,12 @@ def main():
     detail = bool(args.ckpt)
     results = bench.evaluate({m: ib.METHODS[m] for m in args.methods.split(",")}, lengths, detail=detail)
     rows = []
+    strengths = [None] if args.strength is None else [float(v) for v in args.strength.split(",") if v.strip()]
     for spec in args.ckpt:
         label, _, path = spec.rpartition("=")
-        rows += _score_checkpoint(bench, results, label, path, args, lengths)
+        for st in strengths:
+            rows += _score_checkpoint(bench, results, label if st is None else f"{label or 'model'}@{st:g}", path, args,
+                                      lengths, st)
     table = ib.markdown_table(results, lengths)
     print(f"{args.data}: {len(train)} statistics clips, {len(test)} test clips, {bench.num_windows} test windows, "
           f"{fps:g} fps, facing={facing}")
@@ -84,13 +92,18 @@ def main():
     print(f"table: {args.out}" + (f", json: {args.json}" if args.json else "") + f" ({time.perf_counter() - t0:.1f} s)")
 
 
-def _score_checkpoint(bench, results, label, path, args, lengths) -> list[str]:
-    """Score one fine-tuned checkpoint with each post-processor (mean of the seeds) into ``results``."""
+def _score_checkpoint(bench, results, label, path, args, lengths, strength=None) -> list[str]:
+    """Score one fine-tuned checkpoint with each post-processor (mean of the seeds) into ``results``;
+    ``strength``: a pretraining checkpoint's zero-shot chain strength (None: its default)."""
     from mofusion.evaluation import inbetween as ib
+    from mofusion.errors import MoFusionError
     from mofusion.run.inbetween import load_inbetweener
 
     t0 = time.perf_counter()
-    module = load_inbetweener(path, args.steps or 50)  # a pretraining checkpoint: the zero-shot row
+    try:  # a pretraining checkpoint: the zero-shot row
+        module = load_inbetweener(path, args.steps or 50, strength=strength)
+    except MoFusionError as e:
+        raise SystemExit(str(e)) from None
     plans = None
     if module.adapter is None and tuple(module.skeleton.joint_names) != tuple(bench.skeleton.joint_names):
         # the manual baseline: a model on the canonical skeleton, scored through retargeting and back

@@ -121,16 +121,20 @@ def load_finetuned(path: str | Path):
                       hint="mofusion inbetween needs an in-betweening fine-tuned checkpoint: mofusion finetune or row")
 
 
-def load_inbetweener(path: str | Path, steps: int = 50):
+def load_inbetweener(path: str | Path, steps: int = 50, strength: float | None = None):
     """A fine-tuned in-betweening module, or a pretraining checkpoint as zero-shot in-betweening
-    (:class:`~mofusion.tasks.inbetween.ZeroShotInbetween`: vanilla in-painting at every respaced step)."""
+    (:class:`~mofusion.tasks.inbetween.ZeroShotInbetween`: vanilla in-painting at every respaced step, the
+    chain started at ``strength`` from the interpolation, 1 from noise, None the task's default)."""
     from mofusion.stages.checkpoint import read_checkpoint
     from mofusion.tasks.inbetween import ZeroShotInbetween
 
     ck = read_checkpoint(path, expect=("finetune_inbetween", "pretrain"),
                          hint="mofusion inbetween needs an in-betweening fine-tuning or a pretraining checkpoint")
     if ck.stage == "pretrain":
-        return ZeroShotInbetween(load_stage(path, expect="pretrain"), steps)
+        return ZeroShotInbetween(load_stage(path, expect="pretrain"), steps, strength)
+    if strength is not None:
+        raise MoFusionError(f"{path}: --strength applies to zero-shot in-betweening with a pretraining checkpoint; "
+                            "a fine-tuned in-betweener starts from noise")
     return load_finetuned(path)
 
 
@@ -232,11 +236,12 @@ def write_row_record(bdir: Path, cfg: ExperimentConfig, *, name: str, results: s
 
 
 def fill_bvh(ckpt: str, bvh: str, keep: str, out: str, postprocessor: str | None = None, steps: int | None = None,
-             seed: int = 0, progress: bool = False) -> str:
+             seed: int = 0, progress: bool = False, strength: float | None = None) -> str:
     """``mofusion inbetween``: read ``bvh`` on the model's skeleton, fill the frames ``keep`` leaves out,
-    write ``out`` on the input's skeleton with the kept frames copied unchanged."""
+    write ``out`` on the input's skeleton with the kept frames copied unchanged. ``strength``: zero-shot only
+    (:class:`~mofusion.tasks.inbetween.ZeroShotInbetween`), None for its default."""
 
-    module = load_inbetweener(ckpt)
+    module = load_inbetweener(ckpt, strength=strength)
     skel = module.skeleton
     # matched by name: a file holds its joints depth first, the model's skeleton may not
     m = load_bvh(bvh).conformed(skel, what=f"{bvh} (against the model's skeleton)")

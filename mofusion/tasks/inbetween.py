@@ -136,11 +136,17 @@ def unface(raw: torch.Tensor, skeleton: Skeleton, facing: Facing) -> torch.Tenso
 
 @dataclass
 class ZeroShotTask:
-    """What :func:`mofusion.run.inbetween.fill_bvh` and the benchmark read of a task: the post-processor and
-    the sampling steps."""
+    """What :func:`mofusion.run.inbetween.fill_bvh` and the benchmark read of a task: the post-processor,
+    the sampling steps and the chain's strength (1: from noise; below 1: from the known frames'
+    interpolation noised part-way, see :class:`ZeroShotInbetween`)."""
 
-    postprocessor: str = "vanilla"
+    # delta, not vanilla: vanilla's rotations jump where the noised known frames meet the gap (L2P at n=30
+    # twice delta's on validation, benchmarks/README.md)
+    postprocessor: str = "delta"
     sample_steps: int = 50
+    # chosen on the validation take 005 over 1, 0.6, 0.4, 0.2, 0.1 and 0.05 (benchmarks/README.md, zero-shot
+    # in-betweening): the lowest strength scored best at every gap length; the model refines the slerp
+    strength: float = 0.05
 
 
 class ZeroShotInbetween:
@@ -156,14 +162,23 @@ class ZeroShotInbetween:
     is re-integrated from its predicted velocities (:func:`integrated_gap_roots`). The same facing and blanking as the
     fine-tuned stage: the context's last frame faces +X at the origin; root velocities of known frames
     bordering the gap are unknowable and blanked. Exposes ``fill`` like
-    :class:`~mofusion.stages.finetune_inbetween.InbetweenFinetuneModule`, on the pretraining's skeleton."""
+    :class:`~mofusion.stages.finetune_inbetween.InbetweenFinetuneModule`, on the pretraining's skeleton.
 
-    def __init__(self, module, steps: int = 50):
+    ``strength`` < 1 starts the chain from the interpolation of the known frames (root and rotations lerped
+    and slerped, the other features re-derived from them by FK) noised to ``round(strength T)``, and runs
+    only the chain's steps below it (SDEdit, Meng et al. 2022): the model refines the interpolation, which
+    is already close in a short gap, instead of drawing a whole new motion (:func:`interpolation_guess`).
+    The defaults (:class:`ZeroShotTask`: delta, strength 0.05) were chosen on validation."""
+
+    def __init__(self, module, steps: int = 50, strength: float | None = None):
+        strength = ZeroShotTask.strength if strength is None else strength
+        if not 0.0 < float(strength) <= 1.0:
+            raise ValueError(f"zero-shot in-betweening strength must lie in (0, 1], got {strength}")
         self.module = module
         self.skeleton = module.skeleton
         self.spec = FeatureSpec(self.skeleton.num_joints)
         self.native_meta = {"fps": float(module.meta["fps"])}
-        self.task = ZeroShotTask(sample_steps=int(steps))
+        self.task = ZeroShotTask(sample_steps=int(steps), strength=float(strength))
         self.adapter = None
 
     @torch.no_grad()
@@ -173,7 +188,7 @@ class ZeroShotInbetween:
         (``progress`` is accepted for the interface; the zero-shot chain shows no bar)."""
         from mofusion.tasks.inpainting import FeatureLayout, KnownFrames, inpaint
 
-        post = postprocessor or "vanilla"
+        post = postprocessor or self.task.postprocessor
         if post not in ("vanilla", "delta"):
             raise ValueError(f"zero-shot in-betweening in-paints with vanilla or delta (with the known frames noised: "
                              f"the model has no step 0), not {post!r}")
@@ -189,11 +204,34 @@ class ZeroShotInbetween:
 
         layout = FeatureLayout(self.spec.rotations, m.backbone.norm_mean.float(), m.backbone.norm_std.float(),
                                keep=(self.spec.root_velocity,))
+        strength = self.task.strength
+        init = None
+        if strength < 1.0:
+            init = m.backbone.normalize(interpolation_guess(faced, known, self.skeleton, self.native_meta["fps"])).float()
         out = inpaint(lambda x_t, t, c: net(x_t, t, fm, None), sampler, KnownFrames(x, known), post, layout=layout,
-                      step0=False, generator=generator)
+                      step0=False, generator=generator, strength=strength, init=init)
         out = unface(m.backbone.denormalize(out).double(), self.skeleton, facing)
         out = torch.where(known[..., None], raw, out)
         return integrated_gap_roots(out, known, self.skeleton, self.native_meta["fps"])
+
+
+def interpolation_guess(raw: torch.Tensor, known: torch.Tensor, skeleton: Skeleton, fps: float) -> torch.Tensor:
+    """Denormalised features (B, N, D) -> the known frames' interpolation as features (B, N, D): each unknown
+    frame's root position lerped and its rotations slerped between the nearest known frames before and after
+    (held past the last), then decoded and encoded again, so its joint positions and root velocities are
+    those of the interpolated pose (the lerped features would not agree with it). Known frames keep their
+    values."""
+    from mofusion.motion.features import decode, encode
+    from mofusion.tasks.inpainting import FeatureLayout, interpolate_known
+
+    spec = FeatureSpec(skeleton.num_joints)
+    B, N, D = raw.shape
+    zero, one = torch.zeros(D, dtype=raw.dtype, device=raw.device), torch.ones(D, dtype=raw.dtype, device=raw.device)
+    lin, R = interpolate_known(raw, known, FeatureLayout(spec.rotations, zero, one))
+    guess = lin.clone()
+    guess[..., spec.rotations] = matrix_to_6d(R).reshape(B, N, -1).to(raw.dtype)
+    out = torch.stack([encode(decode(g, skeleton, fps)).to(raw) for g in guess.cpu()]).to(raw.device)
+    return torch.where(known[..., None], raw, out)
 
 
 def integrated_gap_roots(x: torch.Tensor, known: torch.Tensor, skeleton: Skeleton, fps: float) -> torch.Tensor:

@@ -206,15 +206,26 @@ POSTPROCESSORS = ("vanilla", "repaint", "delta")
 @torch.no_grad()
 def inpaint(model, sampler: Sampler, known: KnownFrames, postprocessor: str = "delta", layout: FeatureLayout | None = None,
             cond=None, step0: bool = True, repaint_jump: int = InbetweenConfig.repaint_jump,
-            repaint_repeats: int = InbetweenConfig.repaint_repeats, generator: torch.Generator | None = None) -> torch.Tensor:
+            repaint_repeats: int = InbetweenConfig.repaint_repeats, generator: torch.Generator | None = None,
+            strength: float = 1.0, init: torch.Tensor | None = None) -> torch.Tensor:
     """Fill the unknown frames: x (B, N, D) in the sampler's space, known frames equal to ``known.values``.
 
     ``model(x_t, t (B, N), cond) -> x0``; ``sampler`` fixes the chain (e.g. respaced, 50 steps);
     ``postprocessor``: vanilla, repaint (the sampler's chain with RePaint's jumps) or delta.
     RePaint's jump and repeats default to :class:`~mofusion.configs.InbetweenConfig`'s.
+
+    ``strength`` < 1 starts the chain part-way down from a guess instead of pure noise (SDEdit, Meng et al.
+    2022; diffusers' img2img ``strength``): ``init`` (B, N, D), in the sampler's space, is noised to
+    ``t0 = round(strength T)`` and only the chain's steps at or below ``t0`` run, so the model calls fall
+    with the strength (10 steps at strength 0.5 make 5 calls). ``strength=1`` is the plain chain.
     """
     if postprocessor not in POSTPROCESSORS:
         raise ValueError(f"unknown in-painting post-processor {postprocessor!r}; valid: {list(POSTPROCESSORS)}")
+    if not 0.0 < strength <= 1.0:
+        raise ValueError(f"in-painting strength must lie in (0, 1], got {strength}")
+    if strength < 1.0 and (init is None or tuple(init.shape) != tuple(known.values.shape)):
+        raise ValueError(f"in-painting with strength {strength} < 1 starts from a guess: pass init shaped like the "
+                         f"known values {tuple(known.values.shape)}")
     kw = dict(step0=step0, schedule=sampler.schedule, generator=generator)
     if postprocessor == "delta":
         if layout is None:
@@ -223,11 +234,20 @@ def inpaint(model, sampler: Sampler, known: KnownFrames, postprocessor: str = "d
     else:
         hooks = VanillaInpainting(known, **kw)
     steps = sampler.default_steps()
+    t0 = sampler.schedule.T
+    if strength < 1.0:
+        t0 = max(1, round(strength * sampler.schedule.T))
+        steps = [s for s in steps if s <= t0] or [t0]
+        t0 = steps[0]  # the guess is noised to the first step the chain runs
     if postprocessor == "repaint":
         steps = repaint_steps(steps, repaint_jump, repaint_repeats)
     shape = tuple(known.values.shape)
     dev = known.values.device
     gdev = generator.device if generator is not None else dev
-    x_T = hooks.start(torch.randn(shape, generator=generator, device=gdev, dtype=known.values.dtype).to(dev))
+    noise = torch.randn(shape, generator=generator, device=gdev, dtype=known.values.dtype).to(dev)
+    if strength < 1.0:
+        t_init = torch.full(shape[:2], t0, dtype=torch.long, device=dev)
+        noise = sampler.schedule.q_sample(init.to(noise), t_init, noise)
+    x_T = hooks.start(noise)
     return sampler.sample(model, shape, steps=steps, cond=cond, hooks=hooks, generator=generator, x_T=x_T,
                           device=dev, dtype=known.values.dtype)

@@ -173,3 +173,43 @@ def test_delta_with_a_per_feature_mask_copies_whole_features_and_interpolates_th
 
     with pytest.raises(ValueError, match="share one range"):
         DeltaInpainting(KnownFrames(values, bad), layout)
+
+
+def test_strength_starts_part_way_from_the_guess_and_runs_the_chain_below_it():
+    """SDEdit: strength 0.5 of a 10-step chain over T=20 runs steps 10, 8, 6, 4, 2 from the guess noised to 10."""
+    import pytest
+
+    sched = CosineSchedule(20)
+    sampler = RespacedSampler(sched, 10)
+    B, N, J = 2, 6, 1
+    layout, D = _layout(J, extra=2)
+    values = _random_features(B, N, J, 2, seed=5)
+    guess = _random_features(B, N, J, 2, seed=6)
+    mask = torch.tensor([[1, 1, 0, 0, 0, 1]] * B).bool()
+    for step0 in (True, False):
+        seen = []
+
+        def model(x, t, c):
+            seen.append((t.clone(), x.clone()))
+            return guess.clone()  # a denoiser that always predicts the guess
+
+        out = inpaint(model, sampler, KnownFrames(values, mask), "vanilla", step0=step0,
+                      generator=torch.Generator().manual_seed(0), strength=0.5, init=guess)
+        assert [int(t[~mask].max()) for t, _ in seen] == [10, 8, 6, 4, 2]
+        noise = torch.randn((B, N, D), generator=torch.Generator().manual_seed(0))
+        start = sched.q_sample(guess, torch.full((B, N), 10), noise)  # the first draw noises the guess
+        assert torch.allclose(seen[0][1][~mask], start[~mask], atol=1e-6)
+        if step0:
+            assert torch.allclose(seen[0][1][mask], values[mask], atol=1e-6)
+        # the chain ends on the prediction: the guess in the gap, the known values at the known frames
+        assert torch.allclose(out[~mask], guess[~mask], atol=1e-5) and torch.allclose(out[mask], values[mask], atol=1e-6)
+    # strength 1 is the plain chain, draw for draw
+    a = inpaint(lambda x, t, c: x * 0.5, sampler, KnownFrames(values, mask), "delta", layout=layout,
+                generator=torch.Generator().manual_seed(1))
+    b = inpaint(lambda x, t, c: x * 0.5, sampler, KnownFrames(values, mask), "delta", layout=layout,
+                generator=torch.Generator().manual_seed(1), strength=1.0, init=guess)
+    assert torch.equal(a, b)
+    with pytest.raises(ValueError, match="strength must lie in"):
+        inpaint(model, sampler, KnownFrames(values, mask), "vanilla", strength=0.0, init=guess)
+    with pytest.raises(ValueError, match="pass init"):
+        inpaint(model, sampler, KnownFrames(values, mask), "vanilla", strength=0.5)

@@ -19,15 +19,16 @@ def test_inbetween_command_on_a_pretraining_checkpoint(tmp_path, tiny_text_ckpt,
     save_bvh(src, resample(clip, 12.5))  # the checkpoint's rate
     out = tmp_path / "filled.bvh"
     assert main(["inbetween", "--ckpt", str(tiny_text_ckpt), "--bvh", str(src), "--keep", "0-9,25-40", "--steps", "3",
-                 "--out", str(out)]) == 0
+                 "--post", "vanilla", "--strength", "1", "--out", str(out)]) == 0
     assert "vanilla, 3 steps" in capsys.readouterr().out
     a, b = world_by_name(src), world_by_name(out)
     for n in a:
         np.testing.assert_allclose(b[n][list(range(10)) + list(range(25, 41))],
                                    a[n][list(range(10)) + list(range(25, 41))], atol=1e-3, err_msg=n)
     assert max(np.abs(b[n][10:25] - a[n][10:25]).max() for n in a) > 1e-3  # the gap was re-synthesised
-    assert main(["inbetween", "--ckpt", str(tiny_text_ckpt), "--bvh", str(src), "--keep", "0-9,25-40", "--post",
-                 "delta", "--steps", "3", "--out", str(out)]) == 0
+    assert main(["inbetween", "--ckpt", str(tiny_text_ckpt), "--bvh", str(src), "--keep", "0-9,25-40",
+                 "--steps", "3", "--out", str(out)]) == 0
+    assert "delta, 3 steps" in capsys.readouterr().out  # the zero-shot defaults: delta, from the interpolation
     assert main(["inbetween", "--ckpt", str(tiny_text_ckpt), "--bvh", str(src), "--keep", "0-9,25-40", "--post",
                  "repaint", "--out", str(out)]) == 2
     assert "vanilla or delta" in capsys.readouterr().err
@@ -54,3 +55,56 @@ def test_gap_roots_are_integrated_from_the_velocities_and_close_on_the_next_know
     assert float(err) < 0.02  # the encoder's own velocities integrate back to its trajectory
     assert torch.equal(fixed[0, known[0]], bad[0, known[0]])
     assert torch.equal(fixed[..., 3:], bad[..., 3:]) and torch.equal(fixed[..., 1], bad[..., 1])
+
+
+def test_interpolation_guess_slerps_rotations_lerps_the_root_and_rederives_the_rest():
+    """Oracle: scipy's Slerp of each joint's rotation across the gap; the positions those of the pose by FK."""
+    import torch
+    from scipy.spatial.transform import Rotation, Slerp
+
+    from mofusion.data import procedural as P
+    from mofusion.geometry import sixd_to_matrix
+    from mofusion.motion.features import FeatureSpec, decode, encode
+    from mofusion.tasks.inbetween import interpolation_guess
+
+    m = P.generate(P.clip_spec(0, 0), fps=30.0).motion
+    x = encode(m).double()[None, :30]
+    spec = FeatureSpec(22)
+    known = torch.ones(1, 30, dtype=torch.bool)
+    known[0, 8:20] = False
+    g = interpolation_guess(x, known, m.skeleton, 30.0)
+    assert torch.equal(g[known], x[known])
+    R = sixd_to_matrix(x[0, :, spec.rotations].reshape(30, 22, 6)).numpy()
+    Rg = sixd_to_matrix(g[0, :, spec.rotations].reshape(30, 22, 6)).numpy()
+    for j in range(22):
+        sl = Slerp([7, 20], Rotation.from_matrix(R[[7, 20], j]))
+        np.testing.assert_allclose(Rg[8:20, j], sl(np.arange(8, 20)).as_matrix(), atol=1e-5, err_msg=f"joint {j}")
+    w = (torch.arange(8, 20, dtype=torch.float64) - 7) / 13
+    lerp = x[0, 7, :3] + w[:, None] * (x[0, 20, :3] - x[0, 7, :3])
+    assert torch.allclose(g[0, 8:20, :3], lerp, atol=1e-5)
+    # the other slices are the interpolated pose's own, not lerped features
+    again = encode(decode(g[0], m.skeleton, 30.0)).double()
+    assert torch.allclose(g[0, 8:20, spec.positions], again[8:20, spec.positions], atol=1e-5)
+    assert torch.allclose(g[0, 8:19, spec.root_velocity], again[8:19, spec.root_velocity], atol=1e-4)
+
+
+def test_inbetween_command_strength_on_a_pretraining_checkpoint_only(tmp_path, tiny_text_ckpt, capsys):
+    from mofusion.data import procedural as P
+    from mofusion.formats.bvh_motion import save_bvh
+    from mofusion.motion.features import resample
+    from tests.bvh_oracle import world_by_name
+
+    clip = P.generate(P.clip_spec(0, 0), fps=30.0).motion
+    src = tmp_path / "walk.bvh"
+    save_bvh(src, resample(clip, 12.5))
+    out = tmp_path / "filled.bvh"
+    assert main(["inbetween", "--ckpt", str(tiny_text_ckpt), "--bvh", str(src), "--keep", "0-9,25-40", "--post",
+                 "delta", "--steps", "4", "--strength", "0.3", "--out", str(out)]) == 0
+    a, b = world_by_name(src), world_by_name(out)
+    assert set(a) == set(b)
+    keep = list(range(10)) + list(range(25, 41))
+    for n in a:
+        np.testing.assert_allclose(b[n][keep], a[n][keep], atol=1e-3, err_msg=n)
+    assert main(["inbetween", "--ckpt", str(tiny_text_ckpt), "--bvh", str(src), "--keep", "0-9,25-40",
+                 "--strength", "1.5", "--out", str(out)]) == 2
+    assert "strength must lie in (0, 1]" in capsys.readouterr().err
