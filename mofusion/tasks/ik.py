@@ -16,7 +16,8 @@ step, :func:`mofusion.tasks.edit.edit`).
 with its bones swung onto the targets (closed form; each frame keeps the better): Adam on the 6D local rotations and the root
 position (fixed at the pelvis target when there is one), loss ``mean |FK(R, root)_j - target_j|`` over the target joints, plus a small pull towards the
 initial rotations (``prior_weight``) so joints the targets do not constrain (a bone's twist, unconstrained
-limbs) stay where the prior put them.
+limbs) stay where the prior put them. A few Levenberg-Marquardt steps (:func:`polish`, minimal-norm, so
+those joints stay put too) then land the targets to micrometres where a pose meets them.
 
 **Baselines without the prior**: the same refinement from the rest pose, or from random rotations.
 """
@@ -114,7 +115,7 @@ def target_error(skeleton: Skeleton, t: IKTargets, R: torch.Tensor, root: torch.
 
 def refine(skeleton: Skeleton, t: IKTargets, R0: torch.Tensor, root0: torch.Tensor, iters: int = 300,
            lr: float = 0.02, prior_weight: float = 1e-3, restarts: int = 6,
-           tol: float = 0.005, restart_iters: int = 3) -> tuple[torch.Tensor, torch.Tensor]:
+           tol: float = 0.005, restart_iters: int = 3, polish_iters: int = 20) -> tuple[torch.Tensor, torch.Tensor]:
     """Adam on 6D local rotations (N, J, 6) and the root (N, 3) from ``R0`` (N, J, 3, 3) and ``root0``:
     L1 FK loss (metres) to the targets plus ``prior_weight`` times the squared distance to the start; the
     learning rate anneals to 1% of ``lr`` along a cosine, so the targets are met to millimetres.
@@ -127,7 +128,9 @@ def refine(skeleton: Skeleton, t: IKTargets, R0: torch.Tensor, root0: torch.Tens
     the clip's median, which bounds the cost where no pose meets the targets) starts again from its own pose
     and four neighbours' (the nearest landed frame on each
     side, and the adjacent frames), all in one batched descent of ``restart_iters`` times ``iters``
-    iterations, and keeps the solution that lands closest, when it lands closer."""
+    iterations, and keeps the solution that lands closest, when it lands closer. Last, ``polish_iters``
+    damped least-squares steps (:func:`polish`) close what Adam leaves of the targets' error: a limb near
+    full extension, whose bend's gradient vanishes, otherwise stays a centimetre or two short."""
     N = R0.shape[0]
     idx = torch.arange(N)
     swung = swing_to_targets(skeleton, t, R0)
@@ -162,6 +165,70 @@ def refine(skeleton: Skeleton, t: IKTargets, R0: torch.Tensor, root0: torch.Tens
         R2, root2 = R2.view(k, len(b), *R2.shape[1:])[pick, cols], root2.view(k, len(b), 3)[pick, cols]
         better = e2[pick, cols] < err[bad]
         R[b[better]], root[b[better]] = R2[better], root2[better]
+    return polish(skeleton, t, R, root, polish_iters)
+
+
+def polish(skeleton: Skeleton, t: IKTargets, R: torch.Tensor, root: torch.Tensor, iters: int = 20,
+           damping: float = 1e-2) -> tuple[torch.Tensor, torch.Tensor]:
+    """Levenberg-Marquardt (damped least squares, Wampler 1986) on the targets' squared position error, per
+    frame: local rotations R (N, J, 3, 3) and the root (N, 3, metres; held when the pelvis is a target) ->
+    the same, polished. Each step turns joint j by ``exp([w_j])`` in its own frame (``R_j <- R_j exp(w_j)``),
+    whose effect on a target descendant e is ``(G_j w_j) x (P_e - P_j)`` (the Jacobian in closed form), and
+    is the minimal-norm step ``J^T (J J^T + l^2 I)^-1 (-r)``: joints the targets do not constrain stay put.
+    A frame keeps a step only when its error falls (then ``l`` shrinks threefold; else it grows tenfold), so
+    the error never rises; reachable targets land to micrometres in a few steps, from any start near them."""
+    from mofusion.geometry import axis_angle_to_matrix
+
+    if iters <= 0:
+        return R, root
+    N, J = R.shape[:2]
+    joints = list(t.joints)
+    K = len(joints)
+    parents = list(skeleton.parents)
+    desc = torch.zeros(J, K, dtype=torch.float64)  # desc[j, k]: the k-th target joint is a strict descendant of j
+    for k, e in enumerate(joints):
+        a = parents[e]
+        while a >= 0:
+            desc[a, k] = 1.0
+            a = parents[a]
+    fixed = 0 in joints
+    tgt = t.positions.double()
+    base = skeleton.translations(N, dtype=torch.float64) * skeleton.unit
+    R, root = R.double().clone(), root.double().clone()
+    if fixed:
+        root = tgt[:, joints.index(0)].clone()
+
+    def fk(R_, root_):
+        tr = base.clone()
+        tr[:, 0] = root_
+        return forward_kinematics(R_, tr, parents)
+
+    G, P = fk(R, root)
+    r = P[:, joints] - tgt  # (N, K, 3)
+    cost = r.pow(2).sum((-1, -2))
+    lam = torch.full((N,), damping, dtype=torch.float64)
+    eye = torch.eye(3 * K, dtype=torch.float64)
+    for _ in range(iters):
+        if float(cost.max()) < 1e-14:  # every frame within 0.1 micrometres
+            break
+        axes = G.transpose(-1, -2)  # (N, J, 3 axes, 3): row a is joint j's local axis a in world space
+        arm = P[:, None, joints] - P[:, :, None]  # (N, J, K, 3): P_e - P_j
+        cols = torch.cross(axes[:, :, :, None].expand(N, J, 3, K, 3), arm[:, :, None].expand(N, J, 3, K, 3), dim=-1)
+        Jm = (cols * desc[None, :, None, :, None]).permute(0, 3, 4, 1, 2).reshape(N, 3 * K, 3 * J)
+        if not fixed:  # the root's translation moves every target alike
+            Jm = torch.cat([Jm, torch.eye(3, dtype=torch.float64).repeat(K, 1).expand(N, 3 * K, 3)], -1)
+        A = Jm @ Jm.transpose(-1, -2) + lam[:, None, None] ** 2 * eye
+        step = (Jm.transpose(-1, -2) @ torch.linalg.solve(A, -r.reshape(N, 3 * K, 1))).squeeze(-1)
+        R_new = R @ axis_angle_to_matrix(step[:, : 3 * J].reshape(N, J, 3))
+        root_new = root if fixed else root + step[:, 3 * J:]
+        G_new, P_new = fk(R_new, root_new)
+        r_new = P_new[:, joints] - tgt
+        cost_new = r_new.pow(2).sum((-1, -2))
+        ok = cost_new < cost
+        R, root = torch.where(ok[:, None, None, None], R_new, R), torch.where(ok[:, None], root_new, root)
+        G, P = torch.where(ok[:, None, None, None], G_new, G), torch.where(ok[:, None, None], P_new, P)
+        r, cost = torch.where(ok[:, None, None], r_new, r), torch.where(ok, cost_new, cost)
+        lam = torch.where(ok, lam / 3, lam * 10)
     return R, root
 
 

@@ -10,8 +10,8 @@ import torch
 
 from mofusion.cli.main import main
 from mofusion.skeleton import canonical_skeleton
-from mofusion.tasks.ik import (IKTargets, geodesic_deg, heading_from_targets, ik_features, initial_pose, refine,
-                               swing_to_targets, target_error)
+from mofusion.tasks.ik import (IKTargets, geodesic_deg, heading_from_targets, ik_features, initial_pose, polish,
+                               refine, swing_to_targets, target_error)
 
 
 def _walk(seconds=1.5, fps=30.0):
@@ -63,13 +63,18 @@ def test_refinement_lands_the_targets_from_the_rest_pose():
 
     _, Q = forward_kinematics(R, tr, sk.parents)
     e = (Q[:, joints] - P[:, joints]).norm(dim=-1)
-    # from the rest pose a few frames settle in a local optimum (a bent limb the wrong way); restarted from
-    # their nearest landed frame they land too, every frame within a centimetre, most to a fraction of a millimetre
-    assert float(e.median()) < 1e-3 and float(e.max()) < 0.01
-    R1, root1 = refine(sk, t, R0, root0, iters=400, lr=0.02, restarts=0)
-    _, Q1 = forward_kinematics(R1, sk.translations(R1.shape[0], root1), sk.parents)
-    e1 = (Q1[:, joints] - P[:, joints]).norm(dim=-1)
-    assert float(e1.max()) > float(e.max())  # without restarts some frames stay stuck: the restarts did it
+    assert float(e.max()) < 1e-6  # metres: the damped least-squares polish closes what Adam leaves
+
+    def worst(**kw):
+        R_, root_ = refine(sk, t, R0, root0, iters=400, lr=0.02, **kw)
+        _, Q_ = forward_kinematics(R_, sk.translations(R_.shape[0], root_), sk.parents)
+        return (Q_[:, joints] - P[:, joints]).norm(dim=-1)
+
+    # Adam alone: from the rest pose a few frames settle in a local optimum (a bent limb the wrong way), or
+    # short of a limb near full extension; restarted from their nearest landed frame they land within a
+    # centimetre, most to a fraction of a millimetre
+    stuck, restarted = worst(restarts=0, polish_iters=0), worst(polish_iters=0)
+    assert float(stuck.max()) > 0.01 > float(restarted.max()) and float(restarted.median()) < 1e-3
     assert float(geodesic_deg(R0, R0).max()) < 1e-4
     assert float(geodesic_deg(torch.eye(3)[None], torch.tensor([[[0.0, -1, 0], [1, 0, 0], [0, 0, 1]]])).item()) == pytest.approx(90.0, abs=1e-4)
 
@@ -127,3 +132,48 @@ def test_swing_lands_full_targets_exactly_from_a_random_pose():
     R1, root1 = refine(sk, full, R0, root0, iters=100)
     assert float(target_error(sk, full, R1, root1).max()) < 2e-3
 
+
+
+def test_polish_lands_sparse_targets_to_micrometres_and_never_raises_the_error():
+    """Damped least squares from the clip's rotations turned 0.15 rad at random (hands, feet, head and the
+    pelvis as targets, the limbs near full extension in a walk): every target lands within a micrometre,
+    joints with no target below them keep their rotations exactly (their Jacobian columns are zero, so
+    the minimal-norm step leaves them), and targets no pose meets (stretched 1.3 times) end no farther off
+    than they started."""
+    from mofusion.geometry import axis_angle_to_matrix
+
+    m = _walk(1.0)
+    sk = m.skeleton
+    P = m.positions().double()
+    joints = [0, 7, 8, 10, 11, 20, 21, 15]
+    t = IKTargets(P[:, joints], joints, m.fps)
+    g = torch.Generator().manual_seed(0)
+    R0 = m.rotations.double() @ axis_angle_to_matrix(0.15 * torch.randn(P.shape[0], sk.num_joints, 3, generator=g,
+                                                                         dtype=torch.float64))
+    root0 = P[:, 0]
+    assert float(target_error(sk, t, R0, root0).min()) > 0.01
+    R, root = polish(sk, t, R0, root0, iters=30)
+    assert float(target_error(sk, t, R, root).max()) < 1e-6
+    free = [j for j in range(sk.num_joints) if not any(e != j and j in _ancestors(sk, e) for e in joints)]
+    assert free and torch.equal(R[:, free], R0[:, free])
+    far = IKTargets(1.3 * (P[:, joints] - P[:, :1]) + P[:, :1], joints, m.fps)
+    Rf, rootf = polish(sk, far, R0, root0, iters=10)
+    assert float(target_error(sk, far, R0, root0).min()) > 0.05
+    assert bool((_sse(sk, far, Rf, rootf) <= _sse(sk, far, R0, root0)).all())
+
+
+def _sse(sk, t, R, root):
+    """(N,) the targets' summed squared error (m^2), the quantity :func:`polish` lowers."""
+    from mofusion.skeleton.kinematics import forward_kinematics
+
+    tr = sk.translations(R.shape[0], dtype=torch.float64) * sk.unit
+    tr[:, 0] = root
+    return (forward_kinematics(R, tr, sk.parents)[1][:, t.joints] - t.positions).pow(2).sum((-1, -2))
+
+
+def _ancestors(sk, j):
+    out = []
+    while sk.parents[j] >= 0:
+        j = sk.parents[j]
+        out.append(j)
+    return out
