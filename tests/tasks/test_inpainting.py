@@ -90,13 +90,18 @@ def test_batched_equals_unbatched():
         assert torch.allclose(out[b: b + 1], one, atol=1e-6)
 
 
-def test_hooks_feed_known_tokens_clean_at_step_zero():
+def _chain(steps):
+    """A T=20 cosine chain respaced to ``steps``, a one-joint layout (D features), known values (2, 6, D) and
+    their mask (2, 6): frames 0, 1 and 5 known."""
     sched = CosineSchedule(20)
-    sampler = RespacedSampler(sched, 5)
     B, N, J = 2, 6, 1
     layout, D = _layout(J, extra=2)
-    values = _random_features(B, N, J, 2, seed=5)
     mask = torch.tensor([[1, 1, 0, 0, 0, 1]] * B).bool()
+    return sched, RespacedSampler(sched, steps), layout, D, _random_features(B, N, J, 2, seed=5), mask
+
+
+def test_hooks_feed_known_tokens_clean_at_step_zero():
+    sched, sampler, layout, D, values, mask = _chain(5)
     seen = []
 
     def model(x, t, c):
@@ -118,7 +123,7 @@ def test_hooks_feed_known_tokens_clean_at_step_zero():
     # vanilla's gap is exactly 0 while delta's moves between the border values
     g = torch.Generator().manual_seed(0)
     d = inpaint(lambda x, t, c: torch.zeros_like(x), sampler, KnownFrames(values, mask), "delta", layout=layout, generator=g)
-    i = 6 * J
+    i = 6  # past the one joint's 6D rotation
     expect = values[:, 1, i:] + (values[:, 5, i:] - values[:, 1, i:]) * 0.25
     assert torch.allclose(d[:, 2, i:], expect, atol=1e-5)
     assert math.isfinite(float(d.abs().sum()))
@@ -179,13 +184,9 @@ def test_strength_starts_part_way_from_the_guess_and_runs_the_chain_below_it():
     """SDEdit: strength 0.5 of a 10-step chain over T=20 runs steps 10, 8, 6, 4, 2 from the guess noised to 10."""
     import pytest
 
-    sched = CosineSchedule(20)
-    sampler = RespacedSampler(sched, 10)
-    B, N, J = 2, 6, 1
-    layout, D = _layout(J, extra=2)
-    values = _random_features(B, N, J, 2, seed=5)
-    guess = _random_features(B, N, J, 2, seed=6)
-    mask = torch.tensor([[1, 1, 0, 0, 0, 1]] * B).bool()
+    sched, sampler, layout, D, values, mask = _chain(10)
+    B, N = mask.shape
+    guess = _random_features(B, N, 1, 2, seed=6)
     for step0 in (True, False):
         seen = []
 

@@ -38,15 +38,9 @@ def test_gap_roots_are_integrated_from_the_velocities_and_close_on_the_next_know
     """A straight walk at 1 m/s along +Z whose gap roots were scrambled: re-integration restores them."""
     import torch
 
-    from mofusion.data import procedural as P
-    from mofusion.motion.features import FeatureSpec, encode
     from mofusion.tasks.inbetween import integrated_gap_roots
 
-    m = P.generate(P.clip_spec(0, 0), fps=30.0).motion
-    x = encode(m).double()[None, :40]
-    spec = FeatureSpec(22)
-    known = torch.ones(1, 40, dtype=torch.bool)
-    known[0, 10:30] = False
+    m, x, spec, known = _walk_with_gap(40, 10, 30)
     bad = x.clone()
     bad[0, 10:30, 0] += 3.0  # metres of drift in x
     bad[0, 10:30, 2] -= 2.0
@@ -62,16 +56,11 @@ def test_interpolation_guess_slerps_rotations_lerps_the_root_and_rederives_the_r
     import torch
     from scipy.spatial.transform import Rotation, Slerp
 
-    from mofusion.data import procedural as P
     from mofusion.geometry import sixd_to_matrix
-    from mofusion.motion.features import FeatureSpec, decode, encode
+    from mofusion.motion.features import decode, encode
     from mofusion.tasks.inbetween import interpolation_guess
 
-    m = P.generate(P.clip_spec(0, 0), fps=30.0).motion
-    x = encode(m).double()[None, :30]
-    spec = FeatureSpec(22)
-    known = torch.ones(1, 30, dtype=torch.bool)
-    known[0, 8:20] = False
+    m, x, spec, known = _walk_with_gap(30, 8, 20)
     g = interpolation_guess(x, known, m.skeleton, 30.0)
     assert torch.equal(g[known], x[known])
     R = sixd_to_matrix(x[0, :, spec.rotations].reshape(30, 22, 6)).numpy()
@@ -108,3 +97,17 @@ def test_inbetween_command_strength_on_a_pretraining_checkpoint_only(tmp_path, t
     assert main(["inbetween", "--ckpt", str(tiny_text_ckpt), "--bvh", str(src), "--keep", "0-9,25-40",
                  "--strength", "1.5", "--out", str(out)]) == 2
     assert "strength must lie in (0, 1]" in capsys.readouterr().err
+
+
+def _walk_with_gap(n, lo, hi):
+    """A procedural walk at 30 fps: its motion, its first ``n`` frames as features (1, n, D), the feature
+    spec, and the known mask (1, n) with frames ``lo:hi`` unknown."""
+    import torch
+
+    from mofusion.data import procedural as P
+    from mofusion.motion.features import FeatureSpec, encode
+
+    m = P.generate(P.clip_spec(0, 0), fps=30.0).motion
+    known = torch.ones(1, n, dtype=torch.bool)
+    known[0, lo:hi] = False
+    return m, encode(m).double()[None, :n], FeatureSpec(m.skeleton.num_joints), known
