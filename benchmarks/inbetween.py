@@ -13,8 +13,9 @@ scores each post-processor with the same model, sampler (``--steps``, default th
 and seeds (``--seeds``, scores averaged), then prints the improvement over Interp with a
 bootstrap 95% interval over test windows, and the boundary discontinuity. A checkpoint without
 an adapter (the manual-retargeting baseline) is scored through retargeting and back, as is a pretraining
-checkpoint never fine-tuned (zero-shot in-betweening: vanilla in-painting at every step of the respaced
-sampler, ``--post vanilla``).
+checkpoint never fine-tuned (zero-shot in-betweening: in-painting with the known frames noised at every
+step of the respaced sampler, ``--post delta`` or ``vanilla``, the chain started from the interpolation
+at ``--strength``, default the task's).
 ``--ckpt LABEL=PATH`` names the rows ``LABEL/post``.
 
 Usage: python benchmarks/inbetween.py [--data bandai|lafan1] [--root DIR] [--methods zero_vel,interp]

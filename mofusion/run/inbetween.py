@@ -123,8 +123,9 @@ def load_finetuned(path: str | Path):
 
 def load_inbetweener(path: str | Path, steps: int = 50, strength: float | None = None):
     """A fine-tuned in-betweening module, or a pretraining checkpoint as zero-shot in-betweening
-    (:class:`~mofusion.tasks.inbetween.ZeroShotInbetween`: vanilla in-painting at every respaced step, the
-    chain started at ``strength`` from the interpolation, 1 from noise, None the task's default)."""
+    (:class:`~mofusion.tasks.inbetween.ZeroShotInbetween`: in-painting with the known frames noised at every
+    respaced step, the chain started at ``strength`` from the interpolation, 1 from noise, None the task's
+    default)."""
     from mofusion.stages.checkpoint import read_checkpoint
     from mofusion.tasks.inbetween import ZeroShotInbetween
 
