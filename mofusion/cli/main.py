@@ -507,7 +507,7 @@ def build_parser() -> argparse.ArgumentParser:
     ed.add_argument("--post", default="delta", choices=["vanilla", "repaint", "delta"])
     ed.add_argument("--blend-s", type=float, default=None,
                     help="seconds over which the edit meets the kept frames' velocity at each border (0: position "
-                         "only; default mofusion.run.edit.BLEND_S, 0.5)")
+                         "only; default mofusion.run.edit.BLEND_S, 0.25)")
     ed.add_argument("--seed", type=int, default=0)
     ed.add_argument("--out", required=True)
     ed.add_argument("--render", action="store_true", help="also write OUT.mp4: the input and the edit side by side")

@@ -34,7 +34,7 @@ from mofusion.errors import MoFusionError
 
 #: meet_borders' velocity blend (seconds) and the text guidance scale of ``mofusion edit``: both chosen on
 #: Bandai-Namco's validation take 005 (benchmarks/README.md, editing)
-BLEND_S = 0.5
+BLEND_S = 0.25
 EDIT_GUIDANCE = 8.0
 
 
@@ -101,12 +101,16 @@ def meet_borders(edited, src, sel: list[int], span: range, trajectory: bool = Fa
     1. **Position:** for each selected joint, the rotation offsets ``R_src R_edit^T`` at the frame before and
        the frame after the span are slerped across it and applied (the root's position offsets lerped, with
        ``trajectory``), so the written channels continue the kept frames without a step.
-    2. **Velocity** (``blend_s`` > 0): at each border the edit's first (last) per-frame rotation step is
-       corrected to the step of the two kept frames beside it (the clip continued at constant velocity),
-       ``C = V_src V_edit^T``, and the correction fades out over ``blend_s`` seconds into the span (at most
-       half of it) as ``C^g(k)``, ``g(k) = k (1 - (k - 1) / K)^2``: g(1) = 1 meets the step, g(K + 1) = 0
-       with zero slope (a C1 blend). ``BLEND_S`` (0.5 s) was chosen on the validation take (benchmarks/README.md,
-       editing): it lowers the edges' velocity jump for arms and legs without changing the reconstruction.
+    2. **Velocity** (``blend_s`` > 0): near each border the edit is blended with the kept frames continued
+       at constant velocity: the per-frame rotation step ``V`` of the two kept frames beside the border,
+       ``E_k = V^k R_src[border]`` at k frames into the span (``T_src[border] + k u`` for the root, with
+       ``trajectory``). Frame k takes ``exp((1 - h) log(E_k R_edit^T)) R_edit`` with the smoothstep
+       ``h = 3 s^2 - 2 s^3``, ``s = (k - 1) / K`` over ``K = blend_s`` seconds (at most half the span): the
+       first frame is ``E_1`` (the kept step, exactly), and the edit takes over with zero slope. The edges'
+       steps and their change of step are then the kept motion's, not the model's own frame-to-frame jitter
+       (which the earlier C1 blend, correcting the first step only, left at the edge: the legs' edge jump
+       2.65x the truth's on validation against 1.27x now). ``BLEND_S`` (0.25 s) was chosen on the validation
+       take (benchmarks/README.md, editing, stop 25).
 
     A span touching the clip's first or last frame takes the one border it has; a border with a single kept
     frame beside it meets position only."""
@@ -135,23 +139,25 @@ def meet_borders(edited, src, sel: list[int], span: range, trajectory: bool = Fa
     K = min(int(round(blend_s * src.fps)), len(span) // (2 if (lo >= 0 and hi < N) else 1))
     if K >= 1:
         k = torch.arange(1, K + 1, dtype=torch.float64)
-        g = k * (1 - (k - 1) / K) ** 2  # (K,)
-        borders = []  # (frames, kept step, edit's step, kept root step, edit's root step, counted backwards)
-        if lo >= 1:  # frames lo+1 .. lo+K, counted from the start border
-            borders.append((lo + k.long(), Rs[lo] @ Rs[lo - 1].transpose(-1, -2), R[lo + 1] @ Rs[lo].transpose(-1, -2),
-                            Ts[lo, 0] - Ts[lo - 1, 0], T[lo + 1, 0] - Ts[lo, 0], False))
-        if hi + 1 < N:  # frames hi-1 .. hi-K, counted back from the end border
-            borders.append((hi - k.long(), Rs[hi + 1] @ Rs[hi].transpose(-1, -2), Rs[hi] @ R[hi - 1].transpose(-1, -2),
-                            Ts[hi + 1, 0] - Ts[hi, 0], Ts[hi, 0] - T[hi - 1, 0], True))
+        s = (k - 1) / K
+        keep = 1 - s * s * (3 - 2 * s)  # (K,) the extrapolation's weight: 1 at the border, 0 with zero slope
         js = torch.as_tensor(sel, dtype=torch.long)
-        for frames, v_src, v_out, u_src, u_out, backward in borders:
-            if sel:  # C V_out = V_src going in (C left-multiplied); V_out C^T = V_src coming out
-                C = (v_src[sel] @ v_out[sel].transpose(-1, -2) if not backward
-                     else v_src[sel].transpose(-1, -2) @ v_out[sel])
-                c = matrix_to_axis_angle(C)  # (J, 3)
-                R[frames[:, None], js] = axis_angle_to_matrix(g[:, None, None] * c) @ R[frames[:, None], js]
+        ends = []  # (frames (K,), the kept frame at the border, its step's log (J, 3) along k, root step (3,))
+        if lo >= 1:
+            ends.append((lo + k.long(), lo, matrix_to_axis_angle(Rs[lo, sel] @ Rs[lo - 1, sel].transpose(-1, -2)),
+                         Ts[lo, 0] - Ts[lo - 1, 0]))
+        if hi + 1 < N:
+            ends.append((hi - k.long(), hi, -matrix_to_axis_angle(Rs[hi + 1, sel] @ Rs[hi, sel].transpose(-1, -2)),
+                         Ts[hi, 0] - Ts[hi + 1, 0]))
+        for frames, kf, w_log, u in ends:
+            if sel:
+                ext = axis_angle_to_matrix(k[:, None, None] * w_log) @ Rs[kf, sel]  # (K, J, 3, 3)
+                cur = R[frames[:, None], js]
+                d = matrix_to_axis_angle(ext @ cur.transpose(-1, -2))
+                R[frames[:, None], js] = axis_angle_to_matrix(keep[:, None, None] * d) @ cur
             if trajectory:
-                T[frames, 0] += g[:, None] * ((u_src - u_out) if not backward else (u_out - u_src))
+                ext_t = Ts[kf, 0] + k[:, None] * u
+                T[frames, 0] += keep[:, None] * (ext_t - T[frames, 0])
     return type(edited)(edited.skeleton, R.to(edited.rotations.dtype), T.to(edited.translations.dtype),
                         fps=edited.fps, name=edited.name)
 

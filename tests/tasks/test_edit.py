@@ -183,3 +183,41 @@ def test_meet_borders_velocity_blend_meets_the_kept_frames_step(tmp_path):
     plain = meet_borders(edited, src, sel, span, trajectory=True, blend_s=0.0)
     assert (step(Rs[19, sel[0]], plain.rotations[20, sel[0]]) * step(Rs[18, sel[0]], Rs[19, sel[0]]).inv()).magnitude() > 1e-3
     torch.testing.assert_close(out.rotations[30, sel], plain.rotations[30, sel], atol=1e-12, rtol=0)
+
+
+def test_meet_borders_velocity_blend_leaves_no_jitter_at_the_edges(tmp_path):
+    """An edit that jitters frame to frame (±0.05 rad about one axis, alternating) on a clip turning at a
+    constant rate: near each border the blend follows the kept frames continued at that rate, so the change of
+    step at the edge frames is a small fraction of the jitter's (scipy oracle), while the middle of the span
+    is the edit's own; position-only meeting leaves the jitter there."""
+    from scipy.spatial.transform import Rotation
+
+    from mofusion.formats.bvh_motion import load_bvh
+    from mofusion.run.edit import meet_borders
+    from tests.conftest import write_lafan1_like
+
+    src = load_bvh(write_lafan1_like(tmp_path / "a.bvh", frames=60))
+    sel = [3, 7]
+    spin = torch.as_tensor(Rotation.from_rotvec(np.linspace([0, 0, 0], [1.2, 0.3, -0.6], 60)).as_matrix(),
+                           dtype=src.rotations.dtype)
+    R = src.rotations.clone()
+    R[:, sel] = spin[:, None] @ torch.eye(3, dtype=R.dtype)  # every selected joint turns at a constant rate
+    src = type(src)(src.skeleton, R, src.translations.clone(), fps=src.fps)
+    sign = torch.tensor([(-1.0) ** f for f in range(60)], dtype=R.dtype)
+    jit = torch.as_tensor(Rotation.from_rotvec(np.outer(sign.numpy() * 0.05, [0.0, 1.0, 0.0])).as_matrix(), dtype=R.dtype)
+    span = range(20, 40)
+    Re = R.clone()  # jitter inside the span only: the frames outside it are the clip's, as every caller writes
+    Re[span.start:span.stop, sel] = jit[span.start:span.stop, None] @ R[span.start:span.stop, sel]
+    edited = type(src)(src.skeleton, Re, src.translations.clone(), fps=src.fps)
+
+    def accel(out, f, j):  # change of per-frame step at frame f (rad)
+        r = [Rotation.from_matrix(out.rotations[g, j].numpy()) for g in (f - 1, f, f + 1)]
+        return ((r[2] * r[1].inv()) * (r[1] * r[0].inv()).inv()).magnitude()
+
+    out = meet_borders(edited, src, sel, span, blend_s=0.25)
+    plain = meet_borders(edited, src, sel, span, blend_s=0.0)
+    for j in sel:
+        for f in (19, 20, 21, 38, 39, 40):  # the frames around each border
+            assert accel(out, f, j) < 0.02, (j, f, accel(out, f, j))
+        assert max(accel(plain, f, j) for f in (20, 21, 38, 39)) > 0.15  # the jitter, about 0.2 rad
+        assert accel(out, 30, j) > 0.15  # the middle is the edit's own
