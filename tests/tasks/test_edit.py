@@ -201,7 +201,7 @@ def test_meet_borders_velocity_blend_leaves_no_jitter_at_the_edges(tmp_path):
     spin = torch.as_tensor(Rotation.from_rotvec(np.linspace([0, 0, 0], [1.2, 0.3, -0.6], 60)).as_matrix(),
                            dtype=src.rotations.dtype)
     R = src.rotations.clone()
-    R[:, sel] = spin[:, None] @ torch.eye(3, dtype=R.dtype)  # every selected joint turns at a constant rate
+    R[:, sel] = spin[:, None]  # every selected joint turns at a constant rate
     src = type(src)(src.skeleton, R, src.translations.clone(), fps=src.fps)
     sign = torch.tensor([(-1.0) ** f for f in range(60)], dtype=R.dtype)
     jit = torch.as_tensor(Rotation.from_rotvec(np.outer(sign.numpy() * 0.05, [0.0, 1.0, 0.0])).as_matrix(), dtype=R.dtype)
