@@ -107,10 +107,9 @@ def meet_borders(edited, src, sel: list[int], span: range, trajectory: bool = Fa
        ``trajectory``). Frame k takes ``exp((1 - h) log(E_k R_edit^T)) R_edit`` with the smoothstep
        ``h = 3 s^2 - 2 s^3``, ``s = (k - 1) / K`` over ``K = blend_s`` seconds (at most half the span): the
        first frame is ``E_1`` (the kept step, exactly), and the edit takes over with zero slope. The edges'
-       steps and their change of step are then the kept motion's, not the model's own frame-to-frame jitter
-       (which the earlier C1 blend, correcting the first step only, left at the edge: the legs' edge jump
-       2.65x the truth's on validation against 1.27x now). ``BLEND_S`` (0.25 s) was chosen on the validation
-       take (benchmarks/README.md, editing, stop 25).
+       steps and their change of step are then the kept motion's, not the model's own frame-to-frame jitter,
+       which a blend correcting the first step only leaves at the edge. ``BLEND_S`` (0.25 s) was chosen on the
+       validation take (benchmarks/README.md, stop 25, editing).
 
     A span touching the clip's first or last frame takes the one border it has; a border with a single kept
     frame beside it meets position only."""
