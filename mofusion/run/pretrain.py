@@ -140,6 +140,7 @@ def generate(ckpt: str, prompts: list[str], seconds: float | None, num: int, gui
         from mofusion.formats.music import MusicFeatureOptions, load_music_features, music_window
 
         feats = load_music_features(music, MusicFeatureOptions(fps=fps))
+        warn_far_music(module.encoders["music"], feats, music)
         frames = feats.shape[0] if seconds is None else int(round(seconds * fps))
         window = music_window(feats, 0, frames)
     else:
@@ -177,6 +178,21 @@ def generate(ckpt: str, prompts: list[str], seconds: float | None, num: int, gui
     paths = write_samples(module, out, len(names), frames, steps, seed=seed, progress=progress, text=text,
                           guidance=guidance, names=names, music=cond_music, **mixing)
     return paths, (time.perf_counter() - t0) / len(paths)
+
+
+def warn_far_music(encoder, feats, path) -> dict[str, float]:
+    """Warn (one line, naming the file) when a song's features (F, 35) lie further than
+    :data:`~mofusion.nn.encoders.music.FAR_Z` standard deviations from the music the checkpoint's encoder
+    was fitted on; returns those groups and their distances."""
+    from mofusion.nn.encoders.music import FAR_Z
+
+    far = {k: v for k, v in encoder.farthest(feats).items() if v > FAR_Z}
+    if far:
+        log.warning("%s: its %s lie up to %s standard deviations from the music this checkpoint was trained on; "
+                    "dances to music that far outside it may jump about (a model trained on the built-in click "
+                    "tracks alone has seen no real music: train on real songs, e.g. data=aistpp)", path,
+                    " and ".join(far), " and ".join(f"{v:.1f}" for v in far.values()))
+    return far
 
 
 def music_statistics_frames(dm) -> torch.Tensor:

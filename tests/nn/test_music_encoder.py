@@ -30,3 +30,28 @@ def test_tokens_are_frame_aligned_masked_and_the_projection_trains():
     assert ct.tokens.shape == (3, 10, 16) and not ct.mask[2].any() and list(ct.keep) == [True, True, False]
     ct.tokens.sum().backward()
     assert enc.proj.weight.grad is not None and enc.proj.weight.grad.abs().sum() > 0
+
+
+def test_far_music_is_measured_per_group_and_warned_about_by_name(caplog):
+    import logging
+
+    from mofusion.formats.music import CHROMA, MFCC
+    from mofusion.nn.encoders.music import FAR_Z
+    from mofusion.run.pretrain import warn_far_music
+
+    torch.manual_seed(0)
+    enc = MusicEncoder(8)
+    train = torch.randn(400, 35) * 2 + 3
+    enc.fit(train)
+    near = enc.farthest(train[:50])
+    assert set(near) == {"envelope", "mfcc", "chroma"} and max(near.values()) < FAR_Z
+    song = train[:50].clone()
+    song[7, MFCC.start + 3] = enc.mean[MFCC.start + 3] + 9.0 * enc.std[MFCC.start + 3]
+    song[9, CHROMA.start] = enc.mean[CHROMA.start] - 2.0 * enc.std[CHROMA.start]
+    far = enc.farthest(song)
+    assert abs(far["mfcc"] - 9.0) < 1e-4 and far["chroma"] < FAR_Z and far["envelope"] == near["envelope"]
+    with caplog.at_level(logging.WARNING, logger="mofusion.run"):
+        assert warn_far_music(enc, train[:50].numpy(), "near.ogg") == {}
+        assert caplog.text == ""
+        assert set(warn_far_music(enc, song.numpy(), "far.ogg")) == {"mfcc"}
+    assert "far.ogg: its mfcc lie up to 9.0 standard deviations" in caplog.text

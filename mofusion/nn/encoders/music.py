@@ -12,8 +12,15 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from mofusion.formats.music import MUSIC_DIM
+from mofusion.formats.music import CHROMA, ENVELOPE, MFCC, MUSIC_DIM
 from mofusion.nn.denoiser import ConditionEncoder, sinusoid
+
+
+#: standardised distance (|z|) past which music lies far outside what an encoder was fitted on: held-out
+#: click tracks of the built-in corpus stay under 5 in every group (their onset envelope peaks at 4.8), while
+#: the shared real songs' MFCCs reach 6 to 11 against them, and dances to those jump about
+#: (benchmarks/README.md, stop 26)
+FAR_Z = 6.0
 
 
 class MusicEncoder(ConditionEncoder):
@@ -36,6 +43,17 @@ class MusicEncoder(ConditionEncoder):
         x = torch.as_tensor(features, dtype=torch.float32).reshape(-1, self.mean.numel())
         self.mean.copy_(x.mean(0))
         self.std.copy_(x.std(0).clamp_min(0.1))
+
+    @torch.no_grad()
+    def farthest(self, features) -> dict[str, float]:
+        """The largest standardised distance |x - mean| / std of feature frames (F, 35) from the music this
+        encoder was fitted on, per continuous group: ``envelope``, ``mfcc``, ``chroma`` (the one-hot
+        peaks and beats are not distances). Compare with :data:`FAR_Z`."""
+        x = torch.as_tensor(features, dtype=torch.float32).reshape(-1, self.mean.numel())
+        z = ((x - self.mean.float().cpu()) / self.std.float().cpu()).abs()
+        if not z.shape[0]:
+            return {}
+        return {name: float(z[:, sl].max()) for name, sl in (("envelope", ENVELOPE), ("mfcc", MFCC), ("chroma", CHROMA))}
 
     def encode_features(self, feats: torch.Tensor, mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         x = (feats.to(self.proj.weight.dtype) - self.mean) / self.std
