@@ -46,13 +46,11 @@ class MusicEncoder(ConditionEncoder):
 
     @torch.no_grad()
     def farthest(self, features) -> dict[str, float]:
-        """The largest standardised distance |x - mean| / std of feature frames (F, 35) from the music this
+        """The largest standardised distance |x - mean| / std of feature frames (F >= 1, 35) from the music this
         encoder was fitted on, per continuous group: ``envelope``, ``mfcc``, ``chroma`` (the one-hot
         peaks and beats are not distances). Compare with :data:`FAR_Z`."""
         x = torch.as_tensor(features, dtype=torch.float32).reshape(-1, self.mean.numel())
         z = ((x - self.mean.float().cpu()) / self.std.float().cpu()).abs()
-        if not z.shape[0]:
-            return {}
         return {name: float(z[:, sl].max()) for name, sl in (("envelope", ENVELOPE), ("mfcc", MFCC), ("chroma", CHROMA))}
 
     def encode_features(self, feats: torch.Tensor, mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
