@@ -15,12 +15,13 @@ bootstrap 95% interval over test windows, and the boundary discontinuity. A chec
 an adapter (the manual-retargeting baseline) is scored through retargeting and back, as is a pretraining
 checkpoint never fine-tuned (zero-shot in-betweening: in-painting with the known frames noised at every
 step of the respaced sampler, ``--post delta`` or ``vanilla``, the chain started from the interpolation
-at ``--strength``, default the task's).
+at ``--strength``, default the task's; ``--samples K`` scores the mean of K fills). A prior pretrained with
+``diffusion.clean_spans`` gets its known frames clean at step 0 instead of noised.
 ``--ckpt LABEL=PATH`` names the rows ``LABEL/post``.
 
 Usage: python benchmarks/inbetween.py [--data bandai|lafan1] [--root DIR] [--methods zero_vel,interp]
        [--ckpt [LABEL=]PATH ...] [--post delta] [--seeds 0,1,2] [--steps K] [--strength 1,0.5]
-       [--split val|test] [--lengths 5,15,30,45]
+       [--samples K] [--split val|test] [--lengths 5,15,30,45]
        [--json PATH] [--out table.md]
 """
 
@@ -48,6 +49,9 @@ def main():
                     help="pretraining checkpoints (zero-shot): comma list of chain strengths, each its own rows "
                     "LABEL@s/post (1 starts from noise, below 1 from the interpolation noised part-way; default: "
                     "the zero-shot default)")
+    ap.add_argument("--samples", type=int, default=None,
+                    help="pretraining checkpoints (zero-shot): average this many fills per window (rows LABEL@s/post "
+                    "become LABEL@s*K/post; default one fill)")
     ap.add_argument("--lengths", default="5,15,30,45")
     ap.add_argument("--split", choices=["val", "test"], default="test",
                     help="the held-out take scored (val: Bandai-Namco take 005, to choose options such as --steps)")
@@ -69,8 +73,10 @@ def main():
     for spec in args.ckpt:
         label, _, path = spec.rpartition("=")
         for st in strengths:
-            rows += _score_checkpoint(bench, results, label if st is None else f"{label or 'model'}@{st:g}", path, args,
-                                      lengths, st)
+            name = label if st is None else f"{label or 'model'}@{st:g}"
+            if args.samples is not None and args.samples > 1:
+                name = f"{name or 'model'}*{args.samples}"
+            rows += _score_checkpoint(bench, results, name, path, args, lengths, st)
     table = ib.markdown_table(results, lengths)
     print(f"{args.data}: {len(train)} statistics clips, {len(test)} test clips, {bench.num_windows} test windows, "
           f"{fps:g} fps, facing={facing}")
@@ -102,7 +108,7 @@ def _score_checkpoint(bench, results, label, path, args, lengths, strength=None)
 
     t0 = time.perf_counter()
     try:  # a pretraining checkpoint: the zero-shot row
-        module = load_inbetweener(path, args.steps or 50, strength=strength)
+        module = load_inbetweener(path, args.steps or 50, strength=strength, samples=args.samples)
     except MoFusionError as e:
         raise SystemExit(str(e)) from None
     plans = None

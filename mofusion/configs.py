@@ -31,10 +31,16 @@ class OptimConfig:
 
 @dataclass
 class DiffusionConfig:
-    """T (``num_steps``) and the condition dropout of classifier-free training (paper: 0.5)."""
+    """T (``num_steps``), the condition dropout of classifier-free training (paper: 0.5), and
+    ``clean_spans``: per sample, the probability that pretraining keeps random spans of its frames clean
+    at step 0 while the others are noised to the sample's t (:func:`mofusion.stages.common.clean_span_mask`).
+    0 is the paper's pretraining. Above 0, the step table's row 0 trains in pretraining, and a pretraining
+    checkpoint in-paints zero-shot with its known frames clean, as the fine-tuned stage does, instead of
+    noised (:class:`mofusion.tasks.inbetween.ZeroShotInbetween`)."""
 
     num_steps: int = 200
     cond_drop: float = 0.5
+    clean_spans: float = 0.0
 
 
 @dataclass

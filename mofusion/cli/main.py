@@ -262,7 +262,7 @@ def _cmd_inbetween(args) -> int:
     if not Path(args.ckpt).exists():
         raise MoFusionError(f"--ckpt {args.ckpt}: no such checkpoint")
     info = fill_bvh(args.ckpt, args.bvh, args.keep, args.out, postprocessor=args.post, steps=args.steps, seed=args.seed,
-                    progress=not args.no_progress, strength=args.strength)
+                    progress=not args.no_progress, strength=args.strength, samples=args.samples)
     print(info)
     _render_next_to(args, [Path(args.out)], together=[args.bvh, args.out])  # input and result side by side
     return 0
@@ -488,6 +488,8 @@ def build_parser() -> argparse.ArgumentParser:
     ib.add_argument("--strength", type=float, default=None,
                     help="zero-shot (a pretraining checkpoint) only: start the chain at this fraction of T from the "
                     "kept frames' interpolation (SDEdit); 1 starts from noise (default: the zero-shot default)")
+    ib.add_argument("--samples", type=int, default=None,
+                    help="zero-shot only: average this many fills (the posterior mean: lower L2 error, less detail)")
     ib.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
     ib.add_argument("--render", action="store_true", help="also write OUT.mp4: the input and the result side by side")
     ib.set_defaults(func=_cmd_inbetween)

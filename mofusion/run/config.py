@@ -283,6 +283,7 @@ def check_ranges(cfg: ExperimentConfig) -> None:
     need(r.sample_steps >= 1, "run.sample_steps", r.sample_steps, "at least 1")
     need(d.num_steps >= 1, "diffusion.num_steps", d.num_steps, "at least 1")
     need(0 <= d.cond_drop <= 1, "diffusion.cond_drop", d.cond_drop, "a probability in [0, 1]")
+    need(0 <= d.clean_spans <= 1, "diffusion.clean_spans", d.clean_spans, "a probability in [0, 1]")
     from mofusion.diffusion.samplers import SAMPLERS
     need(cfg.inbetween.sampler in SAMPLERS, "inbetween.sampler", cfg.inbetween.sampler, f"one of {sorted(SAMPLERS)}")
     need(cfg.inbetween.sample_steps >= 1, "inbetween.sample_steps", cfg.inbetween.sample_steps, "at least 1")

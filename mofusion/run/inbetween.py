@@ -121,21 +121,24 @@ def load_finetuned(path: str | Path):
                       hint="mofusion inbetween needs an in-betweening fine-tuned checkpoint: mofusion finetune or row")
 
 
-def load_inbetweener(path: str | Path, steps: int = 50, strength: float | None = None):
+def load_inbetweener(path: str | Path, steps: int = 50, strength: float | None = None, samples: int | None = None):
     """A fine-tuned in-betweening module, or a pretraining checkpoint as zero-shot in-betweening
-    (:class:`~mofusion.tasks.inbetween.ZeroShotInbetween`: in-painting with the known frames noised at every
-    respaced step, the chain started at ``strength`` from the interpolation, 1 from noise, None the task's
-    default)."""
+    (:class:`~mofusion.tasks.inbetween.ZeroShotInbetween`: in-painting at every respaced step, the known
+    frames noised, or clean at step 0 for a prior pretrained with clean spans; the chain started at ``strength``
+    from the interpolation, 1 from noise, None the task's default; the mean of ``samples`` fills, None one)."""
     from mofusion.stages.checkpoint import read_checkpoint
     from mofusion.tasks.inbetween import ZeroShotInbetween
 
     ck = read_checkpoint(path, expect=("finetune_inbetween", "pretrain"),
                          hint="mofusion inbetween needs an in-betweening fine-tuning or a pretraining checkpoint")
     if ck.stage == "pretrain":
-        return ZeroShotInbetween(load_stage(path, expect="pretrain"), steps, strength)
+        return ZeroShotInbetween(load_stage(path, expect="pretrain"), steps, strength, samples or 1)
     if strength is not None:
         raise MoFusionError(f"{path}: --strength applies to zero-shot in-betweening with a pretraining checkpoint; "
                             "a fine-tuned in-betweener starts from noise")
+    if samples is not None:
+        raise MoFusionError(f"{path}: --samples applies to zero-shot in-betweening with a pretraining checkpoint; "
+                            "a fine-tuned in-betweener draws one sample")
     return load_finetuned(path)
 
 
@@ -237,12 +240,12 @@ def write_row_record(bdir: Path, cfg: ExperimentConfig, *, name: str, results: s
 
 
 def fill_bvh(ckpt: str, bvh: str, keep: str, out: str, postprocessor: str | None = None, steps: int | None = None,
-             seed: int = 0, progress: bool = False, strength: float | None = None) -> str:
+             seed: int = 0, progress: bool = False, strength: float | None = None, samples: int | None = None) -> str:
     """``mofusion inbetween``: read ``bvh`` on the model's skeleton, fill the frames ``keep`` leaves out,
-    write ``out`` on the input's skeleton with the kept frames copied unchanged. ``strength``: zero-shot only
-    (:class:`~mofusion.tasks.inbetween.ZeroShotInbetween`), None for its default."""
+    write ``out`` on the input's skeleton with the kept frames copied unchanged. ``strength`` and ``samples``:
+    zero-shot only (:class:`~mofusion.tasks.inbetween.ZeroShotInbetween`), None for its defaults."""
 
-    module = load_inbetweener(ckpt, strength=strength)
+    module = load_inbetweener(ckpt, strength=strength, samples=samples)
     skel = module.skeleton
     # matched by name: a file holds its joints depth first, the model's skeleton may not
     m = load_bvh(bvh).conformed(skel, what=f"{bvh} (against the model's skeleton)")
@@ -262,4 +265,5 @@ def fill_bvh(ckpt: str, bvh: str, keep: str, out: str, postprocessor: str | None
     trans = torch.where(k, m.translations.double(), trans)
     save_bvh(out, Motion(m.skeleton, R, trans, fps=m.fps, name=m.name))
     return (f"wrote {out}: {m.num_frames} frames, {int(known.sum())} kept, {int((~known).sum())} filled "
-            f"({postprocessor or module.task.postprocessor}, {steps or module.task.sample_steps} steps)")
+            f"({postprocessor or module.task.postprocessor}, {steps or module.task.sample_steps} steps"
+            + (f", mean of {module.task.samples} samples" if getattr(module.task, "samples", 1) > 1 else "") + ")")

@@ -59,6 +59,37 @@ def diffusion_inputs(schedule: CosineSchedule, x0: torch.Tensor, g: torch.Genera
     return t, noise, schedule.q_sample(x0, t, noise)
 
 
+#: at most this many clean spans per selected sample (:func:`clean_span_mask`)
+CLEAN_SPANS_MAX = 3
+
+
+def clean_span_mask(mask: torch.Tensor, p: float, g: torch.Generator) -> torch.Tensor:
+    """(B, N) bool, True on the frames that enter pretraining clean at step 0 (``DiffusionConfig.clean_spans``).
+
+    ``mask`` (B, N): real frames, a prefix of each row. Each sample is picked with probability ``p``; a picked
+    sample with n real frames keeps 1..:data:`CLEAN_SPANS_MAX` spans clean (count, lengths and starts uniform;
+    each span 1..max(1, n // 3) frames long), so the rest in between and around them is what the model fills.
+    The spans are no task's layout: one at the start is prediction, spans at both ends in-betweening, short
+    ones keyframes, and the step per token is what the paper's denoiser is built for (fine-tuning's
+    ``[0; t; 0]``; Diffusion Forcing, Chen et al. 2024, draws every token's step on its own). A sample left
+    with no noised frame keeps none."""
+    B, N = mask.shape
+    dev = mask.device
+    n = mask.sum(1).long()
+    pick = torch.rand(B, generator=g, device=dev) < p
+    K = CLEAN_SPANS_MAX
+    count = torch.randint(1, K + 1, (B,), generator=g, device=dev)
+    longest = (n // 3).clamp_min(1)
+    length = 1 + (torch.rand(B, K, generator=g, device=dev) * longest[:, None]).long().clamp_max(longest[:, None] - 1)
+    room = (n[:, None] - length + 1).clamp_min(1)
+    start = (torch.rand(B, K, generator=g, device=dev) * room).long().clamp_max(room - 1)
+    pos = torch.arange(N, device=dev)
+    spans = (pos >= start[..., None]) & (pos < (start + length)[..., None])
+    spans &= (torch.arange(K, device=dev)[None, :] < count[:, None])[..., None]
+    known = spans.any(1) & mask & pick[:, None]
+    return known & ~(known | ~mask).all(1, keepdim=True)
+
+
 def masked_mse(pred: torch.Tensor, target: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
     """Per-sample mean squared error over real frames and features: (B,). ||f(x_t, t, c) - x0||^2."""
     err = (pred.float() - target.float()).pow(2).mean(-1)

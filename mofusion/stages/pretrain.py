@@ -1,7 +1,8 @@
 """Pretraining: the x0-predicting DDPM on the mixed corpus (condition dropped with p = 0.5).
 
 Loss (x0 parameterisation): ``|| f(x_t, t, c) - x0 ||^2`` over real frames, with
-``x_t = sqrt(ab_t) x0 + sqrt(1 - ab_t) eps`` and t uniform in 1..T. Every draw
+``x_t = sqrt(ab_t) x0 + sqrt(1 - ab_t) eps`` and t uniform in 1..T. With ``diffusion.clean_spans``
+above 0, random spans of some samples stay clean at step 0 (:func:`clean_span_mask`). Every draw
 (steps, noise, condition dropout) comes from a generator seeded by
 (seed, step, rank), so a resumed run continues exactly.
 
@@ -27,8 +28,9 @@ from mofusion.errors import ConfigError
 from mofusion.nn.encoders import MusicEncoder, TextEncoder
 from mofusion.nn.backbone import Backbone
 from mofusion.stages.checkpoint import StageModule, register_stage
-from mofusion.stages.common import (CanonicalSampling, adamw_warmup_cosine, condition_tokens, diffusion_inputs, masked_mse,
-                                    per_source, step_generator)
+from mofusion.stages.common import (CanonicalSampling, adamw_warmup_cosine, clean_span_mask, condition_tokens,
+                                    diffusion_inputs, masked_mse, per_source, step_generator)
+from mofusion.tasks.inbetween import blank_unknowable
 
 
 def data_meta(datamodule) -> dict:
@@ -133,6 +135,8 @@ class PretrainModule(StageModule, CanonicalSampling):
         keeps = {kind: keep for kind in self.encoders}
         if "music" in self.encoders and len(self.encoders) > 1:  # each condition dropped on its own
             keeps["music"] = torch.rand(x0.shape[0], generator=g, device=x0.device) >= self.diffusion_cfg.cond_drop
+        if self.diffusion_cfg.clean_spans > 0:
+            t, x_t = self._clean_spans(x0, t, x_t, batch.mask, g)
         pred = self.denoiser(x_t, t, batch.mask, self.encode_conditions(batch.conditions, keeps))
         for kind, k in keeps.items():
             self.log("train/cond_kept" if kind == "text" or len(keeps) == 1 else f"train/cond_kept_{kind}",
@@ -145,6 +149,15 @@ class PretrainModule(StageModule, CanonicalSampling):
             self.log(f"train/loss_{name}", v, batch_size=B)
         self._tokens = int(batch.mask.sum())
         return loss
+
+    def _clean_spans(self, x0, t, x_t, mask, g):
+        """Per-token steps (B, N) and inputs with :func:`clean_span_mask`'s frames clean at step 0. As at
+        zero-shot in-painting, a clean frame whose next frame is noised loses its root velocity (a forward
+        difference into the unknown: :func:`blank_unknowable`)."""
+        known = clean_span_mask(mask, self.diffusion_cfg.clean_spans, g)
+        given = blank_unknowable(x0, known, FeatureSpec(int(self.meta["num_joints"])))
+        self.log("train/clean_frames", (known.sum() / mask.sum().clamp_min(1)).float(), batch_size=x0.shape[0])
+        return torch.where(known, torch.zeros_like(t)[:, None], t[:, None]), torch.where(known[..., None], given, x_t)
 
     def on_train_batch_start(self, batch, batch_idx):
         # dropout (if configured) draws from the global RNG: seed it per step too, so resume stays exact

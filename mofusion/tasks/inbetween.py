@@ -147,17 +147,22 @@ class ZeroShotTask:
     # chosen on the validation take 005 over 1, 0.6, 0.4, 0.2, 0.1 and 0.05 (benchmarks/README.md, zero-shot
     # in-betweening): the lowest strength scored best at every gap length; the model refines the slerp
     strength: float = 0.05
+    #: samples drawn per window and averaged (:func:`mean_motion`): 1 is a sample; more estimate the posterior
+    #: mean, the L2-optimal fill, at the cost of detail and of ``samples`` times the model calls
+    samples: int = 1
 
 
 class ZeroShotInbetween:
     """In-betweening with a pretraining checkpoint that was never fine-tuned (the paper's zero-shot claim).
 
-    The pretrained model never saw clean tokens at step 0, so the known frames are in-painted the classical
-    way: at every step of the respaced sampler (``steps`` model calls; ``steps >= T`` is the full ancestral
+    A model of the paper's pretraining never saw clean tokens at step 0, so the known frames are in-painted
+    the classical way: at every step of the respaced sampler (``steps`` model calls; ``steps >= T`` is the full ancestral
     chain) the x0 prediction's known frames are replaced and the next x's known frames are the known
     values noised to the next step (vanilla, ``step0=False``); ``delta`` corrects each x0 prediction by the
     paper's delta in-painting instead (the gap follows the interpolation of the known frames' offsets),
-    which keeps the trajectory at the gap's borders. Inside a gap the pretrained model's absolute root
+    which keeps the trajectory at the gap's borders. A model pretrained with ``diffusion.clean_spans`` > 0 has
+    seen clean tokens at step 0, and gets its known frames that way at every step, as the fine-tuned stage
+    does (``step0``). Inside a gap the pretrained model's absolute root
     positions drift by metres although its poses and root velocities are sound, so the gap's root (x, z)
     is re-integrated from its predicted velocities (:func:`integrated_gap_roots`). The same facing and blanking as the
     fine-tuned stage: the context's last frame faces +X at the origin; root velocities of known frames
@@ -170,28 +175,38 @@ class ZeroShotInbetween:
     is already close in a short gap, instead of drawing a whole new motion (:func:`interpolation_guess`).
     The defaults (:class:`ZeroShotTask`: delta, strength 0.05) were chosen on validation."""
 
-    def __init__(self, module, steps: int = 50, strength: float | None = None):
+    def __init__(self, module, steps: int = 50, strength: float | None = None, samples: int = 1):
         strength = ZeroShotTask.strength if strength is None else strength
         if not 0.0 < float(strength) <= 1.0:
             raise ValueError(f"zero-shot in-betweening strength must lie in (0, 1], got {strength}")
+        if int(samples) < 1:
+            raise ValueError(f"zero-shot in-betweening averages at least 1 sample, got samples={samples}")
         self.module = module
         self.skeleton = module.skeleton
         self.spec = FeatureSpec(self.skeleton.num_joints)
         self.native_meta = {"fps": float(module.meta["fps"])}
-        self.task = ZeroShotTask(sample_steps=int(steps), strength=float(strength))
+        self.task = ZeroShotTask(sample_steps=int(steps), strength=float(strength), samples=int(samples))
         self.adapter = None
+        #: whether the known frames enter clean at step 0: only a model pretrained with clean spans knows it
+        self.step0 = float(module.diffusion_cfg.clean_spans) > 0
 
     @torch.no_grad()
     def fill(self, raw: torch.Tensor, known: torch.Tensor, postprocessor: str | None = None, steps: int | None = None,
              generator: torch.Generator | None = None, progress: bool = False) -> torch.Tensor:
-        """Denormalised canonical features (B, N, D) with ``known`` (B, N) frames -> the same, gap filled
+        """Denormalised canonical features (B, N, D) with ``known`` (B, N) frames -> the same, gap filled: one
+        sample, or the :func:`mean_motion` of ``task.samples`` drawn one after another from ``generator``
         (``progress`` is accepted for the interface; the zero-shot chain shows no bar)."""
+        draws = [self._fill_one(raw, known, postprocessor, steps, generator) for _ in range(self.task.samples)]
+        if len(draws) == 1:
+            return draws[0]
+        return mean_motion(torch.stack(draws), known.to(draws[0].device).bool(), self.skeleton, self.native_meta["fps"])
+
+    def _fill_one(self, raw, known, postprocessor, steps, generator) -> torch.Tensor:
         from mofusion.tasks.inpainting import FeatureLayout, KnownFrames, inpaint
 
         post = postprocessor or self.task.postprocessor
         if post not in ("vanilla", "delta"):
-            raise ValueError(f"zero-shot in-betweening in-paints with vanilla or delta (with the known frames noised: "
-                             f"the model has no step 0), not {post!r}")
+            raise ValueError(f"zero-shot in-betweening in-paints with vanilla or delta, not {post!r}")
         m = self.module
         dev = m.backbone.norm_mean.device
         raw, known = raw.to(dev).double(), known.to(dev).bool()
@@ -209,10 +224,31 @@ class ZeroShotInbetween:
         if strength < 1.0:
             init = m.backbone.normalize(interpolation_guess(faced, known, self.skeleton, self.native_meta["fps"])).float()
         out = inpaint(lambda x_t, t, c: net(x_t, t, fm, None), sampler, KnownFrames(x, known), post, layout=layout,
-                      step0=False, generator=generator, strength=strength, init=init)
+                      step0=self.step0, generator=generator, strength=strength, init=init)
         out = unface(m.backbone.denormalize(out).double(), self.skeleton, facing)
         out = torch.where(known[..., None], raw, out)
         return integrated_gap_roots(out, known, self.skeleton, self.native_meta["fps"])
+
+
+def mean_motion(draws: torch.Tensor, known: torch.Tensor, skeleton: Skeleton, fps: float) -> torch.Tensor:
+    """Denormalised features of K fills (K, B, N, D) -> their mean motion (B, N, D): the root positions
+    averaged, each joint's rotation the chordal L2 mean (the mean matrix projected onto SO(3) by SVD; Hartley
+    et al. 2013, "Rotation averaging"), the joint positions and root velocities re-derived from that pose,
+    and the known frames as the first draw holds them. Over many draws it estimates the posterior mean, which
+    minimises the expected squared error (L2P, L2Q) but is smoother than any one sample."""
+    from mofusion.motion.features import decode, encode
+
+    spec = FeatureSpec(skeleton.num_joints)
+    K, B, N, D = draws.shape
+    M = sixd_to_matrix(draws[..., spec.rotations].reshape(K, B, N, skeleton.num_joints, 6).double()).mean(0)
+    U, _, Vh = torch.linalg.svd(M)
+    U[..., -1] *= torch.det(U @ Vh)[..., None]  # the nearest rotation, not a reflection
+    mean = draws.double().mean(0)
+    mean[..., spec.rotations] = matrix_to_6d(U @ Vh).reshape(B, N, -1)
+    root = mean[..., spec.root_position].clone()
+    out = torch.stack([encode(decode(m, skeleton, fps)).to(mean) for m in mean.cpu()]).to(mean.device)
+    out[..., spec.root_position] = root
+    return torch.where(known[..., None], draws[0].double(), out).to(draws.dtype)
 
 
 def interpolation_guess(raw: torch.Tensor, known: torch.Tensor, skeleton: Skeleton, fps: float) -> torch.Tensor:

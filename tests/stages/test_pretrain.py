@@ -363,3 +363,73 @@ def test_pretraining_with_text_and_music_drops_each_on_its_own(tmp_path):
     with pytest.raises(ConfigError, match="none of the sources"):
         run_pretrain(_cfg(tmp_path, "music.enabled=true", "data.builtin.kinds=[walk]", "trainer.max_steps=1",
                           "logger=none", "run.num_samples=0", "run.name=nomusic"))
+
+
+def test_clean_span_mask_keeps_spans_of_real_frames_and_leaves_some_to_fill():
+    """Hand-checked properties of the draw: only picked samples, only real frames, 1..3 runs of at most
+    max(1, n // 3) frames each, never every real frame, and about ``p`` of the samples picked."""
+    from mofusion.stages.common import CLEAN_SPANS_MAX, clean_span_mask, step_generator
+
+    lengths = torch.tensor([40, 16, 5, 2, 1, 40] * 50)
+    mask = torch.arange(40)[None] < lengths[:, None]
+    assert not clean_span_mask(mask, 0.0, step_generator(0, 0, 0)).any()
+    known = clean_span_mask(mask, 1.0, step_generator(0, 0, 0))
+    assert torch.equal(known, clean_span_mask(mask, 1.0, step_generator(0, 0, 0)))  # seeded
+    assert not (known & ~mask).any()
+    for b in range(len(lengths)):
+        n, k = int(lengths[b]), known[b].tolist()
+        if n == 1:
+            assert not any(k)  # a lone frame stays to fill
+            continue
+        assert not all(k[:n])
+        if n == 2 and not any(k):  # both frames drawn: the sample keeps none
+            continue
+        assert any(k)
+        runs, run = [], 0
+        for v in k + [False]:
+            if v:
+                run += 1
+            elif run:
+                runs.append(run)
+                run = 0
+        assert 1 <= len(runs) <= CLEAN_SPANS_MAX
+        # overlapping or touching spans merge into one run of at most CLEAN_SPANS_MAX spans' length
+        assert max(runs) <= CLEAN_SPANS_MAX * max(1, n // 3)
+    picked = clean_span_mask(torch.ones(4000, 30, dtype=torch.bool), 0.5, step_generator(0, 1, 0)).any(1)
+    assert 0.47 < float(picked.float().mean()) < 0.53
+
+
+def test_pretraining_with_clean_spans_feeds_them_at_step_zero_and_trains_the_known_step():
+    """``diffusion.clean_spans``: the denoiser sees the drawn frames clean (root velocity blanked where the
+    next frame is noised) at step 0, the others noised to the sample's step, and row 0 of the step table
+    gets a gradient; with 0 (the paper's pretraining) no token is at step 0."""
+    from mofusion.data.batch import MotionBatch
+    from mofusion.motion.features import FeatureSpec
+    from mofusion.stages.common import clean_span_mask, step_generator
+    from mofusion.tasks.inbetween import blank_unknowable
+
+    meta = {"feature_dim": 204, "num_joints": 22, "skeleton": {}, "fps": 30.0}
+    x0 = torch.randn(8, 24, 204)
+    mask = torch.ones(8, 24, dtype=torch.bool)
+    mask[3, 20:] = False
+    batch = MotionBatch(features=x0, mask=mask, skeleton="canonical", fps=30.0, source=["a"] * 8)
+    seen = {}
+    for p in (0.0, 1.0):
+        m = PretrainModule(model={"layers": 1, "width": 32, "heads": 2, "ffn": 64}, diffusion={"clean_spans": p},
+                           optim={}, data_meta=meta)
+        m.denoiser.register_forward_pre_hook(lambda mod, args: seen.update(x_t=args[0], t=args[1]))
+        m.training_step(batch, 0).backward()
+        t, x_t = seen["t"], seen["x_t"]
+        row0 = m.denoiser.step_embedding.weight.grad[0]
+        if p == 0:
+            assert t.shape == (8,) and bool((t >= 1).all()) and float(row0.abs().sum()) == 0.0
+            continue
+        g = step_generator(0, 0, 0)
+        torch.randint(1, 201, (8,), generator=g), torch.randn(x0.shape, generator=g), torch.rand(8, generator=g)
+        known = clean_span_mask(mask, 1.0, g)  # the training step's draws, in its order
+        assert known.any() and (~known & mask).any()
+        assert torch.equal(t == 0, known)
+        given = blank_unknowable(x0, known, FeatureSpec(22))
+        assert torch.equal(x_t[known], given[known])
+        assert not torch.allclose(x_t[~known], x0[~known])
+        assert float(row0.abs().sum()) > 0 and bool(m.denoiser.known_step_trained)

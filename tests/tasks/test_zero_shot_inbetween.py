@@ -97,6 +97,12 @@ def test_inbetween_command_strength_on_a_pretraining_checkpoint_only(tmp_path, t
     assert main(["inbetween", "--ckpt", str(tiny_text_ckpt), "--bvh", str(src), "--keep", "0-9,25-40",
                  "--strength", "1.5", "--out", str(out)]) == 2
     assert "strength must lie in (0, 1]" in capsys.readouterr().err
+    assert main(["inbetween", "--ckpt", str(tiny_text_ckpt), "--bvh", str(src), "--keep", "0-9,25-40", "--steps", "2",
+                 "--strength", "1", "--samples", "2", "--out", str(out)]) == 0
+    assert "mean of 2 samples" in capsys.readouterr().out
+    b = world_by_name(out)
+    for n in a:
+        np.testing.assert_allclose(b[n][keep], a[n][keep], atol=1e-3, err_msg=n)
 
 
 def _walk_with_gap(n, lo, hi):
@@ -111,3 +117,86 @@ def _walk_with_gap(n, lo, hi):
     known = torch.ones(1, n, dtype=torch.bool)
     known[0, lo:hi] = False
     return m, encode(m).double()[None, :n], FeatureSpec(m.skeleton.num_joints), known
+
+
+def test_a_prior_pretrained_with_clean_spans_gets_its_known_frames_clean_at_step_zero():
+    """``ZeroShotInbetween`` reads the prior's pretraining: with ``diffusion.clean_spans`` > 0 every model call
+    sees the known frames at step 0 and the gap at the chain's step; with the paper's pretraining the known
+    frames are noised to the chain's step too."""
+    import torch
+
+    from mofusion.skeleton.canonical import canonical_skeleton
+    from mofusion.stages.pretrain import PretrainModule
+    from mofusion.tasks.inbetween import ZeroShotInbetween
+
+    m0, x, spec, known = _walk_with_gap(41, 10, 40)
+    meta = {"feature_dim": spec.dim, "num_joints": 22, "skeleton": canonical_skeleton().to_dict(), "fps": 30.0}
+    for p in (0.0, 0.5):
+        m = PretrainModule(model={"layers": 1, "width": 32, "heads": 2, "ffn": 64}, diffusion={"clean_spans": p},
+                           optim={"ema_decay": None}, data_meta=meta).eval()
+        steps = []
+        m.eval_denoiser().register_forward_pre_hook(lambda mod, args: steps.append(args[1].clone()))
+        zs = ZeroShotInbetween(m, steps=4, strength=1.0)
+        assert zs.step0 is (p > 0)
+        out = zs.fill(x, known, generator=torch.Generator().manual_seed(0))
+        assert len(steps) == 4 and torch.equal(out[known], x[known])
+        for t in steps:
+            assert bool((t[~known] >= 1).all())
+            assert bool((t[known] == 0).all()) if p > 0 else torch.equal(t[known], t[~known][:1].expand(int(known.sum())))
+
+
+def test_mean_motion_is_the_chordal_rotation_mean_with_the_pose_rederived():
+    """Oracle: scipy's ``Rotation.mean`` (the chordal L2 mean) per joint and frame; the root the mean root;
+    positions and velocities those of the mean pose by FK; known frames as the first draw has them."""
+    import torch
+    from scipy.spatial.transform import Rotation
+
+    from mofusion.geometry import matrix_to_6d, sixd_to_matrix
+    from mofusion.motion.features import decode, encode
+    from mofusion.tasks.inbetween import mean_motion
+
+    m, x, spec, known = _walk_with_gap(20, 5, 15)
+    g = torch.Generator().manual_seed(0)
+    draws = []
+    for _ in range(3):  # the walk with each joint turned at random by up to about 0.3 rad, and the root moved
+        R = sixd_to_matrix(x[0, :, spec.rotations].reshape(20, 22, 6))
+        turn = torch.from_numpy(Rotation.from_rotvec(0.17 * torch.randn(20 * 22, 3, generator=g, dtype=torch.float64)
+                                                     .numpy()).as_matrix()).reshape(20, 22, 3, 3)
+        d = x[0].clone()
+        d[:, spec.rotations] = matrix_to_6d(turn @ R).reshape(20, -1)
+        d[:, spec.root_position] += 0.1 * torch.randn(20, 3, generator=g, dtype=torch.float64)
+        draws.append(encode(decode(d, m.skeleton, 30.0)).double())
+    D = torch.stack(draws)[:, None]  # (K, 1, N, D)
+    out = mean_motion(D, known, m.skeleton, 30.0)[0]
+    Rk = sixd_to_matrix(D[:, 0, :, spec.rotations].reshape(3, 20, 22, 6)).numpy()
+    Ro = sixd_to_matrix(out[:, spec.rotations].reshape(20, 22, 6)).numpy()
+    for f in range(5, 15):
+        for j in range(22):
+            want = Rotation.from_matrix(Rk[:, f, j]).mean().as_matrix()
+            np.testing.assert_allclose(Ro[f, j], want, atol=1e-6, err_msg=f"frame {f} joint {j}")
+    assert torch.allclose(out[5:15, spec.root_position], D[:, 0, 5:15, spec.root_position].mean(0))
+    again = encode(decode(out, m.skeleton, 30.0)).double()
+    assert torch.allclose(out[5:15, spec.positions], again[5:15, spec.positions], atol=1e-6)
+    assert torch.equal(out[known[0]], D[0, 0][known[0]])
+
+
+def test_zero_shot_samples_average_the_draws_one_after_another():
+    """``samples=K``: the mean motion of the K fills that K single-sample calls draw from the same generator."""
+    import torch
+
+    from mofusion.skeleton.canonical import canonical_skeleton
+    from mofusion.stages.pretrain import PretrainModule
+    from mofusion.tasks.inbetween import ZeroShotInbetween, mean_motion
+
+    _, x, spec, known = _walk_with_gap(30, 10, 29)
+    meta = {"feature_dim": spec.dim, "num_joints": 22, "skeleton": canonical_skeleton().to_dict(), "fps": 30.0}
+    m = PretrainModule(model={"layers": 1, "width": 32, "heads": 2, "ffn": 64}, diffusion={"clean_spans": 0.5},
+                       optim={"ema_decay": None}, data_meta=meta).eval()
+    one = ZeroShotInbetween(m, steps=3, strength=1.0)
+    g = torch.Generator().manual_seed(0)
+    draws = torch.stack([one.fill(x, known, generator=g) for _ in range(2)])
+    two = ZeroShotInbetween(m, steps=3, strength=1.0, samples=2).fill(x, known, generator=torch.Generator().manual_seed(0))
+    assert torch.allclose(two, mean_motion(draws, known, m.skeleton, 30.0))
+    assert not torch.allclose(draws[0], draws[1])
+    with pytest.raises(ValueError, match="at least 1 sample"):
+        ZeroShotInbetween(m, samples=0)
