@@ -17,9 +17,11 @@ checkpoint never fine-tuned (zero-shot in-betweening: in-painting with the known
 step of the respaced sampler, ``--post delta`` or ``vanilla``, the chain started from the interpolation
 at ``--strength``, default the task's; ``--samples K`` scores the mean of K fills). A prior pretrained with
 ``diffusion.clean_spans`` gets its known frames clean at step 0 instead of noised.
-``--ckpt LABEL=PATH`` names the rows ``LABEL/post``.
+``--ckpt LABEL=PATH`` names the rows ``LABEL/post``. ``--methods ...,interp_blend`` adds Interp through the
+border blend that ends zero-shot in-betweening (``--blend-s``), and the rows' intervals are then printed
+against it too: what a zero-shot row gains over it is the model's.
 
-Usage: python benchmarks/inbetween.py [--data bandai|lafan1] [--root DIR] [--methods zero_vel,interp]
+Usage: python benchmarks/inbetween.py [--data bandai|lafan1] [--root DIR] [--methods zero_vel,interp,interp_blend]
        [--ckpt [LABEL=]PATH ...] [--post delta] [--seeds 0,1,2] [--steps K] [--strength 1,0.5]
        [--samples K] [--split val|test] [--lengths 5,15,30,45]
        [--json PATH] [--out table.md]
@@ -52,6 +54,9 @@ def main():
     ap.add_argument("--samples", type=int, default=None,
                     help="pretraining checkpoints (zero-shot): average this many fills per window (rows LABEL@s/post "
                     "become LABEL@s*K/post; default one fill)")
+    ap.add_argument("--blend-s", type=float, default=None,
+                    help="pretraining checkpoints (zero-shot): the border blend in seconds (0: off; default the "
+                    "task's)")
     ap.add_argument("--lengths", default="5,15,30,45")
     ap.add_argument("--split", choices=["val", "test"], default="test",
                     help="the held-out take scored (val: Bandai-Namco take 005, to choose options such as --steps)")
@@ -62,12 +67,12 @@ def main():
     train, test, skel, fps = ib.source_clips(args.data, args.root, held_out=args.split)
     facing = args.facing or ib.facing_rule(args.data)
     bench = ib.Benchmark.build(train, test, skel, fps, facing=facing)
-    unknown = [m for m in args.methods.split(",") if m not in ib.METHODS]
+    unknown = [m for m in args.methods.split(",") if m not in ib.BASELINES]
     if unknown:
-        raise SystemExit(f"unknown methods {unknown}; valid: {sorted(ib.METHODS)}")
+        raise SystemExit(f"unknown methods {unknown}; valid: {sorted(ib.BASELINES)}")
     lengths = tuple(int(v) for v in args.lengths.split(","))
     detail = bool(args.ckpt)
-    results = bench.evaluate({m: ib.METHODS[m] for m in args.methods.split(",")}, lengths, detail=detail)
+    results = bench.evaluate({m: ib.BASELINES[m] for m in args.methods.split(",")}, lengths, detail=detail)
     rows = []
     strengths = [None] if args.strength is None else [float(v) for v in args.strength.split(",") if v.strip()]
     for spec in args.ckpt:
@@ -82,7 +87,8 @@ def main():
           f"{fps:g} fps, facing={facing}")
     print(table)
     if rows:
-        print(ib.improvement_lines(results, rows, [n for n in (15, 30) if n in lengths]))
+        for base in [m for m in ("interp", "interp_blend") if m in results]:
+            print(ib.improvement_lines(results, rows, [n for n in (15, 30) if n in lengths], baseline=base))
         print("boundary discontinuity (m/s, jump in joint velocity at the gap's borders vs the truth's): " + "; ".join(
             f"{m} " + ", ".join(f"n={n} {results[m]['discontinuity'][n]:.3f}" for n in lengths)
             for m in ["interp", *rows]))
@@ -108,7 +114,8 @@ def _score_checkpoint(bench, results, label, path, args, lengths, strength=None)
 
     t0 = time.perf_counter()
     try:  # a pretraining checkpoint: the zero-shot row
-        module = load_inbetweener(path, args.steps or 50, strength=strength, samples=args.samples)
+        module = load_inbetweener(path, args.steps or 50, strength=strength, samples=args.samples,
+                                  blend_s=args.blend_s)
     except MoFusionError as e:
         raise SystemExit(str(e)) from None
     plans = None

@@ -262,7 +262,8 @@ def _cmd_inbetween(args) -> int:
     if not Path(args.ckpt).exists():
         raise MoFusionError(f"--ckpt {args.ckpt}: no such checkpoint")
     info = fill_bvh(args.ckpt, args.bvh, args.keep, args.out, postprocessor=args.post, steps=args.steps, seed=args.seed,
-                    progress=not args.no_progress, strength=args.strength, samples=args.samples)
+                    progress=not args.no_progress, strength=args.strength, samples=args.samples,
+                    blend_s=args.blend_s)
     print(info)
     _render_next_to(args, [Path(args.out)], together=[args.bvh, args.out])  # input and result side by side
     return 0
@@ -490,6 +491,9 @@ def build_parser() -> argparse.ArgumentParser:
                     "kept frames' interpolation (SDEdit); 1 starts from noise (default: the zero-shot default)")
     ib.add_argument("--samples", type=int, default=None,
                     help="zero-shot only: average this many fills (the posterior mean: lower L2 error, less detail)")
+    ib.add_argument("--blend-s", type=float, default=None,
+                    help="zero-shot only: seconds over which each gap meets the kept motion continued at its own "
+                    "velocity (0: off; default mofusion.tasks.inbetween.ZeroShotTask.blend_s, 0.25)")
     ib.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
     ib.add_argument("--render", action="store_true", help="also write OUT.mp4: the input and the result side by side")
     ib.set_defaults(func=_cmd_inbetween)
@@ -509,7 +513,7 @@ def build_parser() -> argparse.ArgumentParser:
     ed.add_argument("--post", default="delta", choices=["vanilla", "repaint", "delta"])
     ed.add_argument("--blend-s", type=float, default=None,
                     help="seconds over which the edit meets the kept frames' velocity at each border (0: position "
-                         "only; default mofusion.run.edit.BLEND_S, 0.25)")
+                         "only; default mofusion.tasks.edit.BLEND_S, 0.25)")
     ed.add_argument("--seed", type=int, default=0)
     ed.add_argument("--out", required=True)
     ed.add_argument("--render", action="store_true", help="also write OUT.mp4: the input and the edit side by side")

@@ -121,24 +121,27 @@ def load_finetuned(path: str | Path):
                       hint="mofusion inbetween needs an in-betweening fine-tuned checkpoint: mofusion finetune or row")
 
 
-def load_inbetweener(path: str | Path, steps: int = 50, strength: float | None = None, samples: int | None = None):
+def load_inbetweener(path: str | Path, steps: int = 50, strength: float | None = None, samples: int | None = None,
+                     blend_s: float | None = None):
     """A fine-tuned in-betweening module, or a pretraining checkpoint as zero-shot in-betweening
     (:class:`~mofusion.tasks.inbetween.ZeroShotInbetween`: in-painting at every respaced step, the known
     frames noised, or clean at step 0 for a prior pretrained with clean spans; the chain started at ``strength``
-    from the interpolation, 1 from noise, None the task's default; the mean of ``samples`` fills, None one)."""
+    from the interpolation, 1 from noise, None the task's default; the mean of ``samples`` fills, None one; the
+    border blend of ``blend_s`` seconds, None the task's)."""
     from mofusion.stages.checkpoint import read_checkpoint
     from mofusion.tasks.inbetween import ZeroShotInbetween
 
     ck = read_checkpoint(path, expect=("finetune_inbetween", "pretrain"),
                          hint="mofusion inbetween needs an in-betweening fine-tuning or a pretraining checkpoint")
     if ck.stage == "pretrain":
-        return ZeroShotInbetween(load_stage(path, expect="pretrain"), steps, strength, samples or 1)
+        return ZeroShotInbetween(load_stage(path, expect="pretrain"), steps, strength, samples or 1, blend_s)
     if strength is not None:
         raise MoFusionError(f"{path}: --strength applies to zero-shot in-betweening with a pretraining checkpoint; "
                             "a fine-tuned in-betweener starts from noise")
-    if samples is not None:
-        raise MoFusionError(f"{path}: --samples applies to zero-shot in-betweening with a pretraining checkpoint; "
-                            "a fine-tuned in-betweener draws one sample")
+    for flag, v in (("--samples", samples), ("--blend-s", blend_s)):
+        if v is not None:
+            raise MoFusionError(f"{path}: {flag} applies to zero-shot in-betweening with a pretraining checkpoint, "
+                                "not to a fine-tuned in-betweener")
     return load_finetuned(path)
 
 
@@ -240,12 +243,13 @@ def write_row_record(bdir: Path, cfg: ExperimentConfig, *, name: str, results: s
 
 
 def fill_bvh(ckpt: str, bvh: str, keep: str, out: str, postprocessor: str | None = None, steps: int | None = None,
-             seed: int = 0, progress: bool = False, strength: float | None = None, samples: int | None = None) -> str:
+             seed: int = 0, progress: bool = False, strength: float | None = None, samples: int | None = None,
+             blend_s: float | None = None) -> str:
     """``mofusion inbetween``: read ``bvh`` on the model's skeleton, fill the frames ``keep`` leaves out,
-    write ``out`` on the input's skeleton with the kept frames copied unchanged. ``strength`` and ``samples``:
-    zero-shot only (:class:`~mofusion.tasks.inbetween.ZeroShotInbetween`), None for its defaults."""
+    write ``out`` on the input's skeleton with the kept frames copied unchanged. ``strength``, ``samples`` and
+    ``blend_s``: zero-shot only (:class:`~mofusion.tasks.inbetween.ZeroShotInbetween`), None for its defaults."""
 
-    module = load_inbetweener(ckpt, strength=strength, samples=samples)
+    module = load_inbetweener(ckpt, strength=strength, samples=samples, blend_s=blend_s)
     skel = module.skeleton
     # matched by name: a file holds its joints depth first, the model's skeleton may not
     m = load_bvh(bvh).conformed(skel, what=f"{bvh} (against the model's skeleton)")

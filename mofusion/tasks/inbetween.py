@@ -150,6 +150,10 @@ class ZeroShotTask:
     #: samples drawn per window and averaged (:func:`mean_motion`): 1 is a sample; more estimate the posterior
     #: mean, the L2-optimal fill, at the cost of detail and of ``samples`` times the model calls
     samples: int = 1
+    #: seconds over which the fill meets the kept motion continued at its own velocity at each gap's borders
+    #: (:func:`meet_gap_borders`; 0 off): the edit's blend (``mofusion.tasks.edit.BLEND_S``), checked for
+    #: in-betweening against 0.5 and 1 s on the validation take (benchmarks/README.md, stop 27)
+    blend_s: float = 0.25
 
 
 class ZeroShotInbetween:
@@ -173,9 +177,13 @@ class ZeroShotInbetween:
     and slerped, the other features re-derived from them by FK) noised to ``round(strength T)``, and runs
     only the chain's steps below it (SDEdit, Meng et al. 2022): the model refines the interpolation, which
     is already close in a short gap, instead of drawing a whole new motion (:func:`interpolation_guess`).
-    The defaults (:class:`ZeroShotTask`: delta, strength 0.05) were chosen on validation."""
+    ``samples`` > 1 averages that many fills (:func:`mean_motion`). Every fill ends by meeting the kept motion
+    continued at its own velocity over ``blend_s`` seconds at each gap's borders (:func:`meet_gap_borders`).
+    The defaults (:class:`ZeroShotTask`: delta, strength 0.05, one sample, a 0.25 s blend) were chosen on
+    validation."""
 
-    def __init__(self, module, steps: int = 50, strength: float | None = None, samples: int = 1):
+    def __init__(self, module, steps: int = 50, strength: float | None = None, samples: int = 1,
+                 blend_s: float | None = None):
         strength = ZeroShotTask.strength if strength is None else strength
         if not 0.0 < float(strength) <= 1.0:
             raise ValueError(f"zero-shot in-betweening strength must lie in (0, 1], got {strength}")
@@ -185,7 +193,11 @@ class ZeroShotInbetween:
         self.skeleton = module.skeleton
         self.spec = FeatureSpec(self.skeleton.num_joints)
         self.native_meta = {"fps": float(module.meta["fps"])}
-        self.task = ZeroShotTask(sample_steps=int(steps), strength=float(strength), samples=int(samples))
+        blend_s = ZeroShotTask.blend_s if blend_s is None else float(blend_s)
+        if blend_s < 0:
+            raise ValueError(f"zero-shot in-betweening's border blend lasts 0 s (off) or more, got {blend_s}")
+        self.task = ZeroShotTask(sample_steps=int(steps), strength=float(strength), samples=int(samples),
+                                 blend_s=blend_s)
         self.adapter = None
         #: whether the known frames enter clean at step 0: only a model pretrained with clean spans knows it
         self.step0 = float(module.diffusion_cfg.clean_spans) > 0
@@ -197,9 +209,10 @@ class ZeroShotInbetween:
         sample, or the :func:`mean_motion` of ``task.samples`` drawn one after another from ``generator``
         (``progress`` is accepted for the interface; the zero-shot chain shows no bar)."""
         draws = [self._fill_one(raw, known, postprocessor, steps, generator) for _ in range(self.task.samples)]
-        if len(draws) == 1:
-            return draws[0]
-        return mean_motion(torch.stack(draws), known.to(draws[0].device).bool(), self.skeleton, self.native_meta["fps"])
+        known = known.to(draws[0].device).bool()
+        fps = self.native_meta["fps"]
+        out = draws[0] if len(draws) == 1 else mean_motion(torch.stack(draws), known, self.skeleton, fps)
+        return meet_gap_borders(out, known, self.skeleton, fps, self.task.blend_s)
 
     def _fill_one(self, raw, known, postprocessor, steps, generator) -> torch.Tensor:
         from mofusion.tasks.inpainting import FeatureLayout, KnownFrames, inpaint
@@ -228,6 +241,43 @@ class ZeroShotInbetween:
         out = unface(m.backbone.denormalize(out).double(), self.skeleton, facing)
         out = torch.where(known[..., None], raw, out)
         return integrated_gap_roots(out, known, self.skeleton, self.native_meta["fps"])
+
+
+def gap_spans(known: torch.Tensor) -> list[range]:
+    """(N,) bool -> the runs of unknown frames, each a range of frame indices."""
+    spans, f, N = [], 0, int(known.shape[0])
+    k = known.tolist()
+    while f < N:
+        if k[f]:
+            f += 1
+            continue
+        e = f
+        while e < N and not k[e]:
+            e += 1
+        spans.append(range(f, e))
+        f = e
+    return spans
+
+
+def meet_gap_borders(x: torch.Tensor, known: torch.Tensor, skeleton: Skeleton, fps: float, blend_s: float) -> torch.Tensor:
+    """Denormalised features (B, N, D), filled, -> the same with each gap meeting the kept frames around it
+    (:func:`mofusion.tasks.edit.meet_borders` on every joint and the trajectory): each gap's rotation and root
+    offsets to the kept frames at its borders spread across it, and over ``blend_s`` seconds (at most half the
+    gap) the fill blended with the kept motion continued at its own per-frame step, so the first frame into a
+    gap moves as the kept frames did. ``blend_s`` = 0 leaves ``x`` as it is. Known frames keep their values."""
+    if blend_s <= 0:
+        return x
+    from mofusion.motion.features import decode, encode
+    from mofusion.tasks.edit import meet_borders
+
+    joints = list(range(skeleton.num_joints))
+    out = []
+    for b in range(x.shape[0]):
+        motion = decode(x[b].detach().cpu().double(), skeleton, fps)
+        for span in gap_spans(known[b].cpu()):
+            motion = meet_borders(motion, motion, joints, span, trajectory=True, blend_s=blend_s)
+        out.append(encode(motion).to(x))
+    return torch.where(known[..., None], x, torch.stack(out).to(x.device))
 
 
 def mean_motion(draws: torch.Tensor, known: torch.Tensor, skeleton: Skeleton, fps: float) -> torch.Tensor:

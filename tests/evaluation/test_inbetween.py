@@ -291,3 +291,35 @@ def test_model_and_manual_paths_reproduce_interp_with_an_identity_model(tmp_path
         for k in ("L2Q", "L2P", "NPSS"):
             for n in (5, 15):
                 assert np.isclose(res[m][k][n], res["interp"][k][n], rtol=1e-4, atol=1e-6), (m, k, n)
+
+
+class _BlendInput(_KeepInput):
+    """A stand-in model whose fill is its input (Interp) through zero-shot in-betweening's border blend."""
+
+    def fill(self, raw, known, post, steps, g):
+        from mofusion.tasks.inbetween import ZeroShotTask, meet_gap_borders
+
+        return meet_gap_borders(raw, known, self.skeleton, self.fps, ZeroShotTask.blend_s)
+
+
+def test_interp_blend_is_interp_through_the_zero_shot_border_blend(tmp_path):
+    """``interp_blend`` scores as an identity model followed by :func:`meet_gap_borders`, and its first gap
+    frame continues the context's last per-frame rotation step exactly (by hand, with quaternions)."""
+    from mofusion.geometry import quat_to_matrix
+
+    train, test, skel, fps = ib.lafan1_clips(_fixture(tmp_path))
+    bench = ib.Benchmark.build(train, test, skel, fps, facing="lafan1")
+    stand_in = _BlendInput()
+    stand_in.skeleton, stand_in.fps = skel, fps
+    res = bench.evaluate({"interp": ib.interpolation, "interp_blend": ib.BASELINES["interp_blend"],
+                          "model": ib.model_method(stand_in, "delta", 0)}, (5, 15))
+    for k in ("L2Q", "L2P", "NPSS"):
+        for n in (5, 15):
+            assert np.isclose(res["model"][k][n], res["interp_blend"][k][n], rtol=1e-4, atol=1e-6), (k, n)
+    assert res["interp_blend"]["L2Q"][15] != res["interp"]["L2Q"][15]
+    q = bench.query(15)
+    quats, _ = ib.interpolation_blended(q)
+    R = quat_to_matrix(torch.as_tensor(q.context_quats, dtype=torch.float64))
+    want = R[:, -1] @ R[:, -2].transpose(-1, -2) @ R[:, -1]
+    got = quat_to_matrix(torch.as_tensor(quats[:, 0], dtype=torch.float64))
+    assert torch.allclose(got, want, atol=1e-6)

@@ -120,7 +120,7 @@ def test_meet_borders_removes_a_constant_offset_exactly(tmp_path):
     from scipy.spatial.transform import Rotation
 
     from mofusion.formats.bvh_motion import load_bvh
-    from mofusion.run.edit import meet_borders
+    from mofusion.tasks.edit import meet_borders
     from tests.conftest import write_lafan1_like
 
     src = load_bvh(write_lafan1_like(tmp_path / "a.bvh", frames=40))
@@ -155,7 +155,7 @@ def test_meet_borders_velocity_blend_meets_the_kept_frames_step(tmp_path):
     from scipy.spatial.transform import Rotation
 
     from mofusion.formats.bvh_motion import load_bvh
-    from mofusion.run.edit import meet_borders
+    from mofusion.tasks.edit import meet_borders
     from tests.conftest import write_lafan1_like
 
     src = load_bvh(write_lafan1_like(tmp_path / "a.bvh", frames=60))
@@ -193,7 +193,7 @@ def test_meet_borders_velocity_blend_leaves_no_jitter_at_the_edges(tmp_path):
     from scipy.spatial.transform import Rotation
 
     from mofusion.formats.bvh_motion import load_bvh
-    from mofusion.run.edit import meet_borders
+    from mofusion.tasks.edit import meet_borders
     from tests.conftest import write_lafan1_like
 
     src = load_bvh(write_lafan1_like(tmp_path / "a.bvh", frames=60))

@@ -186,17 +186,46 @@ def test_zero_shot_samples_average_the_draws_one_after_another():
 
     from mofusion.skeleton.canonical import canonical_skeleton
     from mofusion.stages.pretrain import PretrainModule
-    from mofusion.tasks.inbetween import ZeroShotInbetween, mean_motion
+    from mofusion.tasks.inbetween import ZeroShotInbetween, mean_motion, meet_gap_borders
 
     _, x, spec, known = _walk_with_gap(30, 10, 29)
     meta = {"feature_dim": spec.dim, "num_joints": 22, "skeleton": canonical_skeleton().to_dict(), "fps": 30.0}
     m = PretrainModule(model={"layers": 1, "width": 32, "heads": 2, "ffn": 64}, diffusion={"clean_spans": 0.5},
                        optim={"ema_decay": None}, data_meta=meta).eval()
-    one = ZeroShotInbetween(m, steps=3, strength=1.0)
+    one = ZeroShotInbetween(m, steps=3, strength=1.0, blend_s=0.0)
     g = torch.Generator().manual_seed(0)
     draws = torch.stack([one.fill(x, known, generator=g) for _ in range(2)])
     two = ZeroShotInbetween(m, steps=3, strength=1.0, samples=2).fill(x, known, generator=torch.Generator().manual_seed(0))
-    assert torch.allclose(two, mean_motion(draws, known, m.skeleton, 30.0))
+    want = meet_gap_borders(mean_motion(draws, known, m.skeleton, 30.0), known, m.skeleton, 30.0, 0.25)
+    assert torch.allclose(two, want)
     assert not torch.allclose(draws[0], draws[1])
     with pytest.raises(ValueError, match="at least 1 sample"):
         ZeroShotInbetween(m, samples=0)
+    with pytest.raises(ValueError, match="border blend"):
+        ZeroShotInbetween(m, blend_s=-1)
+
+
+def test_gap_border_blend_continues_the_kept_step_into_each_gap():
+    """``meet_gap_borders``: the first frame into each gap moves by the kept frames' own last step (rotations
+    and root), exactly; frames past the blend are the fill's; known frames and ``blend_s`` = 0 leave all as is."""
+    import torch
+
+    from mofusion.motion.features import decode
+    from mofusion.tasks.inbetween import gap_spans, meet_gap_borders
+
+    m, x, spec, known = _walk_with_gap(60, 10, 40)
+    known[0, 50:55] = False  # a second gap
+    assert gap_spans(known[0]) == [range(10, 40), range(50, 55)]
+    fill = x.clone()
+    fill[~known] = x[0, 9]  # a fill that holds the last kept pose: a velocity jump at each gap's start
+    out = meet_gap_borders(fill, known, m.skeleton, 30.0, 0.25)
+    assert torch.equal(meet_gap_borders(fill, known, m.skeleton, 30.0, 0.0), fill)
+    assert torch.equal(out[known], fill[known])
+    src, got, held = (decode(v[0], m.skeleton, 30.0) for v in (x, out, fill))
+    for lo in (9, 49):  # the kept frame before each gap
+        R, Rg = src.rotations.double(), got.rotations.double()
+        step = R[lo] @ R[lo - 1].transpose(-1, -2)
+        assert torch.allclose(Rg[lo + 1], step @ R[lo], atol=1e-5), lo
+        T, Tg = src.translations.double(), got.translations.double()
+        assert torch.allclose(Tg[lo + 1, 0], 2 * T[lo, 0] - T[lo - 1, 0], atol=1e-5), lo
+    assert torch.allclose(got.rotations[25], held.rotations[25], atol=1e-5)  # mid-gap: the fill's own pose

@@ -1,6 +1,6 @@
 """Models as in-betweening methods: a fine-tuned module fills each query through the codec
 (:func:`mofusion.motion.features.encode` / ``decode``), directly or through retargeting and back (the
-manual baseline)."""
+manual baseline); and ``interp_blend``, Interp with zero-shot in-betweening's border blend."""
 
 from __future__ import annotations
 
@@ -12,8 +12,8 @@ import torch
 
 from mofusion.data.cache import PrepareOptions, fit_plans
 from mofusion.data.source import source_class
-from mofusion.evaluation.inbetween.protocol import (LENGTHS, N_PAST, Benchmark, InbetweenQuery, Method, as_quats,
-                                                    interpolation)
+from mofusion.evaluation.inbetween.protocol import (LENGTHS, METHODS, N_PAST, Benchmark, InbetweenQuery, Method,
+                                                    as_quats, interpolation)
 from mofusion.evaluation.inbetween.report import mean_over_seeds
 from mofusion.geometry import quat_to_matrix
 from mofusion.motion.features import FeatureSpec, decode, encode
@@ -41,6 +41,27 @@ def query_motions(q: InbetweenQuery) -> tuple[list, torch.Tensor]:
     known = torch.ones(B, L, dtype=torch.bool)
     known[:, N_PAST: N_PAST + q.n] = False
     return motions, known
+
+
+def interpolation_blended(q: InbetweenQuery):
+    """Interp, then the border blend that ends zero-shot in-betweening
+    (:func:`mofusion.tasks.inbetween.meet_gap_borders`, ``ZeroShotTask.blend_s`` seconds): the gap meets the
+    context continued at its last per-frame step. It scores what that step gives without a model, so a zero-shot
+    row's gain over it is the model's."""
+    from mofusion.tasks.edit import meet_borders
+    from mofusion.tasks.inbetween import ZeroShotTask
+
+    motions, _ = query_motions(q)
+    span = range(N_PAST, N_PAST + q.n)
+    joints = list(range(q.skeleton.num_joints))
+    out = [meet_borders(m, m, joints, span, trajectory=True, blend_s=ZeroShotTask.blend_s) for m in motions]
+    rot = torch.stack([m.rotations[span.start: span.stop] for m in out])
+    root = torch.stack([m.translations[span.start: span.stop, 0] for m in out])
+    return as_quats(rot.numpy()), root.numpy()
+
+
+#: the baselines a benchmark run can name: the protocol's, and Interp with zero-shot in-betweening's border blend
+BASELINES: dict[str, Method] = {**METHODS, "interp_blend": interpolation_blended}
 
 
 def query_features(q: InbetweenQuery) -> tuple[torch.Tensor, torch.Tensor]:
