@@ -249,7 +249,10 @@ def fill_bvh(ckpt: str, bvh: str, keep: str, out: str, postprocessor: str | None
     write ``out`` on the input's skeleton with the kept frames copied unchanged. ``strength``, ``samples`` and
     ``blend_s``: zero-shot only (:class:`~mofusion.tasks.inbetween.ZeroShotInbetween`), None for its defaults."""
 
+    from mofusion.tasks.inbetween import ZeroShotInbetween
+
     module = load_inbetweener(ckpt, strength=strength, samples=samples, blend_s=blend_s)
+    zero_shot = isinstance(module, ZeroShotInbetween)
     skel = module.skeleton
     # matched by name: a file holds its joints depth first, the model's skeleton may not
     m = load_bvh(bvh).conformed(skel, what=f"{bvh} (against the model's skeleton)")
@@ -270,4 +273,4 @@ def fill_bvh(ckpt: str, bvh: str, keep: str, out: str, postprocessor: str | None
     save_bvh(out, Motion(m.skeleton, R, trans, fps=m.fps, name=m.name))
     return (f"wrote {out}: {m.num_frames} frames, {int(known.sum())} kept, {int((~known).sum())} filled "
             f"({postprocessor or module.task.postprocessor}, {steps or module.task.sample_steps} steps"
-            + (f", mean of {module.task.samples} samples" if getattr(module.task, "samples", 1) > 1 else "") + ")")
+            + (f", mean of {module.task.samples} samples" if zero_shot and module.task.samples > 1 else "") + ")")
