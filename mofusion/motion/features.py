@@ -50,6 +50,13 @@ class FeatureSpec:
     def for_skeleton(cls, skeleton: Skeleton) -> "FeatureSpec":
         return cls(skeleton.num_joints)
 
+    @classmethod
+    def from_dim(cls, dim: int) -> "FeatureSpec":
+        """The spec whose frames are ``dim`` wide (``dim = 6 + 9 J``); other widths are an error."""
+        if dim < 15 or (dim - 6) % 9:
+            raise ValueError(f"{dim}-d frames are no feature layout: D = 6 + 9 J for J joints")
+        return cls((dim - 6) // 9)
+
     @property
     def root_position(self) -> slice:
         return slice(0, 3)

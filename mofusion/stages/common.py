@@ -303,16 +303,22 @@ class CanonicalSampling:
                     guidance: float = 1.0, music: tuple[torch.Tensor, torch.Tensor] | None = None,
                     independent: bool = False, progress: bool = False) -> torch.Tensor:
         """``frames`` longer than one ``window``: overlapping windows (:func:`mofusion.tasks.long.window_starts`),
-        each after the first in-painted from the previous one's last frames (RePaint-style: the known frames
-        noised to the current step, since a pretrained model has not learnt clean per-token steps), each
-        conditioned on its own stretch of ``music``. ``independent``: the naive baseline, every window
-        sampled alone at the same places (each overwriting its predecessor's overlap). Returns denormalised
-        features (num, frames, D)."""
-        from mofusion.tasks.inpainting import KnownFrames, inpaint
+        each after the first in-painted from the previous one's last frames (the known frames noised to the
+        current step, since a pretrained model has not learnt clean per-token steps; delta in-painting, so the
+        window's own frames carry the offset of the prediction to the known frames at the join and meet them
+        without a step), each conditioned on its own stretch of ``music``. ``independent``: the naive baseline,
+        every window sampled alone at the same places (each overwriting its predecessor's overlap). Returns
+        denormalised features (num, frames, D)."""
+        from mofusion.motion.features import FeatureSpec
+        from mofusion.tasks.inpainting import FeatureLayout, KnownFrames, inpaint
         from mofusion.tasks.long import window_starts
 
         starts = window_starts(frames, window, overlap)
         D = self.backbone.feature_dim
+        spec = FeatureSpec.from_dim(D)
+        # root velocities stay as predicted: delta would hold the last known frame's velocity over the window
+        layout = FeatureLayout(spec.rotations, self.backbone.norm_mean.float(), self.backbone.norm_std.float(),
+                               keep=(spec.root_velocity,))
         out = torch.zeros(num, frames, D, device=self.device)
         net = self.eval_denoiser()
         for k, a in enumerate(starts):
@@ -330,7 +336,7 @@ class CanonicalSampling:
                 cond_net = self._guided(net, num, text, guidance, mus)
                 fmask = torch.ones(num, w, dtype=torch.bool, device=self.device)
                 x = inpaint(lambda x_, t_, c_: cond_net(x_, t_, fmask), s, KnownFrames(values, mask),
-                            postprocessor="vanilla", step0=False, generator=generator)
+                            postprocessor="delta", layout=layout, step0=False, generator=generator)
             out[:, a: a + w] = x
         return self.features_out(out)
 

@@ -96,3 +96,11 @@ def test_foot_contacts_thresholds():
     assert c[:14, 0].all() and not c[16:, 0].any()
     h = torch.linspace(0, 0.3, N)
     assert torch.equal(c[:, 1], h < 0.05)
+
+
+def test_feature_spec_from_dim_inverts_dim():
+    import pytest
+
+    assert FeatureSpec.from_dim(204) == FeatureSpec(22) and FeatureSpec.from_dim(FeatureSpec(5).dim).num_joints == 5
+    with pytest.raises(ValueError, match="6 \\+ 9 J"):
+        FeatureSpec.from_dim(205)

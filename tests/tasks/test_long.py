@@ -55,3 +55,21 @@ def test_generate_long_clips_in_windows(text_model, tmp_path):  # noqa: F811
     assert np.load(npz)["positions"].shape[0] == 50  # 4 s at 12.5 fps, in windows of 20 frames
     assert main(["generate", "--ckpt", str(text_model.path), "--text", "a", "--window-seconds", "1",
                  "--overlap-seconds", "1", "--out", str(tmp_path / "bad")]) == 2
+
+
+def test_long_windows_meet_at_the_joins_by_delta_in_painting(text_model, monkeypatch):  # noqa: F811
+    """A stand-in model that predicts the same root ramp in every window (x = 0.1 f in normalised units at
+    the window's frame f). Delta in-painting carries each window's offset to the known overlap onto its own
+    frames, so the long sequence continues the ramp exactly across every join; vanilla replacement would step
+    back by the previous windows' length at each join."""
+    m = text_model
+
+    def ramp(x, t, mask):
+        out = torch.zeros_like(x)
+        out[..., 0] = 0.1 * torch.arange(x.shape[1], dtype=x.dtype, device=x.device)
+        return out
+
+    monkeypatch.setattr(m, "_guided", lambda net, num, text, w, music=None: ramp)
+    long = m.sample_long(2, 40, window=16, overlap=4, steps=3, generator=torch.Generator().manual_seed(0))
+    x = (long[..., 0] - m.backbone.norm_mean[0]) / m.backbone.norm_std[0]
+    assert torch.allclose(x, 0.1 * torch.arange(40, dtype=x.dtype).expand(2, 40), atol=1e-4)
