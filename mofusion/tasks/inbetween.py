@@ -330,18 +330,9 @@ def integrated_gap_roots(x: torch.Tensor, known: torch.Tensor, skeleton: Skeleto
     out = x.clone()
     B, N = known.shape
     for bi in range(B):
-        k = known[bi].tolist()
-        f = 0
-        while f < N:
-            if k[f] or f == 0:
-                f += 1
-                continue
-            a = f - 1  # the last known frame
-            e = f
-            while e < N and not k[e]:
-                e += 1
-            if not k[a]:
-                f = e
+        for span in gap_spans(known[bi]):
+            a, e = span.start - 1, span.stop  # the last known frame, the first after the gap
+            if a < 0:  # a gap at the start has no kept frame to integrate from
                 continue
             end = min(e, N - 1)
             seg = out[bi, a:end + 1].double()
@@ -354,5 +345,4 @@ def integrated_gap_roots(x: torch.Tensor, known: torch.Tensor, skeleton: Skeleto
                 tr = tr + w * miss
             out[bi, a + 1:e, 0] = tr[1:e - a, 0].to(out.dtype)
             out[bi, a + 1:e, 2] = tr[1:e - a, 2].to(out.dtype)
-            f = e
     return out
