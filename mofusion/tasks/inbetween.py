@@ -208,19 +208,13 @@ class ZeroShotInbetween:
         """Denormalised canonical features (B, N, D) with ``known`` (B, N) frames -> the same, gap filled: one
         sample, or the :func:`mean_motion` of ``task.samples`` drawn one after another from ``generator``
         (``progress`` is accepted for the interface; the zero-shot chain shows no bar)."""
-        draws = [self._fill_one(raw, known, postprocessor, steps, generator) for _ in range(self.task.samples)]
-        known = known.to(draws[0].device).bool()
-        fps = self.native_meta["fps"]
-        out = draws[0] if len(draws) == 1 else mean_motion(torch.stack(draws), known, self.skeleton, fps)
-        return meet_gap_borders(out, known, self.skeleton, fps, self.task.blend_s)
-
-    def _fill_one(self, raw, known, postprocessor, steps, generator) -> torch.Tensor:
         from mofusion.tasks.inpainting import FeatureLayout, KnownFrames, inpaint
 
         post = postprocessor or self.task.postprocessor
         if post not in ("vanilla", "delta"):
             raise ValueError(f"zero-shot in-betweening in-paints with vanilla or delta, not {post!r}")
         m = self.module
+        fps = self.native_meta["fps"]
         dev = m.backbone.norm_mean.device
         raw, known = raw.to(dev).double(), known.to(dev).bool()
         first_gap = int((~known[0]).float().argmax()) if bool((~known[0]).any()) else known.shape[1]
@@ -229,18 +223,21 @@ class ZeroShotInbetween:
         net = m.eval_denoiser()
         fm = torch.ones(known.shape, dtype=torch.bool, device=dev)
         sampler = m._sampler(steps or self.task.sample_steps, "respaced")
-
         layout = FeatureLayout(self.spec.rotations, m.backbone.norm_mean.float(), m.backbone.norm_std.float(),
                                keep=(self.spec.root_velocity,))
         strength = self.task.strength
+        # the window's preparation is the same for every draw: only the chains differ
         init = None
         if strength < 1.0:
-            init = m.backbone.normalize(interpolation_guess(faced, known, self.skeleton, self.native_meta["fps"])).float()
-        out = inpaint(lambda x_t, t, c: net(x_t, t, fm, None), sampler, KnownFrames(x, known), post, layout=layout,
-                      step0=self.step0, generator=generator, strength=strength, init=init)
-        out = unface(m.backbone.denormalize(out).double(), self.skeleton, facing)
-        out = torch.where(known[..., None], raw, out)
-        return integrated_gap_roots(out, known, self.skeleton, self.native_meta["fps"])
+            init = m.backbone.normalize(interpolation_guess(faced, known, self.skeleton, fps)).float()
+        draws = []
+        for _ in range(self.task.samples):
+            out = inpaint(lambda x_t, t, c: net(x_t, t, fm, None), sampler, KnownFrames(x, known), post,
+                          layout=layout, step0=self.step0, generator=generator, strength=strength, init=init)
+            out = unface(m.backbone.denormalize(out).double(), self.skeleton, facing)
+            draws.append(integrated_gap_roots(torch.where(known[..., None], raw, out), known, self.skeleton, fps))
+        out = draws[0] if len(draws) == 1 else mean_motion(torch.stack(draws), known, self.skeleton, fps)
+        return meet_gap_borders(out, known, self.skeleton, fps, self.task.blend_s)
 
 
 def gap_spans(known: torch.Tensor) -> list[range]:
