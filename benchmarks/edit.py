@@ -13,7 +13,10 @@ whole clip but its first and last 8 frames, with a prompt that asks for another 
 (``TEXT_CASES``: a raised hand made to wave, a wave made a raised hand, and a wave on a walk); the shared
 recognition classifier (`mofusion.evaluation.recognition`, the text benchmark's evaluator) scores how
 often it recognises the prompt's content in the edited clips against the unedited ones. Guidance 0 is
-the same edit without the prompt: what re-synthesis alone does to the content.
+the same edit without the prompt: what re-synthesis alone does to the content; with it in ``--guidance``,
+a second table pairs each scale's edits with those at w = 0 (the prompt's own effect). A third gives the
+measure's ceiling: the real part of the prompt's content (the same style's clip of the take) transplanted.
+``--ckpt`` may also be a text-to-motion fine-tuning on the canonical skeleton (stronger text conditioning).
 
 Usage: python benchmarks/edit.py --ckpt PRETRAIN_CKPT [--limit 10] [--per-content 1] [--steps 50]
        [--blend-s 0,0.5] [--parts "left arm,legs"] [--text-case --guidance 0,8] [--take 006|005]
@@ -84,9 +87,16 @@ def near_jump(P: np.ndarray, edges: list[int], fps: float, k: int = 8) -> float:
                           for e in edges]))
 
 
+def part_speed(P: np.ndarray, a: int, b: int, fps: float) -> float:
+    """Mean over frames a..b and joints of |P[f] - P[f - 1]| fps (m/s): how much a part moves (an edit that
+    averages over what the part could do moves less than the truth)."""
+    return float((np.linalg.norm(np.diff(P[a - 1: b + 1], axis=0), axis=-1) * fps).mean())
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--ckpt", required=True, help="a pretraining checkpoint")
+    ap.add_argument("--ckpt", required=True,
+                    help="a pretraining checkpoint, or a text-to-motion fine-tuning on the canonical skeleton")
     ap.add_argument("--limit", type=int, default=10, help="contents (one clip each, times --per-content)")
     ap.add_argument("--per-content", type=int, default=1, help="styles per content (1-7)")
     ap.add_argument("--frames", default="30-90", help="the hidden range (30 fps frames, inclusive)")
@@ -105,8 +115,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     from mofusion.data.source import default_data_root
     from mofusion.formats.bvh_motion import load_bvh
-    from mofusion.run.edit import edit_motion
-    from mofusion.stages.checkpoint import load_stage
+    from mofusion.run.edit import edit_motion, load_edit_module
     from mofusion.tasks.edit import select_joints
     from mofusion.utils.io import write_table_and_json
 
@@ -117,7 +126,7 @@ def main(argv=None) -> int:
     # --per-content K takes K styles of each content (turning with it), for tighter intervals
     files = [every[k * 7 + (k + i) % 7] for i in range(args.per_content) for k in range(len(every) // 7)]
     files = sorted(files[: args.limit * args.per_content])
-    module = load_stage(args.ckpt, expect="pretrain", hint="zero-shot editing uses a pretraining checkpoint")
+    module = load_edit_module(args.ckpt)
     a, b = (int(v) for v in args.frames.split("-"))
     t0 = time.perf_counter()
     from mofusion.run.edit import BLEND_S, EDIT_GUIDANCE
@@ -133,7 +142,7 @@ def main(argv=None) -> int:
              if p in args.parts.split(",")}
     skipped: list[str] = []
     res: dict = {p: {"edit_cm": [], "interp_cm": [], "edit_jump": [], "truth_jump": [], "interp_jump": [],
-                     "edit_near": [], "truth_near": []} for p in parts}
+                     "edit_near": [], "truth_near": [], "edit_speed": [], "truth_speed": []} for p in parts}
     for f in files:
         truth = load_bvh(f)
         if truth.num_frames < b + 3:
@@ -161,14 +170,17 @@ def main(argv=None) -> int:
             r["truth_jump"].append(edge_jump(P_t[:, moved], edges, truth.fps))
             r["edit_near"].append(near_jump(P_e[:, moved], edges, truth.fps))
             r["truth_near"].append(near_jump(P_t[:, moved], edges, truth.fps))
+            # how much the re-synthesised part moves: its joints' mean speed over the hidden frames (m/s)
+            r["edit_speed"].append(part_speed(P_e[:, moved], a, b, truth.fps))
+            r["truth_speed"].append(part_speed(P_t[:, moved], a, b, truth.fps))
         print(f"{f.stem}: done ({time.perf_counter() - t0:.0f} s)")
     rng = np.random.default_rng(0)
     lines = [f"Bandai-Namco dataset-2 take {args.take}, {len(files) - len(skipped)} clips ({args.per_content} per content; {len(skipped)} "
              f"shorter than the range skipped), native skeleton; parts hidden over frames {a}-{b} "
              f"at 30 fps; {args.ckpt}, {args.post}, {args.steps} steps.", "",
              "| part | edit error (cm) | interp error (cm) | reduction [95% CI] | edge jump edit / truth | interp / truth "
-             "| largest jump within 8 frames of the edges, edit / truth |",
-             "| --- | --- | --- | --- | --- | --- | --- |"]
+             "| largest jump within 8 frames of the edges, edit / truth | speed edit / truth |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- |"]
     summary: dict = {"clips": [f.stem for f in files if f.stem not in skipped], "skipped": skipped, "per_clip": res}
     for pname, r in res.items():
         e, i = np.array(r["edit_cm"]), np.array(r["interp_cm"])
@@ -181,11 +193,12 @@ def main(argv=None) -> int:
         jr = np.mean(r["edit_jump"]) / np.mean(r["truth_jump"])
         ji = np.mean(r["interp_jump"]) / np.mean(r["truth_jump"])
         jn = np.mean(r["edit_near"]) / np.mean(r["truth_near"])
+        sp = np.mean(r["edit_speed"]) / np.mean(r["truth_speed"])
         summary[pname] = {"edit_cm": float(e.mean()), "interp_cm": float(i.mean()),
                           "reduction": float(1 - e.mean() / i.mean()), "reduction_ci": [float(lo), float(hi)],
-                          "jump_ratio": float(jr), "interp_jump_ratio": float(ji), "near_jump_ratio": float(jn)}
+                          "jump_ratio": float(jr), "interp_jump_ratio": float(ji), "near_jump_ratio": float(jn), "speed_ratio": float(sp)}
         lines.append(f"| {pname} | {e.mean():.2f} | {i.mean():.2f} | {1 - e.mean() / i.mean():+.0%} [{lo:+.0%}, {hi:+.0%}] "
-                     f"| {jr:.2f} | {ji:.2f} | {jn:.2f} |")
+                     f"| {jr:.2f} | {ji:.2f} | {jn:.2f} | {sp:.2f} |")
     if args.text_case:
         from mofusion.data.sources.bandai import sentence
         from mofusion.evaluation import recognition as R
@@ -214,6 +227,29 @@ def main(argv=None) -> int:
             clips = [(f, load_bvh(f)) for f in files_]
             cases.append((base, part, want, [f for f, _ in clips], [m for _, m in clips],
                           [float(says(m) == want) for _, m in clips]))
+        # the measure's ceiling: each clip with the part's local rotations of the real clip of the prompt's content
+        # (same style, same take) pasted over the same frames, both cropped to the shorter; what a perfect
+        # edit of the part alone could reach, the rest of the body left as it was
+        lines_t = ["", "The ceiling: the part's real motion of the prompt's content (same style and take) transplanted "
+                   "onto each clip over the same frames, cropped to the shorter clip.", "",
+                   "| case | clips | prompt's content, transplanted | unedited |", "| --- | --- | --- | --- |"]
+        summary["text_transplant"] = {}
+        for base, part, want, clips, motions, hits_u in cases:
+            hits_t = []
+            for f, mot in zip(clips, motions):
+                donor = root / "dataset-2" / "data" / f"dataset-2_{want}_{f.stem.split('_')[2]}_{args.take}.bvh"
+                if not donor.is_file():
+                    continue
+                d = load_bvh(donor)
+                n = min(mot.num_frames, d.num_frames)
+                sel, _ = select_joints(mot.skeleton, [part])
+                Rm = mot.rotations[:n].clone()
+                Rm[MARGIN: n - MARGIN, sel] = d.rotations[MARGIN: n - MARGIN, sel].to(Rm.dtype)
+                hits_t.append(float(says(type(mot)(mot.skeleton, Rm, mot.translations[:n].clone(), fps=mot.fps)) == want))
+            if hits_t:
+                summary["text_transplant"][f"{base} -> {want}"] = {"transplanted": float(np.mean(hits_t)), "hits": hits_t}
+                lines_t.append(f"| {base} -> {want} | {len(hits_t)} | {np.mean(hits_t):.0%} | {np.mean(hits_u):.0%} |")
+        by_w: dict[float, dict[str, np.ndarray]] = {}  # per scale, the pooled and named hits of the edited clips
         for w in [float(v) for v in str(EDIT_GUIDANCE if args.guidance is None else args.guidance).split(",") if v.strip()]:
             pooled_e, pooled_u, named_e, named_u = [], [], [], []
             for base, part, want, clips, motions, hits_u in cases:
@@ -242,6 +278,7 @@ def main(argv=None) -> int:
                 lines.append(f"| {w:g} | {base} ({len(clips)}) | {part} | {want} | {he.mean():.0%} | {hu.mean():.0%} "
                              f"| {he.mean() - hu.mean():+.0%} [{lo:+.0%}, {hi:+.0%}] |")
                 print(f"text {key}: {he.mean():.0%} edited, {hu.mean():.0%} unedited ({time.perf_counter() - t0:.0f} s)")
+            by_w[w] = {"all": np.array(pooled_e), "named (wave -> raise)": np.array(named_e)}
             for label, (e_, u_) in (("all", (pooled_e, pooled_u)), ("named (wave -> raise)", (named_e, named_u))):
                 he, hu = np.array(e_), np.array(u_)
                 if not len(he):
@@ -251,6 +288,25 @@ def main(argv=None) -> int:
                                                         "diff_ci": [lo, hi]}
                 lines.append(f"| {w:g} | {label} ({len(he)}) | | | {he.mean():.0%} | {hu.mean():.0%} | "
                              f"{he.mean() - hu.mean():+.0%} [{lo:+.0%}, {hi:+.0%}] |")
+        lines += lines_t
+        # the prompt's own effect: each scale's edits against the same edits without the prompt (w = 0), paired
+        # by clip, so what re-synthesis alone does to the content cancels
+        if 0.0 in by_w and len(by_w) > 1:
+            lines += ["", "The prompt's own effect: how often the classifier says the prompt's content in the edits with "
+                      "the prompt, against the same edits at w = 0 (the prompt ignored), paired by clip.", "",
+                      "| guidance | clips | with the prompt | w = 0 | difference [95% CI] |", "| --- | --- | --- | --- | --- |"]
+            for w, hits in by_w.items():
+                if w == 0.0:
+                    continue
+                for label, he in hits.items():
+                    h0 = by_w[0.0][label]
+                    if not len(he):
+                        continue
+                    lo, hi = _paired_ci(he, h0, rng, args.boots)
+                    summary["text"][f"w={w:g} minus w=0: {label}"] = {"with_prompt": float(he.mean()),
+                                                                      "w0": float(h0.mean()), "diff_ci": [lo, hi]}
+                    lines.append(f"| {w:g} | {label} ({len(he)}) | {he.mean():.0%} | {h0.mean():.0%} | "
+                                 f"{he.mean() - h0.mean():+.0%} [{lo:+.0%}, {hi:+.0%}] |")
     summary["seconds"] = time.perf_counter() - t0
     table = "\n".join(lines)
     print(table)

@@ -16,6 +16,10 @@ reference, so the round trip is exact). Steps:
    input's as read, copied, not re-decomposed. Unselected joints move in world space only below an
    edited joint (their parent chain changed), as in any rig.
 
+**Which checkpoint.** A pretraining checkpoint is the zero-shot path. A ``finetune_text2motion`` checkpoint
+made on the canonical skeleton (``adapter=none``) edits the same way, with its stronger text conditioning
+for ``--text``; neither was trained to edit (:func:`load_edit_module`).
+
 Clips of any length: the model sees the edited frames with up to ``context_s`` seconds on each side; the
 rest of the clip is copied.
 """
@@ -36,6 +40,28 @@ from mofusion.tasks.edit import BLEND_S, meet_borders
 #: the text guidance scale of ``mofusion edit``, chosen on Bandai-Namco's validation take 005
 #: (benchmarks/README.md, editing)
 EDIT_GUIDANCE = 8.0
+
+
+#: the stages that can edit: a pretraining checkpoint (the zero-shot path), or a text-to-motion fine-tuning
+#: on the canonical skeleton (no adapter), whose stronger text conditioning serves text-guided edits. Neither
+#: was trained to edit: the edit is per-feature in-painting either way.
+EDIT_STAGES = ("pretrain", "finetune_text2motion")
+
+
+def load_edit_module(ckpt: str):
+    """The stage module at ``ckpt`` that :func:`edit_motion` samples with: a pretraining checkpoint, or a
+    ``finetune_text2motion`` one made without an adapter (its model works on the canonical skeleton, which
+    editing reaches by retargeting). A text-to-motion fine-tuning with a skeleton adapter gets a one-line
+    error: its model's features are another skeleton's."""
+    from mofusion.stages.checkpoint import load_stage
+    from mofusion.stages.conditional import ConditionalFinetuneModule
+
+    module = load_stage(ckpt, expect=EDIT_STAGES,
+                        hint="editing uses a pretraining checkpoint, or a text-to-motion fine-tuning on the canonical skeleton")
+    if isinstance(module, ConditionalFinetuneModule) and module.adapter is not None:
+        raise MoFusionError(f"{ckpt}: a text-to-motion fine-tuning with a skeleton adapter; editing retargets to the "
+                            "canonical skeleton, so use one fine-tuned with adapter=none (data.skeleton=canonical)")
+    return module
 
 
 def parse_frames(spec: str, num_frames: int) -> range:
@@ -99,11 +125,10 @@ def edit_bvh(ckpt: str, bvh: str, joints: list[str], frames: str, out: str, text
     """Edit ``bvh`` (see the module docstring); returns a summary line."""
     from mofusion.formats.bvh import read_bvh, write_bvh
     from mofusion.formats.bvh_motion import motion_from_bvh, motion_to_bvh
-    from mofusion.stages.checkpoint import load_stage
     from mofusion.tasks.edit import select_joints
 
     t0 = time.perf_counter()
-    module = load_stage(ckpt, expect="pretrain", hint="zero-shot editing uses a pretraining checkpoint")
+    module = load_edit_module(ckpt)
     if text is not None and "text" not in module.encoders:
         raise MoFusionError(f"{ckpt}: trained without text (text.enabled=false); edit without --text")
     data = read_bvh(bvh)

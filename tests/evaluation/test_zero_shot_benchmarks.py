@@ -26,4 +26,16 @@ def test_edit_benchmark_reconstruction_rows(tmp_path, tiny_text_ckpt):
                                  "--root", str(root), "--out", str(out)]) == 0
     res = json.loads(out.with_suffix(".json").read_text())
     assert {"left arm", "legs"} <= set(res) and res["left arm"]["interp_cm"] > 0
+    assert res["left arm"]["speed_ratio"] > 0 and len(res["per_clip"]["legs"]["edit_speed"]) == len(res["clips"])
     assert "| left arm |" in out.read_text()
+
+
+def test_part_speed_is_the_mean_joint_speed_over_the_range():
+    import numpy as np
+
+    part_speed = _script("edit").part_speed
+    t = np.arange(20.0)[:, None, None]
+    P = np.concatenate([t * np.array([0.1, 0.0, 0.0]), t * np.array([0.0, 0.3, 0.4])], 1)  # (20, 2, 3) per frame
+    assert np.isclose(part_speed(P, 5, 9, 30.0), (0.1 + 0.5) / 2 * 30.0)
+    P[7:] += np.array([1.0, 0.0, 0.0])  # a jump inside the range counts; one outside it would not
+    assert part_speed(P, 5, 9, 30.0) > (0.1 + 0.5) / 2 * 30.0 and np.isclose(part_speed(P, 10, 15, 30.0), 9.0)

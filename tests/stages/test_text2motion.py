@@ -51,6 +51,13 @@ def test_text2motion_finetunes_resumes_and_loads(tmp_path, capsys):
         seen = world_by_name(b)
         assert max(np.abs(seen[n] - z["positions"][:, k]).max() for k, n in enumerate(canonical_skeleton().joint_names)) < 1e-4
     assert len(list(out.glob("*.bvh"))) == 2
+    # a text-to-motion fine-tuning on the canonical skeleton also edits with its prompt (mofusion edit): the
+    # unselected joints' channels are the input's, read back by joint name
+    src, edited = sorted(out.glob("*.bvh"))[0], tmp_path / "edited.bvh"
+    assert main(["edit", "--ckpt", str(run / "checkpoints" / "last.ckpt"), "--bvh", str(src), "--joints", "left_arm",
+                 "--frames", "3-15", "--text", "a person waves", "--steps", "3", "--out", str(edited)]) == 0
+    before, after = world_by_name(src), world_by_name(edited)
+    assert np.allclose(before["R_hip"], after["R_hip"], atol=1e-4) and not np.allclose(before["L_wrist"], after["L_wrist"])
     with pytest.raises(ConfigError, match="a finetune_text2motion checkpoint; expected pretrain"):
         read_checkpoint(run / "checkpoints" / "last.ckpt", expect="pretrain")
     assert main(["finetune", "experiment=finetune_text2motion", "init_from=" + str(tmp_path / "none.ckpt")]) == 2
@@ -99,6 +106,11 @@ def test_text2motion_on_a_native_skeleton_through_the_warmed_up_adapter(tmp_path
     assert m.adapter is not None and m.skeleton.num_joints == 22 and m.skeleton.joint_names[0] == "Hips"
     assert not torch.equal(m.adapter.rest_offset, warmed.adapter.rest_offset)  # it trained on from the warm-up
     assert torch.equal(m.native_mean, m.adapter.src_mean)  # the data's own statistics
+    from mofusion.errors import MoFusionError
+    from mofusion.run.edit import load_edit_module
+
+    with pytest.raises(MoFusionError, match="with a skeleton adapter; editing retargets"):
+        load_edit_module(str(ck))  # its model's features are the native skeleton's, not the canonical one
     out = tmp_path / "gen"
     assert main(["generate", "--ckpt", str(ck), "--text", "a person walks forward", "--num", "1", "--seconds",
                  "1.5", "--steps", "2", "--out", str(out), "--no-progress"]) == 0
