@@ -29,6 +29,9 @@ def main(argv=None) -> int:
     ap.add_argument("--limit", type=int, default=None, help="at most this many test and validation clips (tests)")
     ap.add_argument("--compose", action="store_true",
                     help="composed guidance: sample each prompt from its content alone and its style alone")
+    ap.add_argument("--contrast", default="0",
+                    help="contrast guidance's scales, comma-separated, swept with --guidance on validation (0: plain "
+                    "guidance): each prompt also guided away from its style alone")
     ap.add_argument("--boots", type=int, default=200)
     ap.add_argument("--cache-dir", default=None, help="prepared-corpus cache")
     ap.add_argument("--classifier-cache", default=None)
@@ -53,13 +56,14 @@ def main(argv=None) -> int:
         ckpts[label] = path
     try:
         guidance = [float(x) for x in args.guidance.split(",") if x.strip()]
+        contrast = [float(x) for x in args.contrast.split(",") if x.strip()] or [0.0]
         loggers = benchmark_loggers(args.loggers, args.log_dir, f"text_recognition-{args.split}")
     except ValueError as e:
         raise SystemExit(f"{e}") from None
     cls = R.ClassifierConfig() if args.classifier_steps is None else replace(R.ClassifierConfig(), steps=args.classifier_steps)
     opts = tb.BenchmarkOptions(k=args.k, steps=args.steps, guidance=guidance, boots=args.boots, classifier=cls,
                                cache_dir=args.cache_dir, classifier_cache=args.classifier_cache, limit=args.limit,
-                               compose=args.compose)
+                               compose=args.compose, contrast=contrast)
     results = tb.recognition_benchmark(args.split, ckpts, opts)
     table = tb.markdown(results)
     print(table)

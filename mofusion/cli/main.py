@@ -311,6 +311,8 @@ def _cmd_generate(args) -> int:
         raise MoFusionError(f"--music {args.music}: no such audio file")
     if not math.isfinite(args.guidance):
         raise MoFusionError(f"--guidance {args.guidance}: must be a finite number")
+    if not math.isfinite(args.contrast):
+        raise MoFusionError(f"--contrast {args.contrast}: must be a finite number")
     if not Path(args.ckpt).exists():
         raise MoFusionError(f"--ckpt {args.ckpt}: no such checkpoint")
     if args.gamma is not None and not (args.gamma >= 0):
@@ -318,7 +320,8 @@ def _cmd_generate(args) -> int:
     paths, per_clip = generate(args.ckpt, prompts, args.seconds, args.num, args.guidance, args.steps,
                                Path(args.out), seed=args.seed, progress=not args.no_progress, music=args.music,
                                fine_prompts=list(args.text_fine or []), gamma=args.gamma,
-                               window_seconds=args.window_seconds, overlap_seconds=args.overlap_seconds)
+                               window_seconds=args.window_seconds, overlap_seconds=args.overlap_seconds,
+                               contrast_prompts=list(args.text_contrast or []), contrast=args.contrast)
     length = "the whole song" if args.seconds is None and args.music else f"{args.seconds or 4.0:g} s"
     what = f"{len(prompts)} prompts x {args.num}" if prompts else f"{args.num} clips"
     music = f", music {args.music}" if args.music else ""
@@ -552,6 +555,10 @@ def build_parser() -> argparse.ArgumentParser:
     gen.add_argument("--gamma", type=float, default=None,
                      help="alternating control: the coarse signal (--text) with probability (t/T)^gamma at step t, "
                      "else the fine one (--text-fine or --music); 0: coarse only, inf: fine only")
+    gen.add_argument("--text-contrast", action="append", default=None,
+                     help="contrast guidance: also guide away from this prompt (one, or one per --text), e.g. the "
+                     "prompt's style alone to stress its action: x0_u + w (x0_c - x0_u) + lambda (x0_c - x0_n)")
+    gen.add_argument("--contrast", type=float, default=1.0, help="lambda of --text-contrast")
     gen.add_argument("--window-seconds", type=float, default=None,
                      help="longer clips go in overlapping windows of this length, each in-painted from the last")
     gen.add_argument("--overlap-seconds", type=float, default=1.0, help="the in-painted overlap of --window-seconds")

@@ -210,10 +210,12 @@ class ModelMethod:
     there). Queries are grouped by length, one batch per length."""
 
     def __init__(self, ckpt, guidance: float = 1.0, steps: int | None = 20, batch: int = 512,
-                 bf16: bool | None = None, parts_of=None):
+                 bf16: bool | None = None, parts_of=None, contrast_of=None, contrast: float = 0.0):
         """``ckpt``: a checkpoint path, or a stage module already loaded (several scales share one).
         ``parts_of``: prompt -> its parts (e.g. the action alone and the style alone): composed guidance
-        (:meth:`CanonicalSampling.sample`'s ``text_parts``) instead of guidance on the whole prompt."""
+        (:meth:`CanonicalSampling.sample`'s ``text_parts``) instead of guidance on the whole prompt.
+        ``contrast_of``: prompt -> its contrast prompt (e.g. its style alone), with scale ``contrast``: contrast
+        guidance (:meth:`CanonicalSampling.sample`'s ``text_contrast``)."""
         from mofusion.stages.checkpoint import load_stage
         from mofusion.utils.hardware import bf16_is_fast
 
@@ -230,6 +232,7 @@ class ModelMethod:
         self.plan = None
         self.guidance, self.steps, self.batch = float(guidance), steps, int(batch)
         self.parts_of = parts_of
+        self.contrast_of, self.contrast = contrast_of, float(contrast)
         self.fps = float(self.module.meta["fps"])
         self.bf16 = bf16_is_fast("cpu")[0] if bf16 is None else bool(bf16)
 
@@ -248,6 +251,8 @@ class ModelMethod:
                     kw = {"text_parts": [[sp[k] for sp in split] for k in range(len(split[0]))]}
                 else:
                     kw = {"text": prompts}
+                    if self.contrast_of is not None and self.contrast != 0.0 and self.guidance != 0.0:
+                        kw.update(text_contrast=[self.contrast_of(p) for p in prompts], contrast=self.contrast)
                 with torch.autocast("cpu", dtype=torch.bfloat16, enabled=self.bf16):
                     x = self.module.sample(len(part), int(L), steps=self.steps, generator=g, guidance=self.guidance,
                                            **kw)

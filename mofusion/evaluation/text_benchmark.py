@@ -41,6 +41,14 @@ class BenchmarkOptions:
     #: composed guidance: each prompt sampled from its content alone and its style alone (Bandai-Namco's
     #: sentences of one label), ``x0_u + w sum (x0_part - x0_u)``, in place of guidance on the whole prompt
     compose: bool = False
+    #: contrast guidance's scales, swept with ``guidance`` on validation (0: plain guidance): each prompt guided
+    #: away from its style alone, ``x0_u + w (x0_c - x0_u) + lambda (x0_c - x0_style)``
+    contrast: list[float] = field(default_factory=lambda: [0.0])
+
+
+def row_name(label: str, w: float, contrast: float = 0.0) -> str:
+    """A checkpoint's row at guidance ``w`` and contrast scale ``contrast`` (omitted when 0)."""
+    return f"{label} w={w:g}" + (f" c={contrast:g}" if contrast else "")
 
 
 def from_fixed_rate(method, fps: float = t2m.GEN_FPS):
@@ -84,42 +92,55 @@ def recognition_benchmark(split: str, checkpoints: dict[str, str], opts: Benchma
 
         labels = {c.text: (c.content, c.style) for cl in data.values() for c in cl}
         parts_of = lambda p: [sentence(labels[p][0], None), sentence(None, labels[p][1])]  # noqa: E731
+    contrast_of = None
+    if any(opts.contrast):
+        from mofusion.data.sources.bandai import sentence
+
+        styles = {c.text: c.style for cl in data.values() for c in cl}
+        contrast_of = lambda p: sentence(None, styles[p])  # noqa: E731  (the prompt's style alone)
     embed = t2m.text_embedder()
     methods = {"mean motion": from_fixed_rate(t2m.MeanMotion(_as_text_clips(train), skel)),
                "retrieval": R.RetrievalMethod(train, embed)}
     sweep: dict[str, dict] = {}
     chosen: dict[str, float] = {}
+    chosen_contrast: dict[str, float] = {}
     for label, path in checkpoints.items():
         path = load_stage(path, expect=("pretrain", "finetune_text2motion"),
                           hint="text benchmarks need a text-trained checkpoint")  # loaded once, every scale
         val_rows = {}
-        for w in opts.guidance:
-            m = t2m.ModelMethod(path, w, opts.steps, parts_of=parts_of)
+        grid = [(w, c) for w in opts.guidance for c in opts.contrast]
+        for w, c in grid:
+            m = t2m.ModelMethod(path, w, opts.steps, parts_of=parts_of, contrast_of=contrast_of, contrast=c)
             rows, _ = R.evaluate_rows(recognizer, val, {"m": m}, opts.k, opts.max_seconds, seed=opts.seed + 7,
                                       boots=0)
-            val_rows[w] = rows["m"]
-            log(f"  {label} validation w={w:g}: content {rows['m']['content_acc']:.1%}, "
+            val_rows[(w, c)] = rows["m"]
+            log(f"  {row_name(label, w, c)} validation: content {rows['m']['content_acc']:.1%}, "
                 f"style {rows['m']['style_acc']:.1%}")
-        chosen[label] = max(opts.guidance, key=lambda w: val_rows[w]["content_acc"] + val_rows[w]["style_acc"])
-        sweep[label] = {str(w): {k: v for k, v in r.items() if not k.endswith("_ci")} for w, r in val_rows.items()}
-        for w in [0.0, *opts.guidance]:
-            methods[f"{label} w={w:g}"] = t2m.ModelMethod(path, w, opts.steps, parts_of=parts_of)
+        chosen[label], chosen_contrast[label] = max(
+            grid, key=lambda wc: val_rows[wc]["content_acc"] + val_rows[wc]["style_acc"])
+        sweep[label] = {row_name("", w, c).strip(): {k: v for k, v in r.items() if not k.endswith("_ci")}
+                        for (w, c), r in val_rows.items()}
+        methods[row_name(label, 0.0)] = t2m.ModelMethod(path, 0.0, opts.steps)
+        for w, c in grid:
+            methods[row_name(label, w, c)] = t2m.ModelMethod(path, w, opts.steps, parts_of=parts_of,
+                                                             contrast_of=contrast_of, contrast=c)
     rows, scored = R.evaluate_rows(recognizer, test, methods, opts.k, opts.max_seconds, seed=opts.seed,
                                    boots=opts.boots)
     truth_c = np.array([c.content for c in test])
     truth_s = np.array([c.style for c in test])
-    diffs = {label: R.paired_difference(scored[f"{label} w={chosen[label]:g}"], scored[f"{label} w=0"], truth_c,
-                                        truth_s, seed=opts.seed)
+    diffs = {label: R.paired_difference(scored[row_name(label, chosen[label], chosen_contrast[label])],
+                                        scored[row_name(label, 0.0)], truth_c, truth_s, seed=opts.seed)
              for label in checkpoints}
     real = rows["real"]
     for label in checkpoints:
-        r = rows[f"{label} w={chosen[label]:g}"]
+        r = rows[row_name(label, chosen[label], chosen_contrast[label])]
         r["content_of_real"] = r["content_acc"] / max(real["content_acc"], 1e-9)
         r["style_of_real"] = r["style_acc"] / max(real["style_acc"], 1e-9)
     return {"split": split, "test_clips": len(test), "val_clips": len(val), "dropped_seen": dropped,
             "samples_per_clip": opts.k, "steps": opts.steps, "evaluator": recognizer.meta,
             "chance": {"content": 1 / len(recognizer.scored_contents), "style": 1 / len(recognizer.scored_styles)},
-            "rows": rows, "validation": sweep, "chosen": chosen, "vs_unconditioned": diffs,
+            "rows": rows, "validation": sweep, "chosen": chosen, "chosen_contrast": chosen_contrast,
+            "vs_unconditioned": diffs,
             "seconds": time.perf_counter() - t0}
 
 
@@ -136,15 +157,15 @@ def markdown(results: dict) -> str:
     """The rows, the chosen scales and the differences against w = 0, as markdown."""
     rows = dict(results["rows"])
     for label, w in results["chosen"].items():
-        key = f"{label} w={w:g}"
+        key = row_name(label, w, results["chosen_contrast"][label])
         rows = {(f"{k} (chosen)" if k == key else k): v for k, v in rows.items()}
     ch = results["chance"]
     lines = [f"Split `{results['split']}`: {results['test_clips']} test clips x {results['samples_per_clip']} samples, "
              f"{results['steps']} sampling steps.", "", R.markdown(rows, (ch["content"], ch["style"]))]
     for label, d in results["vs_unconditioned"].items():
-        w = results["chosen"][label]
-        r = results["rows"][f"{label} w={w:g}"]
-        lines.append(f"{label}: w={w:g} chosen on validation; content {r['content_of_real']:.0%} and style "
+        w, c = results["chosen"][label], results["chosen_contrast"][label]
+        r = results["rows"][row_name(label, w, c)]
+        lines.append(f"{label}: {row_name('', w, c).strip()} chosen on validation; content {r['content_of_real']:.0%} and style "
                      f"{r['style_of_real']:.0%} of the real clips' accuracy; minus w=0: content "
                      f"{d['content']['diff']:+.1%} [{d['content']['ci'][0]:+.1%}, {d['content']['ci'][1]:+.1%}], "
                      f"style {d['style']['diff']:+.1%} [{d['style']['ci'][0]:+.1%}, {d['style']['ci'][1]:+.1%}].")

@@ -103,14 +103,17 @@ def prompt_slug(prompt: str, k: int) -> str:
 def generate(ckpt: str, prompts: list[str], seconds: float | None, num: int, guidance: float, steps: int | None,
              out: Path, seed: int = 0, progress: bool = True, music: str | None = None,
              fine_prompts: list[str] | None = None, gamma: float | None = None,
-             window_seconds: float | None = None, overlap_seconds: float = 1.0) -> tuple[list[Path], float]:
+             window_seconds: float | None = None, overlap_seconds: float = 1.0,
+             contrast_prompts: list[str] | None = None, contrast: float = 1.0) -> tuple[list[Path], float]:
     """``mofusion generate``: ``num`` clips per prompt (or ``num`` clips of the song alone), ``seconds`` long
     (None with ``music``: the whole song, in one window), from a text- and / or music-trained pretraining
     or a text-to-motion or music-to-dance checkpoint, in one batch; returns (BVH paths, seconds of wall time per clip).
 
     ``gamma``: alternating control, the prompts coarse and the fine signal ``fine_prompts`` (one, or one
     per prompt) or else the music. ``window_seconds``: longer clips go in overlapping windows of that length,
-    each in-painted from the previous one's last ``overlap_seconds``."""
+    each in-painted from the previous one's last ``overlap_seconds``. ``contrast_prompts`` (one, or one per
+    prompt): contrast guidance away from them with scale ``contrast``
+    (:meth:`~mofusion.stages.common.CanonicalSampling.sample`'s ``text_contrast``)."""
     if window_seconds is not None and gamma is not None:
         raise MoFusionError("--window-seconds and --gamma do not combine yet: pick one")
     if gamma is not None and not prompts:
@@ -123,6 +126,15 @@ def generate(ckpt: str, prompts: list[str], seconds: float | None, num: int, gui
         raise MoFusionError(f"{len(fine_prompts)} --text-fine prompts for {len(prompts)} prompts: give one, or one each")
     if not prompts and not music:
         raise MoFusionError("no prompt: give --text \"a person walks\", --text-file FILE or --music SONG")
+    if contrast_prompts:
+        if not prompts or music or gamma is not None or window_seconds is not None:
+            raise MoFusionError("--text-contrast guides --text away from another prompt: give --text, without "
+                                "--music, --gamma or --window-seconds")
+        if len(contrast_prompts) not in (1, len(prompts)):
+            raise MoFusionError(f"{len(contrast_prompts)} --text-contrast prompts for {len(prompts)} prompts: give one, "
+                                "or one each")
+        if any(not c.strip() for c in contrast_prompts):
+            raise MoFusionError("--text-contrast: an empty prompt")
     for i, p in enumerate(prompts):
         if not p.strip():
             raise MoFusionError(f"prompt {i + 1} is empty")
@@ -167,6 +179,9 @@ def generate(ckpt: str, prompts: list[str], seconds: float | None, num: int, gui
         else:  # text coarse, music fine
             mixing = {"fine_music": cond_music, "gamma": gamma, "alternation_seed": seed}
             cond_music = None
+    if contrast_prompts:
+        per = contrast_prompts * len(prompts) if len(contrast_prompts) == 1 else contrast_prompts
+        mixing = {"text_contrast": [c for c in per for _ in range(num)], "contrast": float(contrast)}
     if window_seconds is not None:
         w, o = int(round(window_seconds * fps)), int(round(overlap_seconds * fps))
         if not 0 < o < w:

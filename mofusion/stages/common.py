@@ -246,7 +246,8 @@ class CanonicalSampling:
                guidance: float = 1.0, music: tuple[torch.Tensor, torch.Tensor] | None = None,
                fine_text: list[str] | None = None, fine_music: tuple[torch.Tensor, torch.Tensor] | None = None,
                gamma: float | None = None, alternation_seed: int = 0, hooks_out: list | None = None,
-               normalized: bool = False, text_parts: list[list[str]] | None = None) -> torch.Tensor:
+               normalized: bool = False, text_parts: list[list[str]] | None = None,
+               text_contrast: list[str] | None = None, contrast: float = 0.0) -> torch.Tensor:
         """Samples, denormalised features (num, frames, D) of the stage's skeleton, with ``steps`` model calls
         (None: all T, ancestral); ``progress`` shows a bar of model calls.
 
@@ -266,7 +267,18 @@ class CanonicalSampling:
         num sentences, each a part of the prompt (e.g. its action alone, its style alone), mixed as
         ``x0_u + w sum_k (x0_k - x0_u)`` with one model call per part and one unconditional; it replaces
         ``text`` and does not combine with music or alternating control.
+
+        ``text_contrast`` (num sentences) with ``contrast`` = lambda: guidance towards ``text`` and away from a
+        contrast prompt n, ``x0_u + w (x0_c - x0_u) + lambda (x0_c - x0_n)`` (the negation of Composable
+        Diffusion, Liu et al. 2022, added to plain guidance). With n a prompt's style alone ("a person moves
+        in an elderly way") it stresses what the prompt says beyond its style: its action. lambda = 0 is
+        plain guidance; one model call more a step. It takes no music or alternating control.
         """
+        if text_contrast is not None:
+            if text is None or music is not None or gamma is not None or text_parts is not None:
+                raise ConfigError("contrast guidance (text_contrast) needs text, and takes no music, gamma or text_parts")
+            if len(text_contrast) != num:
+                raise ValueError(f"{len(text_contrast)} contrast sentences for {num} samples")
         if text_parts is not None:
             if text is not None or music is not None or gamma is not None:
                 raise ConfigError("composed guidance (text_parts) replaces text, and takes no music or gamma")
@@ -279,7 +291,13 @@ class CanonicalSampling:
         mask = torch.ones(num, frames, dtype=torch.bool, device=self.device)
         calls = len(s.default_steps())
         hooks = None
-        if gamma is None:
+        if text_contrast is not None and contrast != 0.0:
+            cond, neg = self._tokens(num, text, None), self._tokens(num, text_contrast, None)
+
+            def model(x, t, c):
+                u, f = net(x, t, mask, None), net(x, t, mask, cond)
+                return u + guidance * (f - u) + contrast * (f - net(x, t, mask, neg))
+        elif gamma is None:
             cond_net = self._guided(net, num, text, guidance, music)
             model = lambda x, t, c: cond_net(x, t, mask)  # noqa: E731
         else:

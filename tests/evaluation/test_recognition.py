@@ -109,11 +109,13 @@ def test_recognition_benchmark_end_to_end(tmp_path, text_ckpt):
     bench = _script("text_recognition")
     out = tmp_path / "rec.md"
     assert bench.main(["--split", "bandai_compositional", "--ckpt", f"tiny={text_ckpt}", "--k", "2", "--steps", "2",
-                       "--guidance", "1,2", "--classifier-steps", "3", "--limit", "3", "--boots", "5",
+                       "--guidance", "1,2", "--contrast", "0,1", "--classifier-steps", "3", "--limit", "3", "--boots", "5",
                        "--classifier-cache", str(tmp_path / "cls"), "--log-dir", str(tmp_path / "logs"),
                        "--out", str(out)]) == 0
     res = json.loads(out.with_suffix(".json").read_text())
-    assert set(res["rows"]) == {"real", "mean motion", "retrieval", "tiny w=0", "tiny w=1", "tiny w=2"}
+    assert set(res["rows"]) == {"real", "mean motion", "retrieval", "tiny w=0", "tiny w=1", "tiny w=2", "tiny w=1 c=1",
+                                "tiny w=2 c=1"}
+    assert set(res["validation"]["tiny"]) == {"w=1", "w=2", "w=1 c=1", "w=2 c=1"} and res["chosen_contrast"]["tiny"] in (0, 1)
     assert res["test_clips"] == 3 and res["rows"]["tiny w=1"]["samples"] == 6
     assert res["chance"] == {"content": 0.1, "style": pytest.approx(1 / 7)}
     assert res["chosen"]["tiny"] in (1.0, 2.0) and "(chosen)" in out.read_text()

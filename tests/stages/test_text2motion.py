@@ -51,6 +51,14 @@ def test_text2motion_finetunes_resumes_and_loads(tmp_path, capsys):
         seen = world_by_name(b)
         assert max(np.abs(seen[n] - z["positions"][:, k]).max() for k, n in enumerate(canonical_skeleton().joint_names)) < 1e-4
     assert len(list(out.glob("*.bvh"))) == 2
+    # contrast guidance from the command line: guided away from the prompt's style alone
+    assert main(["generate", "--ckpt", str(run / "checkpoints" / "last.ckpt"), "--text", "a person walks happily",
+                 "--text-contrast", "a person moves happily", "--contrast", "1.5", "--seconds", "1", "--steps", "2",
+                 "--out", str(tmp_path / "contrast"), "--no-progress"]) == 0
+    assert len(list((tmp_path / "contrast").glob("*.bvh"))) == 1
+    assert main(["generate", "--ckpt", str(run / "checkpoints" / "last.ckpt"), "--text", "a person walks",
+                 "--text-contrast", "", "--out", str(tmp_path / "x"), "--no-progress"]) == 2
+    assert "--text-contrast: an empty prompt" in capsys.readouterr().err
     # a text-to-motion fine-tuning on the canonical skeleton also edits with its prompt (mofusion edit): the
     # unselected joints' channels are the input's, read back by joint name
     src, edited = sorted(out.glob("*.bvh"))[0], tmp_path / "edited.bvh"
@@ -177,3 +185,42 @@ def test_composed_guidance_with_one_part_is_plain_guidance_and_parts_add(tiny_te
     torch.testing.assert_close(calls[0], u + 2.0 * ((ca - u) + (cb - u)), rtol=1e-5, atol=1e-5)
     with pytest.raises(ConfigError, match="replaces text"):
         run(text_parts=[a], text=a)
+
+
+def test_contrast_guidance_is_plain_guidance_at_zero_and_its_formula_otherwise(tiny_text_ckpt):
+    """x0_u + w (x0_c - x0_u) + lambda (x0_c - x0_n): lambda = 0, or a contrast prompt equal to the prompt,
+    is plain guidance exactly; otherwise the model call matches the formula built from single calls."""
+    m = load_stage(tiny_text_ckpt, expect="pretrain")
+    a, n = ["a person walks forward", "a person jumps"], ["a person moves slowly", "a person moves happily"]
+
+    def run(**kw):
+        return m.sample(2, 10, steps=3, generator=torch.Generator().manual_seed(0), normalized=True, **kw)
+
+    plain = run(text=a, guidance=2.5)
+    assert torch.equal(run(text=a, guidance=2.5, text_contrast=n, contrast=0.0), plain)
+    torch.testing.assert_close(run(text=a, guidance=2.5, text_contrast=a, contrast=1.5), plain, rtol=1e-5, atol=1e-5)
+    assert not torch.allclose(run(text=a, guidance=2.5, text_contrast=n, contrast=1.5), plain, atol=1e-4)
+    x = torch.randn(2, 10, m.backbone.feature_dim, generator=torch.Generator().manual_seed(1))
+    t = torch.full((2,), 50)
+    mask = torch.ones(2, 10, dtype=torch.bool)
+    net = m.eval_denoiser()
+    u, c, neg = net(x, t, mask, None), net(x, t, mask, m._tokens(2, a, None)), net(x, t, mask, m._tokens(2, n, None))
+    calls = []
+    import mofusion.stages.common as C
+
+    orig = C.model_call_progress
+
+    def spy(model, calls_, desc, progress):
+        calls.append(model(x, t, None))
+        return orig(model, calls_, desc, progress)
+
+    C.model_call_progress = spy
+    try:
+        run(text=a, guidance=2.0, text_contrast=n, contrast=1.5)
+    finally:
+        C.model_call_progress = orig
+    torch.testing.assert_close(calls[0], u + 2.0 * (c - u) + 1.5 * (c - neg), rtol=1e-5, atol=1e-5)
+    with pytest.raises(ConfigError, match="contrast guidance"):
+        run(text_contrast=n, contrast=1.0)
+    with pytest.raises(ValueError, match="1 contrast sentences for 2 samples"):
+        run(text=a, text_contrast=n[:1], contrast=1.0)
