@@ -151,6 +151,25 @@ def test_text2motion_on_a_native_skeleton_through_the_warmed_up_adapter(tmp_path
                                           f"init_from={plain / 'checkpoints' / 'last.ckpt'}", "run.name=bad2"]))
 
 
+def first_model_call(run, x, t, **kw):
+    """What the guided model that ``run(**kw)`` samples with returns for ``(x, t)``: the sampler's model is
+    caught where :func:`model_call_progress` wraps it."""
+    import mofusion.stages.common as C
+
+    calls, orig = [], C.model_call_progress
+
+    def spy(model, calls_, desc, progress):
+        calls.append(model(x, t, None))
+        return orig(model, calls_, desc, progress)
+
+    C.model_call_progress = spy
+    try:
+        run(**kw)
+    finally:
+        C.model_call_progress = orig
+    return calls[0]
+
+
 def test_composed_guidance_with_one_part_is_plain_guidance_and_parts_add(tiny_text_ckpt):
     """Composable Diffusion's conjunction: x0_u + w sum_k (x0_k - x0_u). One part is classifier-free
     guidance on it, exactly; two parts match the formula built from single-part calls."""
@@ -168,21 +187,8 @@ def test_composed_guidance_with_one_part_is_plain_guidance_and_parts_add(tiny_te
     net = m.eval_denoiser()
     u = net(x, t, mask, None)
     ca, cb = (net(x, t, mask, m._tokens(2, p, None)) for p in (a, b))
-    calls = []
-    import mofusion.stages.common as C
-
-    orig = C.model_call_progress
-
-    def spy(model, calls_, desc, progress):
-        calls.append(model(x, t, None))
-        return orig(model, calls_, desc, progress)
-
-    C.model_call_progress = spy
-    try:
-        run(text_parts=[a, b], guidance=2.0)
-    finally:
-        C.model_call_progress = orig
-    torch.testing.assert_close(calls[0], u + 2.0 * ((ca - u) + (cb - u)), rtol=1e-5, atol=1e-5)
+    first = first_model_call(run, x, t, text_parts=[a, b], guidance=2.0)
+    torch.testing.assert_close(first, u + 2.0 * ((ca - u) + (cb - u)), rtol=1e-5, atol=1e-5)
     with pytest.raises(ConfigError, match="replaces text"):
         run(text_parts=[a], text=a)
 
@@ -205,21 +211,8 @@ def test_contrast_guidance_is_plain_guidance_at_zero_and_its_formula_otherwise(t
     mask = torch.ones(2, 10, dtype=torch.bool)
     net = m.eval_denoiser()
     u, c, neg = net(x, t, mask, None), net(x, t, mask, m._tokens(2, a, None)), net(x, t, mask, m._tokens(2, n, None))
-    calls = []
-    import mofusion.stages.common as C
-
-    orig = C.model_call_progress
-
-    def spy(model, calls_, desc, progress):
-        calls.append(model(x, t, None))
-        return orig(model, calls_, desc, progress)
-
-    C.model_call_progress = spy
-    try:
-        run(text=a, guidance=2.0, text_contrast=n, contrast=1.5)
-    finally:
-        C.model_call_progress = orig
-    torch.testing.assert_close(calls[0], u + 2.0 * (c - u) + 1.5 * (c - neg), rtol=1e-5, atol=1e-5)
+    first = first_model_call(run, x, t, text=a, guidance=2.0, text_contrast=n, contrast=1.5)
+    torch.testing.assert_close(first, u + 2.0 * (c - u) + 1.5 * (c - neg), rtol=1e-5, atol=1e-5)
     with pytest.raises(ConfigError, match="contrast guidance"):
         run(text_contrast=n, contrast=1.0)
     with pytest.raises(ValueError, match="1 contrast sentences for 2 samples"):
