@@ -86,18 +86,14 @@ def recognition_benchmark(split: str, checkpoints: dict[str, str], opts: Benchma
         raise ValueError(f"split {split}: {len(test)} test and {len(val)} validation clips the evaluator never saw")
     log(f"{split}: {len(test)} test clips scored ({dropped} more the evaluator trained on are not), "
         f"{len(val)} validation, {len(train)} training clips for the baselines; evaluator {recognizer.meta['path']}")
-    parts_of = None
+    from mofusion.data.sources.bandai import sentence
+
+    labels = {c.text: (c.content, c.style) for cl in data.values() for c in cl}  # a prompt's own labels
+    parts_of = contrast_of = None
     if opts.compose:
-        from mofusion.data.sources.bandai import sentence
-
-        labels = {c.text: (c.content, c.style) for cl in data.values() for c in cl}
         parts_of = lambda p: [sentence(labels[p][0], None), sentence(None, labels[p][1])]  # noqa: E731
-    contrast_of = None
     if any(opts.contrast):
-        from mofusion.data.sources.bandai import sentence
-
-        styles = {c.text: c.style for cl in data.values() for c in cl}
-        contrast_of = lambda p: sentence(None, styles[p])  # noqa: E731  (the prompt's style alone)
+        contrast_of = lambda p: sentence(None, labels[p][1])  # noqa: E731  (the prompt's style alone)
     embed = t2m.text_embedder()
     methods = {"mean motion": from_fixed_rate(t2m.MeanMotion(_as_text_clips(train), skel)),
                "retrieval": R.RetrievalMethod(train, embed)}
