@@ -100,6 +100,16 @@ def prompt_slug(prompt: str, k: int) -> str:
     return f"{'_'.join(words) or 'prompt'}_{k:02d}"
 
 
+def per_prompt(flag: str, given: list[str] | None, prompts: list[str]) -> list[str] | None:
+    """A flag's prompts, one per ``prompts`` entry: one given serves them all; a count that is neither one nor
+    the prompts' gets a one-line error naming ``flag``. None or empty: None."""
+    if not given:
+        return None
+    if len(given) not in (1, len(prompts)):
+        raise MoFusionError(f"{len(given)} {flag} prompts for {len(prompts)} prompts: give one, or one each")
+    return list(given) * len(prompts) if len(given) == 1 else list(given)
+
+
 def generate(ckpt: str, prompts: list[str], seconds: float | None, num: int, guidance: float, steps: int | None,
              out: Path, seed: int = 0, progress: bool = True, music: str | None = None,
              fine_prompts: list[str] | None = None, gamma: float | None = None,
@@ -122,19 +132,16 @@ def generate(ckpt: str, prompts: list[str], seconds: float | None, num: int, gui
         raise MoFusionError("--gamma needs a fine signal: --text-fine \"...\" or --music SONG")
     if fine_prompts and gamma is None:
         raise MoFusionError("--text-fine is the fine signal of alternating control: give --gamma too")
-    if fine_prompts and len(fine_prompts) not in (1, len(prompts)):
-        raise MoFusionError(f"{len(fine_prompts)} --text-fine prompts for {len(prompts)} prompts: give one, or one each")
+    fine = per_prompt("--text-fine", fine_prompts, prompts)
     if not prompts and not music:
         raise MoFusionError("no prompt: give --text \"a person walks\", --text-file FILE or --music SONG")
     if contrast_prompts:
         if not prompts or music or gamma is not None or window_seconds is not None:
             raise MoFusionError("--text-contrast guides --text away from another prompt: give --text, without "
                                 "--music, --gamma or --window-seconds")
-        if len(contrast_prompts) not in (1, len(prompts)):
-            raise MoFusionError(f"{len(contrast_prompts)} --text-contrast prompts for {len(prompts)} prompts: give one, "
-                                "or one each")
         if any(not c.strip() for c in contrast_prompts):
             raise MoFusionError("--text-contrast: an empty prompt")
+    contrasts = per_prompt("--text-contrast", contrast_prompts, prompts)
     for i, p in enumerate(prompts):
         if not p.strip():
             raise MoFusionError(f"prompt {i + 1} is empty")
@@ -173,15 +180,13 @@ def generate(ckpt: str, prompts: list[str], seconds: float | None, num: int, gui
                       torch.from_numpy(window[1])[None].expand(n, -1).contiguous())
     mixing = {}
     if gamma is not None:
-        fine = fine_prompts * len(prompts) if fine_prompts and len(fine_prompts) == 1 else fine_prompts
         if fine:  # two texts: the music (if any) stays with the coarse one
             mixing = {"fine_text": [f for f in fine for _ in range(num)], "gamma": gamma, "alternation_seed": seed}
         else:  # text coarse, music fine
             mixing = {"fine_music": cond_music, "gamma": gamma, "alternation_seed": seed}
             cond_music = None
-    if contrast_prompts:
-        per = contrast_prompts * len(prompts) if len(contrast_prompts) == 1 else contrast_prompts
-        mixing = {"text_contrast": [c for c in per for _ in range(num)], "contrast": float(contrast)}
+    if contrasts:
+        mixing = {"text_contrast": [c for c in contrasts for _ in range(num)], "contrast": float(contrast)}
     if window_seconds is not None:
         w, o = int(round(window_seconds * fps)), int(round(overlap_seconds * fps))
         if not 0 < o < w:

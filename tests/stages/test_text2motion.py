@@ -52,10 +52,16 @@ def test_text2motion_finetunes_resumes_and_loads(tmp_path, capsys):
         assert max(np.abs(seen[n] - z["positions"][:, k]).max() for k, n in enumerate(canonical_skeleton().joint_names)) < 1e-4
     assert len(list(out.glob("*.bvh"))) == 2
     # contrast guidance from the command line: guided away from the prompt's style alone
-    assert main(["generate", "--ckpt", str(run / "checkpoints" / "last.ckpt"), "--text", "a person walks happily",
-                 "--text-contrast", "a person moves happily", "--contrast", "1.5", "--seconds", "1", "--steps", "2",
-                 "--out", str(tmp_path / "contrast"), "--no-progress"]) == 0
-    assert len(list((tmp_path / "contrast").glob("*.bvh"))) == 1
+    gen = ["generate", "--ckpt", str(run / "checkpoints" / "last.ckpt"), "--text", "a person walks happily",
+           "--seconds", "1", "--steps", "2", "--no-progress"]
+    assert main([*gen, "--text-contrast", "a person moves happily", "--contrast", "1.5", "--out",
+                 str(tmp_path / "contrast")]) == 0
+    assert main([*gen, "--out", str(tmp_path / "plain")]) == 0
+    (b,) = sorted((tmp_path / "contrast").glob("*.bvh"))
+    z, z_plain = np.load(b.with_suffix(".npz")), np.load(tmp_path / "plain" / b.with_suffix(".npz").name)
+    seen = world_by_name(b)  # the written file, read back by joint name, is the contrast-guided sample
+    assert max(np.abs(seen[n] - z["positions"][:, k]).max() for k, n in enumerate(canonical_skeleton().joint_names)) < 1e-4
+    assert not np.allclose(z["positions"], z_plain["positions"], atol=1e-3)  # the same seed, another guidance
     assert main(["generate", "--ckpt", str(run / "checkpoints" / "last.ckpt"), "--text", "a person walks",
                  "--text-contrast", "", "--out", str(tmp_path / "x"), "--no-progress"]) == 2
     assert "--text-contrast: an empty prompt" in capsys.readouterr().err
