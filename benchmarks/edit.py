@@ -10,7 +10,8 @@ of joint velocity across the edge frame, m/s) against the truth's own jump there
 
 **With text** (``--text-case``): clips of the take (every style of a content) get one arm edited over the
 whole clip but its first and last 8 frames, with a prompt that asks for another content of that arm
-(``TEXT_CASES``: a raised hand made to wave, a wave made a raised hand, and a wave on a walk); the shared
+(``TEXT_CASES``: a raised hand made to wave, a wave made a raised hand, a wave on a walk, and the other
+hand added or taken away; ``--cases`` for others); the shared
 recognition classifier (`mofusion.evaluation.recognition`, the text benchmark's evaluator) scores how
 often it recognises the prompt's content in the edited clips against the unedited ones. Guidance 0 is
 the same edit without the prompt: what re-synthesis alone does to the content; with it in ``--guidance``,
@@ -19,8 +20,8 @@ measure's ceiling: the real part of the prompt's content (the same style's clip 
 ``--ckpt`` may also be a text-to-motion fine-tuning on the canonical skeleton (stronger text conditioning).
 
 Usage: python benchmarks/edit.py --ckpt PRETRAIN_CKPT [--limit 10] [--per-content 1] [--steps 50]
-       [--blend-s 0,0.5] [--parts "left arm,legs"] [--text-case --guidance 0,8] [--take 006|005]
-       [--out outputs/edit.md]
+       [--blend-s 0,0.5] [--parts "left arm,legs"] [--text-case --guidance 0,8 [--cases "A:part:B;..."]]
+       [--take 006|005] [--out outputs/edit.md]
 """
 
 from __future__ import annotations
@@ -46,18 +47,50 @@ def slerp_part(m, joints: list[int], a: int, b: int):
     return type(m)(m.skeleton, R, m.translations.clone(), fps=m.fps, name=m.name)
 
 
-#: the text cases: (the clips' content, the part edited, the content the prompt asks for). The arm moves
-#: that tell these contents apart (a raised hand against a waving one), and the last, the issue's example,
-#: a wave on a walk, where the legs the edit keeps still walk.
+#: the text cases: (the clips' content, the part edited, the content the prompt asks for).
+#: * a raised hand made to wave and a wave made a raised hand (the arm's motion tells them apart), and the
+#:   issue's example, a wave on a walk, where the legs the edit keeps still walk: the rest of the body keeps
+#:   the clip's content, so re-synthesis alone already moves the classifier (stop 28);
+#: * the other hand added or taken away (one hand raised or waving made both, and back): the contents
+#:   differ in the edited arm alone, so the prompt, not the re-synthesis, has to make the difference.
 TEXT_CASES = [("raise-up-left-hand", "left_arm", "wave-left-hand"),
               ("raise-up-right-hand", "right_arm", "wave-right-hand"),
               ("wave-left-hand", "left_arm", "raise-up-left-hand"),
               ("wave-right-hand", "right_arm", "raise-up-right-hand"),
-              ("walk", "left_arm", "wave-left-hand")]
-#: the named cases of the issue's bar, pooled in their own row: a wave made a raised hand, with either hand;
-#: chosen on the validation take 005, the only cases whose edits the classifier told apart there
-#: (benchmarks/README.md, editing)
-NAMED = [("wave-left-hand", "left_arm", "raise-up-left-hand"), ("wave-right-hand", "right_arm", "raise-up-right-hand")]
+              ("walk", "left_arm", "wave-left-hand"),
+              ("raise-up-left-hand", "right_arm", "raise-up-both-hands"),
+              ("raise-up-right-hand", "left_arm", "raise-up-both-hands"),
+              ("wave-left-hand", "right_arm", "wave-both-hands"),
+              ("wave-right-hand", "left_arm", "wave-both-hands"),
+              ("raise-up-both-hands", "right_arm", "raise-up-left-hand"),
+              ("raise-up-both-hands", "left_arm", "raise-up-right-hand"),
+              ("wave-both-hands", "right_arm", "wave-left-hand"),
+              ("wave-both-hands", "left_arm", "wave-right-hand")]
+#: named groups of cases, each pooled in its own row, both chosen on the validation take 005
+#: (benchmarks/README.md, editing):
+#: * "wave -> raise" (stop 28): the only cases of the first kind whose edits the classifier told apart;
+#: * "the other hand added" (stop 29): the cases where the prompt's own effect (against w = 0) was largest
+#:   and the transplant ceiling 43-100%: the issue's bar is scored on these.
+NAMED = {"wave -> raise": [("wave-left-hand", "left_arm", "raise-up-left-hand"),
+                           ("wave-right-hand", "right_arm", "raise-up-right-hand")],
+         "the other hand added": [("raise-up-left-hand", "right_arm", "raise-up-both-hands"),
+                                  ("raise-up-right-hand", "left_arm", "raise-up-both-hands"),
+                                  ("wave-left-hand", "right_arm", "wave-both-hands"),
+                                  ("wave-right-hand", "left_arm", "wave-both-hands")]}
+
+
+def parse_cases(spec: str) -> list[tuple[str, str, str]]:
+    """``--cases``: 'content:part:prompt content' items, ';'-separated (contents of dataset-2, a part
+    :func:`~mofusion.tasks.edit.select_joints` knows)."""
+    out = []
+    for item in (v.strip() for v in spec.split(";")):
+        if not item:
+            continue
+        bits = item.split(":")
+        if len(bits) != 3 or not all(bits):
+            raise SystemExit(f"--cases: {item!r} is not 'content:part:prompt content'")
+        out.append(tuple(bits))
+    return out
 
 
 #: kept frames at each end of a text case's clip (30 fps)
@@ -106,6 +139,8 @@ def main(argv=None) -> int:
                     help="meet_borders' velocity blends to compare, seconds (0: position only; default BLEND_S)")
     ap.add_argument("--parts", default="left arm,legs", help="the reconstruction's parts (left arm, legs)")
     ap.add_argument("--text-case", action="store_true", help="also the text-guided case (needs the evaluator)")
+    ap.add_argument("--cases", default=None,
+                    help="text cases instead of TEXT_CASES: 'content:part:prompt content', ';'-separated")
     ap.add_argument("--guidance", default=None,
                     help="text cases' guidance scales, comma-separated (0: the edit without the prompt; default EDIT_GUIDANCE)")
     ap.add_argument("--take", default="006", help="the take scored (005: validation, to choose --guidance and --blend-s)")
@@ -222,8 +257,10 @@ def main(argv=None) -> int:
 
         # each case's clips, read and classified unedited once for every guidance scale
         cases = []
-        for base, part, want in TEXT_CASES:
+        for base, part, want in (TEXT_CASES if args.cases is None else parse_cases(args.cases)):
             files_ = sorted((root / "dataset-2" / "data").glob(f"dataset-2_{base}_*_{args.take}.bvh"))
+            if not files_:
+                raise SystemExit(f"text case {base!r}: no dataset-2 clip of take {args.take} under {root}")
             clips = [(f, load_bvh(f)) for f in files_]
             cases.append((base, part, want, [f for f, _ in clips], [m for _, m in clips],
                           [float(says(m) == want) for _, m in clips]))
@@ -251,7 +288,8 @@ def main(argv=None) -> int:
                 lines_t.append(f"| {base} -> {want} | {len(hits_t)} | {np.mean(hits_t):.0%} | {np.mean(hits_u):.0%} |")
         by_w: dict[float, dict[str, np.ndarray]] = {}  # per scale, the pooled and named hits of the edited clips
         for w in [float(v) for v in str(EDIT_GUIDANCE if args.guidance is None else args.guidance).split(",") if v.strip()]:
-            pooled_e, pooled_u, named_e, named_u = [], [], [], []
+            # the pooled hits per row label: every case, then each named group
+            pools: dict[str, tuple[list, list]] = {"all": ([], [])} | {f"named: {k}": ([], []) for k in NAMED}
             for base, part, want, clips, motions, hits_u in cases:
                 hits_e = []
                 for f, m in zip(clips, motions):
@@ -265,11 +303,10 @@ def main(argv=None) -> int:
                                      guidance=w if w > 0 else 1.0, steps=args.steps, postprocessor=args.post)
                     hits_e.append(float(says(ed) == want))
                 he, hu = np.array(hits_e), np.array(hits_u)
-                pooled_e += hits_e
-                pooled_u += hits_u
-                if (base, part, want) in NAMED:
-                    named_e += hits_e
-                    named_u += hits_u
+                for label, (e_, u_) in pools.items():
+                    if label == "all" or (base, part, want) in NAMED[label.removeprefix("named: ")]:
+                        e_ += hits_e
+                        u_ += hits_u
                 lo, hi = _paired_ci(he, hu, rng, args.boots)
                 key = f"w={w:g}: {base} -> {want}"
                 summary["text"][key] = {"part": part, "clips": [f.stem for f in clips], "edited": float(he.mean()),
@@ -278,8 +315,8 @@ def main(argv=None) -> int:
                 lines.append(f"| {w:g} | {base} ({len(clips)}) | {part} | {want} | {he.mean():.0%} | {hu.mean():.0%} "
                              f"| {he.mean() - hu.mean():+.0%} [{lo:+.0%}, {hi:+.0%}] |")
                 print(f"text {key}: {he.mean():.0%} edited, {hu.mean():.0%} unedited ({time.perf_counter() - t0:.0f} s)")
-            by_w[w] = {"all": np.array(pooled_e), "named (wave -> raise)": np.array(named_e)}
-            for label, (e_, u_) in (("all", (pooled_e, pooled_u)), ("named (wave -> raise)", (named_e, named_u))):
+            by_w[w] = {label: np.array(e_) for label, (e_, _) in pools.items()}
+            for label, (e_, u_) in pools.items():
                 he, hu = np.array(e_), np.array(u_)
                 if not len(he):
                     continue

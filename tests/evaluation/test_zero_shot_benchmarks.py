@@ -39,3 +39,24 @@ def test_part_speed_is_the_mean_joint_speed_over_the_range():
     assert np.isclose(part_speed(P, 5, 9, 30.0), (0.1 + 0.5) / 2 * 30.0)
     P[7:] += np.array([1.0, 0.0, 0.0])  # a jump inside the range counts; one outside it would not
     assert part_speed(P, 5, 9, 30.0) > (0.1 + 0.5) / 2 * 30.0 and np.isclose(part_speed(P, 10, 15, 30.0), 9.0)
+
+
+def test_text_cases_parse_and_name_real_contents_and_parts():
+    import pytest
+
+    from mofusion.formats.bvh_motion import load_bvh
+    from mofusion.tasks.edit import select_joints
+
+    edit = _script("edit")
+    assert edit.parse_cases(" walk:left_arm:wave-left-hand ;run:legs:walk;") == [
+        ("walk", "left_arm", "wave-left-hand"), ("run", "legs", "walk")]
+    for bad in ("walk:left_arm", "walk::run", "a:b:c:d"):
+        with pytest.raises(SystemExit, match="--cases"):
+            edit.parse_cases(bad)
+    # every named group is made of shipped cases; every case names a dataset-2 content and a part of its skeleton
+    assert all(c in edit.TEXT_CASES for group in edit.NAMED.values() for c in group)
+    data = shared_path("bandai-namco") / "dataset-2" / "data"
+    skel = load_bvh(next(data.glob("dataset-2_walk_*_006.bvh"))).skeleton
+    for base, part, want in edit.TEXT_CASES:
+        assert any(data.glob(f"dataset-2_{base}_*_006.bvh")) and any(data.glob(f"dataset-2_{want}_*_006.bvh"))
+        assert base != want and select_joints(skel, [part])[0]
