@@ -9,7 +9,8 @@ mofusion/evaluation/music_benchmark.py and benchmarks/README.md (music-to-dance)
 
 Usage: python benchmarks/music2dance.py --ckpt PATH [--k 4] [--guidance 1,2.5] [--steps 20]
        [--real-root ../shared/data/music] [--long-seconds 30 --window-seconds 8 --overlap-seconds 2]
-       [--mix-ckpt PATH --gammas 0.5,1,2,4 --mix-guidance 2.5] [--loggers csv] [--out outputs/music2dance.md]
+       [--synthetic-music clicks,band] [--mix-ckpt PATH --gammas 0.5,1,2,4 --mix-guidance 2.5] [--loggers csv]
+       [--out outputs/music2dance.md]
 """
 
 from __future__ import annotations
@@ -37,6 +38,9 @@ def main(argv=None) -> int:
     ap.add_argument("--long-seconds", type=float, default=30.0, help="length of the long-song join test (0: skip)")
     ap.add_argument("--window-seconds", type=float, default=8.0)
     ap.add_argument("--overlap-seconds", type=float, default=2.0)
+    ap.add_argument("--synthetic-music", default="clicks",
+                    help="held-out synthetic songs' styles, comma-separated (clicks, band); the first also makes "
+                         "the validation and long songs")
     ap.add_argument("--mix-ckpt", default=None, help="a text- and music-trained checkpoint for alternating control")
     ap.add_argument("--gammas", default="0.5,1,2,4")
     ap.add_argument("--mix-guidance", type=float, default=2.5)
@@ -65,17 +69,24 @@ def main(argv=None) -> int:
     try:
         loggers = benchmark_loggers(args.loggers, args.log_dir, "music2dance")
         guidance, gammas = tuple(_floats(args.guidance)), _floats(args.gammas)
+        music_styles = tuple(v.strip() for v in args.synthetic_music.split(",") if v.strip())
+        from mofusion.data.procedural import MUSIC_STYLES
+
+        if not music_styles or set(music_styles) - set(MUSIC_STYLES):
+            raise ValueError(f"--synthetic-music {args.synthetic_music!r}: valid styles are {list(MUSIC_STYLES)}")
     except ValueError as e:
         raise SystemExit(str(e)) from None
     opts = mb.MusicBenchmarkOptions(seconds=args.seconds, k=args.k, guidance=guidance, steps=args.steps,
-                                    reference=args.reference, real_root=real_root, boots=args.boots)
+                                    reference=args.reference, real_root=real_root, boots=args.boots,
+                                    synthetic_music=music_styles)
     results = mb.music_benchmark(args.ckpt, opts)
     parts = ["## Music-to-dance", "", mb.markdown(results)]
     if args.long_seconds > 0:
         if real_root:
             song = mb.shared_songs(real_root, args.long_seconds, opts.real_start)[0]
         else:
-            song = mb.synthetic_songs(mb.HELD_OUT_BPM[:1], mb.HELD_OUT_OFFSETS[:1], args.long_seconds, "long")[0]
+            song = mb.synthetic_songs(mb.HELD_OUT_BPM[:1], mb.HELD_OUT_OFFSETS[:1], args.long_seconds, "long",
+                                       music_styles[0])[0]
         j = mb.long_sequence_joins(args.ckpt, song, args.window_seconds, args.overlap_seconds, args.k, args.steps)
         results["long"] = j
         parts += ["## Long songs in windows", "",
@@ -97,12 +108,12 @@ def main(argv=None) -> int:
         contents, styles = recognizer.scored_contents, recognizer.scored_styles
         limit = args.mix_limit or len(contents)
         sampler = mb.DanceSampler(args.mix_ckpt, guidance=args.mix_guidance, steps=args.steps)
-        val_songs = mb.synthetic_songs(mb.VAL_BPM, mb.VAL_OFFSETS, args.seconds, "validation")
+        val_songs = mb.synthetic_songs(mb.VAL_BPM, mb.VAL_OFFSETS, args.seconds, "validation", music_styles[0])
         val = mb.mixing_rows(sampler, recognizer, mb.mixing_prompts(contents, styles, 1)[:limit], val_songs, gammas,
                              seed=1, boots=args.boots)
         gamma = mb.choose_gamma(val["rows"], gammas)
         test_songs = mb.shared_songs(real_root, args.seconds, opts.real_start) if real_root else \
-            mb.synthetic_songs(mb.HELD_OUT_BPM, mb.HELD_OUT_OFFSETS, args.seconds, "synthetic")
+            mb.synthetic_songs(mb.HELD_OUT_BPM, mb.HELD_OUT_OFFSETS, args.seconds, "synthetic", music_styles[0])
         test = mb.mixing_rows(sampler, recognizer, mb.mixing_prompts(contents, styles, 0)[:limit], test_songs, gammas,
                               seed=0, boots=args.boots)
         test["chosen_gamma"] = gamma

@@ -17,8 +17,8 @@ Axes follow the canonical skeleton: Y up, the body faces +Z, its left is +X,
 metres, radians inside, degrees in parameters. A positive rotation about X
 swings a hanging limb backwards; positive yaw turns left.
 
-Dance clips carry a synthesised click-and-kick track (a real waveform, written
-as WAV by the cache) whose beats fall exactly where the knees bend deepest and
+Dance clips carry a synthesised click-and-kick track, or with ``music="band"`` a
+randomised arrangement on the same beats (a real waveform, written as WAV by the cache), whose beats fall exactly where the knees bend deepest and
 the arms reach their widest; ``labels["beats"]`` lists the beat times (s).
 """
 
@@ -483,6 +483,93 @@ def synth_beats(duration: float, bpm: float, offset: float, sr: int = AUDIO_SR) 
     return np.clip(wave, -1, 1).astype(np.float32), beats
 
 
+#: the built-in dances' music: ``clicks`` (:func:`synth_beats`, the default) or ``band`` (:func:`synth_band`)
+MUSIC_STYLES = ("clicks", "band")
+_MAJOR, _MINOR = (0, 2, 4, 5, 7, 9, 11), (0, 2, 3, 5, 7, 8, 10)
+
+
+def _tone(f: float, n: int, sr: int, harmonics: np.ndarray, attack: float, decay: float) -> np.ndarray:
+    """``n`` samples of a note at ``f`` Hz: harmonics k with amplitudes ``harmonics[k-1]`` (those above
+    Nyquist dropped), a linear attack (s) and an exponential decay (1/s)."""
+    tt = np.arange(n) / sr
+    out = np.zeros(n)
+    for k, a in enumerate(harmonics, start=1):
+        if a and k * f < sr / 2:
+            out += a * np.sin(2 * np.pi * k * f * tt)
+    return out * np.minimum(1.0, tt / max(attack, 1e-4)) * np.exp(-tt * decay)
+
+
+def synth_band(duration: float, bpm: float, offset: float, seed: int, sr: int = AUDIO_SR) -> tuple[np.ndarray, np.ndarray]:
+    """(waveform (S,) float32, beat times (B,) s): a randomised arrangement on :func:`synth_beats`' beat grid,
+    so a model cannot learn the beat from one drum's timbre (domain randomisation toward real songs).
+
+    From ``seed``: a key (major or minor, root E2-D#3) and a four-bar chord progression, then each layer
+    on or off with its own gain and timbre (harmonic amplitudes, attack, decay): a kick with a random pitch
+    sweep on every beat, a noise snare on beats 2 and 4, hi-hats on eighths or sixteenths, a bass note and
+    a chord struck on every beat (so pitched onsets carry the beat where no drum does), a lead on random
+    eighths, and a noise floor. At least one of kick, bass and chord plays; the peak is scaled to 0.3-0.9."""
+    rng = np.random.default_rng(seed)
+    S = int(round(duration * sr))
+    wave = np.zeros(S)
+    beat = 60.0 / bpm
+    beats = np.arange(offset, duration, beat)
+    scale = np.array(_MAJOR if rng.random() < 0.5 else _MINOR)
+    root = int(rng.integers(40, 52))  # MIDI E2-D#3
+    prog = rng.choice(7, size=4)  # one chord degree per bar
+    on = {k: rng.random() < p for k, p in (("kick", 0.7), ("snare", 0.6), ("hats", 0.6), ("bass", 0.7),
+                                           ("chord", 0.8), ("lead", 0.5))}
+    if not (on["kick"] or on["bass"] or on["chord"]):
+        on[str(rng.choice(["kick", "bass", "chord"]))] = True
+    gain = {k: float(rng.uniform(0.15, 0.6)) for k in on}
+    timbre = {k: rng.uniform(0, 1, 8) ** rng.uniform(1, 4) for k in ("bass", "chord", "lead")}
+    decay = {k: float(rng.uniform(*r)) for k, r in (("bass", (2, 8)), ("chord", (1, 6)), ("lead", (3, 12)))}
+    k0, k1, kdec = float(rng.uniform(70, 150)), float(rng.uniform(35, 60)), float(rng.uniform(8, 20))
+    hz = lambda m: 440.0 * 2 ** ((m - 69) / 12)  # noqa: E731
+
+    def put(i: int, x: np.ndarray) -> None:
+        if 0 <= i < S:
+            n = min(S - i, x.size)
+            wave[i: i + n] += x[:n]
+
+    def degree(d: int, octave: int = 0) -> int:
+        return root + 12 * (octave + d // 7) + int(scale[d % 7])
+
+    for k, b in enumerate(beats):
+        i = int(round(b * sr))
+        bar = prog[(k // 4) % 4]
+        accent = 1.0 if k % 4 == 0 else 0.75
+        if on["kick"]:
+            n = int(0.25 * sr)
+            tt = np.arange(n) / sr
+            f = k1 + (k0 - k1) * np.exp(-tt * 30)
+            put(i, gain["kick"] * accent * np.sin(2 * np.pi * np.cumsum(f) / sr) * np.exp(-tt * kdec))
+        if on["snare"] and k % 2 == 1:
+            n = int(0.15 * sr)
+            put(i, gain["snare"] * rng.standard_normal(n) * np.exp(-np.arange(n) / sr * 25))
+        if on["bass"]:
+            put(i, gain["bass"] * accent * _tone(hz(degree(int(bar), -1)), int(beat * sr), sr, timbre["bass"], 0.005,
+                                                 decay["bass"]))
+        if on["chord"]:
+            n = int(beat * sr)
+            ch = sum(_tone(hz(degree(int(bar) + d, 1)), n, sr, timbre["chord"], 0.01, decay["chord"]) for d in (0, 2, 4))
+            put(i, gain["chord"] * accent * ch / 3)
+        for h in range(2 if on["hats"] else 0):
+            n = int(0.03 * sr)
+            put(int(round((b + h * beat / 2) * sr)),
+                0.5 * gain["hats"] * np.diff(rng.standard_normal(n + 1)) * np.exp(-np.arange(n) / sr * 120))
+        if on["lead"]:
+            for h in range(2):
+                if rng.random() < 0.6:
+                    m = degree(int(rng.integers(0, 7)), 2)
+                    put(int(round((b + h * beat / 2) * sr)),
+                        0.5 * gain["lead"] * _tone(hz(m), int(beat / 2 * sr), sr, timbre["lead"], 0.01, decay["lead"]))
+    wave += float(rng.uniform(0, 0.01)) * rng.standard_normal(S)
+    peak = np.abs(wave).max()
+    if peak > 0:
+        wave *= float(rng.uniform(0.3, 0.9)) / peak
+    return wave.astype(np.float32), beats
+
+
 @dataclass
 class GeneratedClip:
     """A generated clip: the motion (canonical skeleton, metres), its sentence, labels,
@@ -498,8 +585,11 @@ class GeneratedClip:
     beats: np.ndarray | None = None
 
 
-def generate(spec: ClipSpec, fps: float = 30.0) -> GeneratedClip:
-    """Animate ``spec`` at ``fps`` on the canonical skeleton."""
+def generate(spec: ClipSpec, fps: float = 30.0, music: str = "clicks", seed: int = 0) -> GeneratedClip:
+    """Animate ``spec`` at ``fps`` on the canonical skeleton. A dance's ``music`` is one of
+    :data:`MUSIC_STYLES`; ``band`` draws its arrangement from ``(seed, spec.index)``."""
+    if music not in MUSIC_STYLES:
+        raise ValueError(f"music={music!r}: valid styles are {list(MUSIC_STYLES)}")
 
     skel = canonical_skeleton()
     N = int(round(spec.duration * fps)) + 1
@@ -515,6 +605,10 @@ def generate(spec: ClipSpec, fps: float = 30.0) -> GeneratedClip:
     labels = {"kind": spec.kind, **{k: (f"{v:.3f}" if isinstance(v, float) else str(v)) for k, v in spec.params.items()}}
     audio = beats = None
     if spec.kind == "dance":
-        audio, beats = synth_beats(spec.duration, spec.params["bpm"], spec.params["offset"])
+        if music == "band":
+            audio, beats = synth_band(spec.duration, spec.params["bpm"], spec.params["offset"],
+                                      seed=int(np.random.SeedSequence([seed, spec.index, 2]).generate_state(1)[0]))
+        else:
+            audio, beats = synth_beats(spec.duration, spec.params["bpm"], spec.params["offset"])
         labels["beats"] = " ".join(f"{b:.4f}" for b in beats)
     return GeneratedClip(spec, motion, describe(spec), labels, pose.contact.copy(), audio, AUDIO_SR, beats)

@@ -1,7 +1,7 @@
 """The music-to-dance benchmark and the text-and-music mixing benchmark (alternating control).
 
 **Songs.** Held-out synthetic songs are made on the fly by the built-in corpus's beat synthesiser
-(:func:`mofusion.data.procedural.synth_beats`) at tempos and first-beat offsets outside the training
+(:func:`mofusion.data.procedural.synth_beats`, or its randomised band, ``synth_band``) at tempos and first-beat offsets outside the training
 draws (training: 90-140 bpm, first beat at 0.2-0.6 s; :data:`HELD_OUT_BPM`, :data:`HELD_OUT_OFFSETS`);
 validation songs (for choosing gamma) use other out-of-range values (:data:`VAL_BPM`, :data:`VAL_OFFSETS`).
 The real songs are the shared CC-BY / public-domain ones (``../shared/data/music``), never used in
@@ -87,15 +87,24 @@ class Song:
         return np.flatnonzero(self.features(FPS)[:, BEATS] > 0.5) / FPS
 
 
-def synthetic_songs(bpms: Sequence[float], offsets: Sequence[float], seconds: float, group: str) -> list[Song]:
-    """The built-in corpus's click-and-kick tracks at every (bpm, offset)."""
-    from mofusion.data.procedural import AUDIO_SR, synth_beats
+def synthetic_songs(bpms: Sequence[float], offsets: Sequence[float], seconds: float, group: str,
+                    music: str = "clicks") -> list[Song]:
+    """The built-in corpus's songs at every (bpm, offset): its click-and-kick tracks, or with ``music="band"``
+    its randomised band (:func:`mofusion.data.procedural.synth_band`; the k-th song's arrangement drawn
+    from seed 10,000 + k, away from the training clips' seeds)."""
+    from mofusion.data.procedural import AUDIO_SR, MUSIC_STYLES, synth_band, synth_beats
 
+    if music not in MUSIC_STYLES:
+        raise ValueError(f"music={music!r}: valid styles are {list(MUSIC_STYLES)}")
     out = []
     for b in bpms:
         for o in offsets:
-            wave, beats = synth_beats(seconds, b, o)
-            out.append(Song(f"{group}_{b:g}bpm_{o:g}s", group, wave, AUDIO_SR, b, o, beats))
+            if music == "band":
+                wave, beats = synth_band(seconds, b, o, seed=10_000 + len(out))
+            else:
+                wave, beats = synth_beats(seconds, b, o)
+            name = f"{group}_{b:g}bpm_{o:g}s" if music == "clicks" else f"{group}_{music}_{b:g}bpm_{o:g}s"
+            out.append(Song(name, group, wave, AUDIO_SR, b, o, beats))
     return out
 
 
@@ -282,6 +291,9 @@ class MusicBenchmarkOptions:
     real_start: float = 10.0
     seed: int = 0
     boots: int = 1000
+    #: the held-out synthetic songs' styles (procedural.MUSIC_STYLES), one group each: "synthetic" for the
+    #: click tracks, "synthetic band" for the band
+    synthetic_music: tuple[str, ...] = ("clicks",)
 
 
 def music_benchmark(ckpt, opts: MusicBenchmarkOptions, log: Callable[[str], None] = print) -> dict:
@@ -291,7 +303,8 @@ def music_benchmark(ckpt, opts: MusicBenchmarkOptions, log: Callable[[str], None
 
     t0 = time.perf_counter()
     sampler = DanceSampler(ckpt, steps=opts.steps)
-    groups = {"synthetic": synthetic_songs(HELD_OUT_BPM, HELD_OUT_OFFSETS, opts.seconds, "synthetic")}
+    groups = {synthetic_group(m): synthetic_songs(HELD_OUT_BPM, HELD_OUT_OFFSETS, opts.seconds, "synthetic", m)
+              for m in opts.synthetic_music}
     if opts.real_root:
         groups["real"] = shared_songs(opts.real_root, opts.seconds, opts.real_start)
     reference = reference_dances(opts.reference, opts.seconds, sampler.fps)
@@ -299,7 +312,7 @@ def music_benchmark(ckpt, opts: MusicBenchmarkOptions, log: Callable[[str], None
     for gname, songs in groups.items():
         beats = [s.beats() for s in songs]
         rows: dict[str, DanceScores] = {}
-        if gname == "synthetic":
+        if songs[0].true_beats is not None:  # synthetic songs have the generator's dances as ground truth
             rows["ground truth"] = score_dances(ground_truth(songs, opts.k, sampler.fps), beats)
         rows["unconditioned (w=0)"] = score_dances(sampler.generate(songs, opts.k, opts.seed, use_music=False), beats)
         models = {}
@@ -321,6 +334,16 @@ def music_benchmark(ckpt, opts: MusicBenchmarkOptions, log: Callable[[str], None
         log(f"{gname}: {len(songs)} songs x {opts.k} samples scored ({time.perf_counter() - t0:.0f} s so far)")
     out["wall_s"] = time.perf_counter() - t0
     return out
+
+
+def song_groups(results: dict) -> list[str]:
+    """The song groups of :func:`music_benchmark`'s results, synthetic ones first, then the real songs."""
+    return [*(g for g in results if g.startswith("synthetic")), *(["real"] if "real" in results else [])]
+
+
+def synthetic_group(music: str) -> str:
+    """The result group of the held-out synthetic songs of style ``music``."""
+    return "synthetic" if music == "clicks" else f"synthetic {music}"
 
 
 def long_sequence_joins(ckpt, song: Song, window_seconds: float, overlap_seconds: float, k: int = 4,
@@ -355,9 +378,7 @@ def long_sequence_joins(ckpt, song: Song, window_seconds: float, overlap_seconds
 def markdown(results: dict) -> str:
     """The tables of :func:`music_benchmark`."""
     lines = []
-    for gname in ("synthetic", "real"):
-        if gname not in results:
-            continue
+    for gname in song_groups(results):
         g = results[gname]
         lines += [f"**{gname} songs** ({len(g['songs'])}: {', '.join(g['songs'])}); "
                   f"{results['options']['k']} samples each, {results['options']['seconds']:g} s:", "",
@@ -379,8 +400,8 @@ def markdown(results: dict) -> str:
 def flat_metrics(results: dict) -> dict[str, float]:
     """``{group/row/metric: value}`` for the loggers."""
     out = {}
-    for gname in ("synthetic", "real"):
-        for row, r in results.get(gname, {}).get("rows", {}).items():
+    for gname in song_groups(results):
+        for row, r in results[gname]["rows"].items():
             for k, v in r.items():
                 if isinstance(v, float):
                     out[f"{gname}/{row}/{k}"] = v

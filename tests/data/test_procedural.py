@@ -137,6 +137,30 @@ def test_dance_moves_on_the_beat(tmp_path):
     assert sr2 == sr and np.abs(wave - g.audio).max() < 1e-4
 
 
+def test_band_music_keeps_the_beat_grid_and_varies_its_arrangement():
+    clicks = _gen("dance", bpm=120.0, offset=0.5)
+    spec = P.clip_spec(P.KINDS.index("dance"), seed=3)
+    spec.params.update(bpm=120.0, offset=0.5)
+    band = P.generate(spec, FPS, music="band", seed=3)
+    # the same dance and beats; only the audio changes
+    assert torch.equal(band.motion.rotations, clicks.motion.rotations) and np.array_equal(band.beats, clicks.beats)
+    assert band.audio.shape == clicks.audio.shape and not np.allclose(band.audio, clicks.audio)
+    assert np.array_equal(P.generate(spec, FPS, music="band", seed=3).audio, band.audio)  # a pure function
+    # arrangements differ from seed to seed; each strikes an onset on (nearly) every beat: more energy just
+    # after the beat than just before it
+    sr = P.AUDIO_SR
+    waves = [P.synth_band(6.0, 120.0, 0.5, seed=k)[0] for k in range(6)]
+    assert min(np.abs(a - b).mean() for i, a in enumerate(waves) for b in waves[i + 1:]) > 1e-3
+    for w in waves:
+        assert 0.3 - 1e-6 <= np.abs(w).max() <= 0.9 + 1e-6 and w.dtype == np.float32
+        rise = [np.abs(w[int(b * sr): int(b * sr) + sr // 25]).mean() > 1.5 * np.abs(w[int(b * sr) - sr // 25: int(b * sr) - sr // 200]).mean()
+                for b in np.arange(0.5, 6.0, 0.5)[1:-1]]
+        assert np.mean(rise) >= 0.8
+    assert P.generate(P.clip_spec(0, seed=3), FPS, music="band").audio is None  # not a dance: no music
+    with pytest.raises(ValueError, match="valid styles"):
+        P.generate(spec, FPS, music="orchestra")
+
+
 def test_every_kind_has_a_sentence():
     texts = {P.generate(P.clip_spec(i, 0)).text for i in range(2 * len(P.KINDS))}
     assert len(texts) >= len(P.KINDS)

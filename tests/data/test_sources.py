@@ -214,3 +214,16 @@ def test_builtin_source_is_deterministic_and_split():
     assert splits == ["test"] * len(procedural.KINDS) + ["val"] * len(procedural.KINDS)
     with pytest.raises(DataError, match="unknown kinds \\['moonwalk'\\]"):
         _source("builtin", kinds=["walk", "moonwalk"]).items()
+
+
+def test_builtin_dances_carry_the_chosen_music():
+    i = procedural.KINDS.index("dance")
+    clicks_src = _source("builtin", num_clips=20)
+    clicks = clicks_src.load(clicks_src.items()[i])
+    band_src = _source("builtin", num_clips=20, music="band")
+    band = band_src.load(band_src.items()[i])
+    assert torch.equal(band.motion.rotations, clicks.motion.rotations) and band.music_sr == clicks.music_sr
+    assert band.music_waveform.shape == clicks.music_waveform.shape
+    assert not np.allclose(band.music_waveform, clicks.music_waveform)
+    with pytest.raises(DataError, match="music='orchestra'"):
+        _source("builtin", music="orchestra").items()

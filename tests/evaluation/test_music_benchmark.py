@@ -20,6 +20,12 @@ def test_songs_are_outside_the_training_draws_and_carry_their_beats():
     assert not {(s.bpm, s.offset) for s in val} & {(s.bpm, s.offset) for s in songs}
     np.testing.assert_allclose(songs[0].beats(), synth_beats(4.0, songs[0].bpm, songs[0].offset)[1])
     assert songs[0].features(12.5).shape == (int(4.0 * 12.5) + 1, 35)
+    band = mb.synthetic_songs(mb.HELD_OUT_BPM, mb.HELD_OUT_OFFSETS, 4.0, "synthetic", music="band")
+    assert [s.name for s in band][0] == "synthetic_band_75bpm_0.05s"
+    np.testing.assert_allclose(band[0].beats(), songs[0].beats())  # the same beat grid, another arrangement
+    assert not np.allclose(band[0].waveform, band[1].waveform[: band[0].waveform.size])
+    with pytest.raises(ValueError, match="valid styles"):
+        mb.synthetic_songs((80.0,), (0.05,), 4.0, "t", music="orchestra")
 
 
 def test_ground_truth_dances_score_on_their_own_beats_and_not_on_shuffled_ones():
@@ -56,7 +62,12 @@ def test_the_music_benchmark_command_on_a_tiny_checkpoint(tmp_path, tiny_music_c
     assert (tmp_path / "logs" / "csv" / "music2dance" / "version_0" / "metrics.csv").exists()
     assert main(["--ckpt", str(tiny_music_ckpt), "--k", "1", "--guidance", "1", "--steps", "2", "--reference", "3",
                  "--seconds", "3", "--no-real", "--long-seconds", "0", "--boots", "10", "--loggers", "csv",
-                 "--log-dir", str(tmp_path / "logs"), "--out", str(out)]) == 0
+                 "--synthetic-music", "clicks,band", "--log-dir", str(tmp_path / "logs"), "--out", str(out)]) == 0
+    res = json.loads(out.with_suffix(".json").read_text())  # one group per style, each with its ground truth
+    assert set(res["synthetic band"]["rows"]) == set(rows) and res["synthetic band"]["songs"][0].startswith("synthetic_band_")
+    assert "**synthetic band songs**" in out.read_text()
+    with pytest.raises(SystemExit, match="valid styles"):
+        main(["--ckpt", str(tiny_music_ckpt), "--synthetic-music", "clicks,orchestra", "--out", str(out)])
     # a rerun logs beside the first run, never over it
     assert (tmp_path / "logs" / "csv" / "music2dance" / "version_0" / "metrics.csv").exists()
     assert (tmp_path / "logs" / "csv" / "music2dance" / "version_1" / "metrics.csv").exists()

@@ -23,6 +23,8 @@ class BuiltinConfig(SourceConfig):
     seed: int = 0
     fps: float = 30.0
     kinds: List[str] = field(default_factory=lambda: list(procedural.KINDS))
+    #: the dances' music (procedural.MUSIC_STYLES): a click-and-kick track, or a randomised band ("band")
+    music: str = "clicks"
     #: every 10th round through the kinds is test, the next one validation (the source decides)
     split: Optional[str] = None
 
@@ -40,6 +42,8 @@ class BuiltinSource(MotionSource):
         bad = [k for k in self.cfg.kinds if k not in procedural.KINDS]
         if bad:
             raise DataError(f"builtin: unknown kinds {bad}; valid: {list(procedural.KINDS)}")
+        if self.cfg.music not in procedural.MUSIC_STYLES:
+            raise DataError(f"builtin: music={self.cfg.music!r}; valid: {list(procedural.MUSIC_STYLES)}")
         if self.cfg.num_clips < 1:
             raise DataError(f"builtin: num_clips must be >= 1, got {self.cfg.num_clips}")
         kinds = tuple(self.cfg.kinds)
@@ -50,7 +54,7 @@ class BuiltinSource(MotionSource):
         return self.limit(out)
 
     def load(self, item: Item) -> Clip:
-        g = procedural.generate(item.data, fps=float(self.cfg.fps))
+        g = procedural.generate(item.data, fps=float(self.cfg.fps), music=self.cfg.music, seed=int(self.cfg.seed))
         rnd = (item.data.index // len(self.cfg.kinds)) % 10
         split = "test" if rnd == 0 else ("val" if rnd == 1 else "train")
         return Clip(item.id, g.motion, texts=(g.text,), labels=g.labels, music_waveform=g.audio,
