@@ -209,8 +209,9 @@ def warn_far_music(encoder, feats, path) -> dict[str, float]:
     far = {k: v for k, v in encoder.farthest(feats).items() if v > FAR_Z}
     if far:
         log.warning("%s: its %s lie up to %s standard deviations from the music this checkpoint was trained on; "
-                    "dances to music that far outside it may jump about (a model trained on the built-in click "
-                    "tracks alone has seen no real music: train on real songs, e.g. data=aistpp)", path,
+                    "dances to music that far outside it may jump about (a model trained on the built-in corpus "
+                    "alone has seen no real music: train on real songs, e.g. data=aistpp, or at least on the "
+                    "built-in band, experiment=pretrain_joint_frame_band)", path,
                     " and ".join(far), " and ".join(f"{v:.1f}" for v in far.values()))
     return far
 
