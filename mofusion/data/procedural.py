@@ -18,8 +18,9 @@ metres, radians inside, degrees in parameters. A positive rotation about X
 swings a hanging limb backwards; positive yaw turns left.
 
 Dance clips carry a synthesised click-and-kick track, or with ``music="band"`` a
-randomised arrangement on the same beats (a real waveform, written as WAV by the cache), whose beats fall exactly where the knees bend deepest and
-the arms reach their widest; ``labels["beats"]`` lists the beat times (s).
+randomised arrangement on the same beats (a real waveform, written as WAV by the
+cache), whose beats fall exactly where the knees bend deepest and the arms reach
+their widest; ``labels["beats"]`` lists the beat times (s).
 """
 
 from __future__ import annotations
@@ -505,7 +506,7 @@ def synth_band(duration: float, bpm: float, offset: float, seed: int, sr: int = 
 
     From ``seed``: a key (major or minor, root E2-D#3) and a four-bar chord progression, then each layer
     on or off with its own gain and timbre (harmonic amplitudes, attack, decay): a kick with a random pitch
-    sweep on every beat, a noise snare on beats 2 and 4, hi-hats on eighths or sixteenths, a bass note and
+    sweep on every beat, a noise snare on beats 2 and 4, hi-hats on the eighths, a bass note and
     a chord struck on every beat (so pitched onsets carry the beat where no drum does), a lead on random
     eighths, and a noise floor. At least one of kick, bass and chord plays; the peak is scaled to 0.3-0.9."""
     rng = np.random.default_rng(seed)

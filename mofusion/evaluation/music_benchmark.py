@@ -1,8 +1,9 @@
 """The music-to-dance benchmark and the text-and-music mixing benchmark (alternating control).
 
 **Songs.** Held-out synthetic songs are made on the fly by the built-in corpus's beat synthesiser
-(:func:`mofusion.data.procedural.synth_beats`, or its randomised band, ``synth_band``) at tempos and first-beat offsets outside the training
-draws (training: 90-140 bpm, first beat at 0.2-0.6 s; :data:`HELD_OUT_BPM`, :data:`HELD_OUT_OFFSETS`);
+(:func:`mofusion.data.procedural.synth_beats`, or its randomised band, ``synth_band``) at tempos and
+first-beat offsets outside the training draws (training: 90-140 bpm, first beat at 0.2-0.6 s;
+:data:`HELD_OUT_BPM`, :data:`HELD_OUT_OFFSETS`);
 validation songs (for choosing gamma) use other out-of-range values (:data:`VAL_BPM`, :data:`VAL_OFFSETS`).
 The real songs are the shared CC-BY / public-domain ones (``../shared/data/music``), never used in
 training, cropped to the benchmark's length from ``real_start`` seconds in.
@@ -91,7 +92,7 @@ def synthetic_songs(bpms: Sequence[float], offsets: Sequence[float], seconds: fl
                     music: str = "clicks") -> list[Song]:
     """The built-in corpus's songs at every (bpm, offset): its click-and-kick tracks, or with ``music="band"``
     its randomised band (:func:`mofusion.data.procedural.synth_band`; the k-th song's arrangement drawn
-    from seed 10,000 + k, away from the training clips' seeds)."""
+    from seed 10,000 + k, where the training clips' seeds are hashed from the corpus seed and clip index)."""
     from mofusion.data.procedural import AUDIO_SR, MUSIC_STYLES, synth_band, synth_beats
 
     if music not in MUSIC_STYLES:
