@@ -153,8 +153,8 @@ def test_band_music_keeps_the_beat_grid_and_varies_its_arrangement():
     assert min(np.abs(a - b).mean() for i, a in enumerate(waves) for b in waves[i + 1:]) > 1e-3
     for w in waves:
         assert 0.3 - 1e-6 <= np.abs(w).max() <= 0.9 + 1e-6 and w.dtype == np.float32
-        rise = [np.abs(w[int(b * sr): int(b * sr) + sr // 25]).mean() > 1.5 * np.abs(w[int(b * sr) - sr // 25: int(b * sr) - sr // 200]).mean()
-                for b in np.arange(0.5, 6.0, 0.5)[1:-1]]
+        starts = [int(b * sr) for b in np.arange(0.5, 6.0, 0.5)[1:-1]]
+        rise = [np.abs(w[i: i + sr // 25]).mean() > 1.5 * np.abs(w[i - sr // 25: i - sr // 200]).mean() for i in starts]
         assert np.mean(rise) >= 0.8
     assert P.generate(P.clip_spec(0, seed=3), FPS, music="band").audio is None  # not a dance: no music
     with pytest.raises(ValueError, match="valid styles"):

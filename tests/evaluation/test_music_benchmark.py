@@ -23,7 +23,10 @@ def test_songs_are_outside_the_training_draws_and_carry_their_beats():
     band = mb.synthetic_songs(mb.HELD_OUT_BPM, mb.HELD_OUT_OFFSETS, 4.0, "synthetic", music="band")
     assert [s.name for s in band][0] == "synthetic_band_75bpm_0.05s"
     np.testing.assert_allclose(band[0].beats(), songs[0].beats())  # the same beat grid, another arrangement
-    assert not np.allclose(band[0].waveform, band[1].waveform[: band[0].waveform.size])
+    # two songs on one grid differ by their arrangement's seed alone
+    twins = mb.synthetic_songs((80.0, 80.0), (0.05,), 4.0, "t", music="band")
+    np.testing.assert_allclose(twins[0].beats(), twins[1].beats())
+    assert not np.allclose(twins[0].waveform, twins[1].waveform)
     with pytest.raises(ValueError, match="valid styles"):
         mb.synthetic_songs((80.0,), (0.05,), 4.0, "t", music="orchestra")
 

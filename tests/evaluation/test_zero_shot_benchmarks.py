@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 
+import pytest
+
 from tests.conftest import shared_path
 from tests.evaluation.test_recognition import _script
 
@@ -42,8 +44,6 @@ def test_part_speed_is_the_mean_joint_speed_over_the_range():
 
 
 def test_text_cases_parse_and_name_real_contents_and_parts():
-    import pytest
-
     from mofusion.formats.bvh_motion import load_bvh
     from mofusion.tasks.edit import select_joints
 
