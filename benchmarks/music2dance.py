@@ -9,7 +9,7 @@ mofusion/evaluation/music_benchmark.py and benchmarks/README.md (music-to-dance)
 
 Usage: python benchmarks/music2dance.py --ckpt PATH [--k 4] [--guidance 1,2.5] [--steps 20]
        [--real-root ../shared/data/music] [--long-seconds 30 --window-seconds 8 --overlap-seconds 2]
-       [--synthetic-music clicks,band] [--mix-ckpt PATH --gammas 0.5,1,2,4 --mix-guidance 2.5] [--loggers csv]
+       [--synthetic-music clicks,band] [--mix-ckpt PATH --gammas 0.5,1,2,4 --mix-guidance 2.5 --mix-coarse text|music] [--loggers csv]
        [--out outputs/music2dance.md]
 """
 
@@ -44,6 +44,8 @@ def main(argv=None) -> int:
     ap.add_argument("--mix-ckpt", default=None, help="a text- and music-trained checkpoint for alternating control")
     ap.add_argument("--gammas", default="0.5,1,2,4")
     ap.add_argument("--mix-guidance", type=float, default=2.5)
+    ap.add_argument("--mix-coarse", default="text", choices=("text", "music"),
+                    help="the coarse signal of alternating control (the other one is the fine signal)")
     ap.add_argument("--boots", type=int, default=1000)
     ap.add_argument("--classifier-steps", type=int, default=None, help="evaluator training steps (tests)")
     ap.add_argument("--mix-limit", type=int, default=None, help="at most this many prompts per set (tests)")
@@ -110,16 +112,17 @@ def main(argv=None) -> int:
         sampler = mb.DanceSampler(args.mix_ckpt, guidance=args.mix_guidance, steps=args.steps)
         val_songs = mb.synthetic_songs(mb.VAL_BPM, mb.VAL_OFFSETS, args.seconds, "validation", music_styles[0])
         val = mb.mixing_rows(sampler, recognizer, mb.mixing_prompts(contents, styles, 1)[:limit], val_songs, gammas,
-                             seed=1, boots=args.boots)
+                             seed=1, boots=args.boots, coarse=args.mix_coarse)
         gamma = mb.choose_gamma(val["rows"], gammas)
         test_songs = mb.shared_songs(real_root, args.seconds, opts.real_start) if real_root else \
             mb.synthetic_songs(mb.HELD_OUT_BPM, mb.HELD_OUT_OFFSETS, args.seconds, "synthetic", music_styles[0])
         test = mb.mixing_rows(sampler, recognizer, mb.mixing_prompts(contents, styles, 0)[:limit], test_songs, gammas,
-                              seed=0, boots=args.boots)
+                              seed=0, boots=args.boots, coarse=args.mix_coarse)
         test["chosen_gamma"] = gamma
         test["passes"] = mb.mixing_passes(test["rows"][f"gamma={gamma:g}"])
         results["mixing"] = {"validation": val, "test": test, "guidance": args.mix_guidance}
-        parts += ["## Alternating control: text coarse, music fine", "",
+        fine = "music" if args.mix_coarse == "text" else "text"
+        parts += [f"## Alternating control: {args.mix_coarse} coarse, {fine} fine", "",
                   f"Validation ({len(val_songs)} synthetic songs at {', '.join(f'{b:g}' for b in mb.VAL_BPM)} bpm):", "",
                   mb.mixing_markdown(val), "", f"gamma = {gamma:g} chosen on validation. Test:", "",
                   mb.mixing_markdown(test), "",

@@ -121,7 +121,11 @@ class Music2DanceConfig(Text2MotionConfig):
     """Music-to-dance fine-tuning: the same L1 on x0 with ``root_weight`` on the root features, the music
     dropped with probability ``cond_drop`` so guidance keeps an unconditional model. ``frame_cond``: the
     backbone gains the frame-aligned music path (:class:`~mofusion.nn.denoiser.DenoiserConfig`'s
-    ``frame_cond``, zero-initialised) and trains it here."""
+    ``frame_cond``, zero-initialised) and trains it here. ``window_norm``: the music encoder standardises
+    the onset envelope and the MFCCs over each window's own frames
+    (:func:`~mofusion.nn.encoders.music.window_standardise`), so a song's level and average timbre, far
+    from any synthetic training music on real songs, no longer reach the projection."""
 
     frame_cond: bool = False
+    window_norm: bool = False
 

@@ -321,7 +321,8 @@ def _cmd_generate(args) -> int:
                                Path(args.out), seed=args.seed, progress=not args.no_progress, music=args.music,
                                fine_prompts=list(args.text_fine or []), gamma=args.gamma,
                                window_seconds=args.window_seconds, overlap_seconds=args.overlap_seconds,
-                               contrast_prompts=list(args.text_contrast or []), contrast=args.contrast)
+                               contrast_prompts=list(args.text_contrast or []), contrast=args.contrast,
+                               music_coarse=args.music_coarse)
     length = "the whole song" if args.seconds is None and args.music else f"{args.seconds or 4.0:g} s"
     what = f"{len(prompts)} prompts x {args.num}" if prompts else f"{args.num} clips"
     music = f", music {args.music}" if args.music else ""
@@ -548,13 +549,15 @@ def build_parser() -> argparse.ArgumentParser:
                          description='e.g. mofusion generate --ckpt C --text "a person walks in a happy way" '
                          "--seconds 4 --num 3 --guidance 2.5 --out DIR")
     gen.add_argument("--ckpt", required=True, help="a pretraining checkpoint trained with text.enabled=true")
-    gen.add_argument("--text", action="append", help="a prompt (repeatable)")
+    gen.add_argument("--text", action="append", help="a prompt (repeatable); \"A | B\" encodes the phrases A and B one by one, as a model fine-tuned with phrased sentences was trained")
     gen.add_argument("--text-file", default=None, help="one prompt per line; all prompts go in one batch")
     gen.add_argument("--text-fine", action="append", default=None,
                      help="alternating control's fine signal (with --gamma): one prompt, or one per --text")
     gen.add_argument("--gamma", type=float, default=None,
                      help="alternating control: the coarse signal (--text) with probability (t/T)^gamma at step t, "
                      "else the fine one (--text-fine or --music); 0: coarse only, inf: fine only")
+    gen.add_argument("--music-coarse", action="store_true",
+                     help="with --text, --music and --gamma: the music is the coarse signal and the prompt the fine one")
     gen.add_argument("--text-contrast", action="append", default=None,
                      help="contrast guidance: also guide away from this prompt (one, or one per --text), e.g. the "
                      "prompt's style alone to stress its action: x0_u + w (x0_c - x0_u) + lambda (x0_c - x0_n)")

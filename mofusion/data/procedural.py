@@ -100,8 +100,19 @@ class ClipSpec:
     params: dict = field(default_factory=dict)
 
 
-def clip_spec(index: int, seed: int = 0, kinds: tuple[str, ...] = KINDS) -> ClipSpec:
-    """The parameters of clip ``index``: the kinds cycle, everything else is drawn from ``(seed, index)``."""
+#: how a dance's tempo is drawn (:func:`clip_spec`): one of six tempos, or uniform over their range
+DANCE_TEMPOS = ("grid", "uniform")
+#: the six tempos (bpm) of ``grid``; ``uniform`` draws from their range, 90-140 bpm
+TEMPO_GRID = (90, 100, 110, 120, 128, 140)
+
+
+def clip_spec(index: int, seed: int = 0, kinds: tuple[str, ...] = KINDS, dance_tempo: str = "grid") -> ClipSpec:
+    """The parameters of clip ``index``: the kinds cycle, everything else is drawn from ``(seed, index)``.
+    ``dance_tempo``: a dance's bpm is one of :data:`TEMPO_GRID` (``grid``), or uniform over their range
+    (``uniform``: a model cannot learn six tempos by heart, it has to follow the beat); the other
+    parameters are the same draws either way."""
+    if dance_tempo not in DANCE_TEMPOS:
+        raise ValueError(f"dance_tempo={dance_tempo!r}; valid: {', '.join(DANCE_TEMPOS)}")
     rng = np.random.default_rng([seed, index, GENERATOR_VERSION])
     kind = kinds[index % len(kinds)]
     pace = rng.choice(["slowly", "normal", "quickly"])
@@ -119,7 +130,10 @@ def clip_spec(index: int, seed: int = 0, kinds: tuple[str, ...] = KINDS) -> Clip
         p["side"] = str(rng.choice(["left", "right"]))
         duration = float(rng.uniform(2.5, 4.0))
     elif kind == "dance":
-        p["bpm"] = float(rng.choice([90, 100, 110, 120, 128, 140]))
+        p["bpm"] = float(rng.choice(TEMPO_GRID))
+        if dance_tempo == "uniform":  # its own stream, so every other draw stays the grid's
+            p["bpm"] = round(float(np.random.default_rng([seed, index, GENERATOR_VERSION, 1]).uniform(
+                min(TEMPO_GRID), max(TEMPO_GRID))), 3)
         p["offset"] = float(rng.uniform(0.2, 0.6))
         duration = float(rng.uniform(6.0, 10.0))
     elif kind.startswith(("wave", "raise")):

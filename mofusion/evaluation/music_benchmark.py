@@ -48,6 +48,8 @@ HELD_OUT_OFFSETS = (0.05, 0.8)
 #: validation songs (choosing gamma): other out-of-range values
 VAL_BPM = (85.0, 145.0)
 VAL_OFFSETS = (0.1, 0.7)
+#: which signal alternating control treats as the coarse one in the mixing rows (the other is the fine one)
+MIX_COARSE = ("text", "music")
 #: the feet of the canonical skeleton for PFC: L_ankle, L_foot, R_ankle, R_foot
 FEET = (7, 10, 8, 11)
 
@@ -176,21 +178,41 @@ class DanceSampler:
 
     def generate(self, songs: Sequence[Song], k: int, seed: int, use_music: bool = True,
                  text: Sequence[str] | None = None, gamma: float | None = None,
-                 guidance: float | None = None) -> list[list[np.ndarray]]:
-        """``k`` dances per song (its length), 30 fps. ``use_music=False``: unconditioned on the music (w = 0 for
-        it). ``text`` (one prompt per song): text-conditioned; with ``gamma``, alternating control with
-        the text coarse and the music fine (:class:`~mofusion.tasks.alternating.AlternatingControl`)."""
+                 guidance: float | None = None, coarse: str = "text") -> list[list[np.ndarray]]:
+        """``k`` dances per song, each as long as its song, 30 fps (songs of one length share a batch).
+        ``use_music=False``: unconditioned on the music (w = 0 for it). ``text`` (one prompt per song):
+        text-conditioned; with ``gamma``, alternating control
+        (:class:`~mofusion.tasks.alternating.AlternatingControl`) with ``coarse`` ("text" or "music") the
+        coarse signal and the other one the fine signal."""
+        if gamma is not None and text is None:
+            raise ValueError("alternating control needs a text prompt per song")
+        if gamma is not None and coarse not in MIX_COARSE:
+            raise ValueError(f"coarse={coarse!r}; valid: {', '.join(MIX_COARSE)}")
+        g = torch.Generator().manual_seed(int(seed))
+        frames = [s.features(self.fps).shape[0] for s in songs]
+        out: list[list[np.ndarray] | None] = [None] * len(songs)
+        for n in sorted(set(frames)):
+            idx = [i for i, f in enumerate(frames) if f == n]
+            part = self._generate([songs[i] for i in idx], k, seed, g, use_music,
+                                  None if text is None else [text[i] for i in idx], gamma, guidance, coarse)
+            for i, dances in zip(idx, part):
+                out[i] = dances
+        return out  # type: ignore[return-value]
+
+    def _generate(self, songs, k, seed, g, use_music, text, gamma, guidance, coarse) -> list[list[np.ndarray]]:
+        """:meth:`generate` for songs of one length."""
         from mofusion.motion.features import decode
 
         F, M, n = self._music(songs, k)
-        g = torch.Generator().manual_seed(int(seed))
         w = self.guidance if guidance is None else float(guidance)
         prompts = None if text is None else [t for t in text for _ in range(k)]
         kw: dict = {"text": prompts, "guidance": w}
         if gamma is not None:
-            if prompts is None:
-                raise ValueError("alternating control needs a text prompt per song (the coarse signal)")
-            kw.update(fine_music=(F, M), gamma=float(gamma), alternation_seed=int(seed))
+            if coarse == "text":
+                kw.update(fine_music=(F, M))
+            else:  # the music coarse, the prompt fine
+                kw.update(text=None, music=(F, M), fine_text=prompts)
+            kw.update(gamma=float(gamma), alternation_seed=int(seed))
         elif use_music:
             kw["music"] = (F, M)
         elif prompts is None:
@@ -214,13 +236,21 @@ class DanceScores:
     positions: list[np.ndarray]
 
 
+def beats_within(beats, x: np.ndarray) -> np.ndarray:
+    """The music beat times (s) inside the span of a dance ``x`` (M frames at 30 fps)."""
+    b = np.asarray(beats, dtype=np.float64)
+    return b[b <= (x.shape[0] - 1) / FPS + 1e-9]
+
+
 def score_dances(samples: list[list[np.ndarray]], beats: Sequence[np.ndarray],
                  beats_of: Sequence[int] | None = None, sigma: float = 0.1) -> DanceScores:
-    """Score song i's samples against the beats of song ``beats_of[i]`` (default: its own)."""
+    """Score song i's samples against the beats of song ``beats_of[i]`` (default: its own), the music beats
+    taken within each dance's span (a dance shorter than the other song is not scored on beats after its
+    end)."""
     song, bk, bm, pfc, pos = [], [], [], [], []
     for i, group in enumerate(samples):
-        mb = beats[i if beats_of is None else beats_of[i]]
         for x in group:
+            mb = beats_within(beats[i if beats_of is None else beats_of[i]], x)
             kb = kinematic_beats(x, FPS)
             song.append(i)
             bk.append(beat_alignment(kb, mb, sigma, "kinematic"))
@@ -247,7 +277,8 @@ def _per_song(s: DanceScores, key: str, n: int) -> np.ndarray:
 
 def summarize_dances(s: DanceScores, reference: Sequence[np.ndarray] | None, boots: int = 1000,
                      seed: int = 0) -> dict:
-    """Means with song-clustered bootstrap intervals; FID_k / FID_g / Div_k / Div_g against ``reference``."""
+    """Means with song-clustered bootstrap intervals, and each song's mean (``<metric>_per_song``, in song
+    order); FID_k / FID_g / Div_k / Div_g against ``reference``."""
     n = int(s.song.max()) + 1
     rng = np.random.default_rng(seed)
     draws = rng.integers(0, n, (boots, n))
@@ -255,6 +286,7 @@ def summarize_dances(s: DanceScores, reference: Sequence[np.ndarray] | None, boo
     for key in METRICS:
         per = _per_song(s, key, n)
         out[key] = float(per.mean())
+        out[f"{key}_per_song"] = [float(v) for v in per]
         out[f"{key}_ci"] = [float(np.percentile(per[draws].mean(1), q)) for q in (2.5, 97.5)]
     if reference is not None and len(s.positions) >= 2:
         for kind, tag in (("kinetic", "k"), ("geometric", "g")):
@@ -443,8 +475,8 @@ def _score_mix(samples: list[np.ndarray], pairs: list[tuple[int, int]], prompts,
     for x, (_, j) in zip(samples, pairs):
         kb = kinematic_beats(x, FPS)
         for v in bas:
-            bas[v].append(beat_alignment(kb, beats[j], 0.1, v))
-            shuf[v].append(beat_alignment(kb, beats[nxt[j]], 0.1, v))
+            bas[v].append(beat_alignment(kb, beats_within(beats[j], x), 0.1, v))
+            shuf[v].append(beat_alignment(kb, beats_within(beats[nxt[j]], x), 0.1, v))
     return MixScores(np.array([p for p, _ in pairs]), np.array([j for _, j in pairs]), ok,
                      {v: np.array(a) for v, a in bas.items()}, {v: np.array(a) for v, a in shuf.items()})
 
@@ -459,8 +491,10 @@ def _boot(values: np.ndarray, cluster: np.ndarray, boots: int, seed: int) -> tup
 
 
 def mixing_rows(sampler: DanceSampler, recognizer, prompts: list[tuple[str, str]], songs: Sequence[Song],
-                gammas: Sequence[float], seed: int = 0, boots: int = 1000, max_seconds: float = 5.12) -> dict:
-    """Text-only, music-only and alternating control (text coarse, music fine) at each gamma on every
+                gammas: Sequence[float], seed: int = 0, boots: int = 1000, max_seconds: float = 5.12,
+                coarse: str = "text") -> dict:
+    """Text-only, music-only and alternating control (``coarse`` the coarse signal: "text" or "music") at each
+    gamma on every
     (prompt, song) pair, one sample each: content recognition (clustered by prompt), BAS against the
     pair's song and against a shuffled one (clustered by song), and the bars' ratios and differences."""
     pairs = [(p, j) for p in range(len(prompts)) for j in range(len(songs))]
@@ -473,7 +507,7 @@ def mixing_rows(sampler: DanceSampler, recognizer, prompts: list[tuple[str, str]
 
     scores = {"text only": run(text=texts, use_music=False), "music only": run()}
     for g in gammas:
-        scores[f"gamma={g:g}"] = run(text=texts, gamma=g)
+        scores[f"gamma={g:g}"] = run(text=texts, gamma=g, coarse=coarse)
     rows = {}
     text_acc = scores["text only"].content_ok.mean()
     music_bas = {v: scores["music only"].bas[v].mean() for v in ("kinematic", "music")}
@@ -490,7 +524,8 @@ def mixing_rows(sampler: DanceSampler, recognizer, prompts: list[tuple[str, str]
             r[f"bas_{v}_of_music_only"] = float(s.bas[v].mean() / max(music_bas[v], 1e-9))
         r["content_of_text_only"] = float(s.content_ok.mean() / max(text_acc, 1e-9))
         rows[name] = r
-    return {"pairs": len(pairs), "prompts": [p for p, _ in prompts], "songs": [s.name for s in songs], "rows": rows}
+    return {"pairs": len(pairs), "prompts": [p for p, _ in prompts], "songs": [s.name for s in songs], "rows": rows,
+            "coarse": coarse}
 
 
 def mixing_passes(r: dict) -> bool:

@@ -210,8 +210,11 @@ class ModelMethod:
     there). Queries are grouped by length, one batch per length."""
 
     def __init__(self, ckpt, guidance: float = 1.0, steps: int | None = 20, batch: int = 512,
-                 bf16: bool | None = None, parts_of=None, contrast_of=None, contrast: float = 0.0):
+                 bf16: bool | None = None, parts_of=None, contrast_of=None, contrast: float = 0.0, prompt_of=None):
         """``ckpt``: a checkpoint path, or a stage module already loaded (several scales share one).
+        ``prompt_of``: a query's sentence -> the sentence the model is prompted with (e.g. its labels as
+        the phrases it was trained with); None: the query itself. ``parts_of`` and ``contrast_of`` read the
+        query, and give the model's sentences.
         ``parts_of``: prompt -> its parts (e.g. the action alone and the style alone): composed guidance
         (:meth:`CanonicalSampling.sample`'s ``text_parts``) instead of guidance on the whole prompt.
         ``contrast_of``: prompt -> its contrast prompt (e.g. its style alone), with scale ``contrast``: contrast
@@ -233,6 +236,7 @@ class ModelMethod:
         self.guidance, self.steps, self.batch = float(guidance), steps, int(batch)
         self.parts_of = parts_of
         self.contrast_of, self.contrast = contrast_of, float(contrast)
+        self.prompt_of = prompt_of
         self.fps = float(self.module.meta["fps"])
         self.bf16 = bf16_is_fast("cpu")[0] if bf16 is None else bool(bf16)
 
@@ -250,7 +254,7 @@ class ModelMethod:
                     split = [self.parts_of(p) for p in prompts]
                     kw = {"text_parts": [[sp[k] for sp in split] for k in range(len(split[0]))]}
                 else:
-                    kw = {"text": prompts}
+                    kw = {"text": prompts if self.prompt_of is None else [self.prompt_of(p) for p in prompts]}
                     if self.contrast_of is not None and self.contrast != 0.0 and self.guidance != 0.0:
                         kw.update(text_contrast=[self.contrast_of(p) for p in prompts], contrast=self.contrast)
                 with torch.autocast("cpu", dtype=torch.bfloat16, enabled=self.bf16):

@@ -63,6 +63,13 @@ def from_fixed_rate(method, fps: float = t2m.GEN_FPS):
     return run
 
 
+def sentence_mode(module) -> str:
+    """The Bandai-Namco sentence mode a checkpoint was trained with (``data.sources.bandai.sentences`` of
+    its resolved config; ``full`` where it has none): its prompts are written the same way."""
+    cfg = (module.hparams.get("run_config") or {}).get("data", {}).get("sources", {}).get("bandai") or {}
+    return str(cfg.get("sentences", "full"))
+
+
 def _as_text_clips(clips) -> list[t2m.TextClip]:
     return [t2m.TextClip(c.id, (c.text,), c.joints, R.FPS) for c in clips]
 
@@ -86,14 +93,12 @@ def recognition_benchmark(split: str, checkpoints: dict[str, str], opts: Benchma
         raise ValueError(f"split {split}: {len(test)} test and {len(val)} validation clips the evaluator never saw")
     log(f"{split}: {len(test)} test clips scored ({dropped} more the evaluator trained on are not), "
         f"{len(val)} validation, {len(train)} training clips for the baselines; evaluator {recognizer.meta['path']}")
-    from mofusion.data.sources.bandai import sentence
+    from mofusion.data.sources.bandai import prompt, sentence
 
     labels = {c.text: (c.content, c.style) for cl in data.values() for c in cl}  # a prompt's own labels
-    parts_of = contrast_of = None
+    parts_of = None
     if opts.compose:
         parts_of = lambda p: [sentence(labels[p][0], None), sentence(None, labels[p][1])]  # noqa: E731
-    if any(opts.contrast):
-        contrast_of = lambda p: sentence(None, labels[p][1])  # noqa: E731  (the prompt's style alone)
     embed = t2m.text_embedder()
     methods = {"mean motion": from_fixed_rate(t2m.MeanMotion(_as_text_clips(train), skel)),
                "retrieval": R.RetrievalMethod(train, embed)}
@@ -103,10 +108,17 @@ def recognition_benchmark(split: str, checkpoints: dict[str, str], opts: Benchma
     for label, path in checkpoints.items():
         path = load_stage(path, expect=("pretrain", "finetune_text2motion"),
                           hint="text benchmarks need a text-trained checkpoint")  # loaded once, every scale
+        mode = sentence_mode(path)
+        # the prompts in the checkpoint's sentence mode; contrast: the prompt's style alone, the same way
+        prompt_of = None if mode == "full" else (lambda p, mode=mode: prompt(*labels[p], mode))
+        contrast_of = (lambda p, mode=mode: prompt(None, labels[p][1], mode)) if any(opts.contrast) else None
+        if mode != "full":
+            log(f"  {label}: trained with sentences={mode}; prompted like {prompt(*labels[test[0].text], mode)!r}")
         val_rows = {}
         grid = [(w, c) for w in opts.guidance for c in opts.contrast]
+        kw = dict(parts_of=parts_of, contrast_of=contrast_of, prompt_of=prompt_of)
         for w, c in grid:
-            m = t2m.ModelMethod(path, w, opts.steps, parts_of=parts_of, contrast_of=contrast_of, contrast=c)
+            m = t2m.ModelMethod(path, w, opts.steps, contrast=c, **kw)
             rows, _ = R.evaluate_rows(recognizer, val, {"m": m}, opts.k, opts.max_seconds, seed=opts.seed + 7,
                                       boots=0)
             val_rows[(w, c)] = rows["m"]
@@ -118,8 +130,7 @@ def recognition_benchmark(split: str, checkpoints: dict[str, str], opts: Benchma
                         for (w, c), r in val_rows.items()}
         methods[row_name(label, 0.0)] = t2m.ModelMethod(path, 0.0, opts.steps)
         for w, c in grid:
-            methods[row_name(label, w, c)] = t2m.ModelMethod(path, w, opts.steps, parts_of=parts_of,
-                                                             contrast_of=contrast_of, contrast=c)
+            methods[row_name(label, w, c)] = t2m.ModelMethod(path, w, opts.steps, contrast=c, **kw)
     rows, scored = R.evaluate_rows(recognizer, test, methods, opts.k, opts.max_seconds, seed=opts.seed,
                                    boots=opts.boots)
     truth_c = np.array([c.content for c in test])
@@ -127,6 +138,8 @@ def recognition_benchmark(split: str, checkpoints: dict[str, str], opts: Benchma
     diffs = {label: R.paired_difference(scored[row_name(label, chosen[label], chosen_contrast[label])],
                                         scored[row_name(label, 0.0)], truth_c, truth_s, seed=opts.seed)
              for label in checkpoints}
+    confusions = {label: content_confusions(scored[row_name(label, chosen[label], chosen_contrast[label])], test)
+                  for label in checkpoints}
     real = rows["real"]
     for label in checkpoints:
         r = rows[row_name(label, chosen[label], chosen_contrast[label])]
@@ -136,8 +149,21 @@ def recognition_benchmark(split: str, checkpoints: dict[str, str], opts: Benchma
             "samples_per_clip": opts.k, "steps": opts.steps, "evaluator": recognizer.meta,
             "chance": {"content": 1 / len(recognizer.scored_contents), "style": 1 / len(recognizer.scored_styles)},
             "rows": rows, "validation": sweep, "chosen": chosen, "chosen_contrast": chosen_contrast,
-            "vs_unconditioned": diffs,
+            "vs_unconditioned": diffs, "confusions": confusions,
             "seconds": time.perf_counter() - t0}
+
+
+def content_confusions(s: R.Scored, test) -> dict[str, dict[str, float]]:
+    """What a row makes of each prompt: per test sentence, the fraction of its samples the evaluator
+    recognises as each content, most frequent first (a held-out pair generated as another content of its
+    style shows up here)."""
+    out: dict[str, dict[str, float]] = {}
+    for q, c in enumerate(test):
+        pred = list(s.content[s.query == q])
+        counts = out.setdefault(c.text, {})
+        for p in pred:
+            counts[str(p)] = counts.get(str(p), 0) + 1
+    return {t: {k: v / sum(n.values()) for k, v in sorted(n.items(), key=lambda kv: -kv[1])} for t, n in out.items()}
 
 
 def flat_metrics(results: dict) -> dict[str, float]:
@@ -165,4 +191,11 @@ def markdown(results: dict) -> str:
                      f"{r['style_of_real']:.0%} of the real clips' accuracy; minus w=0: content "
                      f"{d['content']['diff']:+.1%} [{d['content']['ci'][0]:+.1%}, {d['content']['ci'][1]:+.1%}], "
                      f"style {d['style']['diff']:+.1%} [{d['style']['ci'][0]:+.1%}, {d['style']['ci'][1]:+.1%}].")
+    for label, conf in (results.get("confusions") or {}).items():
+        w, c = results["chosen"][label], results["chosen_contrast"][label]
+        lines += ["", f"What {row_name(label, w, c)} makes of each prompt (the evaluator's contents, the three "
+                      "most frequent):", "", "| prompt | recognised as |", "| --- | --- |"]
+        for prompt, fr in conf.items():
+            top = ", ".join(f"{k} {v:.0%}" for k, v in list(fr.items())[:3])
+            lines.append(f"| {prompt} | {top} |")
     return "\n".join(lines)

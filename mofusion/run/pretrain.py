@@ -58,6 +58,7 @@ def write_samples(module: PretrainModule, out: Path, num: int, frames: int, step
     alternating-control arguments of :meth:`CanonicalSampling.sample` (``fine_text``, ``fine_music``,
     ``gamma``), or ``window=(frames, overlap)`` for :meth:`CanonicalSampling.sample_long`."""
     names = names or [f"sample_{i:02d}" for i in range(num)]
+    said = text or mixing.get("fine_text")  # the prompts, coarse or fine, saved with the clips
     g = torch.Generator(device=module.device).manual_seed(seed)
     window = mixing.pop("window", None)
     if window is not None:  # overlapping in-painted windows
@@ -73,7 +74,7 @@ def write_samples(module: PretrainModule, out: Path, num: int, frames: int, step
         m = decode(x[i].double(), skel, fps, name=name)
         p = out / f"{name}.bvh"
         save_bvh(p, m)
-        extra = {"text": text[i]} if text else {}
+        extra = {"text": said[i]} if said else {}
         atomic_np_savez(out / f"{name}.npz", features=x[i].numpy(), positions=m.positions().numpy(), fps=fps, **extra)
         paths.append(p)
     return paths
@@ -114,13 +115,15 @@ def generate(ckpt: str, prompts: list[str], seconds: float | None, num: int, gui
              out: Path, seed: int = 0, progress: bool = True, music: str | None = None,
              fine_prompts: list[str] | None = None, gamma: float | None = None,
              window_seconds: float | None = None, overlap_seconds: float = 1.0,
-             contrast_prompts: list[str] | None = None, contrast: float = 1.0) -> tuple[list[Path], float]:
+             contrast_prompts: list[str] | None = None, contrast: float = 1.0,
+             music_coarse: bool = False) -> tuple[list[Path], float]:
     """``mofusion generate``: ``num`` clips per prompt (or ``num`` clips of the song alone), ``seconds`` long
     (None with ``music``: the whole song, in one window), from a text- and / or music-trained pretraining
     or a text-to-motion or music-to-dance checkpoint, in one batch; returns (BVH paths, seconds of wall time per clip).
 
     ``gamma``: alternating control, the prompts coarse and the fine signal ``fine_prompts`` (one, or one
-    per prompt) or else the music. ``window_seconds``: longer clips go in overlapping windows of that length,
+    per prompt) or else the music; ``music_coarse``: the music coarse and the prompts fine instead (a
+    better trade on the shared songs, benchmarks/README.md, stop 30). ``window_seconds``: longer clips go in overlapping windows of that length,
     each in-painted from the previous one's last ``overlap_seconds``. ``contrast_prompts`` (one, or one per
     prompt): contrast guidance away from them with scale ``contrast``
     (:meth:`~mofusion.stages.common.CanonicalSampling.sample`'s ``text_contrast``)."""
@@ -132,6 +135,9 @@ def generate(ckpt: str, prompts: list[str], seconds: float | None, num: int, gui
         raise MoFusionError("--gamma needs a fine signal: --text-fine \"...\" or --music SONG")
     if fine_prompts and gamma is None:
         raise MoFusionError("--text-fine is the fine signal of alternating control: give --gamma too")
+    if music_coarse and (gamma is None or not music or fine_prompts):
+        raise MoFusionError("--music-coarse makes the music alternating control's coarse signal and the prompt its "
+                            "fine one: give --text, --music and --gamma, and no --text-fine")
     fine = per_prompt("--text-fine", fine_prompts, prompts)
     if not prompts and not music:
         raise MoFusionError("no prompt: give --text \"a person walks\", --text-file FILE or --music SONG")
@@ -182,6 +188,9 @@ def generate(ckpt: str, prompts: list[str], seconds: float | None, num: int, gui
     if gamma is not None:
         if fine:  # two texts: the music (if any) stays with the coarse one
             mixing = {"fine_text": [f for f in fine for _ in range(num)], "gamma": gamma, "alternation_seed": seed}
+        elif music_coarse:  # music coarse, text fine
+            mixing = {"fine_text": text, "gamma": gamma, "alternation_seed": seed}
+            text = None
         else:  # text coarse, music fine
             mixing = {"fine_music": cond_music, "gamma": gamma, "alternation_seed": seed}
             cond_music = None

@@ -27,4 +27,4 @@ class Music2DanceFinetuneModule(ConditionalFinetuneModule):
         cfg = Music2DanceConfig(**task)
         if cfg.frame_cond:  # the backbone gains the zero-initialised frame-aligned music path
             backbone = {**backbone, "model": {**backbone["model"], "frame_cond": True}}
-        self.build(backbone, MusicEncoder(int(backbone["model"]["cond_dim"])), cfg, adapter, native_meta, optim, seed)
+        self.build(backbone, MusicEncoder(int(backbone["model"]["cond_dim"]), window_norm=cfg.window_norm), cfg, adapter, native_meta, optim, seed)

@@ -137,6 +137,24 @@ def test_dance_moves_on_the_beat(tmp_path):
     assert sr2 == sr and np.abs(wave - g.audio).max() < 1e-4
 
 
+def test_uniform_dance_tempos_cover_the_grids_range_and_change_nothing_else():
+    grid = [P.clip_spec(i, 0, ("dance",)) for i in range(60)]
+    uni = [P.clip_spec(i, 0, ("dance",), "uniform") for i in range(60)]
+    bpm = np.array([u.params["bpm"] for u in uni])
+    assert {g.params["bpm"] for g in grid} <= set(P.TEMPO_GRID)
+    assert bpm.min() >= 90 and bpm.max() <= 140 and len(set(bpm)) == 60  # no tempo drawn twice
+    assert np.mean(np.isin(bpm, P.TEMPO_GRID)) == 0  # off the grid
+    assert np.histogram(bpm, bins=5, range=(90, 140))[0].min() >= 5  # spread over the range, not clumped
+    for g, u in zip(grid, uni):  # every other parameter is the same draw
+        assert {k: v for k, v in g.params.items() if k != "bpm"} == {k: v for k, v in u.params.items() if k != "bpm"}
+        assert g.duration == u.duration
+    assert P.clip_spec(3, 0, ("walk",), "uniform") == P.clip_spec(3, 0, ("walk",))
+    g = P.generate(uni[0], fps=FPS)
+    assert np.allclose(np.diff(g.beats), 60.0 / uni[0].params["bpm"])  # the music follows the drawn tempo
+    with pytest.raises(ValueError, match="dance_tempo='free'"):
+        P.clip_spec(0, 0, ("dance",), "free")
+
+
 def test_band_music_keeps_the_beat_grid_and_varies_its_arrangement():
     clicks = _gen("dance", bpm=120.0, offset=0.5)
     spec = P.clip_spec(P.KINDS.index("dance"), seed=3)

@@ -62,6 +62,20 @@ def test_bandai_factored_sentences():
         sentences("walk", "happy", "both")
 
 
+def test_bandai_phrased_sentences_and_the_prompts_of_each_mode():
+    from mofusion.data.sources.bandai import prompt, sentences
+    from mofusion.nn.encoders.text import phrases
+
+    assert sentences("walk", "elderly", "phrased") == ("a person walks | in an elderly way",)
+    assert phrases(sentences("wave-left-hand", "happy", "phrased")[0]) == ["a person waves the left hand", "happily"]
+    assert sentences("walk", "normal", "phrased") == ("a person walks",)  # the neutral style: one phrase
+    assert prompt(None, "elderly", "phrased") == "a person moves | in an elderly way"  # contrast's style alone
+    for mode in ("full", "factored"):  # the other modes prompt with the whole sentence, their first
+        assert prompt("run", "sad", mode) == sentences("run", "sad", mode)[0] == "a person runs sadly"
+    with pytest.raises(DataError, match="sentences='both'.*phrased"):
+        prompt("walk", "happy", "both")
+
+
 @pytest.mark.shared_data
 def test_bvh_folder_on_shared_cmu():
     root = shared_path("cmu-xia")
@@ -227,3 +241,7 @@ def test_builtin_dances_carry_the_chosen_music():
     assert not np.allclose(band.music_waveform, clicks.music_waveform)
     with pytest.raises(DataError, match="music='orchestra'"):
         _source("builtin", music="orchestra").items()
+    uni = _source("builtin", num_clips=20, dance_tempo="uniform").items()[i].data
+    assert uni.params["bpm"] not in procedural.TEMPO_GRID
+    with pytest.raises(DataError, match="dance_tempo='free'"):
+        _source("builtin", dance_tempo="free").items()

@@ -43,6 +43,7 @@ def test_ground_truth_dances_score_on_their_own_beats_and_not_on_shuffled_ones()
     s = mb.summarize_dances(own, mb.reference_dances(4, 6.0), boots=20)
     assert s["songs"] == 2 and s["samples"] == 4 and s["bas_kinematic_ci"][0] <= s["bas_kinematic"] <= s["bas_kinematic_ci"][1]
     assert np.isfinite([s["fid_k"], s["fid_g"], s["div_k"], s["div_g"]]).all()
+    assert s["bas_kinematic_per_song"] == pytest.approx([own.bas_kinematic[own.song == i].mean() for i in (0, 1)])
     d = mb.paired_song_difference(own, other, "bas_kinematic", boots=20)
     assert d["diff"] == pytest.approx(own.bas_kinematic.mean() - other.bas_kinematic.mean())
     with pytest.raises(ValueError, match="at least 2 songs"):
@@ -76,6 +77,20 @@ def test_the_music_benchmark_command_on_a_tiny_checkpoint(tmp_path, tiny_music_c
     assert (tmp_path / "logs" / "csv" / "music2dance" / "version_1" / "metrics.csv").exists()
 
 
+def test_dances_are_as_long_as_their_songs_and_scored_on_the_beats_they_span(tiny_music_ckpt):
+    long, short = mb.synthetic_songs((120.0,), (0.05,), 4.0, "t") + mb.synthetic_songs((120.0,), (0.05,), 2.0, "u")
+    sampler = mb.DanceSampler(str(tiny_music_ckpt), steps=2, bf16=False)
+    out = sampler.generate([long, short, long], 2, seed=0)
+    frames = [len(g[0]) for g in out]
+    assert frames[0] == frames[2] > frames[1] and abs(frames[1] / 30 - 2.0) < 0.2  # each its own length
+    # a dance shorter than the song it is scored against is scored on the beats inside its span only
+    gt = mb.ground_truth([short], 1)[0]
+    own = mb.score_dances([gt], [short.beats()])
+    against_long = mb.score_dances([gt], [long.beats()])  # the same beat grid, twice as long
+    assert against_long.bas_music[0] == pytest.approx(own.bas_music[0])
+    assert len(mb.beats_within(long.beats(), gt[0])) == len(mb.beats_within(short.beats(), gt[0])) < len(long.beats())
+
+
 class _FirstContent:
     """A recognizer double: every motion is recognised as ``content`` (the bookkeeping under test)."""
 
@@ -98,6 +113,15 @@ def test_mixing_rows_bookkeeping_and_the_bars(tiny_music_ckpt):
     assert r["content_acc"] == pytest.approx(0.5)  # half the prompts are walks
     assert r["content_of_text_only"] == pytest.approx(1.0)
     assert res["rows"]["music only"]["bas_kinematic_of_music_only"] == pytest.approx(1.0)
+    # the music as the coarse signal, the prompt as the fine one: other dances, the same bookkeeping
+    flipped = mb.mixing_rows(sampler, _FirstContent("walk"), prompts, songs, [1.0], boots=20, coarse="music")
+    assert flipped["coarse"] == "music" and res["coarse"] == "text"
+    assert flipped["rows"]["text only"] == res["rows"]["text only"]  # the single signals do not change
+    a = sampler.generate(songs[:1], 1, 0, text=prompts[0][:1], gamma=1.0)[0][0]
+    b = sampler.generate(songs[:1], 1, 0, text=prompts[0][:1], gamma=1.0, coarse="music")[0][0]
+    assert a.shape == b.shape and not np.allclose(a, b)
+    with pytest.raises(ValueError, match="coarse='both'"):
+        sampler.generate(songs[:1], 1, 0, text=prompts[0][:1], gamma=1.0, coarse="both")
     rows = {"gamma=1": {**r, "content_of_text_only": 0.9, "bas_kinematic_of_music_only": 0.85,
                         "bas_music_of_music_only": 0.9},
             "gamma=2": {**r, "content_of_text_only": 0.6, "bas_kinematic_of_music_only": 1.0,

@@ -119,11 +119,36 @@ def test_recognition_benchmark_end_to_end(tmp_path, text_ckpt):
     assert res["test_clips"] == 3 and res["rows"]["tiny w=1"]["samples"] == 6
     assert res["chance"] == {"content": 0.1, "style": pytest.approx(1 / 7)}
     assert res["chosen"]["tiny"] in (1.0, 2.0) and "(chosen)" in out.read_text()
+    conf = res["confusions"]["tiny"]  # per test sentence, the chosen row's recognised contents
+    assert conf and all(abs(sum(fr.values()) - 1) < 1e-9 for fr in conf.values())
+    assert "makes of each prompt" in out.read_text()
     # no held-out pair's clip that the evaluator trained on is scored: takes 004-006 only
     assert res["dropped_seen"] == 21
     rows = list(csv.DictReader(open(tmp_path / "logs" / "csv" / "text_recognition-bandai_compositional" / "version_0"
                                     / "metrics.csv")))
     assert "text_recognition/bandai_compositional/retrieval/content_acc" in rows[0]
+
+
+def test_a_phrased_checkpoint_is_prompted_with_phrases(tiny_text_ckpt, monkeypatch):
+    from mofusion.data.sources.bandai import prompt
+    from mofusion.evaluation import text2motion as t2m
+    from mofusion.evaluation.text_benchmark import sentence_mode
+    from mofusion.stages.checkpoint import load_stage
+
+    module = load_stage(tiny_text_ckpt)
+    assert sentence_mode(module) == "full"  # trained on the built-in corpus: no Bandai-Namco options
+    module.hparams["run_config"]["data"]["sources"]["bandai"] = {"sentences": "phrased"}
+    assert sentence_mode(module) == "phrased"
+    seen = []
+    real = module.sample
+    monkeypatch.setattr(module, "sample", lambda *a, **k: seen.append(k) or real(*a, **k))
+    labels = {"a person walks in an elderly way": ("walk", "elderly"), "a person runs sadly": ("run", "sad")}
+    m = t2m.ModelMethod(module, 2.0, steps=2, bf16=False, prompt_of=lambda p: prompt(*labels[p], "phrased"),
+                        contrast_of=lambda p: prompt(None, labels[p][1], "phrased"), contrast=1.0)
+    out = m.generate(list(labels), [9, 9], seed=0)
+    assert [o.shape for o in out] == [(9, 22, 3)] * 2
+    assert seen[0]["text"] == ["a person walks | in an elderly way", "a person runs | sadly"]
+    assert seen[0]["text_contrast"] == ["a person moves | in an elderly way", "a person moves | sadly"]
 
 
 def test_temos_benchmark_with_model_and_retrieval_rows(tmp_path, text_ckpt):

@@ -55,3 +55,40 @@ def test_far_music_is_measured_per_group_and_warned_about_by_name(caplog):
         assert caplog.text == ""
         assert set(warn_far_music(enc, song.numpy(), "far.ogg")) == {"mfcc"}
     assert "far.ogg: its mfcc lie up to 9.0 standard deviations" in caplog.text
+
+
+def test_window_norm_ignores_a_songs_level_and_timbre_and_its_padding():
+    import numpy as np
+
+    from mofusion.formats.music import BEATS, CHROMA, MFCC
+    from mofusion.nn.encoders.music import WINDOW_COLUMNS, window_standardise
+
+    torch.manual_seed(0)
+    feats = torch.randn(2, 12, 35) * 3 + 5
+    mask = torch.ones(2, 12, dtype=torch.bool)
+    mask[1, 9:] = False
+    z = window_standardise(feats, mask)
+    # the valid frames of each window: mean 0 and std 1 per column, as numpy computes them
+    for b, n in ((0, 12), (1, 9)):
+        ref = feats[b, :n, WINDOW_COLUMNS].numpy()
+        want = (ref - ref.mean(0)) / ref.std(0)
+        assert np.allclose(z[b, :n, WINDOW_COLUMNS].numpy(), want, atol=1e-5)
+    assert torch.equal(z[1, 9:], feats[1, 9:]) and torch.equal(z[..., CHROMA], feats[..., CHROMA])
+    const = feats.clone()
+    const[0, :, MFCC.start] = 7.0  # a column constant over the window: centred, not divided by 0
+    assert torch.all(window_standardise(const)[0, :, MFCC.start] == 0)
+
+    enc = MusicEncoder(16, window_norm=True)
+    enc.fit(feats.reshape(-1, 35))
+    shifted = feats.clone()
+    shifted[..., WINDOW_COLUMNS] = shifted[..., WINDOW_COLUMNS] * 4.0 - 30.0  # louder, another timbre
+    a, _ = enc.encode_features(feats, mask)
+    b, _ = enc.encode_features(shifted, mask)
+    assert torch.allclose(a, b, atol=1e-4)  # the tokens see how the sound changes, not its level
+    plain = MusicEncoder(16)
+    plain.load_state_dict(enc.state_dict())
+    assert not torch.allclose(plain.encode_features(feats, mask)[0], plain.encode_features(shifted, mask)[0])
+    moved = feats.clone()
+    moved[0, 3, BEATS] = 1 - moved[0, 3, BEATS]  # the corpus-standardised columns still count
+    assert not torch.allclose(enc.encode_features(moved, mask)[0][0, 3], a[0, 3])
+    assert max(enc.farthest(shifted[0]).values()) < max(plain.farthest(shifted[0]).values())

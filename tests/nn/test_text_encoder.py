@@ -47,6 +47,24 @@ def test_cache_returns_the_same_tensors_and_calls_the_model_once(enc, monkeypatc
     assert torch.equal(t[0, : int(m[0].sum())], a[0, : int(ma[0].sum())]) and len(calls) == 1
 
 
+def test_phrases_are_encoded_one_by_one_and_concatenated(enc):
+    a, ma = enc.encode_sentences(["a person walks", "in an elderly way"])
+    got, mask = enc.encode_sentences(["a person walks | in an elderly way", "a person walks"])
+    na, nb = int(ma[0].sum()), int(ma[1].sum())
+    assert int(mask[0].sum()) == na + nb and int(mask[1].sum()) == na
+    # each phrase's tokens are its own encoding, whatever it is paired with
+    assert torch.equal(got[0, :na], a[0, :na]) and torch.equal(got[0, na: na + nb], a[1, :nb])
+    assert torch.equal(got[1, :na], a[0, :na])  # a sentence without the separator: one phrase, as before
+    whole, wm = enc.encode_sentences(["a person walks in an elderly way"])
+    assert int(wm.sum()) != na + nb or not torch.equal(whole[0], got[0])  # not the whole-sentence encoding
+    assert text_mod.phrases(" a | b ") == ["a", "b"]
+    for bad in ("a person walks | ", "| in an elderly way", "a || b"):
+        with pytest.raises(ValueError, match="empty phrase"):
+            enc.encode_sentences([bad])
+    with pytest.raises(ValueError, match="non-empty sentences"):
+        enc.encode_sentences(["  "])
+
+
 def test_dropped_condition_is_the_unconditional_forward_and_no_gradient_reaches_the_encoder(enc):
     torch.manual_seed(0)
     den = Denoiser(DenoiserConfig(layers=2, heads=4, width=64, ffn=128, cond_dim=enc.dim), in_dim=12)

@@ -3,8 +3,10 @@
 Layout: ``<root>/dataset-{1,2}/data/<dataset>_<content>_<style>_<id>.bvh`` with a
 ``.json`` sidecar ``{"content": i, "style": j}`` indexing (0-based) the lines of
 ``<dataset>/cfg/content_label.txt`` and ``style_label.txt``. The labels become a
-sentence ("a person waves the left hand in an elderly way"), or with ``sentences=factored`` that
-sentence, the content alone and the style alone; the raw labels are kept in ``Clip.labels``.
+sentence ("a person waves the left hand in an elderly way"); with ``sentences=factored`` that
+sentence, the content alone and the style alone; with ``sentences=phrased`` the content and the style as
+two phrases that the text encoder encodes one by one ("a person waves the left hand | in an elderly
+way", :data:`mofusion.nn.encoders.text.PHRASE_SEPARATOR`). The raw labels are kept in ``Clip.labels``.
 """
 
 from __future__ import annotations
@@ -48,16 +50,31 @@ def sentence(content: str | None, style: str | None) -> str:
     return " ".join(p for p in ("a person", verb, adv) if p)
 
 
+#: the sentence modes of :func:`sentences`
+SENTENCE_MODES = ("full", "factored", "phrased")
+
+
+def prompt(content: str | None, style: str | None, mode: str = "full") -> str:
+    """The one sentence a model trained with sentence mode ``mode`` is prompted with: :func:`sentence`,
+    or for ``phrased`` its verb phrase and its style adverbial as two phrases ('a person walks | in an
+    elderly way'; the neutral style has no second phrase, ``content`` None gives 'a person moves')."""
+    if mode not in SENTENCE_MODES:
+        raise DataError(f"bandai: sentences={mode!r}; valid: {', '.join(SENTENCE_MODES)}")
+    if mode != "phrased":
+        return sentence(content, style)
+    adv = "" if style is None else STYLE_PHRASES.get(style, f"in a {style.replace('-', ' ')} way")
+    return " | ".join(p for p in (sentence(content, None), adv) if p)
+
+
 def sentences(content: str, style: str, mode: str) -> tuple[str, ...]:
     """A clip's sentences: ``full`` the one sentence; ``factored`` adds the content alone ('a person
     walks') and the style alone ('a person moves in an elderly way') for a styled clip, so the text
-    binds each label separately (the full sentence stays first: benchmarks prompt with it)."""
-    full = sentence(content, style)
-    if mode == "full" or not STYLE_PHRASES.get(style, style):
+    binds each label separately (the full sentence stays first: benchmarks prompt with it); ``phrased``
+    the one sentence of :func:`prompt`, whose content and style the encoder encodes apart."""
+    full = prompt(content, style, mode)  # also refuses an unknown mode
+    if mode != "factored" or not STYLE_PHRASES.get(style, style):
         return (full,)
-    if mode == "factored":
-        return (full, sentence(content, None), sentence(None, style))
-    raise DataError(f"bandai: sentences={mode!r}; valid: full, factored")
+    return (full, sentence(content, None), sentence(None, style))
 
 
 @dataclass
@@ -66,7 +83,7 @@ class BandaiConfig(SourceConfig):
 
     datasets: List[int] = field(default_factory=lambda: [1, 2])
     split: Optional[str] = "bandai"
-    sentences: str = "full"  # full | factored (see sentences())
+    sentences: str = "full"  # full | factored | phrased (see sentences())
 
 
 @register

@@ -25,6 +25,8 @@ class BuiltinConfig(SourceConfig):
     kinds: List[str] = field(default_factory=lambda: list(procedural.KINDS))
     #: the dances' music (procedural.MUSIC_STYLES): a click-and-kick track, or a randomised band ("band")
     music: str = "clicks"
+    #: the dances' tempos (procedural.DANCE_TEMPOS): six fixed tempos ("grid"), or uniform over 90-140 bpm
+    dance_tempo: str = "grid"
     #: every 10th round through the kinds is test, the next one validation (the source decides)
     split: Optional[str] = None
 
@@ -44,12 +46,14 @@ class BuiltinSource(MotionSource):
             raise DataError(f"builtin: unknown kinds {bad}; valid: {list(procedural.KINDS)}")
         if self.cfg.music not in procedural.MUSIC_STYLES:
             raise DataError(f"builtin: music={self.cfg.music!r}; valid: {list(procedural.MUSIC_STYLES)}")
+        if self.cfg.dance_tempo not in procedural.DANCE_TEMPOS:
+            raise DataError(f"builtin: dance_tempo={self.cfg.dance_tempo!r}; valid: {list(procedural.DANCE_TEMPOS)}")
         if self.cfg.num_clips < 1:
             raise DataError(f"builtin: num_clips must be >= 1, got {self.cfg.num_clips}")
         kinds = tuple(self.cfg.kinds)
         out = []
         for i in range(int(self.cfg.num_clips)):
-            spec = procedural.clip_spec(i, int(self.cfg.seed), kinds)
+            spec = procedural.clip_spec(i, int(self.cfg.seed), kinds, self.cfg.dance_tempo)
             out.append(Item(f"{spec.kind}_{i:05d}", (), spec))
         return self.limit(out)
 

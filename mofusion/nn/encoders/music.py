@@ -5,6 +5,14 @@ once and never see a gradient; the encoder's standardisation (per-feature mean a
 :meth:`MusicEncoder.fit`) is fixed; the linear projection to the denoiser's ``cond_dim`` trains with the
 stage. Token k carries the music of motion frame k and the same sinusoidal position code (Vaswani et al.
 2017), so cross-attention can align the two.
+
+**Window standardisation** (``window_norm``). Real songs' timbre lies far from any synthetic training
+music: their MFCCs sit 4-11 standard deviations from the built-in tracks' (benchmarks/README.md, stops 26
+and 29), so the projection sees values it never trained on. With ``window_norm`` the onset envelope and
+the MFCCs are standardised over each window's own frames (its masked mean and std) before the
+projection: what remains is how the sound changes inside the window (where the onsets and the kick
+are), not its level or its average timbre. Chroma (already normalised per frame) and the one-hot peaks
+and beats keep the corpus standardisation.
 """
 
 from __future__ import annotations
@@ -22,6 +30,26 @@ from mofusion.nn.denoiser import ConditionEncoder, sinusoid
 #: (benchmarks/README.md, stop 26)
 FAR_Z = 6.0
 
+#: the columns ``window_norm`` standardises over each window: the onset envelope and the MFCCs
+WINDOW_COLUMNS = slice(ENVELOPE.start, MFCC.stop)
+#: the floor of a window's std (feature units): a column constant over a window is centred, not blown up
+WINDOW_STD_FLOOR = 1e-2
+
+
+def window_standardise(feats: torch.Tensor, mask: torch.Tensor | None = None) -> torch.Tensor:
+    """(B, N, 35) features with :data:`WINDOW_COLUMNS` standardised over each window's valid frames
+    (``mask`` (B, N) bool; None: all), std floored at :data:`WINDOW_STD_FLOOR`; padded frames keep
+    their values (the encoder masks them). The other columns are returned unchanged."""
+    x = feats.clone()
+    cols = x[..., WINDOW_COLUMNS].float()
+    m = torch.ones(cols.shape[:2], dtype=torch.bool, device=x.device) if mask is None else mask.bool()
+    w = m[..., None].to(cols.dtype)
+    n = w.sum(1, keepdim=True).clamp_min(1.0)
+    mean = (cols * w).sum(1, keepdim=True) / n
+    std = (((cols - mean) ** 2 * w).sum(1, keepdim=True) / n).sqrt().clamp_min(WINDOW_STD_FLOOR)
+    x[..., WINDOW_COLUMNS] = torch.where(m[..., None], (cols - mean) / std, cols).to(x.dtype)
+    return x
+
 
 class MusicEncoder(ConditionEncoder):
     """``Conditions.music_features`` (B, N, 35) and their mask -> ``(tokens (B, N, dim), mask (B, N))``."""
@@ -30,9 +58,11 @@ class MusicEncoder(ConditionEncoder):
     #: token k carries motion frame k: a denoiser with ``frame_cond`` also adds it to motion token k
     frame_aligned = True
 
-    def __init__(self, dim: int, in_dim: int = MUSIC_DIM):
+    def __init__(self, dim: int, in_dim: int = MUSIC_DIM, window_norm: bool = False):
         super().__init__()
         self.dim = int(dim)
+        #: standardise the envelope and the MFCCs over each window (see the module docstring)
+        self.window_norm = bool(window_norm)
         self.register_buffer("mean", torch.zeros(in_dim))
         self.register_buffer("std", torch.ones(in_dim))
         self.proj = nn.Linear(in_dim, self.dim)
@@ -48,13 +78,26 @@ class MusicEncoder(ConditionEncoder):
     def farthest(self, features) -> dict[str, float]:
         """The largest standardised distance |x - mean| / std of feature frames (F >= 1, 35) from the music this
         encoder was fitted on, per continuous group: ``envelope``, ``mfcc``, ``chroma`` (the one-hot
-        peaks and beats are not distances). Compare with :data:`FAR_Z`."""
+        peaks and beats are not distances). Compare with :data:`FAR_Z`. With ``window_norm`` the frames
+        are first standardised as one window, as the encoder sees them, so the envelope and MFCC groups
+        measure the shape of the music, not its level."""
         x = torch.as_tensor(features, dtype=torch.float32).reshape(-1, self.mean.numel())
-        z = ((x - self.mean.float().cpu()) / self.std.float().cpu()).abs()
+        mean, std = self.mean.float().cpu(), self.std.float().cpu()
+        if self.window_norm:
+            x = window_standardise(x[None])[0]
+            mean, std = mean.clone(), std.clone()
+            mean[WINDOW_COLUMNS], std[WINDOW_COLUMNS] = 0.0, 1.0
+        z = ((x - mean) / std).abs()
         return {name: float(z[:, sl].max()) for name, sl in (("envelope", ENVELOPE), ("mfcc", MFCC), ("chroma", CHROMA))}
 
     def encode_features(self, feats: torch.Tensor, mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        x = (feats.to(self.proj.weight.dtype) - self.mean) / self.std
+        if self.window_norm:  # the window's own statistics replace the corpus's for these columns
+            x = window_standardise(feats.float(), mask)
+            mean, std = self.mean.clone(), self.std.clone()
+            mean[WINDOW_COLUMNS], std[WINDOW_COLUMNS] = 0.0, 1.0
+            x = ((x - mean) / std).to(self.proj.weight.dtype)
+        else:
+            x = (feats.to(self.proj.weight.dtype) - self.mean) / self.std
         tok = self.proj(x) + sinusoid(x.shape[1], self.dim, x.device, x.dtype)[None]
         return tok * mask[..., None].to(tok.dtype), mask
 
