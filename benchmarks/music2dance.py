@@ -44,7 +44,7 @@ def main(argv=None) -> int:
     ap.add_argument("--mix-ckpt", default=None, help="a text- and music-trained checkpoint for alternating control")
     ap.add_argument("--gammas", default="0.5,1,2,4")
     ap.add_argument("--mix-guidance", type=float, default=2.5)
-    ap.add_argument("--mix-coarse", default="text", choices=("text", "music"),
+    ap.add_argument("--mix-coarse", default="text", choices=("text", "music"),  # music_benchmark.MIX_COARSE
                     help="the coarse signal of alternating control (the other one is the fine signal)")
     ap.add_argument("--boots", type=int, default=1000)
     ap.add_argument("--classifier-steps", type=int, default=None, help="evaluator training steps (tests)")

@@ -70,6 +70,12 @@ def main(argv=None) -> int:
         from mofusion.stages.checkpoint import load_stage
 
         module = load_stage(path, expect=("pretrain", "finetune_text2motion"))
+        from mofusion.evaluation.text_benchmark import sentence_mode
+
+        if sentence_mode(module) != "full":
+            raise SystemExit(f"--ckpt {spec}: trained with data.sources.bandai.sentences={sentence_mode(module)}, but "
+                             "this protocol prompts with the data's own sentences; score it with "
+                             "benchmarks/text_recognition.py, which writes its prompts that way")
         for w in [float(x) for x in args.guidance.split(",") if x.strip()]:
             methods[f"{label or Path(path).parent.parent.name} w={w:g}"] = t2m.ModelMethod(module, w, args.steps).temos()
     tables, flat = [], {}

@@ -171,10 +171,9 @@ class DanceSampler:
         self.bf16 = bf16_is_fast("cpu")[0] if bf16 is None else bool(bf16)
 
     def _music(self, songs: Sequence[Song], k: int) -> tuple[torch.Tensor, torch.Tensor, int]:
-        feats = [s.features(self.fps) for s in songs]
-        n = min(f.shape[0] for f in feats)
-        F = torch.from_numpy(np.stack([f[:n] for f in feats for _ in range(k)]))
-        return F, torch.ones(F.shape[:2], dtype=torch.bool), n
+        """The features of songs of one length, each repeated ``k`` times: (F, mask, frames)."""
+        F = torch.from_numpy(np.stack([s.features(self.fps) for s in songs for _ in range(k)]))
+        return F, torch.ones(F.shape[:2], dtype=torch.bool), F.shape[1]
 
     def generate(self, songs: Sequence[Song], k: int, seed: int, use_music: bool = True,
                  text: Sequence[str] | None = None, gamma: float | None = None,
@@ -191,16 +190,17 @@ class DanceSampler:
         g = torch.Generator().manual_seed(int(seed))
         frames = [s.features(self.fps).shape[0] for s in songs]
         out: list[list[np.ndarray] | None] = [None] * len(songs)
-        for n in sorted(set(frames)):
+        for group, n in enumerate(sorted(set(frames))):
             idx = [i for i, f in enumerate(frames) if f == n]
-            part = self._generate([songs[i] for i in idx], k, seed, g, use_music,
+            # each group its own alternation draws (the first keeps ``seed``: one length is as before)
+            part = self._generate([songs[i] for i in idx], k, seed + group, g, use_music,
                                   None if text is None else [text[i] for i in idx], gamma, guidance, coarse)
             for i, dances in zip(idx, part):
                 out[i] = dances
         return out  # type: ignore[return-value]
 
     def _generate(self, songs, k, seed, g, use_music, text, gamma, guidance, coarse) -> list[list[np.ndarray]]:
-        """:meth:`generate` for songs of one length."""
+        """:meth:`generate` for songs of one length; ``seed`` seeds the alternation draws, ``g`` the noise."""
         from mofusion.motion.features import decode
 
         F, M, n = self._music(songs, k)

@@ -213,8 +213,8 @@ class ModelMethod:
                  bf16: bool | None = None, parts_of=None, contrast_of=None, contrast: float = 0.0, prompt_of=None):
         """``ckpt``: a checkpoint path, or a stage module already loaded (several scales share one).
         ``prompt_of``: a query's sentence -> the sentence the model is prompted with (e.g. its labels as
-        the phrases it was trained with); None: the query itself. ``parts_of`` and ``contrast_of`` read the
-        query, and give the model's sentences.
+        the phrases it was trained with); None: the query itself. ``parts_of`` and ``contrast_of`` also
+        read the query, and must give sentences written the model's way.
         ``parts_of``: prompt -> its parts (e.g. the action alone and the style alone): composed guidance
         (:meth:`CanonicalSampling.sample`'s ``text_parts``) instead of guidance on the whole prompt.
         ``contrast_of``: prompt -> its contrast prompt (e.g. its style alone), with scale ``contrast``: contrast

@@ -93,12 +93,9 @@ def recognition_benchmark(split: str, checkpoints: dict[str, str], opts: Benchma
         raise ValueError(f"split {split}: {len(test)} test and {len(val)} validation clips the evaluator never saw")
     log(f"{split}: {len(test)} test clips scored ({dropped} more the evaluator trained on are not), "
         f"{len(val)} validation, {len(train)} training clips for the baselines; evaluator {recognizer.meta['path']}")
-    from mofusion.data.sources.bandai import prompt, sentence
+    from mofusion.data.sources.bandai import prompt
 
     labels = {c.text: (c.content, c.style) for cl in data.values() for c in cl}  # a prompt's own labels
-    parts_of = None
-    if opts.compose:
-        parts_of = lambda p: [sentence(labels[p][0], None), sentence(None, labels[p][1])]  # noqa: E731
     embed = t2m.text_embedder()
     methods = {"mean motion": from_fixed_rate(t2m.MeanMotion(_as_text_clips(train), skel)),
                "retrieval": R.RetrievalMethod(train, embed)}
@@ -109,9 +106,12 @@ def recognition_benchmark(split: str, checkpoints: dict[str, str], opts: Benchma
         path = load_stage(path, expect=("pretrain", "finetune_text2motion"),
                           hint="text benchmarks need a text-trained checkpoint")  # loaded once, every scale
         mode = sentence_mode(path)
-        # the prompts in the checkpoint's sentence mode; contrast: the prompt's style alone, the same way
+        # the prompts in the checkpoint's sentence mode; contrast: the prompt's style alone, and composed
+        # guidance's parts: its content alone and its style alone, the same way
         prompt_of = None if mode == "full" else (lambda p, mode=mode: prompt(*labels[p], mode))
         contrast_of = (lambda p, mode=mode: prompt(None, labels[p][1], mode)) if any(opts.contrast) else None
+        parts_of = ((lambda p, mode=mode: [prompt(labels[p][0], None, mode), prompt(None, labels[p][1], mode)])
+                    if opts.compose else None)
         if mode != "full":
             log(f"  {label}: trained with sentences={mode}; prompted like {prompt(*labels[test[0].text], mode)!r}")
         val_rows = {}
@@ -138,7 +138,7 @@ def recognition_benchmark(split: str, checkpoints: dict[str, str], opts: Benchma
     diffs = {label: R.paired_difference(scored[row_name(label, chosen[label], chosen_contrast[label])],
                                         scored[row_name(label, 0.0)], truth_c, truth_s, seed=opts.seed)
              for label in checkpoints}
-    confusions = {label: content_confusions(scored[row_name(label, chosen[label], chosen_contrast[label])], test)
+    confusions = {label: content_confusions(scored[row_name(label, chosen[label], chosen_contrast[label])])
                   for label in checkpoints}
     real = rows["real"]
     for label in checkpoints:
@@ -153,17 +153,15 @@ def recognition_benchmark(split: str, checkpoints: dict[str, str], opts: Benchma
             "seconds": time.perf_counter() - t0}
 
 
-def content_confusions(s: R.Scored, test) -> dict[str, dict[str, float]]:
-    """What a row makes of each prompt: per test sentence, the fraction of its samples the evaluator
-    recognises as each content, most frequent first (a held-out pair generated as another content of its
-    style shows up here)."""
-    out: dict[str, dict[str, float]] = {}
-    for q, c in enumerate(test):
-        pred = list(s.content[s.query == q])
-        counts = out.setdefault(c.text, {})
-        for p in pred:
-            counts[str(p)] = counts.get(str(p), 0) + 1
-    return {t: {k: v / sum(n.values()) for k, v in sorted(n.items(), key=lambda kv: -kv[1])} for t, n in out.items()}
+def content_confusions(s: R.Scored) -> dict[str, dict[str, float]]:
+    """What a row makes of each prompt: per prompt, the fraction of its samples the evaluator recognises as
+    each content, most frequent first (a held-out pair generated as another content of its style shows up
+    here)."""
+    counts: dict[str, dict[str, int]] = {}
+    for p, c in zip(s.prompt, s.content):
+        n = counts.setdefault(str(p), {})
+        n[str(c)] = n.get(str(c), 0) + 1
+    return {p: {c: k / sum(n.values()) for c, k in sorted(n.items(), key=lambda kv: -kv[1])} for p, n in counts.items()}
 
 
 def flat_metrics(results: dict) -> dict[str, float]:

@@ -117,9 +117,14 @@ def test_mixing_rows_bookkeeping_and_the_bars(tiny_music_ckpt):
     flipped = mb.mixing_rows(sampler, _FirstContent("walk"), prompts, songs, [1.0], boots=20, coarse="music")
     assert flipped["coarse"] == "music" and res["coarse"] == "text"
     assert flipped["rows"]["text only"] == res["rows"]["text only"]  # the single signals do not change
-    a = sampler.generate(songs[:1], 1, 0, text=prompts[0][:1], gamma=1.0)[0][0]
-    b = sampler.generate(songs[:1], 1, 0, text=prompts[0][:1], gamma=1.0, coarse="music")[0][0]
-    assert a.shape == b.shape and not np.allclose(a, b)
+    # with the music coarse, gamma = 0 is the music alone and gamma = inf the prompt alone, exactly
+    text = prompts[0][:1]
+    music_only = sampler.generate(songs[:1], 1, 0)[0][0]
+    text_only = sampler.generate(songs[:1], 1, 0, text=text, use_music=False)[0][0]
+    assert np.array_equal(sampler.generate(songs[:1], 1, 0, text=text, gamma=0.0, coarse="music")[0][0], music_only)
+    assert np.array_equal(sampler.generate(songs[:1], 1, 0, text=text, gamma=float("inf"), coarse="music")[0][0],
+                          text_only)
+    assert not np.allclose(music_only, text_only)
     with pytest.raises(ValueError, match="coarse='both'"):
         sampler.generate(songs[:1], 1, 0, text=prompts[0][:1], gamma=1.0, coarse="both")
     rows = {"gamma=1": {**r, "content_of_text_only": 0.9, "bas_kinematic_of_music_only": 0.85,

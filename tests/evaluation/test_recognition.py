@@ -119,14 +119,24 @@ def test_recognition_benchmark_end_to_end(tmp_path, text_ckpt):
     assert res["test_clips"] == 3 and res["rows"]["tiny w=1"]["samples"] == 6
     assert res["chance"] == {"content": 0.1, "style": pytest.approx(1 / 7)}
     assert res["chosen"]["tiny"] in (1.0, 2.0) and "(chosen)" in out.read_text()
-    conf = res["confusions"]["tiny"]  # per test sentence, the chosen row's recognised contents
-    assert conf and all(abs(sum(fr.values()) - 1) < 1e-9 for fr in conf.values())
-    assert "makes of each prompt" in out.read_text()
+    conf, md = res["confusions"]["tiny"], out.read_text()  # per held-out prompt, its recognised contents
+    assert conf and "makes of each prompt" in md and all(f"| {p} | " in md for p in conf)
     # no held-out pair's clip that the evaluator trained on is scored: takes 004-006 only
     assert res["dropped_seen"] == 21
     rows = list(csv.DictReader(open(tmp_path / "logs" / "csv" / "text_recognition-bandai_compositional" / "version_0"
                                     / "metrics.csv")))
     assert "text_recognition/bandai_compositional/retrieval/content_acc" in rows[0]
+
+
+def test_content_confusions_count_each_prompts_recognised_contents():
+    from mofusion.evaluation.text_benchmark import content_confusions
+
+    s = R.Scored(np.array([0, 0, 0, 1, 1]), np.array(["a person walks"] * 3 + ["a person runs"] * 2), np.zeros((5, 2)),
+                 np.array(["walk", "run", "run", "run", "run"]), np.array(["normal"] * 5))
+    got = content_confusions(s)
+    assert got == {"a person walks": {"run": pytest.approx(2 / 3), "walk": pytest.approx(1 / 3)},
+                   "a person runs": {"run": 1.0}}
+    assert list(got["a person walks"]) == ["run", "walk"]  # most frequent first
 
 
 def test_a_phrased_checkpoint_is_prompted_with_phrases(tiny_text_ckpt, monkeypatch):

@@ -91,4 +91,6 @@ def test_window_norm_ignores_a_songs_level_and_timbre_and_its_padding():
     moved = feats.clone()
     moved[0, 3, BEATS] = 1 - moved[0, 3, BEATS]  # the corpus-standardised columns still count
     assert not torch.allclose(enc.encode_features(moved, mask)[0][0, 3], a[0, 3])
-    assert max(enc.farthest(shifted[0]).values()) < max(plain.farthest(shifted[0]).values())
+    # the far-music measure: the level the model never sees is not measured, chroma still is
+    assert set(enc.farthest(shifted[0])) == {"chroma"} and set(plain.farthest(shifted[0])) == {"envelope", "mfcc", "chroma"}
+    assert enc.farthest(shifted[0])["chroma"] == plain.farthest(shifted[0])["chroma"] == plain.farthest(feats[0])["chroma"]

@@ -348,12 +348,15 @@ def test_pretraining_with_text_and_music_drops_each_on_its_own(tmp_path):
                  "--steps", "2", "--guidance", "2", "--out", str(tmp_path / "both"), "--no-progress"]) == 0
     assert main(["generate", "--ckpt", ck, "--music", str(song), "--text", "a person walks", "--gamma", "1",
                  "--steps", "2", "--out", str(tmp_path / "mixed"), "--no-progress"]) == 0  # text coarse, music fine
-    assert main(["generate", "--ckpt", ck, "--music", str(song), "--text", "a person walks", "--gamma", "1",
+    # the music coarse and the prompt fine: gamma = 0 is the music alone, exactly; the fine prompt is saved
+    assert main(["generate", "--ckpt", ck, "--music", str(song), "--text", "a person walks", "--gamma", "0",
                  "--music-coarse", "--steps", "2", "--out", str(tmp_path / "flipped"), "--no-progress"]) == 0
+    assert main(["generate", "--ckpt", ck, "--music", str(song), "--num", "1", "--steps", "2",
+                 "--out", str(tmp_path / "music1"), "--no-progress"]) == 0
     (flipped,) = sorted((tmp_path / "flipped").glob("*.npz"))
-    (mixed,) = sorted((tmp_path / "mixed").glob("*.npz"))
-    assert str(np.load(flipped)["text"]) == "a person walks"  # the fine prompt is saved with the clip
-    assert not np.allclose(np.load(flipped)["features"], np.load(mixed)["features"])  # the other order
+    (music1,) = sorted((tmp_path / "music1").glob("*.npz"))
+    assert str(np.load(flipped)["text"]) == "a person walks"
+    assert np.array_equal(np.load(flipped)["features"], np.load(music1)["features"])
     assert main(["generate", "--ckpt", ck, "--text", "a person walks", "--gamma", "1", "--music-coarse",
                  "--text-fine", "a person runs", "--out", str(tmp_path / "bad")]) == 2  # no music to be coarse
     files = sorted(out.glob("*.bvh"))

@@ -46,8 +46,12 @@ def sentence(content: str | None, style: str | None) -> str:
     """'a person <verb phrase> <style adverbial>', e.g. ('walk', 'happy') -> 'a person walks happily';
     ``content`` None gives 'a person moves <adverbial>', ``style`` None the verb phrase alone."""
     verb = "moves" if content is None else CONTENT_PHRASES.get(content, content.replace("-", " "))
-    adv = "" if style is None else STYLE_PHRASES.get(style, f"in a {style.replace('-', ' ')} way")
-    return " ".join(p for p in ("a person", verb, adv) if p)
+    return " ".join(p for p in ("a person", verb, _adverbial(style)) if p)
+
+
+def _adverbial(style: str | None) -> str:
+    """A style label's adverbial ("" for the neutral style or None)."""
+    return "" if style is None else STYLE_PHRASES.get(style, f"in a {style.replace('-', ' ')} way")
 
 
 #: the sentence modes of :func:`sentences`
@@ -62,8 +66,7 @@ def prompt(content: str | None, style: str | None, mode: str = "full") -> str:
         raise DataError(f"bandai: sentences={mode!r}; valid: {', '.join(SENTENCE_MODES)}")
     if mode != "phrased":
         return sentence(content, style)
-    adv = "" if style is None else STYLE_PHRASES.get(style, f"in a {style.replace('-', ' ')} way")
-    return " | ".join(p for p in (sentence(content, None), adv) if p)
+    return " | ".join(p for p in (sentence(content, None), _adverbial(style)) if p)
 
 
 def sentences(content: str, style: str, mode: str) -> tuple[str, ...]:
@@ -72,7 +75,7 @@ def sentences(content: str, style: str, mode: str) -> tuple[str, ...]:
     binds each label separately (the full sentence stays first: benchmarks prompt with it); ``phrased``
     the one sentence of :func:`prompt`, whose content and style the encoder encodes apart."""
     full = prompt(content, style, mode)  # also refuses an unknown mode
-    if mode != "factored" or not STYLE_PHRASES.get(style, style):
+    if mode != "factored" or not _adverbial(style):
         return (full,)
     return (full, sentence(content, None), sentence(None, style))
 

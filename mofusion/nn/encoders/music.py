@@ -78,26 +78,24 @@ class MusicEncoder(ConditionEncoder):
     def farthest(self, features) -> dict[str, float]:
         """The largest standardised distance |x - mean| / std of feature frames (F >= 1, 35) from the music this
         encoder was fitted on, per continuous group: ``envelope``, ``mfcc``, ``chroma`` (the one-hot
-        peaks and beats are not distances). Compare with :data:`FAR_Z`. With ``window_norm`` the frames
-        are first standardised as one window, as the encoder sees them, so the envelope and MFCC groups
-        measure the shape of the music, not its level."""
+        peaks and beats are not distances). Compare with :data:`FAR_Z`. With ``window_norm`` the model
+        never sees the envelope's or the MFCCs' level, so only ``chroma`` is measured."""
         x = torch.as_tensor(features, dtype=torch.float32).reshape(-1, self.mean.numel())
-        mean, std = self.mean.float().cpu(), self.std.float().cpu()
-        if self.window_norm:
-            x = window_standardise(x[None])[0]
-            mean, std = mean.clone(), std.clone()
-            mean[WINDOW_COLUMNS], std[WINDOW_COLUMNS] = 0.0, 1.0
-        z = ((x - mean) / std).abs()
-        return {name: float(z[:, sl].max()) for name, sl in (("envelope", ENVELOPE), ("mfcc", MFCC), ("chroma", CHROMA))}
+        z = ((x - self.mean.float().cpu()) / self.std.float().cpu()).abs()
+        groups = (("chroma", CHROMA),) if self.window_norm else (("envelope", ENVELOPE), ("mfcc", MFCC), ("chroma", CHROMA))
+        return {name: float(z[:, sl].max()) for name, sl in groups}
+
+    def standardise(self, feats: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+        """(B, N, 35) features as the projection sees them: the corpus standardisation, with ``window_norm``
+        the window's own for :data:`WINDOW_COLUMNS` (:func:`window_standardise`)."""
+        if not self.window_norm:
+            return (feats.to(self.proj.weight.dtype) - self.mean) / self.std
+        x = (feats.float() - self.mean) / self.std
+        x[..., WINDOW_COLUMNS] = window_standardise(feats.float(), mask)[..., WINDOW_COLUMNS]
+        return x.to(self.proj.weight.dtype)
 
     def encode_features(self, feats: torch.Tensor, mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        if self.window_norm:  # the window's own statistics replace the corpus's for these columns
-            x = window_standardise(feats.float(), mask)
-            mean, std = self.mean.clone(), self.std.clone()
-            mean[WINDOW_COLUMNS], std[WINDOW_COLUMNS] = 0.0, 1.0
-            x = ((x - mean) / std).to(self.proj.weight.dtype)
-        else:
-            x = (feats.to(self.proj.weight.dtype) - self.mean) / self.std
+        x = self.standardise(feats, mask)
         tok = self.proj(x) + sinusoid(x.shape[1], self.dim, x.device, x.dtype)[None]
         return tok * mask[..., None].to(tok.dtype), mask
 
