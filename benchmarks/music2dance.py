@@ -35,6 +35,8 @@ def main(argv=None) -> int:
     ap.add_argument("--reference", type=int, default=48, help="size of FID's synthetic reference set")
     ap.add_argument("--real-root", default=None, help="folder of real songs (default: ../shared/data/music if present)")
     ap.add_argument("--no-real", action="store_true", help="skip the real songs")
+    ap.add_argument("--trim-db", type=float, default=60.0,
+                    help="cut the real songs' leading and trailing silence at this many dB below their peak (0: keep it)")
     ap.add_argument("--long-seconds", type=float, default=30.0, help="length of the long-song join test (0: skip)")
     ap.add_argument("--window-seconds", type=float, default=8.0)
     ap.add_argument("--overlap-seconds", type=float, default=2.0)
@@ -42,6 +44,9 @@ def main(argv=None) -> int:
                     help="held-out synthetic songs' styles, comma-separated (clicks, band); the first also makes "
                          "the validation and long songs")
     ap.add_argument("--mix-ckpt", default=None, help="a text- and music-trained checkpoint for alternating control")
+    ap.add_argument("--mix-music-ckpt", default=None,
+                    help="a music-to-dance checkpoint fine-tuned from --mix-ckpt that reads the music (music-only "
+                         "rows and the music steps; needs --mix-coarse music) while --mix-ckpt reads the prompts")
     ap.add_argument("--gammas", default="0.5,1,2,4")
     ap.add_argument("--mix-guidance", type=float, default=2.5)
     ap.add_argument("--mix-coarse", default="text", choices=("text", "music"),  # music_benchmark.MIX_COARSE
@@ -55,13 +60,16 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     from dataclasses import replace
 
+    from mofusion.errors import ConfigError
     from mofusion.evaluation import music_benchmark as mb
     from mofusion.evaluation.loggers import benchmark_loggers, log_rows
     from mofusion.utils.io import atomic_write_text
 
-    for flag, p in (("--ckpt", args.ckpt), ("--mix-ckpt", args.mix_ckpt)):
+    for flag, p in (("--ckpt", args.ckpt), ("--mix-ckpt", args.mix_ckpt), ("--mix-music-ckpt", args.mix_music_ckpt)):
         if p and not Path(p).is_file():
             raise SystemExit(f"{flag} {p}: no checkpoint file")
+    if args.mix_music_ckpt and (not args.mix_ckpt or args.mix_coarse != "music"):
+        raise SystemExit("--mix-music-ckpt reads the coarse music: it needs --mix-ckpt and --mix-coarse music")
     real_root = args.real_root
     if real_root is None and not args.no_real:
         default = Path(os.environ.get("MOFUSION_SHARED_DATA", Path(__file__).resolve().parents[1] / ".." / "shared" / "data")) / "music"
@@ -76,16 +84,20 @@ def main(argv=None) -> int:
 
         if not music_styles or set(music_styles) - set(MUSIC_STYLES):
             raise ValueError(f"--synthetic-music {args.synthetic_music!r}: valid styles are {list(MUSIC_STYLES)}")
-    except ValueError as e:
+        # the mixing checkpoints are loaded and matched before any scoring
+        mix_sampler = mb.DanceSampler(args.mix_ckpt, guidance=args.mix_guidance, steps=args.steps,
+                                      music_expert=args.mix_music_ckpt) if args.mix_ckpt else None
+    except (ValueError, ConfigError) as e:
         raise SystemExit(str(e)) from None
     opts = mb.MusicBenchmarkOptions(seconds=args.seconds, k=args.k, guidance=guidance, steps=args.steps,
                                     reference=args.reference, real_root=real_root, boots=args.boots,
+                                    real_trim_db=args.trim_db or None,
                                     synthetic_music=music_styles)
     results = mb.music_benchmark(args.ckpt, opts)
     parts = ["## Music-to-dance", "", mb.markdown(results)]
     if args.long_seconds > 0:
         if real_root:
-            song = mb.shared_songs(real_root, args.long_seconds, opts.real_start)[0]
+            song = mb.shared_songs(real_root, args.long_seconds, opts.real_start, opts.real_trim_db)[0]
         else:
             song = mb.synthetic_songs(mb.HELD_OUT_BPM[:1], mb.HELD_OUT_OFFSETS[:1], args.long_seconds, "long",
                                        music_styles[0])[0]
@@ -109,20 +121,22 @@ def main(argv=None) -> int:
         recognizer = R.train_classifier(ev["train"], skel, cls)
         contents, styles = recognizer.scored_contents, recognizer.scored_styles
         limit = args.mix_limit or len(contents)
-        sampler = mb.DanceSampler(args.mix_ckpt, guidance=args.mix_guidance, steps=args.steps)
+        sampler = mix_sampler
         val_songs = mb.synthetic_songs(mb.VAL_BPM, mb.VAL_OFFSETS, args.seconds, "validation", music_styles[0])
         val = mb.mixing_rows(sampler, recognizer, mb.mixing_prompts(contents, styles, 1)[:limit], val_songs, gammas,
                              seed=1, boots=args.boots, coarse=args.mix_coarse)
         gamma = mb.choose_gamma(val["rows"], gammas)
-        test_songs = mb.shared_songs(real_root, args.seconds, opts.real_start) if real_root else \
+        test_songs = mb.shared_songs(real_root, args.seconds, opts.real_start, opts.real_trim_db) if real_root else \
             mb.synthetic_songs(mb.HELD_OUT_BPM, mb.HELD_OUT_OFFSETS, args.seconds, "synthetic", music_styles[0])
         test = mb.mixing_rows(sampler, recognizer, mb.mixing_prompts(contents, styles, 0)[:limit], test_songs, gammas,
                               seed=0, boots=args.boots, coarse=args.mix_coarse)
         test["chosen_gamma"] = gamma
         test["passes"] = mb.mixing_passes(test["rows"][f"gamma={gamma:g}"])
-        results["mixing"] = {"validation": val, "test": test, "guidance": args.mix_guidance}
+        results["mixing"] = {"validation": val, "test": test, "guidance": args.mix_guidance,
+                             "prompt_ckpt": args.mix_ckpt, "music_expert": args.mix_music_ckpt}
         fine = "music" if args.mix_coarse == "text" else "text"
-        parts += [f"## Alternating control: {args.mix_coarse} coarse, {fine} fine", "",
+        expert = f" (the music read by {args.mix_music_ckpt})" if args.mix_music_ckpt else ""
+        parts += [f"## Alternating control: {args.mix_coarse} coarse, {fine} fine{expert}", "",
                   f"Validation ({len(val_songs)} synthetic songs at {', '.join(f'{b:g}' for b in mb.VAL_BPM)} bpm):", "",
                   mb.mixing_markdown(val), "", f"gamma = {gamma:g} chosen on validation. Test:", "",
                   mb.mixing_markdown(test), "",

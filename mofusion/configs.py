@@ -124,8 +124,12 @@ class Music2DanceConfig(Text2MotionConfig):
     ``frame_cond``, zero-initialised) and trains it here. ``window_norm``: the music encoder standardises
     the onset envelope and the MFCCs over each window's own frames
     (:func:`~mofusion.nn.encoders.music.window_standardise`), so a song's level and average timbre, far
-    from any synthetic training music on real songs, no longer reach the projection."""
+    from any synthetic training music on real songs, no longer reach the projection. ``group_drop``: each
+    training window's envelope, MFCCs, chroma and peaks are blanked independently with this probability
+    (:meth:`~mofusion.nn.encoders.MusicEncoder.blank`; the beat column never), so the model can dance from
+    the beats alone."""
 
     frame_cond: bool = False
     window_norm: bool = False
+    group_drop: float = 0.0
 

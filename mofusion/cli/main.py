@@ -315,6 +315,8 @@ def _cmd_generate(args) -> int:
         raise MoFusionError(f"--contrast {args.contrast}: must be a finite number")
     if not Path(args.ckpt).exists():
         raise MoFusionError(f"--ckpt {args.ckpt}: no such checkpoint")
+    if args.music_expert and not Path(args.music_expert).exists():
+        raise MoFusionError(f"--music-expert {args.music_expert}: no such checkpoint")
     if args.gamma is not None and not (args.gamma >= 0):
         raise MoFusionError(f"--gamma {args.gamma}: give a number >= 0 (inf: the fine signal alone)")
     paths, per_clip = generate(args.ckpt, prompts, args.seconds, args.num, args.guidance, args.steps,
@@ -322,7 +324,7 @@ def _cmd_generate(args) -> int:
                                fine_prompts=list(args.text_fine or []), gamma=args.gamma,
                                window_seconds=args.window_seconds, overlap_seconds=args.overlap_seconds,
                                contrast_prompts=list(args.text_contrast or []), contrast=args.contrast,
-                               music_coarse=args.music_coarse)
+                               music_coarse=args.music_coarse, music_expert=args.music_expert)
     length = "the whole song" if args.seconds is None and args.music else f"{args.seconds or 4.0:g} s"
     what = f"{len(prompts)} prompts x {args.num}" if prompts else f"{args.num} clips"
     music = f", music {args.music}" if args.music else ""
@@ -558,6 +560,9 @@ def build_parser() -> argparse.ArgumentParser:
                      "else the fine one (--text-fine or --music); 0: coarse only, inf: fine only")
     gen.add_argument("--music-coarse", action="store_true",
                      help="with --text, --music and --gamma: the music is the coarse signal and the prompt the fine one")
+    gen.add_argument("--music-expert", default=None,
+                     help="with --music-coarse: a music-to-dance checkpoint fine-tuned from --ckpt reads the music "
+                     "while --ckpt reads the prompt")
     gen.add_argument("--text-contrast", action="append", default=None,
                      help="contrast guidance: also guide away from this prompt (one, or one per --text), e.g. the "
                      "prompt's style alone to stress its action: x0_u + w (x0_c - x0_u) + lambda (x0_c - x0_n)")

@@ -111,10 +111,13 @@ def synthetic_songs(bpms: Sequence[float], offsets: Sequence[float], seconds: fl
     return out
 
 
-def shared_songs(root: str | Path, seconds: float, start: float = 10.0) -> list[Song]:
+def shared_songs(root: str | Path, seconds: float, start: float = 10.0, trim_db: float | None = None) -> list[Song]:
     """The real songs of ``root`` (every audio file libsndfile reads), each cropped to ``seconds`` from
-    ``start`` s (from 0 where the song is shorter)."""
-    from mofusion.formats.audio import read_audio
+    ``start`` s (from 0 where the song is shorter). ``trim_db``: each crop's leading and trailing silence
+    (quieter than ``trim_db`` dB below its loudest frame, :func:`mofusion.formats.audio.trim_silence`) is
+    then cut, so no dance is scored over seconds without music (the shared solo trumpet is a 5.3 s loop
+    file whose last 2.3 s are silent)."""
+    from mofusion.formats.audio import read_audio, trim_silence
 
     out = []
     for p in sorted(Path(root).iterdir()):
@@ -122,7 +125,10 @@ def shared_songs(root: str | Path, seconds: float, start: float = 10.0) -> list[
             continue
         y, sr = read_audio(p)
         a = int(start * sr) if y.size >= int((start + seconds) * sr) else 0
-        out.append(Song(p.stem, "real", np.asarray(y[a: a + int(round(seconds * sr))], dtype=np.float32), sr))
+        y = y[a: a + int(round(seconds * sr))]
+        if trim_db:
+            y = trim_silence(y, sr, trim_db)[0]
+        out.append(Song(p.stem, "real", np.asarray(y, dtype=np.float32), sr))
     if not out:
         raise FileNotFoundError(f"{root}: no audio files")
     return out
@@ -153,19 +159,35 @@ def reference_dances(n: int, seconds: float, fps: float = 12.5, seed: int = 11) 
     return [_dance(None, None, seconds, i, seed, fps) for i in range(n)]
 
 
+def _music_module(ckpt):
+    """A music-trained stage module, or a checkpoint path loaded as one."""
+    from mofusion.stages.checkpoint import load_stage
+
+    module = ckpt if not isinstance(ckpt, (str, Path)) else load_stage(
+        ckpt, expect=("pretrain", "finetune_music2dance"), hint="the music benchmark needs a music-trained checkpoint")
+    if "music" not in module.encoders:
+        raise ValueError(f"{ckpt}: trained without music (music.enabled=false)")
+    return module
+
+
 class DanceSampler:
     """A music- (and text-) trained checkpoint or stage module as a dance method: samples at its frame rate
     with ``steps`` respaced steps and classifier-free guidance ``guidance``, decoded by FK, upsampled to 30
-    fps. bf16 autocast where bf16 is fast (:func:`mofusion.utils.hardware.bf16_is_fast`)."""
+    fps. bf16 autocast where bf16 is fast (:func:`mofusion.utils.hardware.bf16_is_fast`).
 
-    def __init__(self, ckpt, guidance: float = 1.0, steps: int | None = 20, bf16: bool | None = None):
-        from mofusion.stages.checkpoint import load_stage
+    ``music_expert``: a music-trained checkpoint or module that reads the music wherever this one would
+    (music-only dances, and the music steps of alternating control with the music coarse,
+    :class:`~mofusion.tasks.alternating.ExpertAlternation`) while this one reads the prompts."""
+
+    def __init__(self, ckpt, guidance: float = 1.0, steps: int | None = 20, bf16: bool | None = None,
+                 music_expert=None):
+        from mofusion.stages.common import check_coarse_expert
         from mofusion.utils.hardware import bf16_is_fast
 
-        self.module = ckpt if not isinstance(ckpt, (str, Path)) else load_stage(
-            ckpt, expect=("pretrain", "finetune_music2dance"), hint="the music benchmark needs a music-trained checkpoint")
-        if "music" not in self.module.encoders:
-            raise ValueError(f"{ckpt}: trained without music (music.enabled=false)")
+        self.module = _music_module(ckpt)
+        self.expert = None if music_expert is None else _music_module(music_expert)
+        if self.expert is not None:
+            check_coarse_expert(self.module, self.expert)
         self.guidance, self.steps = float(guidance), steps
         self.fps = float(self.module.meta["fps"])
         self.bf16 = bf16_is_fast("cpu")[0] if bf16 is None else bool(bf16)
@@ -207,19 +229,26 @@ class DanceSampler:
         w = self.guidance if guidance is None else float(guidance)
         prompts = None if text is None else [t for t in text for _ in range(k)]
         kw: dict = {"text": prompts, "guidance": w}
+        module = self.module
         if gamma is not None:
             if coarse == "text":
+                if self.expert is not None:
+                    raise ValueError("a music expert reads the coarse signal: use coarse='music'")
                 kw.update(fine_music=(F, M))
             else:  # the music coarse, the prompt fine
                 kw.update(text=None, music=(F, M), fine_text=prompts)
+                if self.expert is not None:
+                    kw["coarse_expert"] = self.expert
             kw.update(gamma=float(gamma), alternation_seed=int(seed))
         elif use_music:
             kw["music"] = (F, M)
+            if self.expert is not None and prompts is None:
+                module = self.expert  # music-only: the expert's own dance
         elif prompts is None:
             kw["guidance"] = 1.0  # nothing to guide: the unconditional model
         with torch.autocast("cpu", dtype=torch.bfloat16, enabled=self.bf16):
-            x = self.module.sample(len(songs) * k, n, steps=self.steps, generator=g, **kw)
-        skel = self.module.skeleton
+            x = module.sample(len(songs) * k, n, steps=self.steps, generator=g, **kw)
+        skel = module.skeleton
         flat = [upsample(decode(xi.double(), skel, self.fps).positions().numpy(), self.fps, FPS) for xi in x.float()]
         return [flat[i * k:(i + 1) * k] for i in range(len(songs))]
 
@@ -313,7 +342,7 @@ def paired_song_difference(a: DanceScores, b: DanceScores, key: str, boots: int 
 class MusicBenchmarkOptions:
     """``seconds``: dance length; ``k``: samples per song; ``guidance``: the model rows' scales; ``steps``:
     respaced sampling steps; ``reference``: size of FID's reference set; ``real_root``: the shared songs
-    (None: skipped); ``real_start``: where their crops begin (s)."""
+    (None: skipped); ``real_start``: where their crops begin (s); ``real_trim_db``: see :func:`shared_songs`."""
 
     seconds: float = 8.0
     k: int = 4
@@ -322,6 +351,8 @@ class MusicBenchmarkOptions:
     reference: int = 48
     real_root: str | None = None
     real_start: float = 10.0
+    #: the real songs' leading and trailing silence cut at this many dB below their loudest frame (None: kept)
+    real_trim_db: float | None = 60.0
     seed: int = 0
     boots: int = 1000
     #: the held-out synthetic songs' styles (procedural.MUSIC_STYLES), one group each: "synthetic" for the
@@ -339,7 +370,7 @@ def music_benchmark(ckpt, opts: MusicBenchmarkOptions, log: Callable[[str], None
     groups = {synthetic_group(m): synthetic_songs(HELD_OUT_BPM, HELD_OUT_OFFSETS, opts.seconds, "synthetic", m)
               for m in opts.synthetic_music}
     if opts.real_root:
-        groups["real"] = shared_songs(opts.real_root, opts.seconds, opts.real_start)
+        groups["real"] = shared_songs(opts.real_root, opts.seconds, opts.real_start, opts.real_trim_db)
     reference = reference_dances(opts.reference, opts.seconds, sampler.fps)
     out: dict = {"options": {**opts.__dict__, "guidance": list(opts.guidance)}}
     for gname, songs in groups.items():

@@ -39,6 +39,19 @@ def resample_audio(x: np.ndarray, sr_in: int, sr_out: int) -> np.ndarray:
     t = np.arange(n_out) * (sr_in / sr_out)
     return np.interp(t, np.arange(len(x)), x).astype(np.float32)
 
+def trim_silence(x: np.ndarray, sr: int, top_db: float = 60.0) -> tuple[np.ndarray, tuple[int, int]]:
+    """``x`` without its leading and trailing silence: the frames (2,048 samples, hop 512) quieter than
+    ``top_db`` dB below the loudest frame's RMS (``librosa.effects.trim``). Returns (trimmed, (start, end))
+    in samples; silent audio is returned unchanged, since there is nothing to keep."""
+    import librosa
+
+    x = np.asarray(x, dtype=np.float32)
+    if not x.size or float(np.abs(x).max()) == 0.0:
+        return x, (0, int(x.size))
+    y, (a, b) = librosa.effects.trim(x, top_db=float(top_db), frame_length=2048, hop_length=512)
+    return np.ascontiguousarray(y), (int(a), int(b))
+
+
 def write_wav(path: str | os.PathLike, waveform: np.ndarray, sample_rate: int) -> None:
     """Write 16-bit PCM mono WAV atomically (temporary file, then rename)."""
     pcm = (np.clip(waveform, -1.0, 1.0) * 32767.0).astype("<i2")

@@ -116,14 +116,16 @@ def generate(ckpt: str, prompts: list[str], seconds: float | None, num: int, gui
              fine_prompts: list[str] | None = None, gamma: float | None = None,
              window_seconds: float | None = None, overlap_seconds: float = 1.0,
              contrast_prompts: list[str] | None = None, contrast: float = 1.0,
-             music_coarse: bool = False) -> tuple[list[Path], float]:
+             music_coarse: bool = False, music_expert: str | None = None) -> tuple[list[Path], float]:
     """``mofusion generate``: ``num`` clips per prompt (or ``num`` clips of the song alone), ``seconds`` long
     (None with ``music``: the whole song, in one window), from a text- and / or music-trained pretraining
     or a text-to-motion or music-to-dance checkpoint, in one batch; returns (BVH paths, seconds of wall time per clip).
 
     ``gamma``: alternating control, the prompts coarse and the fine signal ``fine_prompts`` (one, or one
     per prompt) or else the music; ``music_coarse``: the music coarse and the prompts fine instead (a
-    better trade on the shared songs, benchmarks/README.md, stop 30). ``window_seconds``: longer clips go in overlapping windows of that length,
+    better trade on the shared songs, benchmarks/README.md, stop 30); ``music_expert``: with ``music_coarse``, a
+    music-to-dance checkpoint fine-tuned from this one reads the music
+    (:class:`~mofusion.tasks.alternating.ExpertAlternation`). ``window_seconds``: longer clips go in overlapping windows of that length,
     each in-painted from the previous one's last ``overlap_seconds``. ``contrast_prompts`` (one, or one per
     prompt): contrast guidance away from them with scale ``contrast``
     (:meth:`~mofusion.stages.common.CanonicalSampling.sample`'s ``text_contrast``)."""
@@ -138,6 +140,8 @@ def generate(ckpt: str, prompts: list[str], seconds: float | None, num: int, gui
     if music_coarse and (gamma is None or not music or fine_prompts):
         raise MoFusionError("--music-coarse makes the music alternating control's coarse signal and the prompt its "
                             "fine one: give --text, --music and --gamma, and no --text-fine")
+    if music_expert and not music_coarse:
+        raise MoFusionError("--music-expert reads the coarse music of alternating control: give --music-coarse too")
     fine = per_prompt("--text-fine", fine_prompts, prompts)
     if not prompts and not music:
         raise MoFusionError("no prompt: give --text \"a person walks\", --text-file FILE or --music SONG")
@@ -191,6 +195,19 @@ def generate(ckpt: str, prompts: list[str], seconds: float | None, num: int, gui
         elif music_coarse:  # music coarse, text fine
             mixing = {"fine_text": text, "gamma": gamma, "alternation_seed": seed}
             text = None
+            if music_expert:
+                from mofusion.stages.common import check_coarse_expert
+
+                expert = load_stage(music_expert, expect=("pretrain", "finetune_music2dance"),
+                                    hint="--music-expert needs a music-trained checkpoint")
+                if "music" not in expert.encoders:
+                    raise MoFusionError(f"--music-expert {music_expert}: trained without music")
+                try:
+                    check_coarse_expert(module, expert)
+                except ConfigError as e:
+                    raise MoFusionError(f"--music-expert {music_expert}: {e}") from None
+                warn_far_music(expert.encoders["music"], feats, music)
+                mixing["coarse_expert"] = expert
         else:  # text coarse, music fine
             mixing = {"fine_music": cond_music, "gamma": gamma, "alternation_seed": seed}
             cond_music = None

@@ -236,6 +236,25 @@ def condition_tokens(encoders, cond, keep):
     return ConditionTokens(tokens, mask, mask.any(1), frame)
 
 
+def check_coarse_expert(module, expert) -> None:
+    """A coarse expert for alternating control must sample what ``module`` samples: the same feature width,
+    diffusion steps, frame rate and normalisation, on the backbone's own features (no adapter)."""
+    why = []
+    if getattr(expert, "adapter", None) is not None or getattr(module, "adapter", None) is not None:
+        why.append("both must sample the backbone's features without a skeleton adapter")
+    if expert.backbone.feature_dim != module.backbone.feature_dim:
+        why.append(f"feature width {expert.backbone.feature_dim} against {module.backbone.feature_dim}")
+    if expert.schedule.T != module.schedule.T:
+        why.append(f"T = {expert.schedule.T} against {module.schedule.T}")
+    if float(expert.meta["fps"]) != float(module.meta["fps"]):
+        why.append(f"{expert.meta['fps']} fps against {module.meta['fps']}")
+    elif not why and not (torch.allclose(expert.backbone.norm_mean.float().cpu(), module.backbone.norm_mean.float().cpu())
+                          and torch.allclose(expert.backbone.norm_std.float().cpu(), module.backbone.norm_std.float().cpu())):
+        why.append("other normalisation statistics (fine-tune the expert from this pretraining)")
+    if why:
+        raise ConfigError("the coarse expert does not match the model: " + "; ".join(why))
+
+
 class CanonicalSampling:
     """Sampling for stages whose model works on the backbone's own features (pretraining, text
     fine-tuning): needs ``self.backbone``, ``self.encoders`` (kind -> frozen encoder) and ``self.device``."""
@@ -247,7 +266,8 @@ class CanonicalSampling:
                fine_text: list[str] | None = None, fine_music: tuple[torch.Tensor, torch.Tensor] | None = None,
                gamma: float | None = None, alternation_seed: int = 0, hooks_out: list | None = None,
                normalized: bool = False, text_parts: list[list[str]] | None = None,
-               text_contrast: list[str] | None = None, contrast: float = 0.0) -> torch.Tensor:
+               text_contrast: list[str] | None = None, contrast: float = 0.0,
+               coarse_expert: "CanonicalSampling | None" = None) -> torch.Tensor:
         """Samples, denormalised features (num, frames, D) of the stage's skeleton, with ``steps`` model calls
         (None: all T, ancestral); ``progress`` shows a bar of model calls.
 
@@ -273,7 +293,13 @@ class CanonicalSampling:
         Diffusion, Liu et al. 2022, added to plain guidance). With n a prompt's style alone ("a person moves
         in an elderly way") it stresses what the prompt says beyond its style: its action. lambda = 0 is
         plain guidance; one model call more a step. It takes no music or alternating control.
+
+        ``coarse_expert`` (with ``gamma``): another model of the same features and schedule
+        (:func:`check_coarse_expert`) reads the coarse signal, this one the fine signal; the same draws pick,
+        per sample and step, whose guided x0 is used (:class:`~mofusion.tasks.alternating.ExpertAlternation`).
         """
+        if coarse_expert is not None and (gamma is None or text_contrast is not None or text_parts is not None):
+            raise ConfigError("a coarse expert takes part in alternating control only (gamma), without contrast or parts")
         if text_contrast is not None:
             if text is None or music is not None or gamma is not None or text_parts is not None:
                 raise ConfigError("contrast guidance (text_contrast) needs text, and takes no music, gamma or text_parts")
@@ -300,6 +326,19 @@ class CanonicalSampling:
         elif gamma is None:
             cond_net = self._guided(net, num, text, guidance, music)
             model = lambda x, t, c: cond_net(x, t, mask)  # noqa: E731
+        elif coarse_expert is not None:
+            from mofusion.tasks.alternating import ExpertAlternation
+
+            check_coarse_expert(self, coarse_expert)
+            if (text is None and music is None) or (fine_text is None and fine_music is None):
+                raise ConfigError("alternating control needs a coarse (--text / --music) and a fine signal "
+                                  "(--text-fine, or --music with --text)")
+            cnet = coarse_expert._guided(coarse_expert.eval_denoiser(), num, text, guidance, music)
+            fnet = self._guided(net, num, fine_text, guidance, fine_music)
+            hooks = ExpertAlternation(gamma, T, alternation_seed)
+            if hooks_out is not None:
+                hooks_out.append(hooks)
+            model = lambda x, t, c: hooks.combine(x, t, lambda a, b: cnet(a, b, mask), lambda a, b: fnet(a, b, mask))  # noqa: E731
         else:
             from mofusion.tasks.alternating import AlternatingControl
 

@@ -127,9 +127,14 @@ class ConditionalFinetuneModule(StageModule, CanonicalSampling):
         m = batch.mask[..., None].to(err.dtype)
         return (err * m).sum() / (m.sum() * err.shape[-1]).clamp_min(1.0)
 
+    def augment(self, batch: MotionBatch, g: torch.Generator) -> MotionBatch:
+        """A training batch's conditions as the loss sees them (a stage may augment them; here unchanged)."""
+        return batch
+
     def training_step(self, batch: MotionBatch, batch_idx: int):
         g = step_generator(self.seed, self.global_step, int(self.global_rank), batch.features.device)
         keep = torch.rand(batch.batch_size, generator=g, device=batch.features.device) >= self.task.cond_drop
+        batch = self.augment(batch, g)
         loss = self._loss(batch, g, keep, self.backbone.denoiser, self.adapter)
         self.log("train/loss", loss, prog_bar=True, batch_size=batch.batch_size)
         self.log("train/cond_kept", keep.float().mean(), batch_size=batch.batch_size)

@@ -2,12 +2,20 @@
 music encoder's frame-aligned tokens (frozen AIST++ features, fixed standardisation, a trainable
 projection that keeps training here), fine-tuned with the L1 loss on x0 and the root weight of
 :class:`~mofusion.stages.conditional.ConditionalFinetuneModule`, the music dropped with
-``task.cond_drop`` for guidance."""
+``task.cond_drop`` for guidance, and with ``task.group_drop`` some training windows' feature groups
+blanked (:meth:`~mofusion.nn.encoders.MusicEncoder.blank`)."""
 
 from __future__ import annotations
 
+from dataclasses import replace
+
+import torch
+
 from mofusion.configs import Music2DanceConfig
+from mofusion.data.batch import MotionBatch
+from mofusion.errors import ConfigError
 from mofusion.nn.encoders import MusicEncoder
+from mofusion.nn.encoders.music import BLANK_GROUPS
 from mofusion.stages.checkpoint import register_stage
 from mofusion.stages.conditional import ConditionalFinetuneModule
 
@@ -25,6 +33,19 @@ class Music2DanceFinetuneModule(ConditionalFinetuneModule):
         super().__init__()
         self.save_hyperparameters()
         cfg = Music2DanceConfig(**task)
+        if not 0.0 <= float(cfg.group_drop) < 1.0:
+            raise ConfigError(f"music2dance.group_drop={cfg.group_drop}: a probability in [0, 1)")
         if cfg.frame_cond:  # the backbone gains the zero-initialised frame-aligned music path
             backbone = {**backbone, "model": {**backbone["model"], "frame_cond": True}}
         self.build(backbone, MusicEncoder(int(backbone["model"]["cond_dim"]), window_norm=cfg.window_norm), cfg, adapter, native_meta, optim, seed)
+
+    def augment(self, batch: MotionBatch, g: torch.Generator) -> MotionBatch:
+        """With ``group_drop``, each window's envelope, MFCCs, chroma and peaks blanked independently with
+        that probability (drawn from the step's generator ``g``); the beat column is kept."""
+        feats = batch.conditions.music_features
+        p = float(self.task.group_drop)
+        if p <= 0 or feats is None:
+            return batch
+        drop = torch.rand(feats.shape[0], len(BLANK_GROUPS), generator=g, device=feats.device) < p
+        self.log("train/music_groups_kept", 1.0 - drop.float().mean(), batch_size=batch.batch_size)
+        return replace(batch, conditions=replace(batch.conditions, music_features=self.encoder.blank(feats, drop)))

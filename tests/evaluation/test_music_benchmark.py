@@ -72,6 +72,11 @@ def test_the_music_benchmark_command_on_a_tiny_checkpoint(tmp_path, tiny_music_c
     assert "**synthetic band songs**" in out.read_text()
     with pytest.raises(SystemExit, match="valid styles"):
         main(["--ckpt", str(tiny_music_ckpt), "--synthetic-music", "clicks,orchestra", "--out", str(out)])
+    ck = str(tiny_music_ckpt)
+    with pytest.raises(SystemExit, match="needs --mix-ckpt and --mix-coarse music"):
+        main(["--ckpt", ck, "--mix-ckpt", ck, "--mix-music-ckpt", ck, "--out", str(out)])  # the text coarse
+    with pytest.raises(SystemExit, match="--mix-music-ckpt .*: no checkpoint file"):
+        main(["--ckpt", ck, "--mix-ckpt", ck, "--mix-coarse", "music", "--mix-music-ckpt", str(tmp_path / "x.ckpt")])
     # a rerun logs beside the first run, never over it
     assert (tmp_path / "logs" / "csv" / "music2dance" / "version_0" / "metrics.csv").exists()
     assert (tmp_path / "logs" / "csv" / "music2dance" / "version_1" / "metrics.csv").exists()
@@ -89,6 +94,25 @@ def test_dances_are_as_long_as_their_songs_and_scored_on_the_beats_they_span(tin
     against_long = mb.score_dances([gt], [long.beats()])  # the same beat grid, twice as long
     assert against_long.bas_music[0] == pytest.approx(own.bas_music[0])
     assert len(mb.beats_within(long.beats(), gt[0])) == len(mb.beats_within(short.beats(), gt[0])) < len(long.beats())
+
+
+def test_shared_songs_are_cropped_and_then_lose_their_silent_ends(tmp_path):
+    from mofusion.formats.audio import write_wav
+
+    sr = 22050
+    t = np.arange(3 * sr) / sr
+    tone = (0.3 * np.sin(2 * np.pi * 330 * t)).astype(np.float32)
+    write_wav(tmp_path / "a_loop.wav", np.concatenate([tone, np.zeros(2 * sr, np.float32)]), sr)  # 3 s, 2 s silent
+    write_wav(tmp_path / "b_long.wav", np.tile(tone, 8), sr)  # 24 s of sound: cropped from 10 s, nothing trimmed
+    (tmp_path / "notes.txt").write_text("not audio")
+    kept = {s.name: s for s in mb.shared_songs(tmp_path, 8.0)}
+    trimmed = {s.name: s for s in mb.shared_songs(tmp_path, 8.0, trim_db=60.0)}
+    assert set(kept) == set(trimmed) == {"a_loop", "b_long"}
+    assert kept["a_loop"].seconds == pytest.approx(5.0, abs=1e-3)
+    assert abs(trimmed["a_loop"].seconds - 3.0) < 0.1  # the silent tail is gone, the sound kept
+    assert kept["b_long"].seconds == trimmed["b_long"].seconds == pytest.approx(8.0, abs=1e-3)
+    assert np.array_equal(kept["b_long"].waveform, trimmed["b_long"].waveform)
+    assert mb.MusicBenchmarkOptions().real_trim_db == 60.0  # the benchmark's default
 
 
 class _FirstContent:

@@ -85,3 +85,17 @@ def test_bad_audio_gets_a_one_line_error_naming_the_file(tmp_path):
         with pytest.raises(AudioError, match=what) as e:
             M.load_music_features(path, cache_dir=tmp_path / "cache")
         assert str(path) in str(e.value) and "\n" not in str(e.value)
+
+
+def test_silence_is_trimmed_at_both_ends_and_silent_audio_is_kept():
+    from mofusion.formats.audio import trim_silence
+
+    t = np.arange(int(1.5 * SR)) / SR
+    tone = (0.3 * np.sin(2 * np.pi * 440 * t)).astype(np.float32)
+    x = np.concatenate([np.zeros(SR // 2, np.float32), tone, np.zeros(SR, np.float32)])
+    y, (a, b) = trim_silence(x, SR)
+    # the sounding part, to within one analysis frame (2,048 samples) at each end
+    assert abs(a - SR // 2) <= 2048 and abs(b - (SR // 2 + tone.size)) <= 2048
+    assert np.array_equal(y, x[a:b])
+    quiet = np.zeros(SR, np.float32)
+    assert trim_silence(quiet, SR)[1] == (0, SR) and trim_silence(quiet, SR)[0].size == SR

@@ -94,3 +94,31 @@ def test_window_norm_ignores_a_songs_level_and_timbre_and_its_padding():
     # the far-music measure: the level the model never sees is not measured, chroma still is
     assert set(enc.farthest(shifted[0])) == {"chroma"} and set(plain.farthest(shifted[0])) == {"envelope", "mfcc", "chroma"}
     assert enc.farthest(shifted[0])["chroma"] == plain.farthest(shifted[0])["chroma"] == plain.farthest(feats[0])["chroma"]
+
+
+def test_blanked_groups_standardise_to_zero_and_the_beats_are_never_blanked():
+    import pytest
+
+    from mofusion.formats.music import BEATS
+    from mofusion.nn.encoders.music import BLANK_GROUPS
+
+    torch.manual_seed(0)
+    feats = torch.randn(3, 10, 35) * 2 + 3
+    mask = torch.ones(3, 10, dtype=torch.bool)
+    mask[2, 7:] = False
+    drop = torch.tensor([[True, False, True, True], [False] * 4, [True, True, False, False]])
+    for window_norm in (False, True):
+        enc = MusicEncoder(16, window_norm=window_norm)
+        enc.fit(torch.randn(200, 35) * 3 - 1)
+        z, ref = enc.standardise(enc.blank(feats, drop), mask), enc.standardise(feats, mask)
+        for b in range(3):
+            for g, (name, sl) in enumerate(BLANK_GROUPS):
+                part, want = z[b, : 7 if b == 2 else 10, sl], ref[b, : 7 if b == 2 else 10, sl]
+                if drop[b, g]:
+                    assert part.abs().max() < 1e-4, (window_norm, b, name)  # the projection gets nothing from it
+                else:
+                    assert torch.allclose(part, want, atol=1e-5), (window_norm, b, name)
+        assert torch.equal(z[..., BEATS], ref[..., BEATS])  # the beat column is never a blanked group
+    assert torch.equal(enc.blank(feats, torch.zeros(3, 4, dtype=torch.bool)), feats)
+    with pytest.raises(ValueError, match=r"expected \(3, 4\)"):
+        enc.blank(feats, drop[:, :2])

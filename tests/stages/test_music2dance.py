@@ -33,10 +33,14 @@ def test_music2dance_finetunes_hands_off_the_encoder_and_generates(tmp_path, cap
     assert fp is not None and float(fp.weight.abs().max()) > 0
     assert "frame_proj.weight" not in pre.backbone.denoiser.state_dict()
     assert main(["finetune", *args, "trainer.max_steps=2", "music2dance.frame_cond=false", "music2dance.window_norm=true",
+                 "music2dance.group_drop=0.5",
                  "run.name=m2d_plain"]) == 0
     mp = load_stage(tmp_path / "runs" / "m2d_plain" / "checkpoints" / "last.ckpt", expect="finetune_music2dance")
     assert mp.backbone.denoiser.frame_proj is None
     assert mp.encoder.window_norm and not m.encoder.window_norm  # the option is kept with the checkpoint
+    assert mp.task.group_drop == 0.5 and m.task.group_drop == 0.0
+    assert main(["finetune", *args, "trainer.max_steps=1", "music2dance.group_drop=1.0", "run.name=bad_p"]) == 2
+    assert "music2dance.group_drop=1.0: a probability in [0, 1)" in capsys.readouterr().err
     # generation from the fine-tuned stage, read back by joint name
     from mofusion.formats.audio import write_wav
     from mofusion.skeleton import canonical_skeleton

@@ -359,6 +359,15 @@ def test_pretraining_with_text_and_music_drops_each_on_its_own(tmp_path):
     assert np.array_equal(np.load(flipped)["features"], np.load(music1)["features"])
     assert main(["generate", "--ckpt", ck, "--text", "a person walks", "--gamma", "1", "--music-coarse",
                  "--text-fine", "a person runs", "--out", str(tmp_path / "bad")]) == 2  # no music to be coarse
+    # a music expert reads the coarse music: here the checkpoint itself, so gamma = 0 is its music alone again
+    assert main(["generate", "--ckpt", ck, "--music", str(song), "--text", "a person walks", "--gamma", "0",
+                 "--music-coarse", "--music-expert", ck, "--steps", "2", "--out", str(tmp_path / "expert"),
+                 "--no-progress"]) == 0
+    (expert,) = sorted((tmp_path / "expert").glob("*.npz"))
+    assert np.array_equal(np.load(expert)["features"], np.load(music1)["features"])
+    assert str(np.load(expert)["text"]) == "a person walks"
+    assert main(["generate", "--ckpt", ck, "--music", str(song), "--text", "a person walks", "--gamma", "1",
+                 "--music-expert", ck, "--out", str(tmp_path / "bad")]) == 2  # the expert needs --music-coarse
     files = sorted(out.glob("*.bvh"))
     assert len(files) == 2 and len(list((tmp_path / "both").glob("*.bvh"))) == 1
     assert len(list((tmp_path / "mixed").glob("*.bvh"))) == 1
@@ -371,6 +380,9 @@ def test_pretraining_with_text_and_music_drops_each_on_its_own(tmp_path):
                                   "run.num_samples=0", "run.plot=false", "run.name=textonly"))
     assert main(["generate", "--ckpt", str(text_only / "checkpoints" / "last.ckpt"), "--music", str(song),
                  "--out", str(tmp_path / "x")]) == 2
+    assert main(["generate", "--ckpt", ck, "--music", str(song), "--text", "a person walks", "--gamma", "1",
+                 "--music-coarse", "--music-expert", str(text_only / "checkpoints" / "last.ckpt"),
+                 "--out", str(tmp_path / "x")]) == 2  # an expert trained without music
     with pytest.raises(ConfigError, match="none of the sources"):
         run_pretrain(_cfg(tmp_path, "music.enabled=true", "data.builtin.kinds=[walk]", "trainer.max_steps=1",
                           "logger=none", "run.num_samples=0", "run.name=nomusic"))

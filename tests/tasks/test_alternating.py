@@ -80,3 +80,40 @@ def test_generate_mixes_two_texts_from_the_command_line(text_model, tmp_path, ca
     assert main(["generate", "--ckpt", ck, "--text", "a person walks", "--text-fine", "a person dances",
                  "--out", str(tmp_path / "y"), *common]) == 2
     assert "give --gamma too" in capsys.readouterr().err
+
+
+def test_a_coarse_expert_reads_the_music_and_the_model_the_prompt(tiny_music_ckpt):
+    """An expert that is the model itself gives the one-model alternation; gamma = 0 is the expert's own
+    music-only sample and gamma = inf the model's prompt-only one, exactly; a mismatched expert is refused."""
+    import copy
+
+    from mofusion.errors import ConfigError
+    from mofusion.stages.checkpoint import load_stage
+
+    m = load_stage(tiny_music_ckpt, expect="pretrain")
+    N = 12
+    g = torch.Generator().manual_seed(0)
+    music = (torch.rand(2, N, 35, generator=g), torch.ones(2, N, dtype=torch.bool))
+    kw = dict(music=music, fine_text=B, guidance=2.0)
+    same = copy.deepcopy(m)
+    for seed in (0, 1):
+        one = _draw(m, gamma=1.0, alternation_seed=seed, **kw)
+        two = _draw(m, gamma=1.0, alternation_seed=seed, coarse_expert=same, **kw)
+        assert torch.allclose(one, two, atol=1e-4)
+    expert = copy.deepcopy(m)
+    with torch.no_grad():
+        for p in expert.backbone.denoiser.parameters():
+            p.add_(0.05 * torch.randn(p.shape, generator=g))
+    expert.backbone.ema = None  # sample with the perturbed weights
+    assert torch.equal(_draw(m, gamma=0.0, coarse_expert=expert, **kw), _draw(expert, music=music, guidance=2.0))
+    assert torch.equal(_draw(m, gamma=math.inf, coarse_expert=expert, **kw), _draw(m, text=B, guidance=2.0))
+    hooks: list = []
+    mixed = _draw(m, gamma=1.0, coarse_expert=expert, hooks_out=hooks, **kw)
+    assert not torch.allclose(mixed, _draw(m, gamma=1.0, **kw), atol=1e-3)  # the expert's steps count
+    assert any(bool(u.any()) and not bool(u.all()) for _, u in hooks[0].draws)
+    other = copy.deepcopy(m)
+    other.backbone.norm_mean.add_(1.0)
+    with pytest.raises(ConfigError, match="normalisation"):
+        _draw(m, gamma=1.0, coarse_expert=other, **kw)
+    with pytest.raises(ConfigError, match="alternating control only"):
+        _draw(m, music=music, coarse_expert=expert)

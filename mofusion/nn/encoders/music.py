@@ -13,6 +13,13 @@ the MFCCs are standardised over each window's own frames (its masked mean and st
 projection: what remains is how the sound changes inside the window (where the onsets and the kick
 are), not its level or its average timbre. Chroma (already normalised per frame) and the one-hot peaks
 and beats keep the corpus standardisation.
+
+**Blanked groups** (:meth:`MusicEncoder.blank`, fine-tuning's ``music2dance.group_drop``). A feature group
+replaced by the encoder's mean standardises to 0, under either standardisation: the projection then gets
+nothing from it. Blanking the envelope, MFCCs, chroma and peaks of some training windows, never the beats,
+makes the model able to dance from the beat column alone: the one column that is the same kind of signal
+(librosa's beat tracker) on synthetic and real songs, while their envelopes and timbre differ
+(benchmarks/README.md, stop 31).
 """
 
 from __future__ import annotations
@@ -20,7 +27,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from mofusion.formats.music import CHROMA, ENVELOPE, MFCC, MUSIC_DIM
+from mofusion.formats.music import CHROMA, ENVELOPE, MFCC, MUSIC_DIM, PEAKS
 from mofusion.nn.denoiser import ConditionEncoder, sinusoid
 
 
@@ -32,6 +39,8 @@ FAR_Z = 6.0
 
 #: the columns ``window_norm`` standardises over each window: the onset envelope and the MFCCs
 WINDOW_COLUMNS = slice(ENVELOPE.start, MFCC.stop)
+#: the groups :meth:`MusicEncoder.blank` may blank, in its ``drop`` columns' order; the beat column is never one
+BLANK_GROUPS = (("envelope", ENVELOPE), ("mfcc", MFCC), ("chroma", CHROMA), ("peaks", slice(PEAKS, PEAKS + 1)))
 #: the floor of a window's std (feature units): a column constant over a window is centred, not blown up
 WINDOW_STD_FLOOR = 1e-2
 
@@ -84,6 +93,19 @@ class MusicEncoder(ConditionEncoder):
         z = ((x - self.mean.float().cpu()) / self.std.float().cpu()).abs()
         groups = (("chroma", CHROMA),) if self.window_norm else (("envelope", ENVELOPE), ("mfcc", MFCC), ("chroma", CHROMA))
         return {name: float(z[:, sl].max()) for name, sl in groups}
+
+    def blank(self, feats: torch.Tensor, drop: torch.Tensor) -> torch.Tensor:
+        """(B, N, 35) features with group g of sample b (:data:`BLANK_GROUPS`) replaced by the encoder's mean
+        where ``drop[b, g]`` ((B, len(BLANK_GROUPS)) bool), so that :meth:`standardise` gives 0 there (a
+        constant column is centred by the window standardisation too)."""
+        if drop.shape != (feats.shape[0], len(BLANK_GROUPS)):
+            raise ValueError(f"drop has shape {tuple(drop.shape)}; expected ({feats.shape[0]}, {len(BLANK_GROUPS)})")
+        x = feats.clone()
+        for g, (_, sl) in enumerate(BLANK_GROUPS):
+            rows = drop[:, g].to(x.device)
+            if bool(rows.any()):
+                x[rows, :, sl] = self.mean[sl].to(x.dtype)
+        return x
 
     def standardise(self, feats: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
         """(B, N, 35) features as the projection sees them: the corpus standardisation, with ``window_norm``
