@@ -181,13 +181,11 @@ class DanceSampler:
 
     def __init__(self, ckpt, guidance: float = 1.0, steps: int | None = 20, bf16: bool | None = None,
                  music_expert=None):
-        from mofusion.stages.common import check_coarse_expert
+        from mofusion.stages.checkpoint import load_music_expert
         from mofusion.utils.hardware import bf16_is_fast
 
         self.module = _music_module(ckpt)
-        self.expert = None if music_expert is None else _music_module(music_expert)
-        if self.expert is not None:
-            check_coarse_expert(self.module, self.expert)
+        self.expert = None if music_expert is None else load_music_expert(music_expert, self.module)
         self.guidance, self.steps = float(guidance), steps
         self.fps = float(self.module.meta["fps"])
         self.bf16 = bf16_is_fast("cpu")[0] if bf16 is None else bool(bf16)

@@ -196,16 +196,12 @@ def generate(ckpt: str, prompts: list[str], seconds: float | None, num: int, gui
             mixing = {"fine_text": text, "gamma": gamma, "alternation_seed": seed}
             text = None
             if music_expert:
-                from mofusion.stages.common import check_coarse_expert
+                from mofusion.stages.checkpoint import load_music_expert
 
-                expert = load_stage(music_expert, expect=("pretrain", "finetune_music2dance"),
-                                    hint="--music-expert needs a music-trained checkpoint")
-                if "music" not in expert.encoders:
-                    raise MoFusionError(f"--music-expert {music_expert}: trained without music")
                 try:
-                    check_coarse_expert(module, expert)
+                    expert = load_music_expert(music_expert, module)
                 except ConfigError as e:
-                    raise MoFusionError(f"--music-expert {music_expert}: {e}") from None
+                    raise MoFusionError(f"--music-expert {e}") from None
                 warn_far_music(expert.encoders["music"], feats, music)
                 mixing["coarse_expert"] = expert
         else:  # text coarse, music fine

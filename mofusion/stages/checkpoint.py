@@ -26,7 +26,7 @@ import torch
 
 from mofusion.errors import ConfigError
 from mofusion.motion.features import CODEC_VERSION
-from mofusion.stages.common import clip_gradients
+from mofusion.stages.common import check_coarse_expert, clip_gradients
 
 #: the layout of ``checkpoint["mofusion"]`` and of the state dict (2: one backbone under ``backbone.``)
 CHECKPOINT_FORMAT = 2
@@ -202,3 +202,18 @@ class StageModule(L.LightningModule):
 
     def configure_gradient_clipping(self, optimizer, gradient_clip_val=None, gradient_clip_algorithm=None):
         clip_gradients(self, optimizer, gradient_clip_val, gradient_clip_algorithm)
+
+
+def load_music_expert(ckpt, module):
+    """A music-trained checkpoint (a path, or a loaded stage module) as a coarse expert of ``module``: a
+    one-line :class:`ConfigError` naming it when it has no music encoder or does not match
+    (:func:`check_coarse_expert`)."""
+    expert = ckpt if not isinstance(ckpt, (str, Path)) else load_stage(
+        ckpt, expect=("pretrain", "finetune_music2dance"), hint="a music expert is a music-trained checkpoint")
+    if "music" not in expert.encoders:
+        raise ConfigError(f"{ckpt}: trained without music (music.enabled=false), so it cannot read the music")
+    try:
+        check_coarse_expert(module, expert)
+    except ConfigError as e:
+        raise ConfigError(f"{ckpt}: {e}") from None
+    return expert
