@@ -3,7 +3,8 @@ for the ground truth, the model unconditioned, the model with shuffled music and
 in in-painted against independent windows; and alternating control of text and music (the gamma curve).
 
 Held-out synthetic songs are made on the fly at tempos 75/80/150/160 bpm and first beats at 0.05/0.8 s
-(training draws: 90-140 bpm, 0.2-0.6 s); the real songs are the shared ones (never trained on). Intervals
+(the default training draws: 90-140 bpm, 0.2-0.6 s; each checkpoint's own tempos, and its parents', are read
+from it, stated in the table, and a held-out tempo inside them is an error); the real songs are the shared ones (never trained on). Intervals
 are bootstraps clustered by song (by prompt for content recognition). See
 mofusion/evaluation/music_benchmark.py and benchmarks/README.md (music-to-dance).
 
@@ -87,6 +88,16 @@ def main(argv=None) -> int:
         # the mixing checkpoints are loaded and matched before any scoring
         mix_sampler = mb.DanceSampler(args.mix_ckpt, guidance=args.mix_guidance, steps=args.steps,
                                       music_expert=args.mix_music_ckpt) if args.mix_ckpt else None
+        # every synthetic test or validation tempo must lie outside each model's training dances
+        from mofusion.stages.checkpoint import read_checkpoint
+
+        mb.check_held_out_tempos(mb.training_tempos(read_checkpoint(args.ckpt).meta), mb.HELD_OUT_BPM,
+                                 f"--ckpt {args.ckpt}: held-out")
+        for m in ([mix_sampler.module, mix_sampler.expert] if mix_sampler else []):
+            if m is not None:
+                draws = mb.module_tempos(m)
+                mb.check_held_out_tempos(draws, mb.VAL_BPM, "mixing: validation")
+                mb.check_held_out_tempos(draws, mb.HELD_OUT_BPM, "mixing: held-out")
     except (ValueError, ConfigError) as e:
         raise SystemExit(str(e)) from None
     opts = mb.MusicBenchmarkOptions(seconds=args.seconds, k=args.k, guidance=guidance, steps=args.steps,

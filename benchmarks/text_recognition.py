@@ -32,6 +32,9 @@ def main(argv=None) -> int:
     ap.add_argument("--contrast", default="0",
                     help="contrast guidance's scales, comma-separated, swept with --guidance on validation (0: plain "
                     "guidance): each prompt also guided away from its style alone")
+    ap.add_argument("--style-contrast", default="0",
+                    help="style contrast's scales, comma-separated, swept with the others on validation (0: none): "
+                    "each prompt also guided away from its content alone")
     ap.add_argument("--boots", type=int, default=200)
     ap.add_argument("--cache-dir", default=None, help="prepared-corpus cache")
     ap.add_argument("--classifier-cache", default=None)
@@ -57,13 +60,15 @@ def main(argv=None) -> int:
     try:
         guidance = [float(x) for x in args.guidance.split(",") if x.strip()]
         contrast = [float(x) for x in args.contrast.split(",") if x.strip()] or [0.0]
+        style_contrast = [float(x) for x in args.style_contrast.split(",") if x.strip()] or [0.0]
         loggers = benchmark_loggers(args.loggers, args.log_dir, f"text_recognition-{args.split}")
     except ValueError as e:
         raise SystemExit(f"{e}") from None
     cls = R.ClassifierConfig() if args.classifier_steps is None else replace(R.ClassifierConfig(), steps=args.classifier_steps)
     opts = tb.BenchmarkOptions(k=args.k, steps=args.steps, guidance=guidance, boots=args.boots, classifier=cls,
                                cache_dir=args.cache_dir, classifier_cache=args.classifier_cache, limit=args.limit,
-                               compose=args.compose, contrast=contrast)
+                               compose=args.compose, contrast=contrast,
+                               style_contrast=style_contrast)
     results = tb.recognition_benchmark(args.split, ckpts, opts)
     table = tb.markdown(results)
     print(table)

@@ -100,17 +100,46 @@ class ClipSpec:
     params: dict = field(default_factory=dict)
 
 
-#: how a dance's tempo is drawn (:func:`clip_spec`): one of six tempos, or uniform over their range
+#: how a dance's tempo is drawn (:func:`clip_spec`): one of a grid of tempos, or uniform over bands
 DANCE_TEMPOS = ("grid", "uniform")
-#: the six tempos (bpm) of ``grid``; ``uniform`` draws from their range, 90-140 bpm
+#: the six tempos (bpm) of ``grid`` by default
 TEMPO_GRID = (90, 100, 110, 120, 128, 140)
+#: the band (bpm, inclusive) ``uniform`` draws from by default: the grid's range
+TEMPO_BANDS = ((90.0, 140.0),)
 
 
-def clip_spec(index: int, seed: int = 0, kinds: tuple[str, ...] = KINDS, dance_tempo: str = "grid") -> ClipSpec:
+def check_tempo_bands(bands) -> tuple[tuple[float, float], ...]:
+    """``bands`` as sorted ``(lo, hi)`` pairs in bpm; a ValueError names the first bad one (not a pair,
+    not 0 < lo < hi, or overlapping the previous band)."""
+    out: list[tuple[float, float]] = []
+    for i, b in enumerate(bands):
+        if len(b) != 2 or not 0 < float(b[0]) < float(b[1]):
+            raise ValueError(f"tempo_bands[{i}] = {list(b)}: each band is [lo, hi] bpm with 0 < lo < hi")
+        lo, hi = float(b[0]), float(b[1])
+        if out and lo <= out[-1][1]:
+            raise ValueError(f"tempo_bands[{i}] = {list(b)}: bands are in increasing order and do not overlap "
+                             f"(the previous one ends at {out[-1][1]:g})")
+        out.append((lo, hi))
+    if not out:
+        raise ValueError("tempo_bands is empty: give at least one [lo, hi] band in bpm")
+    return tuple(out)
+
+
+def tempo_draws(dance_tempo: str = "grid", grid=TEMPO_GRID, bands=TEMPO_BANDS) -> tuple[tuple[float, float], ...]:
+    """The tempos (bpm) dances are drawn from, as closed intervals: a grid's tempos as ``(b, b)``,
+    ``uniform``'s bands as they are. What a benchmark checks its held-out tempos against."""
+    if dance_tempo == "grid":
+        return tuple((float(b), float(b)) for b in sorted(grid))
+    return check_tempo_bands(bands)
+
+
+def clip_spec(index: int, seed: int = 0, kinds: tuple[str, ...] = KINDS, dance_tempo: str = "grid",
+              tempo_grid=TEMPO_GRID, tempo_bands=TEMPO_BANDS) -> ClipSpec:
     """The parameters of clip ``index``: the kinds cycle, everything else is drawn from ``(seed, index)``.
-    ``dance_tempo``: a dance's bpm is one of :data:`TEMPO_GRID` (``grid``), or uniform over their range
-    (``uniform``: a model cannot learn six tempos by heart, it has to follow the beat); the other
-    parameters are the same draws either way."""
+    ``dance_tempo``: a dance's bpm is one of ``tempo_grid`` (``grid``), or uniform over the union of
+    ``tempo_bands`` (``uniform``: a model cannot learn a few tempos by heart, it has to follow the beat,
+    and bands with gaps leave tempos between them that no training dance has). The other parameters are
+    the same draws whatever the tempo options."""
     if dance_tempo not in DANCE_TEMPOS:
         raise ValueError(f"dance_tempo={dance_tempo!r}; valid: {', '.join(DANCE_TEMPOS)}")
     rng = np.random.default_rng([seed, index, GENERATOR_VERSION])
@@ -130,10 +159,13 @@ def clip_spec(index: int, seed: int = 0, kinds: tuple[str, ...] = KINDS, dance_t
         p["side"] = str(rng.choice(["left", "right"]))
         duration = float(rng.uniform(2.5, 4.0))
     elif kind == "dance":
-        p["bpm"] = float(rng.choice(TEMPO_GRID))
-        if dance_tempo == "uniform":  # its own stream, so every other draw stays the grid's
-            p["bpm"] = round(float(np.random.default_rng([seed, index, GENERATOR_VERSION, 1]).uniform(
-                min(TEMPO_GRID), max(TEMPO_GRID))), 3)
+        p["bpm"] = float(rng.choice(TEMPO_GRID))  # drawn even when unused, so every later draw stays the same
+        if dance_tempo == "grid" and tuple(tempo_grid) != TEMPO_GRID:  # its own stream, for the same reason
+            g = sorted(float(b) for b in tempo_grid)
+            p["bpm"] = float(np.random.default_rng([seed, index, GENERATOR_VERSION, 2]).choice(g))
+        elif dance_tempo == "uniform":
+            p["bpm"] = _uniform_over(check_tempo_bands(tempo_bands),
+                                     np.random.default_rng([seed, index, GENERATOR_VERSION, 1]))
         p["offset"] = float(rng.uniform(0.2, 0.6))
         duration = float(rng.uniform(6.0, 10.0))
     elif kind.startswith(("wave", "raise")):
@@ -141,6 +173,18 @@ def clip_spec(index: int, seed: int = 0, kinds: tuple[str, ...] = KINDS, dance_t
     p["sway"] = float(rng.uniform(0.5, 1.5))  # small idle body sway amplitude scale
     p["phase"] = float(rng.uniform(0, 1))
     return ClipSpec(index, kind, round(duration, 3), p)
+
+
+def _uniform_over(bands: tuple[tuple[float, float], ...], rng: np.random.Generator) -> float:
+    """A tempo uniform over the union of ``bands`` (bpm, rounded to 0.001): one draw over their total
+    width, mapped into its band. One band [lo, hi] gives exactly ``rng.uniform(lo, hi)``."""
+    widths = np.array([hi - lo for lo, hi in bands])
+    u = float(rng.uniform(0.0, float(widths.sum())))
+    for (lo, hi), w in zip(bands, widths):
+        if u <= w:
+            return round(lo + u, 3)
+        u -= w
+    return round(bands[-1][1], 3)
 
 
 _HANDS = {"left": "the left hand", "right": "the right hand", "both": "both hands"}
@@ -500,6 +544,20 @@ def synth_beats(duration: float, bpm: float, offset: float, sr: int = AUDIO_SR) 
 
 #: the built-in dances' music: ``clicks`` (:func:`synth_beats`, the default) or ``band`` (:func:`synth_band`)
 MUSIC_STYLES = ("clicks", "band")
+#: what a corpus's dances can carry: one style for all, or ``mixed``, each dance either style (even odds,
+#: drawn from ``(seed, index)``), so a model hears both timbres on every tempo
+CORPUS_MUSIC = (*MUSIC_STYLES, "mixed")
+
+
+def music_of(music: str, index: int, seed: int = 0) -> str:
+    """The style of dance ``index``'s music in a corpus whose ``music`` is one of :data:`CORPUS_MUSIC`."""
+    if music not in CORPUS_MUSIC:
+        raise ValueError(f"music={music!r}: valid styles are {list(CORPUS_MUSIC)}")
+    if music != "mixed":
+        return music
+    return MUSIC_STYLES[int(np.random.SeedSequence([seed, index, 3]).generate_state(1)[0]) % 2]
+
+
 _MAJOR, _MINOR = (0, 2, 4, 5, 7, 9, 11), (0, 2, 3, 5, 7, 8, 10)
 
 
@@ -602,9 +660,8 @@ class GeneratedClip:
 
 def generate(spec: ClipSpec, fps: float = 30.0, music: str = "clicks", seed: int = 0) -> GeneratedClip:
     """Animate ``spec`` at ``fps`` on the canonical skeleton. A dance's ``music`` is one of
-    :data:`MUSIC_STYLES`; ``band`` draws its arrangement from ``(seed, spec.index)``."""
-    if music not in MUSIC_STYLES:
-        raise ValueError(f"music={music!r}: valid styles are {list(MUSIC_STYLES)}")
+    :data:`CORPUS_MUSIC` (:func:`music_of`); ``band`` draws its arrangement from ``(seed, spec.index)``."""
+    music = music_of(music, spec.index, seed)
 
     skel = canonical_skeleton()
     N = int(round(spec.duration * fps)) + 1

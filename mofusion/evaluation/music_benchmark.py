@@ -2,8 +2,10 @@
 
 **Songs.** Held-out synthetic songs are made on the fly by the built-in corpus's beat synthesiser
 (:func:`mofusion.data.procedural.synth_beats`, or its randomised band, ``synth_band``) at tempos and
-first-beat offsets outside the training draws (training: 90-140 bpm, first beat at 0.2-0.6 s;
-:data:`HELD_OUT_BPM`, :data:`HELD_OUT_OFFSETS`);
+first-beat offsets outside the training draws (by default 90-140 bpm, first beat at 0.2-0.6 s;
+:data:`HELD_OUT_BPM`, :data:`HELD_OUT_OFFSETS`). Each checkpoint's own training tempos, and its parents',
+are read from its run config (:func:`training_tempos`), stated with the tables, and a held-out or
+validation tempo inside them is an error;
 validation songs (for choosing gamma) use other out-of-range values (:data:`VAL_BPM`, :data:`VAL_OFFSETS`).
 The real songs are the shared CC-BY / public-domain ones (``../shared/data/music``), never used in
 training, cropped to the benchmark's length from ``real_start`` seconds in.
@@ -157,6 +159,56 @@ def ground_truth(songs: Sequence[Song], k: int, fps: float = 12.5, seed: int = 7
 def reference_dances(n: int, seconds: float, fps: float = 12.5, seed: int = 11) -> list[np.ndarray]:
     """FID's reference set: ``n`` built-in dances at training draws (tempo 90-140 bpm, offset 0.2-0.6 s)."""
     return [_dance(None, None, seconds, i, seed, fps) for i in range(n)]
+
+
+def training_tempos(meta: dict, parents: bool = True) -> tuple[tuple[float, float], ...]:
+    """The tempos (bpm) of the built-in dances a checkpoint trained on, as closed intervals (a grid's
+    tempos as ``(b, b)``), read from its run config and, with ``parents``, from each parent checkpoint's
+    whose file is still there: a fine-tuning inherits what its pretraining saw. ``()`` where none trained
+    on built-in dances. Other sources' tempos (AIST++) are not known here and are not checked."""
+    from mofusion.data.config import source_config
+    from mofusion.data.sources.builtin import BuiltinSource
+    from mofusion.stages.checkpoint import read_checkpoint
+
+    draws: set[tuple[float, float]] = set()
+    seen: set[str] = set()
+    while meta is not None:
+        opts = ((meta.get("run_config") or {}).get("data") or {}).get("sources") or {}
+        if "builtin" in opts:
+            src = BuiltinSource(source_config("builtin", opts["builtin"]))
+            if "dance" in src.cfg.kinds:
+                draws.update(src.tempo_draws())
+        parent = meta.get("parent") if parents else None
+        path = Path(parent["path"]) if isinstance(parent, dict) and parent.get("path") else None
+        if path is None or not path.is_file() or str(path) in seen:
+            break
+        seen.add(str(path))
+        meta = read_checkpoint(path).meta
+    return tuple(sorted(draws))
+
+
+def module_tempos(module) -> tuple[tuple[float, float], ...]:
+    """:func:`training_tempos` of a loaded stage module (its run config and its parent)."""
+    return training_tempos({"run_config": dict(module.hparams.get("run_config") or {}), "parent": module.parent})
+
+
+def tempos_text(draws: Sequence[tuple[float, float]]) -> str:
+    """``draws`` for a table, their union merged: "90, 100, 170-200 bpm"."""
+    merged: list[list[float]] = []
+    for lo, hi in sorted(draws):
+        if merged and lo <= merged[-1][1]:
+            merged[-1][1] = max(merged[-1][1], hi)
+        else:
+            merged.append([lo, hi])
+    return ", ".join(f"{lo:g}" if lo == hi else f"{lo:g}-{hi:g}" for lo, hi in merged) + " bpm" if merged else "none"
+
+
+def check_held_out_tempos(draws: Sequence[tuple[float, float]], bpms: Sequence[float], what: str) -> None:
+    """A ValueError if a held-out tempo lies inside the training draws: the test would not be held out."""
+    inside = [b for b in bpms if any(lo <= b <= hi for lo, hi in draws)]
+    if inside:
+        raise ValueError(f"{what} tempos {', '.join(f'{b:g}' for b in inside)} bpm lie inside this checkpoint's "
+                         f"training draws ({tempos_text(draws)}): they would not be held out")
 
 
 def _music_module(ckpt):
@@ -365,12 +417,15 @@ def music_benchmark(ckpt, opts: MusicBenchmarkOptions, log: Callable[[str], None
 
     t0 = time.perf_counter()
     sampler = DanceSampler(ckpt, steps=opts.steps)
+    draws = module_tempos(sampler.module)
+    check_held_out_tempos(draws, HELD_OUT_BPM, "held-out")
     groups = {synthetic_group(m): synthetic_songs(HELD_OUT_BPM, HELD_OUT_OFFSETS, opts.seconds, "synthetic", m)
               for m in opts.synthetic_music}
     if opts.real_root:
         groups["real"] = shared_songs(opts.real_root, opts.seconds, opts.real_start, opts.real_trim_db)
     reference = reference_dances(opts.reference, opts.seconds, sampler.fps)
-    out: dict = {"options": {**opts.__dict__, "guidance": list(opts.guidance)}}
+    out: dict = {"options": {**opts.__dict__, "guidance": list(opts.guidance)},
+                 "training_tempos": [list(d) for d in draws], "held_out_bpm": list(HELD_OUT_BPM)}
     for gname, songs in groups.items():
         beats = [s.beats() for s in songs]
         rows: dict[str, DanceScores] = {}
@@ -440,6 +495,10 @@ def long_sequence_joins(ckpt, song: Song, window_seconds: float, overlap_seconds
 def markdown(results: dict) -> str:
     """The tables of :func:`music_benchmark`."""
     lines = []
+    if "training_tempos" in results:
+        lines += [f"Held-out synthetic tempos: {tempos_text([(b, b) for b in results['held_out_bpm']])}; this "
+                  f"checkpoint's training dances (with its parents'): "
+                  f"{tempos_text([tuple(d) for d in results['training_tempos']])}.", ""]
     for gname in song_groups(results):
         g = results[gname]
         lines += [f"**{gname} songs** ({len(g['songs'])}: {', '.join(g['songs'])}); "

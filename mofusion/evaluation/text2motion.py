@@ -210,7 +210,8 @@ class ModelMethod:
     there). Queries are grouped by length, one batch per length."""
 
     def __init__(self, ckpt, guidance: float = 1.0, steps: int | None = 20, batch: int = 512,
-                 bf16: bool | None = None, parts_of=None, contrast_of=None, contrast: float = 0.0, prompt_of=None):
+                 bf16: bool | None = None, parts_of=None, contrast_of=None, contrast: float = 0.0, prompt_of=None,
+                 style_contrast_of=None, style_contrast: float = 0.0):
         """``ckpt``: a checkpoint path, or a stage module already loaded (several scales share one).
         ``prompt_of``: a query's sentence -> the sentence the model is prompted with (e.g. its labels as
         the phrases it was trained with); None: the query itself. ``parts_of`` and ``contrast_of`` also
@@ -218,7 +219,9 @@ class ModelMethod:
         ``parts_of``: prompt -> its parts (e.g. the action alone and the style alone): composed guidance
         (:meth:`CanonicalSampling.sample`'s ``text_parts``) instead of guidance on the whole prompt.
         ``contrast_of``: prompt -> its contrast prompt (e.g. its style alone), with scale ``contrast``: contrast
-        guidance (:meth:`CanonicalSampling.sample`'s ``text_contrast``)."""
+        guidance (:meth:`CanonicalSampling.sample`'s ``text_contrast``). ``style_contrast_of``: prompt -> a
+        second contrast prompt (e.g. its content alone, which stresses the style), with its own scale
+        ``style_contrast`` (``sample``'s ``contrasts``)."""
         from mofusion.stages.checkpoint import load_stage
         from mofusion.utils.hardware import bf16_is_fast
 
@@ -236,6 +239,7 @@ class ModelMethod:
         self.guidance, self.steps, self.batch = float(guidance), steps, int(batch)
         self.parts_of = parts_of
         self.contrast_of, self.contrast = contrast_of, float(contrast)
+        self.style_contrast_of, self.style_contrast = style_contrast_of, float(style_contrast)
         self.prompt_of = prompt_of
         self.fps = float(self.module.meta["fps"])
         self.bf16 = bf16_is_fast("cpu")[0] if bf16 is None else bool(bf16)
@@ -255,8 +259,11 @@ class ModelMethod:
                     kw = {"text_parts": [[sp[k] for sp in split] for k in range(len(split[0]))]}
                 else:
                     kw = {"text": prompts if self.prompt_of is None else [self.prompt_of(p) for p in prompts]}
-                    if self.contrast_of is not None and self.contrast != 0.0 and self.guidance != 0.0:
-                        kw.update(text_contrast=[self.contrast_of(p) for p in prompts], contrast=self.contrast)
+                    pairs = [(of, lam) for of, lam in ((self.contrast_of, self.contrast),
+                                                       (self.style_contrast_of, self.style_contrast))
+                             if of is not None and lam != 0.0]
+                    if pairs and self.guidance != 0.0:
+                        kw["contrasts"] = [([of(p) for p in prompts], lam) for of, lam in pairs]
                 with torch.autocast("cpu", dtype=torch.bfloat16, enabled=self.bf16):
                     x = self.module.sample(len(part), int(L), steps=self.steps, generator=g, guidance=self.guidance,
                                            **kw)

@@ -44,11 +44,16 @@ class BenchmarkOptions:
     #: contrast guidance's scales, swept with ``guidance`` on validation (0: plain guidance): each prompt guided
     #: away from its style alone, ``x0_u + w (x0_c - x0_u) + lambda (x0_c - x0_style)``
     contrast: list[float] = field(default_factory=lambda: [0.0])
+    #: style contrast's scales, swept with the others (0: none): each prompt also guided away from its content
+    #: alone, ``+ mu (x0_c - x0_content)``, which stresses its style as ``contrast`` stresses its action
+    style_contrast: list[float] = field(default_factory=lambda: [0.0])
 
 
-def row_name(label: str, w: float, contrast: float = 0.0) -> str:
-    """A checkpoint's row at guidance ``w`` and contrast scale ``contrast`` (omitted when 0)."""
-    return f"{label} w={w:g}" + (f" c={contrast:g}" if contrast else "")
+def row_name(label: str, w: float, contrast: float = 0.0, style_contrast: float = 0.0) -> str:
+    """A checkpoint's row at guidance ``w``, contrast scale ``contrast`` and style contrast scale
+    ``style_contrast`` (each omitted when 0)."""
+    return (f"{label} w={w:g}" + (f" c={contrast:g}" if contrast else "")
+            + (f" s={style_contrast:g}" if style_contrast else ""))
 
 
 def from_fixed_rate(method, fps: float = t2m.GEN_FPS):
@@ -102,6 +107,7 @@ def recognition_benchmark(split: str, checkpoints: dict[str, str], opts: Benchma
     sweep: dict[str, dict] = {}
     chosen: dict[str, float] = {}
     chosen_contrast: dict[str, float] = {}
+    chosen_style: dict[str, float] = {}
     for label, path in checkpoints.items():
         path = load_stage(path, expect=("pretrain", "finetune_text2motion"),
                           hint="text benchmarks need a text-trained checkpoint")  # loaded once, every scale
@@ -110,45 +116,47 @@ def recognition_benchmark(split: str, checkpoints: dict[str, str], opts: Benchma
         # guidance's parts: its content alone and its style alone, the same way
         prompt_of = None if mode == "full" else (lambda p, mode=mode: prompt(*labels[p], mode))
         contrast_of = (lambda p, mode=mode: prompt(None, labels[p][1], mode)) if any(opts.contrast) else None
+        style_of = (lambda p, mode=mode: prompt(labels[p][0], None, mode)) if any(opts.style_contrast) else None
         parts_of = ((lambda p, mode=mode: [prompt(labels[p][0], None, mode), prompt(None, labels[p][1], mode)])
                     if opts.compose else None)
         if mode != "full":
             log(f"  {label}: trained with sentences={mode}; prompted like {prompt(*labels[test[0].text], mode)!r}")
         val_rows = {}
-        grid = [(w, c) for w in opts.guidance for c in opts.contrast]
-        kw = dict(parts_of=parts_of, contrast_of=contrast_of, prompt_of=prompt_of)
-        for w, c in grid:
-            m = t2m.ModelMethod(path, w, opts.steps, contrast=c, **kw)
+        grid = [(w, c, s) for w in opts.guidance for c in opts.contrast for s in opts.style_contrast]
+        kw = dict(parts_of=parts_of, contrast_of=contrast_of, prompt_of=prompt_of, style_contrast_of=style_of)
+        for w, c, s in grid:
+            m = t2m.ModelMethod(path, w, opts.steps, contrast=c, style_contrast=s, **kw)
             rows, _ = R.evaluate_rows(recognizer, val, {"m": m}, opts.k, opts.max_seconds, seed=opts.seed + 7,
                                       boots=0)
-            val_rows[(w, c)] = rows["m"]
-            log(f"  {row_name(label, w, c)} validation: content {rows['m']['content_acc']:.1%}, "
+            val_rows[(w, c, s)] = rows["m"]
+            log(f"  {row_name(label, w, c, s)} validation: content {rows['m']['content_acc']:.1%}, "
                 f"style {rows['m']['style_acc']:.1%}")
-        chosen[label], chosen_contrast[label] = max(
-            grid, key=lambda wc: val_rows[wc]["content_acc"] + val_rows[wc]["style_acc"])
-        sweep[label] = {row_name("", w, c).strip(): {k: v for k, v in r.items() if not k.endswith("_ci")}
-                        for (w, c), r in val_rows.items()}
+        chosen[label], chosen_contrast[label], chosen_style[label] = max(
+            grid, key=lambda wcs: val_rows[wcs]["content_acc"] + val_rows[wcs]["style_acc"])
+        sweep[label] = {row_name("", *wcs).strip(): {k: v for k, v in r.items() if not k.endswith("_ci")}
+                        for wcs, r in val_rows.items()}
         methods[row_name(label, 0.0)] = t2m.ModelMethod(path, 0.0, opts.steps)
-        for w, c in grid:
-            methods[row_name(label, w, c)] = t2m.ModelMethod(path, w, opts.steps, contrast=c, **kw)
+        for w, c, s in grid:
+            methods[row_name(label, w, c, s)] = t2m.ModelMethod(path, w, opts.steps, contrast=c, style_contrast=s, **kw)
     rows, scored = R.evaluate_rows(recognizer, test, methods, opts.k, opts.max_seconds, seed=opts.seed,
                                    boots=opts.boots)
     truth_c = np.array([c.content for c in test])
     truth_s = np.array([c.style for c in test])
-    diffs = {label: R.paired_difference(scored[row_name(label, chosen[label], chosen_contrast[label])],
+    diffs = {label: R.paired_difference(scored[row_name(label, chosen[label], chosen_contrast[label], chosen_style[label])],
                                         scored[row_name(label, 0.0)], truth_c, truth_s, seed=opts.seed)
              for label in checkpoints}
-    confusions = {label: content_confusions(scored[row_name(label, chosen[label], chosen_contrast[label])])
+    confusions = {label: content_confusions(scored[row_name(label, chosen[label], chosen_contrast[label], chosen_style[label])])
                   for label in checkpoints}
     real = rows["real"]
     for label in checkpoints:
-        r = rows[row_name(label, chosen[label], chosen_contrast[label])]
+        r = rows[row_name(label, chosen[label], chosen_contrast[label], chosen_style[label])]
         r["content_of_real"] = r["content_acc"] / max(real["content_acc"], 1e-9)
         r["style_of_real"] = r["style_acc"] / max(real["style_acc"], 1e-9)
     return {"split": split, "test_clips": len(test), "val_clips": len(val), "dropped_seen": dropped,
             "samples_per_clip": opts.k, "steps": opts.steps, "evaluator": recognizer.meta,
             "chance": {"content": 1 / len(recognizer.scored_contents), "style": 1 / len(recognizer.scored_styles)},
             "rows": rows, "validation": sweep, "chosen": chosen, "chosen_contrast": chosen_contrast,
+            "chosen_style_contrast": chosen_style,
             "vs_unconditioned": diffs, "confusions": confusions,
             "seconds": time.perf_counter() - t0}
 
@@ -173,25 +181,30 @@ def flat_metrics(results: dict) -> dict[str, float]:
     return out
 
 
+def _chosen_style(results: dict, label: str) -> float:
+    """The chosen style contrast (0 in results written before it existed)."""
+    return float((results.get("chosen_style_contrast") or {}).get(label, 0.0))
+
+
 def markdown(results: dict) -> str:
     """The rows, the chosen scales and the differences against w = 0, as markdown."""
     rows = dict(results["rows"])
     for label, w in results["chosen"].items():
-        key = row_name(label, w, results["chosen_contrast"][label])
+        key = row_name(label, w, results["chosen_contrast"][label], _chosen_style(results, label))
         rows = {(f"{k} (chosen)" if k == key else k): v for k, v in rows.items()}
     ch = results["chance"]
     lines = [f"Split `{results['split']}`: {results['test_clips']} test clips x {results['samples_per_clip']} samples, "
              f"{results['steps']} sampling steps.", "", R.markdown(rows, (ch["content"], ch["style"]))]
     for label, d in results["vs_unconditioned"].items():
-        w, c = results["chosen"][label], results["chosen_contrast"][label]
-        r = results["rows"][row_name(label, w, c)]
-        lines.append(f"{label}: {row_name('', w, c).strip()} chosen on validation; content {r['content_of_real']:.0%} and style "
+        w, c, sc = results["chosen"][label], results["chosen_contrast"][label], _chosen_style(results, label)
+        r = results["rows"][row_name(label, w, c, sc)]
+        lines.append(f"{label}: {row_name('', w, c, sc).strip()} chosen on validation; content {r['content_of_real']:.0%} and style "
                      f"{r['style_of_real']:.0%} of the real clips' accuracy; minus w=0: content "
                      f"{d['content']['diff']:+.1%} [{d['content']['ci'][0]:+.1%}, {d['content']['ci'][1]:+.1%}], "
                      f"style {d['style']['diff']:+.1%} [{d['style']['ci'][0]:+.1%}, {d['style']['ci'][1]:+.1%}].")
     for label, conf in (results.get("confusions") or {}).items():
-        w, c = results["chosen"][label], results["chosen_contrast"][label]
-        lines += ["", f"What {row_name(label, w, c)} makes of each prompt (the evaluator's contents, the three "
+        w, c, sc = results["chosen"][label], results["chosen_contrast"][label], _chosen_style(results, label)
+        lines += ["", f"What {row_name(label, w, c, sc)} makes of each prompt (the evaluator's contents, the three "
                       "most frequent):", "", "| prompt | recognised as |", "| --- | --- |"]
         for prompt, fr in conf.items():
             top = ", ".join(f"{k} {v:.0%}" for k, v in list(fr.items())[:3])

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 from contextlib import contextmanager, nullcontext
 from dataclasses import replace
+from typing import Sequence
 
 import numpy as np
 import torch
@@ -267,6 +268,7 @@ class CanonicalSampling:
                gamma: float | None = None, alternation_seed: int = 0, hooks_out: list | None = None,
                normalized: bool = False, text_parts: list[list[str]] | None = None,
                text_contrast: list[str] | None = None, contrast: float = 0.0,
+               contrasts: Sequence[tuple[list[str], float]] = (),
                coarse_expert: "CanonicalSampling | None" = None) -> torch.Tensor:
         """Samples, denormalised features (num, frames, D) of the stage's skeleton, with ``steps`` model calls
         (None: all T, ancestral); ``progress`` shows a bar of model calls.
@@ -293,18 +295,24 @@ class CanonicalSampling:
         Diffusion, Liu et al. 2022, added to plain guidance). With n a prompt's style alone ("a person moves
         in an elderly way") it stresses what the prompt says beyond its style: its action. lambda = 0 is
         plain guidance; one model call more a step. It takes no music or alternating control.
+        ``contrasts``: several contrast prompts, ``(sentences, lambda)`` pairs, each adding its own
+        ``lambda (x0_c - x0_n)`` term (``text_contrast`` / ``contrast`` is one more pair): with a prompt's
+        style alone and its content alone, both of its parts are stressed. Pairs with lambda = 0 cost nothing.
 
         ``coarse_expert`` (with ``gamma``): another model of the same features and schedule
         (:func:`check_coarse_expert`) reads the coarse signal, this one the fine signal; the same draws pick,
         per sample and step, whose guided x0 is used (:class:`~mofusion.tasks.alternating.ExpertAlternation`).
         """
-        if coarse_expert is not None and (gamma is None or text_contrast is not None or text_parts is not None):
+        pairs = [*contrasts, *([(text_contrast, contrast)] if text_contrast is not None else [])]
+        if coarse_expert is not None and (gamma is None or pairs or text_parts is not None):
             raise ConfigError("a coarse expert takes part in alternating control only (gamma), without contrast or parts")
-        if text_contrast is not None:
+        if pairs:
             if text is None or music is not None or gamma is not None or text_parts is not None:
                 raise ConfigError("contrast guidance (text_contrast) needs text, and takes no music, gamma or text_parts")
-            if len(text_contrast) != num:
-                raise ValueError(f"{len(text_contrast)} contrast sentences for {num} samples")
+            for sentences, _ in pairs:
+                if len(sentences) != num:
+                    raise ValueError(f"{len(sentences)} contrast sentences for {num} samples")
+        pairs = [(sentences, float(lam)) for sentences, lam in pairs if float(lam) != 0.0]
         if text_parts is not None:
             if text is not None or music is not None or gamma is not None:
                 raise ConfigError("composed guidance (text_parts) replaces text, and takes no music or gamma")
@@ -317,12 +325,16 @@ class CanonicalSampling:
         mask = torch.ones(num, frames, dtype=torch.bool, device=self.device)
         calls = len(s.default_steps())
         hooks = None
-        if text_contrast is not None and contrast != 0.0:
-            cond, neg = self._tokens(num, text, None), self._tokens(num, text_contrast, None)
+        if pairs:
+            cond = self._tokens(num, text, None)
+            negs = [(self._tokens(num, sentences, None), lam) for sentences, lam in pairs]
 
             def model(x, t, c):
                 u, f = net(x, t, mask, None), net(x, t, mask, cond)
-                return u + guidance * (f - u) + contrast * (f - net(x, t, mask, neg))
+                out = u + guidance * (f - u)
+                for neg, lam in negs:
+                    out = out + lam * (f - net(x, t, mask, neg))
+                return out
         elif gamma is None:
             cond_net = self._guided(net, num, text, guidance, music)
             model = lambda x, t, c: cond_net(x, t, mask)  # noqa: E731

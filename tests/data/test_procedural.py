@@ -183,3 +183,42 @@ def test_every_kind_has_a_sentence():
     texts = {P.generate(P.clip_spec(i, 0)).text for i in range(2 * len(P.KINDS))}
     assert len(texts) >= len(P.KINDS)
     assert all(t.startswith("a person ") for t in texts)
+
+
+def test_tempo_bands_draw_over_their_union_and_leave_the_gaps_empty():
+    bands = ((55.0, 70.0), (90.0, 140.0), (170.0, 200.0))
+    one = [P.clip_spec(i, 0, ("dance",), "uniform", tempo_bands=((90.0, 140.0),)) for i in range(40)]
+    assert one == [P.clip_spec(i, 0, ("dance",), "uniform") for i in range(40)]  # the default band, exactly
+    wide = [P.clip_spec(i, 0, ("dance",), "uniform", tempo_bands=bands) for i in range(600)]
+    bpm = np.array([w.params["bpm"] for w in wide])
+    counts = [int(((bpm >= lo) & (bpm <= hi)).sum()) for lo, hi in bands]
+    assert sum(counts) == 600  # nothing in the gaps
+    # each band's share follows its width (15 : 50 : 30), within a few standard deviations
+    for c, (lo, hi) in zip(counts, bands):
+        p = (hi - lo) / 95.0
+        assert abs(c / 600 - p) < 4 * np.sqrt(p * (1 - p) / 600)
+    for a, b in zip(one, wide):  # every other parameter is the same draw
+        assert {k: v for k, v in a.params.items() if k != "bpm"} == {k: v for k, v in b.params.items() if k != "bpm"}
+    grid = [P.clip_spec(i, 0, ("dance",), "grid", tempo_grid=(60.0, 180.0)) for i in range(40)]
+    assert {g.params["bpm"] for g in grid} == {60.0, 180.0}
+    assert [g.duration for g in grid] == [P.clip_spec(i, 0, ("dance",)).duration for i in range(40)]
+    assert P.tempo_draws("grid") == tuple((float(b), float(b)) for b in P.TEMPO_GRID)
+    assert P.tempo_draws("uniform", bands=bands) == bands
+    for bad, msg in ((((70, 60),), r"tempo_bands\[0\] = \[70, 60\]: each band"),
+                     (((55, 70), (65, 80)), r"tempo_bands\[1\] .* do not overlap \(the previous one ends at 70\)"),
+                     ((), "tempo_bands is empty")):
+        with pytest.raises(ValueError, match=msg):
+            P.clip_spec(0, 0, ("dance",), "uniform", tempo_bands=bad)
+
+
+def test_mixed_music_gives_each_dance_one_of_the_two_styles():
+    styles = [P.music_of("mixed", i, seed=0) for i in range(200)]
+    assert set(styles) == set(P.MUSIC_STYLES) and 70 < styles.count("band") < 130
+    assert styles == [P.music_of("mixed", i, seed=0) for i in range(200)]  # a pure function of (seed, index)
+    assert P.music_of("band", 5) == "band" and P.music_of("clicks", 5) == "clicks"
+    spec = P.clip_spec(P.KINDS.index("dance"), seed=0)
+    mixed = P.generate(spec, fps=FPS, music="mixed")
+    same = P.generate(spec, fps=FPS, music=P.music_of("mixed", spec.index, 0))
+    assert np.array_equal(mixed.audio, same.audio) and np.array_equal(mixed.beats, same.beats)
+    with pytest.raises(ValueError, match="music='orchestra'"):
+        P.music_of("orchestra", 0)

@@ -241,7 +241,26 @@ def test_builtin_dances_carry_the_chosen_music():
     assert not np.allclose(band.music_waveform, clicks.music_waveform)
     with pytest.raises(DataError, match="music='orchestra'"):
         _source("builtin", music="orchestra").items()
+    mixed_src = _source("builtin", num_clips=280, music="mixed")
+    dances = {procedural.music_of("mixed", it.data.index): it for it in mixed_src.items() if it.data.kind == "dance"}
+    assert set(dances) == set(procedural.MUSIC_STYLES)  # both styles among the corpus's 20 dances
+    for style, it in dances.items():  # each dance carries the music of its drawn style
+        want = _source("builtin", num_clips=280, music=style).load(it)
+        assert np.array_equal(mixed_src.load(it).music_waveform, want.music_waveform)
     uni = _source("builtin", num_clips=20, dance_tempo="uniform").items()[i].data
     assert uni.params["bpm"] not in procedural.TEMPO_GRID
     with pytest.raises(DataError, match="dance_tempo='free'"):
         _source("builtin", dance_tempo="free").items()
+    wide = _source("builtin", num_clips=20, dance_tempo="uniform", tempo_bands=[[55, 70], [170, 200]])
+    assert wide.tempo_draws() == ((55.0, 70.0), (170.0, 200.0))
+    assert not 70 < wide.items()[i].data.params["bpm"] < 170
+    assert _source("builtin").tempo_draws() == tuple((float(b), float(b)) for b in procedural.TEMPO_GRID)
+    # each tempo option belongs to one mode; setting the other mode's is refused, not ignored
+    with pytest.raises(DataError, match="tempo_bands is read by dance_tempo=uniform"):
+        _source("builtin", tempo_bands=[[55, 70]]).items()
+    with pytest.raises(DataError, match="tempo_grid is read by dance_tempo=grid"):
+        _source("builtin", dance_tempo="uniform", tempo_grid=[60.0]).items()
+    with pytest.raises(DataError, match=r"builtin: tempo_bands\[0\] = \[70.0, 60.0\]"):
+        _source("builtin", dance_tempo="uniform", tempo_bands=[[70, 60]]).items()
+    with pytest.raises(DataError, match="tempo_grid=\\[\\]"):
+        _source("builtin", tempo_grid=[]).items()

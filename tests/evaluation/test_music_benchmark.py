@@ -63,6 +63,10 @@ def test_the_music_benchmark_command_on_a_tiny_checkpoint(tmp_path, tiny_music_c
     assert rows["model w=1"]["samples"] == 8 and "fid_k" in rows["model w=1"]
     assert res["long"]["joins"] == 2 and res["long"]["inpainted"]["at_joins"] > 0
     assert "| ground truth |" in out.read_text()
+    from mofusion.data.procedural import TEMPO_GRID
+
+    assert res["training_tempos"] == [[float(b), float(b)] for b in TEMPO_GRID]  # the tiny run's built-in dances
+    assert "this checkpoint's training dances (with its parents'): 90, 100, 110, 120, 128, 140 bpm." in out.read_text()
     assert (tmp_path / "logs" / "csv" / "music2dance" / "version_0" / "metrics.csv").exists()
     assert main(["--ckpt", str(tiny_music_ckpt), "--k", "1", "--guidance", "1", "--steps", "2", "--reference", "3",
                  "--seconds", "3", "--no-real", "--long-seconds", "0", "--boots", "10", "--loggers", "csv",
@@ -80,6 +84,42 @@ def test_the_music_benchmark_command_on_a_tiny_checkpoint(tmp_path, tiny_music_c
     # a rerun logs beside the first run, never over it
     assert (tmp_path / "logs" / "csv" / "music2dance" / "version_0" / "metrics.csv").exists()
     assert (tmp_path / "logs" / "csv" / "music2dance" / "version_1" / "metrics.csv").exists()
+
+
+def _with_tempos(src, dst, **builtin):
+    """A copy of checkpoint ``src`` whose run config says its built-in dances had the tempo options ``builtin``."""
+    import torch
+
+    ck = torch.load(src, map_location="cpu", weights_only=False)
+    ck["mofusion"]["run_config"]["data"]["sources"]["builtin"].update(builtin)
+    torch.save(ck, dst)
+    return dst
+
+
+def test_held_out_tempos_inside_a_checkpoints_training_draws_are_refused(tmp_path, tiny_music_ckpt):
+    from benchmarks.music2dance import main
+    from mofusion.stages.checkpoint import read_checkpoint
+
+    wide = _with_tempos(tiny_music_ckpt, tmp_path / "wide.ckpt", dance_tempo="uniform",
+                        tempo_bands=[[55, 70], [170, 200]])
+    assert mb.training_tempos(read_checkpoint(wide).meta) == ((55.0, 70.0), (170.0, 200.0))
+    mb.check_held_out_tempos(((55.0, 70.0), (170.0, 200.0)), mb.HELD_OUT_BPM + mb.VAL_BPM, "held-out")  # the gaps
+    # a fine-tuning inherits its parent's dances while the parent's file is there
+    meta = {"run_config": {"data": {"sources": {}}}, "parent": {"path": str(wide)}}
+    assert mb.training_tempos(meta) == ((55.0, 70.0), (170.0, 200.0))
+    assert mb.training_tempos(meta, parents=False) == ()
+    assert mb.training_tempos({**meta, "parent": {"path": str(tmp_path / "gone.ckpt")}}) == ()
+    assert mb.tempos_text(((90.0, 90.0), (170.0, 200.0))) == "90, 170-200 bpm" and mb.tempos_text(()) == "none"
+    slow = _with_tempos(tiny_music_ckpt, tmp_path / "slow.ckpt", dance_tempo="uniform", tempo_bands=[[70, 82]])
+    with pytest.raises(SystemExit, match=r"--ckpt .*slow.ckpt: held-out tempos 75, 80 bpm lie inside this "
+                                         r"checkpoint's training draws \(70-82 bpm\)"):
+        main(["--ckpt", str(slow), "--no-real", "--out", str(tmp_path / "m.md")])
+    with pytest.raises(SystemExit, match=r"mixing: validation tempos 145 bpm lie inside"):
+        main(["--ckpt", str(tiny_music_ckpt), "--no-real", "--mix-ckpt",
+              str(_with_tempos(tiny_music_ckpt, tmp_path / "fast.ckpt", tempo_grid=[145.0])),
+              "--out", str(tmp_path / "m.md")])
+    with pytest.raises(ValueError, match="held-out tempos 75, 80 bpm lie inside"):
+        mb.music_benchmark(str(slow), mb.MusicBenchmarkOptions(k=1, steps=2))
 
 
 def test_dances_are_as_long_as_their_songs_and_scored_on_the_beats_they_span(tiny_music_ckpt):

@@ -109,16 +109,18 @@ def test_recognition_benchmark_end_to_end(tmp_path, text_ckpt):
     bench = _script("text_recognition")
     out = tmp_path / "rec.md"
     assert bench.main(["--split", "bandai_compositional", "--ckpt", f"tiny={text_ckpt}", "--k", "2", "--steps", "2",
-                       "--guidance", "1,2", "--contrast", "0,1", "--classifier-steps", "3", "--limit", "3", "--boots", "5",
+                       "--guidance", "2", "--contrast", "0,1", "--style-contrast", "0,0.5", "--classifier-steps", "3",
+                       "--limit", "3", "--boots", "5",
                        "--classifier-cache", str(tmp_path / "cls"), "--log-dir", str(tmp_path / "logs"),
                        "--out", str(out)]) == 0
     res = json.loads(out.with_suffix(".json").read_text())
-    assert set(res["rows"]) == {"real", "mean motion", "retrieval", "tiny w=0", "tiny w=1", "tiny w=2", "tiny w=1 c=1",
-                                "tiny w=2 c=1"}
-    assert set(res["validation"]["tiny"]) == {"w=1", "w=2", "w=1 c=1", "w=2 c=1"} and res["chosen_contrast"]["tiny"] in (0, 1)
-    assert res["test_clips"] == 3 and res["rows"]["tiny w=1"]["samples"] == 6
+    assert set(res["rows"]) == {"real", "mean motion", "retrieval", "tiny w=0", "tiny w=2", "tiny w=2 c=1",
+                                "tiny w=2 s=0.5", "tiny w=2 c=1 s=0.5"}
+    assert set(res["validation"]["tiny"]) == {"w=2", "w=2 c=1", "w=2 s=0.5", "w=2 c=1 s=0.5"}
+    assert res["chosen_contrast"]["tiny"] in (0, 1) and res["chosen_style_contrast"]["tiny"] in (0, 0.5)
+    assert res["test_clips"] == 3 and res["rows"]["tiny w=2"]["samples"] == 6
     assert res["chance"] == {"content": 0.1, "style": pytest.approx(1 / 7)}
-    assert res["chosen"]["tiny"] in (1.0, 2.0) and "(chosen)" in out.read_text()
+    assert res["chosen"]["tiny"] == 2.0 and "(chosen)" in out.read_text()
     conf, md = res["confusions"]["tiny"], out.read_text()  # per held-out prompt, its recognised contents
     assert conf and "makes of each prompt" in md and all(f"| {p} | " in md for p in conf)
     # no held-out pair's clip that the evaluator trained on is scored: takes 004-006 only
@@ -154,11 +156,13 @@ def test_a_phrased_checkpoint_is_prompted_with_phrases(tiny_text_ckpt, monkeypat
     monkeypatch.setattr(module, "sample", lambda *a, **k: seen.append(k) or real(*a, **k))
     labels = {"a person walks in an elderly way": ("walk", "elderly"), "a person runs sadly": ("run", "sad")}
     m = t2m.ModelMethod(module, 2.0, steps=2, bf16=False, prompt_of=lambda p: prompt(*labels[p], "phrased"),
-                        contrast_of=lambda p: prompt(None, labels[p][1], "phrased"), contrast=1.0)
+                        contrast_of=lambda p: prompt(None, labels[p][1], "phrased"), contrast=1.0,
+                        style_contrast_of=lambda p: prompt(labels[p][0], None, "phrased"), style_contrast=0.5)
     out = m.generate(list(labels), [9, 9], seed=0)
     assert [o.shape for o in out] == [(9, 22, 3)] * 2
     assert seen[0]["text"] == ["a person walks | in an elderly way", "a person runs | sadly"]
-    assert seen[0]["text_contrast"] == ["a person moves | in an elderly way", "a person moves | sadly"]
+    assert seen[0]["contrasts"] == [(["a person moves | in an elderly way", "a person moves | sadly"], 1.0),
+                                    (["a person walks", "a person runs"], 0.5)]
 
 
 def test_temos_benchmark_with_model_and_retrieval_rows(tmp_path, text_ckpt):

@@ -219,6 +219,14 @@ def test_contrast_guidance_is_plain_guidance_at_zero_and_its_formula_otherwise(t
     u, c, neg = net(x, t, mask, None), net(x, t, mask, m._tokens(2, a, None)), net(x, t, mask, m._tokens(2, n, None))
     first = first_model_call(run, x, t, text=a, guidance=2.0, text_contrast=n, contrast=1.5)
     torch.testing.assert_close(first, u + 2.0 * (c - u) + 1.5 * (c - neg), rtol=1e-5, atol=1e-5)
+    # several contrasts add their terms: the prompt's style alone and its content alone
+    k = ["a person walks", "a person jumps"]
+    neg2 = net(x, t, mask, m._tokens(2, k, None))
+    first = first_model_call(run, x, t, text=a, guidance=2.0, contrasts=[(n, 1.5), (k, 0.5)])
+    torch.testing.assert_close(first, u + 2.0 * (c - u) + 1.5 * (c - neg) + 0.5 * (c - neg2), rtol=1e-5, atol=1e-5)
+    assert torch.equal(run(text=a, guidance=2.5, contrasts=[(n, 0.0), (k, 0.0)]), plain)
+    with pytest.raises(ValueError, match="1 contrast sentences for 2 samples"):
+        run(text=a, contrasts=[(n, 1.0), (k[:1], 1.0)])
     with pytest.raises(ConfigError, match="contrast guidance"):
         run(text_contrast=n, contrast=1.0)
     with pytest.raises(ValueError, match="1 contrast sentences for 2 samples"):
