@@ -4,8 +4,8 @@ in in-painted against independent windows; and alternating control of text and m
 
 Held-out synthetic songs are made on the fly at tempos 75/80/150/160 bpm and first beats at 0.05/0.8 s
 (the default training draws: 90-140 bpm, 0.2-0.6 s; each checkpoint's own tempos, and its parents', are read
-from it, stated in the table, and a held-out tempo inside them is an error); the real songs are the shared ones (never trained on). Intervals
-are bootstraps clustered by song (by prompt for content recognition). See
+from it, stated in the table, and a held-out tempo inside them is an error); the real songs are the shared
+ones (never trained on). Intervals are bootstraps clustered by song (by prompt for content recognition). See
 mofusion/evaluation/music_benchmark.py and benchmarks/README.md (music-to-dance).
 
 Usage: python benchmarks/music2dance.py --ckpt PATH [--k 4] [--guidance 1,2.5] [--steps 20]

@@ -140,16 +140,19 @@ def recognition_benchmark(split: str, checkpoints: dict[str, str], opts: Benchma
             methods[row_name(label, w, c, s)] = t2m.ModelMethod(path, w, opts.steps, contrast=c, style_contrast=s, **kw)
     rows, scored = R.evaluate_rows(recognizer, test, methods, opts.k, opts.max_seconds, seed=opts.seed,
                                    boots=opts.boots)
+
+    def chosen_row(label: str) -> str:
+        return row_name(label, chosen[label], chosen_contrast[label], chosen_style[label])
+
     truth_c = np.array([c.content for c in test])
     truth_s = np.array([c.style for c in test])
-    diffs = {label: R.paired_difference(scored[row_name(label, chosen[label], chosen_contrast[label], chosen_style[label])],
+    diffs = {label: R.paired_difference(scored[chosen_row(label)],
                                         scored[row_name(label, 0.0)], truth_c, truth_s, seed=opts.seed)
              for label in checkpoints}
-    confusions = {label: content_confusions(scored[row_name(label, chosen[label], chosen_contrast[label], chosen_style[label])])
-                  for label in checkpoints}
+    confusions = {label: content_confusions(scored[chosen_row(label)]) for label in checkpoints}
     real = rows["real"]
     for label in checkpoints:
-        r = rows[row_name(label, chosen[label], chosen_contrast[label], chosen_style[label])]
+        r = rows[chosen_row(label)]
         r["content_of_real"] = r["content_acc"] / max(real["content_acc"], 1e-9)
         r["style_of_real"] = r["style_acc"] / max(real["style_acc"], 1e-9)
     return {"split": split, "test_clips": len(test), "val_clips": len(val), "dropped_seen": dropped,
