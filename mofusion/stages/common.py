@@ -308,7 +308,7 @@ class CanonicalSampling:
             raise ConfigError("a coarse expert takes part in alternating control only (gamma), without contrast or parts")
         if pairs:
             if text is None or music is not None or gamma is not None or text_parts is not None:
-                raise ConfigError("contrast guidance (text_contrast) needs text, and takes no music, gamma or text_parts")
+                raise ConfigError("contrast guidance (text_contrast, contrasts) needs text, and takes no music, gamma or text_parts")
             for sentences, _ in pairs:
                 if len(sentences) != num:
                     raise ValueError(f"{len(sentences)} contrast sentences for {num} samples")
