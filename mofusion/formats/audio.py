@@ -39,6 +39,7 @@ def resample_audio(x: np.ndarray, sr_in: int, sr_out: int) -> np.ndarray:
     t = np.arange(n_out) * (sr_in / sr_out)
     return np.interp(t, np.arange(len(x)), x).astype(np.float32)
 
+
 def trim_silence(x: np.ndarray, sr: int, top_db: float = 60.0) -> tuple[np.ndarray, tuple[int, int]]:
     """``x`` without its leading and trailing silence: the frames (2,048 samples, hop 512) quieter than
     ``top_db`` dB below the loudest frame's RMS (``librosa.effects.trim``). Returns (trimmed, (start, end))

@@ -39,6 +39,21 @@ def test_music2dance_finetunes_hands_off_the_encoder_and_generates(tmp_path, cap
     assert mp.backbone.denoiser.frame_proj is None
     assert mp.encoder.window_norm and not m.encoder.window_norm  # the option is kept with the checkpoint
     assert mp.task.group_drop == 0.5 and m.task.group_drop == 0.0
+    # the augmentation blanks whole groups in about group_drop of the windows, drawn from the step's generator
+    from mofusion.data.batch import Conditions, MotionBatch
+    from mofusion.formats.music import BEATS
+    from mofusion.nn.encoders.music import BLANK_GROUPS
+
+    feats = torch.randn(400, 6, 35, generator=torch.Generator().manual_seed(3))
+    batch = MotionBatch(torch.zeros(400, 6, mp.backbone.feature_dim), torch.ones(400, 6, dtype=torch.bool),
+                        "canonical", 12.5, Conditions(music_features=feats))
+    out = mp.augment(batch, torch.Generator().manual_seed(0)).conditions.music_features
+    blanked = torch.stack([(out[:, :, sl] == mp.encoder.mean[sl]).all(-1).all(-1) for _, sl in BLANK_GROUPS], 1)
+    kept = torch.tensor([torch.equal(out[b, :, sl], feats[b, :, sl]) for b in range(400) for _, sl in BLANK_GROUPS])
+    assert torch.equal(kept.view(400, -1), ~blanked)  # each group of each window is either blanked or untouched
+    assert abs(float(blanked.float().mean()) - 0.5) < 0.06 and torch.equal(out[..., BEATS], feats[..., BEATS])
+    assert torch.equal(mp.augment(batch, torch.Generator().manual_seed(0)).conditions.music_features, out)
+    assert m.augment(batch, torch.Generator().manual_seed(0)) is batch  # group_drop 0: nothing drawn or changed
     assert main(["finetune", *args, "trainer.max_steps=1", "music2dance.group_drop=1.0", "run.name=bad_p"]) == 2
     assert "music2dance.group_drop=1.0: a probability in [0, 1)" in capsys.readouterr().err
     # generation from the fine-tuned stage, read back by joint name
