@@ -35,6 +35,10 @@ def main(argv=None) -> int:
     ap.add_argument("--style-contrast", default="0",
                     help="style contrast's scales, comma-separated, swept with the others on validation (0: none): "
                     "each prompt also guided away from its content alone")
+    ap.add_argument("--contrast-span", default="0-1",
+                    help="the steps --contrast applies at, LO-HI fractions of T (LO T < t <= HI T), comma-separated "
+                    "and swept with the scales: 0.5-1 the noisier half of the chain, 0-0.5 the cleaner half")
+    ap.add_argument("--style-contrast-span", default="0-1", help="the same for --style-contrast")
     ap.add_argument("--boots", type=int, default=200)
     ap.add_argument("--cache-dir", default=None, help="prepared-corpus cache")
     ap.add_argument("--classifier-cache", default=None)
@@ -61,6 +65,8 @@ def main(argv=None) -> int:
         guidance = [float(x) for x in args.guidance.split(",") if x.strip()]
         contrast = [float(x) for x in args.contrast.split(",") if x.strip()] or [0.0]
         style_contrast = [float(x) for x in args.style_contrast.split(",") if x.strip()] or [0.0]
+        contrast_span = tb.parse_spans(args.contrast_span, "--contrast-span")
+        style_contrast_span = tb.parse_spans(args.style_contrast_span, "--style-contrast-span")
         loggers = benchmark_loggers(args.loggers, args.log_dir, f"text_recognition-{args.split}")
     except ValueError as e:
         raise SystemExit(f"{e}") from None
@@ -68,7 +74,8 @@ def main(argv=None) -> int:
     opts = tb.BenchmarkOptions(k=args.k, steps=args.steps, guidance=guidance, boots=args.boots, classifier=cls,
                                cache_dir=args.cache_dir, classifier_cache=args.classifier_cache, limit=args.limit,
                                compose=args.compose, contrast=contrast,
-                               style_contrast=style_contrast)
+                               style_contrast=style_contrast, contrast_span=contrast_span,
+                               style_contrast_span=style_contrast_span)
     results = tb.recognition_benchmark(args.split, ckpts, opts)
     table = tb.markdown(results)
     print(table)

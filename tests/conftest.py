@@ -86,6 +86,13 @@ def write_lafan1_like(path, frames: int = 90, seed: int = 0, fps: float = 30.0, 
 
 
 @pytest.fixture(scope="session")
+def bandai_cache_root(tmp_path_factory) -> Path:
+    """A folder whose ``cache/`` holds prepared corpora for the whole session: the tests that prepare
+    Bandai-Namco at 12.5 fps share one preparation (about 20 s on 2 cores), whichever runs first."""
+    return tmp_path_factory.mktemp("bandai-shared")
+
+
+@pytest.fixture(scope="session")
 def tiny_text_ckpt(tmp_path_factory) -> Path:
     """A tiny text-conditioned pretraining checkpoint (3 steps on the built-in corpus), shared by the tests
     of the text benchmarks, alternating control and long sequences."""

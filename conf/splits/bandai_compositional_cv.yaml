@@ -2,8 +2,8 @@
 # test pairs as bandai_compositional.yaml, and 7 more pairs (every take) held out of the fine-tuning as
 # validation, chosen once by the same rule (each style exactly once, no content twice, none a test pair),
 # so a guidance choice is made on sentences the fine-tuning never saw with motion. Unlike the test pairs,
-# the validation pairs are not held out of the pretraining (bandai_text_pretrain.yaml), so validation is
-# easier than test.
+# the validation pairs are not held out of bandai_text_pretrain.yaml's pretraining, so validation is then
+# easier than test; experiment=pretrain_joint_frame_cv (bandai_text_pretrain_cv.yaml) holds them out too.
 test:
   - "dataset-2_walk_elderly_*"
   - "dataset-2_walk-turn-left_feminine_*"

@@ -313,6 +313,15 @@ def _cmd_generate(args) -> int:
         raise MoFusionError(f"--guidance {args.guidance}: must be a finite number")
     if not math.isfinite(args.contrast):
         raise MoFusionError(f"--contrast {args.contrast}: must be a finite number")
+    from mofusion.stages.common import parse_spans
+
+    try:
+        (span,) = parse_spans(args.contrast_span, "--contrast-span")
+    except ValueError as e:
+        raise MoFusionError(str(e) if "," not in args.contrast_span else
+                            f"--contrast-span {args.contrast_span!r}: one span, LO-HI") from None
+    if span != (0.0, 1.0) and not args.text_contrast:
+        raise MoFusionError("--contrast-span limits --text-contrast to some steps: give --text-contrast too")
     if not Path(args.ckpt).exists():
         raise MoFusionError(f"--ckpt {args.ckpt}: no such checkpoint")
     if args.music_expert and not Path(args.music_expert).exists():
@@ -324,7 +333,8 @@ def _cmd_generate(args) -> int:
                                fine_prompts=list(args.text_fine or []), gamma=args.gamma,
                                window_seconds=args.window_seconds, overlap_seconds=args.overlap_seconds,
                                contrast_prompts=list(args.text_contrast or []), contrast=args.contrast,
-                               music_coarse=args.music_coarse, music_expert=args.music_expert)
+                               music_coarse=args.music_coarse, music_expert=args.music_expert,
+                               contrast_span=span)
     length = "the whole song" if args.seconds is None and args.music else f"{args.seconds or 4.0:g} s"
     what = f"{len(prompts)} prompts x {args.num}" if prompts else f"{args.num} clips"
     music = f", music {args.music}" if args.music else ""
@@ -567,6 +577,9 @@ def build_parser() -> argparse.ArgumentParser:
                      help="contrast guidance: also guide away from this prompt (one, or one per --text), e.g. the "
                      "prompt's style alone to stress its action: x0_u + w (x0_c - x0_u) + lambda (x0_c - x0_n)")
     gen.add_argument("--contrast", type=float, default=1.0, help="lambda of --text-contrast")
+    gen.add_argument("--contrast-span", default="0-1",
+                     help="the steps --text-contrast applies at, LO-HI fractions of T (LO T < t <= HI T): 0.5-1 the "
+                     "noisier half of the chain, where the action is set (benchmarks/README.md, stop 33)")
     gen.add_argument("--window-seconds", type=float, default=None,
                      help="longer clips go in overlapping windows of this length, each in-painted from the last")
     gen.add_argument("--overlap-seconds", type=float, default=1.0, help="the in-painted overlap of --window-seconds")

@@ -211,7 +211,8 @@ class ModelMethod:
 
     def __init__(self, ckpt, guidance: float = 1.0, steps: int | None = 20, batch: int = 512,
                  bf16: bool | None = None, parts_of=None, contrast_of=None, contrast: float = 0.0, prompt_of=None,
-                 style_contrast_of=None, style_contrast: float = 0.0):
+                 style_contrast_of=None, style_contrast: float = 0.0, contrast_span=(0.0, 1.0),
+                 style_contrast_span=(0.0, 1.0)):
         """``ckpt``: a checkpoint path, or a stage module already loaded (several scales share one).
         ``prompt_of``: a query's sentence -> the sentence the model is prompted with (e.g. its labels as
         the phrases it was trained with); None: the query itself. ``parts_of`` and ``contrast_of`` also
@@ -221,7 +222,8 @@ class ModelMethod:
         ``contrast_of``: prompt -> its contrast prompt (e.g. its style alone), with scale ``contrast``: contrast
         guidance (:meth:`CanonicalSampling.sample`'s ``text_contrast``). ``style_contrast_of``: prompt -> a
         second contrast prompt (e.g. its content alone, which stresses the style), with its own scale
-        ``style_contrast`` (``sample``'s ``contrasts``)."""
+        ``style_contrast`` (``sample``'s ``contrasts``). ``contrast_span`` / ``style_contrast_span``: the
+        ``(lo, hi)`` fractions of T whose steps each term applies at (``sample``'s contrast triples)."""
         from mofusion.stages.checkpoint import load_stage
         from mofusion.utils.hardware import bf16_is_fast
 
@@ -240,6 +242,7 @@ class ModelMethod:
         self.parts_of = parts_of
         self.contrast_of, self.contrast = contrast_of, float(contrast)
         self.style_contrast_of, self.style_contrast = style_contrast_of, float(style_contrast)
+        self.spans = (tuple(contrast_span), tuple(style_contrast_span))
         self.prompt_of = prompt_of
         self.fps = float(self.module.meta["fps"])
         self.bf16 = bf16_is_fast("cpu")[0] if bf16 is None else bool(bf16)
@@ -259,11 +262,12 @@ class ModelMethod:
                     kw = {"text_parts": [[sp[k] for sp in split] for k in range(len(split[0]))]}
                 else:
                     kw = {"text": prompts if self.prompt_of is None else [self.prompt_of(p) for p in prompts]}
-                    pairs = [(of, lam) for of, lam in ((self.contrast_of, self.contrast),
-                                                       (self.style_contrast_of, self.style_contrast))
+                    terms = [(of, lam, span) for of, lam, span in
+                             ((self.contrast_of, self.contrast, self.spans[0]),
+                              (self.style_contrast_of, self.style_contrast, self.spans[1]))
                              if of is not None and lam != 0.0]
-                    if pairs and self.guidance != 0.0:
-                        kw["contrasts"] = [([of(p) for p in prompts], lam) for of, lam in pairs]
+                    if terms and self.guidance != 0.0:
+                        kw["contrasts"] = [([of(p) for p in prompts], lam, span) for of, lam, span in terms]
                 with torch.autocast("cpu", dtype=torch.bfloat16, enabled=self.bf16):
                     x = self.module.sample(len(part), int(L), steps=self.steps, generator=g, guidance=self.guidance,
                                            **kw)

@@ -20,6 +20,7 @@ import numpy as np
 from mofusion.evaluation import recognition as R
 from mofusion.evaluation import text2motion as t2m
 from mofusion.stages.checkpoint import load_stage
+from mofusion.stages.common import FULL_SPAN, parse_spans  # noqa: F401 (the benchmark's option parser)
 
 
 @dataclass
@@ -47,13 +48,36 @@ class BenchmarkOptions:
     #: style contrast's scales, swept with the others (0: none): each prompt also guided away from its content
     #: alone, ``+ mu (x0_c - x0_content)``, which stresses its style as ``contrast`` stresses its action
     style_contrast: list[float] = field(default_factory=lambda: [0.0])
+    #: the steps each contrast term applies at, ``(lo, hi)`` fractions of T (``lo T < t <= hi T``), swept
+    #: with the scales (a guidance interval; (0, 1): every step). Only scales other than 0 take a span.
+    contrast_span: list[tuple[float, float]] = field(default_factory=lambda: [(0.0, 1.0)])
+    style_contrast_span: list[tuple[float, float]] = field(default_factory=lambda: [(0.0, 1.0)])
 
 
-def row_name(label: str, w: float, contrast: float = 0.0, style_contrast: float = 0.0) -> str:
+def _span_text(scale: float, span) -> str:
+    return "" if tuple(span) == FULL_SPAN or not scale else f"@{span[0]:g}-{span[1]:g}"
+
+
+def row_name(label: str, w: float, contrast: float = 0.0, style_contrast: float = 0.0,
+             contrast_span=FULL_SPAN, style_contrast_span=FULL_SPAN) -> str:
     """A checkpoint's row at guidance ``w``, contrast scale ``contrast`` and style contrast scale
-    ``style_contrast`` (each omitted when 0)."""
-    return (f"{label} w={w:g}" + (f" c={contrast:g}" if contrast else "")
-            + (f" s={style_contrast:g}" if style_contrast else ""))
+    ``style_contrast`` (each omitted when 0), each with its span of steps where it is not all of them
+    (``c=1@0.5-1``)."""
+    return (f"{label} w={w:g}" + (f" c={contrast:g}{_span_text(contrast, contrast_span)}" if contrast else "")
+            + (f" s={style_contrast:g}{_span_text(style_contrast, style_contrast_span)}" if style_contrast else ""))
+
+
+def setting_grid(opts: "BenchmarkOptions") -> list[tuple]:
+    """The validation sweep's settings ``(w, c, s, c_span, s_span)``: every combination, a zero scale with
+    the full span alone (its span changes nothing)."""
+    grid = []
+    for w in opts.guidance:
+        for c in opts.contrast:
+            for s in opts.style_contrast:
+                for cs in (opts.contrast_span if c else [FULL_SPAN]):
+                    for ss in (opts.style_contrast_span if s else [FULL_SPAN]):
+                        grid.append((w, c, s, tuple(cs), tuple(ss)))
+    return grid
 
 
 def from_fixed_rate(method, fps: float = t2m.GEN_FPS):
@@ -108,6 +132,8 @@ def recognition_benchmark(split: str, checkpoints: dict[str, str], opts: Benchma
     chosen: dict[str, float] = {}
     chosen_contrast: dict[str, float] = {}
     chosen_style: dict[str, float] = {}
+    chosen_spans: dict[str, dict] = {}
+    best_setting: dict[str, tuple] = {}
     for label, path in checkpoints.items():
         path = load_stage(path, expect=("pretrain", "finetune_text2motion"),
                           hint="text benchmarks need a text-trained checkpoint")  # loaded once, every scale
@@ -122,27 +148,32 @@ def recognition_benchmark(split: str, checkpoints: dict[str, str], opts: Benchma
         if mode != "full":
             log(f"  {label}: trained with sentences={mode}; prompted like {prompt(*labels[test[0].text], mode)!r}")
         val_rows = {}
-        grid = [(w, c, s) for w in opts.guidance for c in opts.contrast for s in opts.style_contrast]
+        grid = setting_grid(opts)
         kw = dict(parts_of=parts_of, contrast_of=contrast_of, prompt_of=prompt_of, style_contrast_of=style_of)
-        for w, c, s in grid:
-            m = t2m.ModelMethod(path, w, opts.steps, contrast=c, style_contrast=s, **kw)
-            rows, _ = R.evaluate_rows(recognizer, val, {"m": m}, opts.k, opts.max_seconds, seed=opts.seed + 7,
-                                      boots=0)
-            val_rows[(w, c, s)] = rows["m"]
-            log(f"  {row_name(label, w, c, s)} validation: content {rows['m']['content_acc']:.1%}, "
+
+        def method(w, c, s, cs, ss):
+            return t2m.ModelMethod(path, w, opts.steps, contrast=c, style_contrast=s, contrast_span=cs,
+                                   style_contrast_span=ss, **kw)
+
+        for setting in grid:
+            rows, _ = R.evaluate_rows(recognizer, val, {"m": method(*setting)}, opts.k, opts.max_seconds,
+                                      seed=opts.seed + 7, boots=0)
+            val_rows[setting] = rows["m"]
+            log(f"  {row_name(label, *setting)} validation: content {rows['m']['content_acc']:.1%}, "
                 f"style {rows['m']['style_acc']:.1%}")
-        chosen[label], chosen_contrast[label], chosen_style[label] = max(
-            grid, key=lambda wcs: val_rows[wcs]["content_acc"] + val_rows[wcs]["style_acc"])
-        sweep[label] = {row_name("", *wcs).strip(): {k: v for k, v in r.items() if not k.endswith("_ci")}
-                        for wcs, r in val_rows.items()}
+        best = best_setting[label] = max(grid, key=lambda st: val_rows[st]["content_acc"] + val_rows[st]["style_acc"])
+        chosen[label], chosen_contrast[label], chosen_style[label] = best[:3]
+        chosen_spans[label] = {"contrast": list(best[3]), "style_contrast": list(best[4])}
+        sweep[label] = {row_name("", *st).strip(): {k: v for k, v in r.items() if not k.endswith("_ci")}
+                        for st, r in val_rows.items()}
         methods[row_name(label, 0.0)] = t2m.ModelMethod(path, 0.0, opts.steps)
-        for w, c, s in grid:
-            methods[row_name(label, w, c, s)] = t2m.ModelMethod(path, w, opts.steps, contrast=c, style_contrast=s, **kw)
+        for setting in grid:
+            methods[row_name(label, *setting)] = method(*setting)
     rows, scored = R.evaluate_rows(recognizer, test, methods, opts.k, opts.max_seconds, seed=opts.seed,
                                    boots=opts.boots)
 
     def chosen_row(label: str) -> str:
-        return row_name(label, chosen[label], chosen_contrast[label], chosen_style[label])
+        return row_name(label, *best_setting[label])
 
     truth_c = np.array([c.content for c in test])
     truth_s = np.array([c.style for c in test])
@@ -159,7 +190,7 @@ def recognition_benchmark(split: str, checkpoints: dict[str, str], opts: Benchma
             "samples_per_clip": opts.k, "steps": opts.steps, "evaluator": recognizer.meta,
             "chance": {"content": 1 / len(recognizer.scored_contents), "style": 1 / len(recognizer.scored_styles)},
             "rows": rows, "validation": sweep, "chosen": chosen, "chosen_contrast": chosen_contrast,
-            "chosen_style_contrast": chosen_style,
+            "chosen_style_contrast": chosen_style, "chosen_spans": chosen_spans,
             "vs_unconditioned": diffs, "confusions": confusions,
             "seconds": time.perf_counter() - t0}
 
@@ -184,30 +215,33 @@ def flat_metrics(results: dict) -> dict[str, float]:
     return out
 
 
-def _chosen_style(results: dict, label: str) -> float:
-    """The chosen style contrast (0 in results written before it existed)."""
-    return float((results.get("chosen_style_contrast") or {}).get(label, 0.0))
+def chosen_setting(results: dict, label: str) -> tuple:
+    """The chosen ``(w, c, s, c_span, s_span)`` of ``label`` (style contrast 0 and full spans in results
+    written before they existed)."""
+    spans = (results.get("chosen_spans") or {}).get(label) or {}
+    return (results["chosen"][label], results["chosen_contrast"][label],
+            float((results.get("chosen_style_contrast") or {}).get(label, 0.0)),
+            tuple(spans.get("contrast", FULL_SPAN)), tuple(spans.get("style_contrast", FULL_SPAN)))
 
 
 def markdown(results: dict) -> str:
     """The rows, the chosen scales and the differences against w = 0, as markdown."""
     rows = dict(results["rows"])
-    for label, w in results["chosen"].items():
-        key = row_name(label, w, results["chosen_contrast"][label], _chosen_style(results, label))
+    for label in results["chosen"]:
+        key = row_name(label, *chosen_setting(results, label))
         rows = {(f"{k} (chosen)" if k == key else k): v for k, v in rows.items()}
     ch = results["chance"]
     lines = [f"Split `{results['split']}`: {results['test_clips']} test clips x {results['samples_per_clip']} samples, "
              f"{results['steps']} sampling steps.", "", R.markdown(rows, (ch["content"], ch["style"]))]
     for label, d in results["vs_unconditioned"].items():
-        w, c, sc = results["chosen"][label], results["chosen_contrast"][label], _chosen_style(results, label)
-        r = results["rows"][row_name(label, w, c, sc)]
-        lines.append(f"{label}: {row_name('', w, c, sc).strip()} chosen on validation; content {r['content_of_real']:.0%} and style "
+        setting = chosen_setting(results, label)
+        r = results["rows"][row_name(label, *setting)]
+        lines.append(f"{label}: {row_name('', *setting).strip()} chosen on validation; content {r['content_of_real']:.0%} and style "
                      f"{r['style_of_real']:.0%} of the real clips' accuracy; minus w=0: content "
                      f"{d['content']['diff']:+.1%} [{d['content']['ci'][0]:+.1%}, {d['content']['ci'][1]:+.1%}], "
                      f"style {d['style']['diff']:+.1%} [{d['style']['ci'][0]:+.1%}, {d['style']['ci'][1]:+.1%}].")
     for label, conf in (results.get("confusions") or {}).items():
-        w, c, sc = results["chosen"][label], results["chosen_contrast"][label], _chosen_style(results, label)
-        lines += ["", f"What {row_name(label, w, c, sc)} makes of each prompt (the evaluator's contents, the three "
+        lines += ["", f"What {row_name(label, *chosen_setting(results, label))} makes of each prompt (the evaluator's contents, the three "
                       "most frequent):", "", "| prompt | recognised as |", "| --- | --- |"]
         for prompt, fr in conf.items():
             top = ", ".join(f"{k} {v:.0%}" for k, v in list(fr.items())[:3])

@@ -116,7 +116,8 @@ def generate(ckpt: str, prompts: list[str], seconds: float | None, num: int, gui
              fine_prompts: list[str] | None = None, gamma: float | None = None,
              window_seconds: float | None = None, overlap_seconds: float = 1.0,
              contrast_prompts: list[str] | None = None, contrast: float = 1.0,
-             music_coarse: bool = False, music_expert: str | None = None) -> tuple[list[Path], float]:
+             music_coarse: bool = False, music_expert: str | None = None,
+             contrast_span: tuple[float, float] = (0.0, 1.0)) -> tuple[list[Path], float]:
     """``mofusion generate``: ``num`` clips per prompt (or ``num`` clips of the song alone), ``seconds`` long
     (None with ``music``: the whole song, in one window), from a text- and / or music-trained pretraining
     or a text-to-motion or music-to-dance checkpoint, in one batch; returns (BVH paths, seconds of wall time per clip).
@@ -127,8 +128,8 @@ def generate(ckpt: str, prompts: list[str], seconds: float | None, num: int, gui
     music-to-dance checkpoint fine-tuned from this one reads the music
     (:class:`~mofusion.tasks.alternating.ExpertAlternation`). ``window_seconds``: longer clips go in overlapping windows of that length,
     each in-painted from the previous one's last ``overlap_seconds``. ``contrast_prompts`` (one, or one per
-    prompt): contrast guidance away from them with scale ``contrast``
-    (:meth:`~mofusion.stages.common.CanonicalSampling.sample`'s ``text_contrast``)."""
+    prompt): contrast guidance away from them with scale ``contrast``, at the steps ``lo T < t <= hi T`` of
+    ``contrast_span`` (:meth:`~mofusion.stages.common.CanonicalSampling.sample`'s ``contrasts``)."""
     if window_seconds is not None and gamma is not None:
         raise MoFusionError("--window-seconds and --gamma do not combine yet: pick one")
     if gamma is not None and not prompts:
@@ -208,7 +209,7 @@ def generate(ckpt: str, prompts: list[str], seconds: float | None, num: int, gui
             mixing = {"fine_music": cond_music, "gamma": gamma, "alternation_seed": seed}
             cond_music = None
     if contrasts:
-        mixing = {"text_contrast": [c for c in contrasts for _ in range(num)], "contrast": float(contrast)}
+        mixing = {"contrasts": [([c for c in contrasts for _ in range(num)], float(contrast), tuple(contrast_span))]}
     if window_seconds is not None:
         w, o = int(round(window_seconds * fps)), int(round(overlap_seconds * fps))
         if not 0 < o < w:

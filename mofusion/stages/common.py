@@ -256,6 +256,38 @@ def check_coarse_expert(module, expert) -> None:
         raise ConfigError("the coarse expert does not match the model: " + "; ".join(why))
 
 
+FULL_SPAN = (0.0, 1.0)
+
+
+def parse_spans(text: str, name: str = "--contrast-span") -> list[tuple[float, float]]:
+    """``"0-1,0.5-1"`` -> ``[(0, 1), (0.5, 1)]``; a ValueError names the bad entry."""
+    out = []
+    for item in (x.strip() for x in text.split(",")):
+        if not item:
+            continue
+        lo, sep, hi = item.partition("-")
+        try:
+            span = (float(lo), float(hi))
+        except ValueError:
+            span = None
+        if not sep or span is None or not 0.0 <= span[0] < span[1] <= 1.0:
+            raise ValueError(f"{name} {item!r}: a span is LO-HI, fractions of T with 0 <= LO < HI <= 1 (e.g. 0.5-1)")
+        out.append(span)
+    return out or [FULL_SPAN]
+
+
+def contrast_term(pair) -> tuple[list[str], float, tuple[float, float]]:
+    """A contrast prompt of :meth:`CanonicalSampling.sample` as ``(sentences, lambda, (lo, hi))``: a pair
+    ``(sentences, lambda)`` applies at every step, ``(0, 1)``; a ValueError names a bad span."""
+    if len(pair) not in (2, 3):
+        raise ValueError(f"a contrast is (sentences, lambda) or (sentences, lambda, (lo, hi)); got {len(pair)} items")
+    sentences, lam = pair[0], float(pair[1])
+    span = (0.0, 1.0) if len(pair) == 2 else tuple(float(v) for v in pair[2])
+    if len(span) != 2 or not 0.0 <= span[0] < span[1] <= 1.0:
+        raise ValueError(f"contrast span {pair[2]!r}: (lo, hi) fractions of T with 0 <= lo < hi <= 1")
+    return list(sentences), lam, (span[0], span[1])
+
+
 class CanonicalSampling:
     """Sampling for stages whose model works on the backbone's own features (pretraining, text
     fine-tuning): needs ``self.backbone``, ``self.encoders`` (kind -> frozen encoder) and ``self.device``."""
@@ -268,7 +300,7 @@ class CanonicalSampling:
                gamma: float | None = None, alternation_seed: int = 0, hooks_out: list | None = None,
                normalized: bool = False, text_parts: list[list[str]] | None = None,
                text_contrast: list[str] | None = None, contrast: float = 0.0,
-               contrasts: Sequence[tuple[list[str], float]] = (),
+               contrasts: Sequence[tuple] = (),
                coarse_expert: "CanonicalSampling | None" = None) -> torch.Tensor:
         """Samples, denormalised features (num, frames, D) of the stage's skeleton, with ``steps`` model calls
         (None: all T, ancestral); ``progress`` shows a bar of model calls.
@@ -298,21 +330,26 @@ class CanonicalSampling:
         ``contrasts``: several contrast prompts, ``(sentences, lambda)`` pairs, each adding its own
         ``lambda (x0_c - x0_n)`` term (``text_contrast`` / ``contrast`` is one more pair): with a prompt's
         style alone and its content alone, both of its parts are stressed. Pairs with lambda = 0 cost nothing.
+        A triple ``(sentences, lambda, (lo, hi))`` applies its term only at steps ``lo T < t <= hi T`` (a
+        guidance interval, as Kynkaanniemi et al. 2024 limit classifier-free guidance to some noise levels):
+        ``(0.5, 1)`` the noisier half of the chain, where the motion's coarse form is set, ``(0, 0.5)`` the
+        cleaner half; ``(0, 1)``, the default, every step. Outside its span a term costs no model call.
 
         ``coarse_expert`` (with ``gamma``): another model of the same features and schedule
         (:func:`check_coarse_expert`) reads the coarse signal, this one the fine signal; the same draws pick,
         per sample and step, whose guided x0 is used (:class:`~mofusion.tasks.alternating.ExpertAlternation`).
         """
         pairs = [*contrasts, *([(text_contrast, contrast)] if text_contrast is not None else [])]
+        pairs = [contrast_term(p) for p in pairs]
         if coarse_expert is not None and (gamma is None or pairs or text_parts is not None):
             raise ConfigError("a coarse expert takes part in alternating control only (gamma), without contrast or parts")
         if pairs:
             if text is None or music is not None or gamma is not None or text_parts is not None:
                 raise ConfigError("contrast guidance (text_contrast, contrasts) needs text, and takes no music, gamma or text_parts")
-            for sentences, _ in pairs:
+            for sentences, _, _ in pairs:
                 if len(sentences) != num:
                     raise ValueError(f"{len(sentences)} contrast sentences for {num} samples")
-        pairs = [(sentences, float(lam)) for sentences, lam in pairs if float(lam) != 0.0]
+        pairs = [p for p in pairs if p[1] != 0.0]
         if text_parts is not None:
             if text is not None or music is not None or gamma is not None:
                 raise ConfigError("composed guidance (text_parts) replaces text, and takes no music or gamma")
@@ -327,13 +364,17 @@ class CanonicalSampling:
         hooks = None
         if pairs:
             cond = self._tokens(num, text, None)
-            negs = [(self._tokens(num, sentences, None), lam) for sentences, lam in pairs]
+            negs = [(self._tokens(num, sentences, None), lam, span) for sentences, lam, span in pairs]
 
             def model(x, t, c):
                 u, f = net(x, t, mask, None), net(x, t, mask, cond)
                 out = u + guidance * (f - u)
-                for neg, lam in negs:
-                    out = out + lam * (f - net(x, t, mask, neg))
+                for neg, lam, (lo, hi) in negs:
+                    inside = (t > lo * T) & (t <= hi * T)  # (B,) or (B, N): the steps in the term's span
+                    if not bool(inside.any()):
+                        continue  # no model call for a term outside its span
+                    on = inside.to(out.dtype).reshape(*inside.shape, *([1] * (out.dim() - inside.dim())))
+                    out = out + (lam * on) * (f - net(x, t, mask, neg))
                 return out
         elif gamma is None:
             cond_net = self._guided(net, num, text, guidance, music)

@@ -112,9 +112,10 @@ def test_parallel_prepare_matches_serial(tmp_path):
 
 @pytest.mark.shared_data
 @pytest.mark.slow
-def test_prepare_shared_bandai(tmp_path):
+def test_prepare_shared_bandai(bandai_cache_root):
     shared_path("bandai-namco")
-    c = prepare("bandai", source_config("bandai"), PrepareOptions(cache_dir=str(tmp_path), progress=False))
+    c = prepare("bandai", source_config("bandai"), PrepareOptions(cache_dir=str(bandai_cache_root / "cache"),
+                                                                  progress=False))
     assert c.summary["clips"] == 594 and c.summary["skipped"] == 0
     assert c.skeleton_id == "canonical" and c.features.shape[1] == 204
     # 98,589 frames at 30 fps -> about 41,000 at 12.5 fps

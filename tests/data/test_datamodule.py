@@ -137,7 +137,7 @@ def test_music_features_are_frame_aligned_with_the_motion(tmp_path):
     labels["beats"], in seconds of the clip's track) has an onset peak within one frame, in window
     coordinates. (librosa's beat tracker may lock onto the off-beat clicks instead: the beat column's phase
     is the tracker's, so the onsets are what checks the alignment.)"""
-    dm = _dm(tmp_path, overrides=["builtin.num_clips=56", "builtin.kinds=[dance]", "batch_size=4",
+    dm = _dm(tmp_path, overrides=["builtin.num_clips=24", "builtin.kinds=[dance]", "batch_size=4",
                                   "music_features=true", "min_frames=40"])
     corpus = dm.corpora["builtin"]
     b = dm.train_dataset()[0]
@@ -156,7 +156,7 @@ def test_music_features_are_frame_aligned_with_the_motion(tmp_path):
     assert checked >= 4
     sub = cond.select([2, 0])
     assert torch.equal(sub.music_features[1], cond.music_features[0]) and sub.has("music").all()
-    plain = _dm(tmp_path, overrides=["builtin.num_clips=56", "builtin.kinds=[dance]", "batch_size=4"])
+    plain = _dm(tmp_path, overrides=["builtin.num_clips=24", "builtin.kinds=[dance]", "batch_size=4"])
     assert plain.train_dataset()[0].conditions.music_features is None  # off by default: nothing computed
 
 
@@ -230,9 +230,9 @@ def test_kit_exclusion_reaches_amass(tmp_path, kit_ids):
 
 @pytest.mark.shared_data
 @pytest.mark.slow
-def test_bandai_split_file(tmp_path_factory):
+def test_bandai_split_file(bandai_cache_root):
     shared_path("bandai-namco")
-    dm = _dm(tmp_path_factory.mktemp("bandai"), select="bandai", overrides=["batch_size=16"])
+    dm = _dm(bandai_cache_root, select="bandai", overrides=["batch_size=16"])
     ids = {s: [p.corpus.clips[i].id for p in dm.pools[s] for i in p.clips] for s in ("train", "val", "test")}
     assert len(ids["test"]) == 70 and all(re.fullmatch(r"dataset-2_.+_006", c) for c in ids["test"])
     assert len(ids["val"]) == 70 and all(c.endswith("_005") and c.startswith("dataset-2") for c in ids["val"])

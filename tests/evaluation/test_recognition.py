@@ -109,15 +109,18 @@ def test_recognition_benchmark_end_to_end(tmp_path, text_ckpt):
     bench = _script("text_recognition")
     out = tmp_path / "rec.md"
     assert bench.main(["--split", "bandai_compositional", "--ckpt", f"tiny={text_ckpt}", "--k", "2", "--steps", "2",
-                       "--guidance", "2", "--contrast", "0,1", "--style-contrast", "0,0.5", "--classifier-steps", "3",
+                       "--guidance", "2", "--contrast", "0,1", "--style-contrast", "0,0.5", "--contrast-span", "0-1,0.5-1",
+                       "--classifier-steps", "3",
                        "--limit", "3", "--boots", "5",
                        "--classifier-cache", str(tmp_path / "cls"), "--log-dir", str(tmp_path / "logs"),
                        "--out", str(out)]) == 0
     res = json.loads(out.with_suffix(".json").read_text())
     assert set(res["rows"]) == {"real", "mean motion", "retrieval", "tiny w=0", "tiny w=2", "tiny w=2 c=1",
-                                "tiny w=2 s=0.5", "tiny w=2 c=1 s=0.5"}
-    assert set(res["validation"]["tiny"]) == {"w=2", "w=2 c=1", "w=2 s=0.5", "w=2 c=1 s=0.5"}
+                                "tiny w=2 c=1@0.5-1", "tiny w=2 s=0.5", "tiny w=2 c=1 s=0.5", "tiny w=2 c=1@0.5-1 s=0.5"}
+    assert set(res["validation"]["tiny"]) == {"w=2", "w=2 c=1", "w=2 c=1@0.5-1", "w=2 s=0.5", "w=2 c=1 s=0.5",
+                                              "w=2 c=1@0.5-1 s=0.5"}
     assert res["chosen_contrast"]["tiny"] in (0, 1) and res["chosen_style_contrast"]["tiny"] in (0, 0.5)
+    assert res["chosen_spans"]["tiny"]["contrast"] in ([0, 1], [0.5, 1])
     assert res["test_clips"] == 3 and res["rows"]["tiny w=2"]["samples"] == 6
     assert res["chance"] == {"content": 0.1, "style": pytest.approx(1 / 7)}
     assert res["chosen"]["tiny"] == 2.0 and "(chosen)" in out.read_text()
@@ -128,6 +131,28 @@ def test_recognition_benchmark_end_to_end(tmp_path, text_ckpt):
     rows = list(csv.DictReader(open(tmp_path / "logs" / "csv" / "text_recognition-bandai_compositional" / "version_0"
                                     / "metrics.csv")))
     assert "text_recognition/bandai_compositional/retrieval/content_acc" in rows[0]
+
+
+def test_contrast_spans_parse_sweep_and_name_their_rows():
+    from mofusion.evaluation.text_benchmark import (BenchmarkOptions, chosen_setting, parse_spans, row_name,
+                                                    setting_grid)
+
+    assert parse_spans("0-1, 0.5-1,") == [(0.0, 1.0), (0.5, 1.0)] and parse_spans("") == [(0.0, 1.0)]
+    for bad in ("0.5", "1-0.5", "0-2", "a-b", "0.5-0.5"):
+        with pytest.raises(ValueError, match=f"--style-contrast-span '{bad}'"):
+            parse_spans(bad, "--style-contrast-span")
+    opts = BenchmarkOptions(guidance=[4.0], contrast=[0.0, 1.0], style_contrast=[0.5],
+                            contrast_span=[(0.0, 1.0), (0.5, 1.0)], style_contrast_span=[(0.0, 0.5)])
+    grid = setting_grid(opts)
+    # a zero scale takes the full span alone: its span would change nothing
+    assert grid == [(4.0, 0.0, 0.5, (0.0, 1.0), (0.0, 0.5)), (4.0, 1.0, 0.5, (0.0, 1.0), (0.0, 0.5)),
+                    (4.0, 1.0, 0.5, (0.5, 1.0), (0.0, 0.5))]
+    assert [row_name("m", *st) for st in grid] == ["m w=4 s=0.5@0-0.5", "m w=4 c=1 s=0.5@0-0.5",
+                                                   "m w=4 c=1@0.5-1 s=0.5@0-0.5"]
+    assert row_name("m", 4.0, 1.0) == "m w=4 c=1"  # the full span is not named
+    # results written before spans (or style contrast) existed read as full spans
+    old = {"chosen": {"m": 4.0}, "chosen_contrast": {"m": 1.0}}
+    assert chosen_setting(old, "m") == (4.0, 1.0, 0.0, (0.0, 1.0), (0.0, 1.0))
 
 
 def test_content_confusions_count_each_prompts_recognised_contents():
@@ -161,8 +186,14 @@ def test_a_phrased_checkpoint_is_prompted_with_phrases(tiny_text_ckpt, monkeypat
     out = m.generate(list(labels), [9, 9], seed=0)
     assert [o.shape for o in out] == [(9, 22, 3)] * 2
     assert seen[0]["text"] == ["a person walks | in an elderly way", "a person runs | sadly"]
-    assert seen[0]["contrasts"] == [(["a person moves | in an elderly way", "a person moves | sadly"], 1.0),
-                                    (["a person walks", "a person runs"], 0.5)]
+    assert seen[0]["contrasts"] == [(["a person moves | in an elderly way", "a person moves | sadly"], 1.0, (0.0, 1.0)),
+                                    (["a person walks", "a person runs"], 0.5, (0.0, 1.0))]
+    # each contrast's span of steps goes with it
+    m = t2m.ModelMethod(module, 2.0, steps=2, bf16=False, prompt_of=m.prompt_of, contrast_of=m.contrast_of, contrast=1.0,
+                        style_contrast_of=m.style_contrast_of, style_contrast=0.5, contrast_span=(0.5, 1.0),
+                        style_contrast_span=(0.0, 0.5))
+    m.generate(list(labels), [9, 9], seed=0)
+    assert [c[2] for c in seen[-1]["contrasts"]] == [(0.5, 1.0), (0.0, 0.5)]
 
 
 def test_temos_benchmark_with_model_and_retrieval_rows(tmp_path, text_ckpt):
@@ -196,3 +227,28 @@ def test_the_compositional_split_holds_out_pairs_whose_parts_still_train():
     for i in ids:
         if any(fnmatch.fnmatchcase(i, g) for g in comp["test"] + std["test"]):
             assert any(fnmatch.fnmatchcase(i, g) for g in pre["test"]), i
+
+
+def test_the_cv_pretraining_holds_out_the_compositional_validation_pairs_too():
+    """bandai_text_pretrain_cv: what bandai_text_pretrain holds out, and bandai_compositional_cv's validation
+    pairs, every take, so no stage trains on a sentence that validation or test scores."""
+    import fnmatch
+    import itertools
+
+    from mofusion.data.splits import load_split_file
+
+    cv, pre, pre_cv = (load_split_file(n) for n in ("bandai_compositional_cv", "bandai_text_pretrain",
+                                                     "bandai_text_pretrain_cv"))
+    contents = ["walk", "walk-turn-left", "walk-turn-right", "run", "wave-left-hand", "wave-right-hand",
+                "wave-both-hands", "raise-up-left-hand", "raise-up-right-hand", "raise-up-both-hands"]
+    styles = ["normal", "active", "elderly", "exhausted", "feminine", "masculine", "youthful"]
+    ids = [f"dataset-2_{c}_{s}_{t:03d}" for c, s, t in itertools.product(contents, styles, range(1, 7))]
+
+    def held(i, globs):
+        return any(fnmatch.fnmatchcase(i, g) for g in globs)
+
+    cv_val = [i for i in ids if held(i, cv["val"])]
+    assert len({tuple(i.split("_")[1:3]) for i in cv_val}) == 7
+    for i in ids:
+        assert held(i, pre_cv["test"]) == (held(i, pre["test"]) or held(i, cv["val"])), i
+    assert pre_cv["val"] == pre["val"]

@@ -15,7 +15,8 @@ from mofusion.formats.bvh import parse_bvh, read_bvh
 from mofusion.formats.bvh_motion import motion_from_bvh
 from tests.conftest import bandai_files, cmu_files
 
-BUDGET_S = 20.0
+#: mutated files per run: a fixed count, so every machine fuzzes the same seeded mutations (about 12 s on 2 cores)
+N_FILES = 600
 TOKENS = [b"nan", b"inf", b"-inf", b"1e308", b"1e-300", b"{", b"}", b"JOINT", b"End", b"MOTION", b"OFFSET", b"\t"]
 
 
@@ -62,7 +63,7 @@ def test_fuzz_readers_on_real_files(tmp_path, capsys):
     commands = {"runs": 0, "retargeted": 0}
     t0 = time.monotonic()
     k = 0
-    while time.monotonic() - t0 < BUDGET_S and k < 1200:
+    while k < N_FILES:
         raw = mutate(raws[k % len(raws)], rng)
         gz = k % 5 == 0
         path = tmp_path / (f"f{k}.bvh.gz" if gz else f"f{k}.bvh")

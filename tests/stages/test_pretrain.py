@@ -150,9 +150,9 @@ def test_sample_command_uses_the_checkpoint_alone(tmp_path, capsys):
         err = capsys.readouterr().err
         assert rc == 2 and err.count("\n") == 1 and bad[0] in err, err
         assert not (tmp_path / "bad").exists()
-    r = subprocess.run([sys.executable, "-m", "mofusion", "sample", "--ckpt", str(tmp_path / "none.ckpt"),
-                        "--out", str(out)], capture_output=True, text=True, timeout=300)
-    assert r.returncode == 2 and "no such checkpoint" in r.stderr
+    capsys.readouterr()
+    assert main(["sample", "--ckpt", str(tmp_path / "none.ckpt"), "--out", str(out)]) == 2
+    assert "no such checkpoint" in capsys.readouterr().err
 
 
 @pytest.mark.slow

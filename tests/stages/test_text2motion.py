@@ -62,6 +62,19 @@ def test_text2motion_finetunes_resumes_and_loads(tmp_path, capsys):
     seen = world_by_name(b)  # the written file, read back by joint name, is the contrast-guided sample
     assert max(np.abs(seen[n] - z["positions"][:, k]).max() for k, n in enumerate(canonical_skeleton().joint_names)) < 1e-4
     assert not np.allclose(z["positions"], z_plain["positions"], atol=1e-3)  # the same seed, another guidance
+    # the contrast at the noisier step of the two alone: neither plain nor contrast at every step
+    assert main([*gen, "--text-contrast", "a person moves happily", "--contrast", "1.5", "--contrast-span", "0.5-1",
+                 "--out", str(tmp_path / "span")]) == 0
+    z_span = np.load(tmp_path / "span" / b.with_suffix(".npz").name)
+    assert not np.allclose(z_span["positions"], z["positions"], atol=1e-4)
+    assert not np.allclose(z_span["positions"], z_plain["positions"], atol=1e-4)
+    for bad, says in ((["--text-contrast", "a person moves", "--contrast-span", "1-0.5"], "--contrast-span '1-0.5'"),
+                      (["--text-contrast", "a person moves", "--contrast-span", "0-0.5,0.5-1"], "one span"),
+                      (["--contrast-span", "0.5-1"], "give --text-contrast too")):
+        capsys.readouterr()
+        assert main([*gen, *bad, "--out", str(tmp_path / "bad")]) == 2
+        err = capsys.readouterr().err
+        assert says in err and err.count("\n") == 1, err
     assert main(["generate", "--ckpt", str(run / "checkpoints" / "last.ckpt"), "--text", "a person walks",
                  "--text-contrast", "", "--out", str(tmp_path / "x"), "--no-progress"]) == 2
     assert "--text-contrast: an empty prompt" in capsys.readouterr().err
@@ -231,3 +244,40 @@ def test_contrast_guidance_is_plain_guidance_at_zero_and_its_formula_otherwise(t
         run(text_contrast=n, contrast=1.0)
     with pytest.raises(ValueError, match="1 contrast sentences for 2 samples"):
         run(text=a, text_contrast=n[:1], contrast=1.0)
+
+
+def test_a_contrast_span_applies_its_term_only_at_its_steps(tiny_text_ckpt):
+    """A contrast triple (sentences, lambda, (lo, hi)) adds its term where lo T < t <= hi T, token by token,
+    and nowhere else; (0, 1) is the pair; bad spans are refused."""
+    from mofusion.stages.common import contrast_term
+
+    m = load_stage(tiny_text_ckpt, expect="pretrain")
+    a, n = ["a person walks forward", "a person jumps"], ["a person moves slowly", "a person moves happily"]
+    T = m.schedule.T
+
+    def run(**kw):
+        return m.sample(2, 10, steps=3, generator=torch.Generator().manual_seed(0), normalized=True, **kw)
+
+    x = torch.randn(2, 10, m.backbone.feature_dim, generator=torch.Generator().manual_seed(1))
+    mask = torch.ones(2, 10, dtype=torch.bool)
+    net = m.eval_denoiser()
+    t = torch.full((2, 10), T // 4, dtype=torch.long)
+    t[:, 5:] = 3 * T // 4  # half the tokens in the noisier half of the chain
+    u, c, neg = net(x, t, mask, None), net(x, t, mask, m._tokens(2, a, None)), net(x, t, mask, m._tokens(2, n, None))
+    late = torch.zeros(2, 10, 1)
+    late[:, 5:] = 1.0
+    for span, on in (((0.5, 1.0), late), ((0.0, 0.5), 1 - late), ((0.0, 1.0), torch.ones(2, 10, 1))):
+        got = first_model_call(run, x, t, text=a, guidance=2.0, contrasts=[(n, 1.5, span)])
+        torch.testing.assert_close(got, u + 2.0 * (c - u) + 1.5 * on * (c - neg), rtol=1e-5, atol=1e-5)
+    # the full span is the pair, exactly; a span no step of the chain falls in is plain guidance
+    assert torch.equal(run(text=a, guidance=2.5, contrasts=[(n, 1.5, (0.0, 1.0))]),
+                       run(text=a, guidance=2.5, contrasts=[(n, 1.5)]))
+    chain = m.schedule.timesteps(3)  # trailing spacing, T first
+    gap = ((chain[1] + 1) / T, (chain[0] - 1) / T)  # between the chain's two noisiest steps
+    assert torch.equal(run(text=a, guidance=2.5, contrasts=[(n, 1.5, gap)]), run(text=a, guidance=2.5))
+    assert contrast_term((n, 2)) == (n, 2.0, (0.0, 1.0))
+    for bad in ((0.5, 0.5), (-0.1, 0.5), (0.2, 1.5), (1.0,)):
+        with pytest.raises(ValueError, match="contrast span"):
+            contrast_term((n, 1.0, bad))
+    with pytest.raises(ValueError, match="a contrast is"):
+        contrast_term((n,))
