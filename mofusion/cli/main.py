@@ -313,14 +313,14 @@ def _cmd_generate(args) -> int:
         raise MoFusionError(f"--guidance {args.guidance}: must be a finite number")
     if not math.isfinite(args.contrast):
         raise MoFusionError(f"--contrast {args.contrast}: must be a finite number")
-    from mofusion.stages.common import parse_spans
+    from mofusion.stages.common import FULL_SPAN, parse_spans
 
     try:
         (span,) = parse_spans(args.contrast_span, "--contrast-span")
     except ValueError as e:
         raise MoFusionError(str(e) if "," not in args.contrast_span else
                             f"--contrast-span {args.contrast_span!r}: one span, LO-HI") from None
-    if span != (0.0, 1.0) and not args.text_contrast:
+    if span != FULL_SPAN and not args.text_contrast:
         raise MoFusionError("--contrast-span limits --text-contrast to some steps: give --text-contrast too")
     if not Path(args.ckpt).exists():
         raise MoFusionError(f"--ckpt {args.ckpt}: no such checkpoint")

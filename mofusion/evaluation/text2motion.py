@@ -28,6 +28,7 @@ from mofusion.data.source import source_class
 from mofusion.data.splits import load_split_file
 from mofusion.motion.features import decode
 from mofusion.evaluation.resample import resample_frames, upsample  # noqa: F401  (part of this protocol's API)
+from mofusion.stages.common import FULL_SPAN
 
 GEN_FPS = 12.5
 
@@ -211,8 +212,8 @@ class ModelMethod:
 
     def __init__(self, ckpt, guidance: float = 1.0, steps: int | None = 20, batch: int = 512,
                  bf16: bool | None = None, parts_of=None, contrast_of=None, contrast: float = 0.0, prompt_of=None,
-                 style_contrast_of=None, style_contrast: float = 0.0, contrast_span=(0.0, 1.0),
-                 style_contrast_span=(0.0, 1.0)):
+                 style_contrast_of=None, style_contrast: float = 0.0, contrast_span=FULL_SPAN,
+                 style_contrast_span=FULL_SPAN):
         """``ckpt``: a checkpoint path, or a stage module already loaded (several scales share one).
         ``prompt_of``: a query's sentence -> the sentence the model is prompted with (e.g. its labels as
         the phrases it was trained with); None: the query itself. ``parts_of`` and ``contrast_of`` also

@@ -282,7 +282,7 @@ def contrast_term(pair) -> tuple[list[str], float, tuple[float, float]]:
     if len(pair) not in (2, 3):
         raise ValueError(f"a contrast is (sentences, lambda) or (sentences, lambda, (lo, hi)); got {len(pair)} items")
     sentences, lam = pair[0], float(pair[1])
-    span = (0.0, 1.0) if len(pair) == 2 else tuple(float(v) for v in pair[2])
+    span = FULL_SPAN if len(pair) == 2 else tuple(float(v) for v in pair[2])
     if len(span) != 2 or not 0.0 <= span[0] < span[1] <= 1.0:
         raise ValueError(f"contrast span {pair[2]!r}: (lo, hi) fractions of T with 0 <= lo < hi <= 1")
     return list(sentences), lam, (span[0], span[1])
