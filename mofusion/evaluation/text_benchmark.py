@@ -50,8 +50,8 @@ class BenchmarkOptions:
     style_contrast: list[float] = field(default_factory=lambda: [0.0])
     #: the steps each contrast term applies at, ``(lo, hi)`` fractions of T (``lo T < t <= hi T``), swept
     #: with the scales (a guidance interval; (0, 1): every step). Only scales other than 0 take a span.
-    contrast_span: list[tuple[float, float]] = field(default_factory=lambda: [(0.0, 1.0)])
-    style_contrast_span: list[tuple[float, float]] = field(default_factory=lambda: [(0.0, 1.0)])
+    contrast_span: list[tuple[float, float]] = field(default_factory=lambda: [FULL_SPAN])
+    style_contrast_span: list[tuple[float, float]] = field(default_factory=lambda: [FULL_SPAN])
 
 
 def _span_text(scale: float, span) -> str:
@@ -129,11 +129,7 @@ def recognition_benchmark(split: str, checkpoints: dict[str, str], opts: Benchma
     methods = {"mean motion": from_fixed_rate(t2m.MeanMotion(_as_text_clips(train), skel)),
                "retrieval": R.RetrievalMethod(train, embed)}
     sweep: dict[str, dict] = {}
-    chosen: dict[str, float] = {}
-    chosen_contrast: dict[str, float] = {}
-    chosen_style: dict[str, float] = {}
-    chosen_spans: dict[str, dict] = {}
-    best_setting: dict[str, tuple] = {}
+    best_setting: dict[str, tuple] = {}  # label -> the chosen (w, c, s, c_span, s_span)
     for label, path in checkpoints.items():
         path = load_stage(path, expect=("pretrain", "finetune_text2motion"),
                           hint="text benchmarks need a text-trained checkpoint")  # loaded once, every scale
@@ -161,9 +157,7 @@ def recognition_benchmark(split: str, checkpoints: dict[str, str], opts: Benchma
             val_rows[setting] = rows["m"]
             log(f"  {row_name(label, *setting)} validation: content {rows['m']['content_acc']:.1%}, "
                 f"style {rows['m']['style_acc']:.1%}")
-        best = best_setting[label] = max(grid, key=lambda st: val_rows[st]["content_acc"] + val_rows[st]["style_acc"])
-        chosen[label], chosen_contrast[label], chosen_style[label] = best[:3]
-        chosen_spans[label] = {"contrast": list(best[3]), "style_contrast": list(best[4])}
+        best_setting[label] = max(grid, key=lambda st: val_rows[st]["content_acc"] + val_rows[st]["style_acc"])
         sweep[label] = {row_name("", *st).strip(): {k: v for k, v in r.items() if not k.endswith("_ci")}
                         for st, r in val_rows.items()}
         methods[row_name(label, 0.0)] = t2m.ModelMethod(path, 0.0, opts.steps)
@@ -189,8 +183,10 @@ def recognition_benchmark(split: str, checkpoints: dict[str, str], opts: Benchma
     return {"split": split, "test_clips": len(test), "val_clips": len(val), "dropped_seen": dropped,
             "samples_per_clip": opts.k, "steps": opts.steps, "evaluator": recognizer.meta,
             "chance": {"content": 1 / len(recognizer.scored_contents), "style": 1 / len(recognizer.scored_styles)},
-            "rows": rows, "validation": sweep, "chosen": chosen, "chosen_contrast": chosen_contrast,
-            "chosen_style_contrast": chosen_style, "chosen_spans": chosen_spans,
+            "rows": rows, "validation": sweep, "chosen": {k: b[0] for k, b in best_setting.items()},
+            "chosen_contrast": {k: b[1] for k, b in best_setting.items()},
+            "chosen_style_contrast": {k: b[2] for k, b in best_setting.items()},
+            "chosen_spans": {k: {"contrast": list(b[3]), "style_contrast": list(b[4])} for k, b in best_setting.items()},
             "vs_unconditioned": diffs, "confusions": confusions,
             "seconds": time.perf_counter() - t0}
 

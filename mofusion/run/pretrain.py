@@ -16,6 +16,7 @@ import torch
 from mofusion.data.datamodule import MotionDataModule
 from mofusion.run.config import ConfigError, ExperimentConfig, to_dict
 from mofusion.run.trainer import build_trainer, mark_finished, resume_path, run_folder
+from mofusion.stages.common import FULL_SPAN
 from mofusion.errors import MoFusionError
 from mofusion.stages.adapter_warmup import AdapterWarmupModule
 from mofusion.stages.checkpoint import load_stage, parent_of, read_checkpoint
@@ -117,7 +118,7 @@ def generate(ckpt: str, prompts: list[str], seconds: float | None, num: int, gui
              window_seconds: float | None = None, overlap_seconds: float = 1.0,
              contrast_prompts: list[str] | None = None, contrast: float = 1.0,
              music_coarse: bool = False, music_expert: str | None = None,
-             contrast_span: tuple[float, float] = (0.0, 1.0)) -> tuple[list[Path], float]:
+             contrast_span: tuple[float, float] = FULL_SPAN) -> tuple[list[Path], float]:
     """``mofusion generate``: ``num`` clips per prompt (or ``num`` clips of the song alone), ``seconds`` long
     (None with ``music``: the whole song, in one window), from a text- and / or music-trained pretraining
     or a text-to-motion or music-to-dance checkpoint, in one batch; returns (BVH paths, seconds of wall time per clip).
