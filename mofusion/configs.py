@@ -127,9 +127,11 @@ class Music2DanceConfig(Text2MotionConfig):
     from any synthetic training music on real songs, no longer reach the projection. ``group_drop``: each
     training window's envelope, MFCCs, chroma and peaks are blanked independently with this probability
     (:meth:`~mofusion.nn.encoders.MusicEncoder.blank`; the beat column never), so the model can dance from
-    the beats alone."""
+    the beats alone. ``beat_phase``: the encoder also gives each frame its place in the beat cycle, from the
+    beat column (:func:`~mofusion.nn.encoders.music.beat_phase`), through a zero-initialised projection."""
 
     frame_cond: bool = False
     window_norm: bool = False
     group_drop: float = 0.0
+    beat_phase: bool = False
 

@@ -339,6 +339,27 @@ def score_dances(samples: list[list[np.ndarray]], beats: Sequence[np.ndarray],
     return DanceScores(np.array(song), np.array(bk), np.array(bm), np.array(pfc), pos)
 
 
+def tracker_scores(songs: Sequence[Song], fps: float, sigma: float = 0.1) -> dict:
+    """The beat column the model reads (librosa's beats, :mod:`mofusion.formats.music`, at the model's ``fps``)
+    scored as if it were a dance's kinematic beats, against each song's true beats (synthetic songs): what a
+    model that put a pose exactly on every beat of its input would score. ``{"bas_kinematic",
+    "bas_music"}``: means over songs, each with ``_per_song`` values in the songs' order."""
+    from mofusion.formats.music import BEATS
+
+    per: dict[str, list[float]] = {"bas_kinematic": [], "bas_music": []}
+    for s in songs:
+        if s.true_beats is None:
+            raise ValueError(f"{s.name}: no true beats to score the tracker against")
+        tracked = np.flatnonzero(s.features(fps)[:, BEATS] > 0.5) / float(fps)
+        true = np.asarray(s.true_beats, dtype=np.float64)
+        true = true[true <= s.seconds + 1e-9]
+        for variant in ("kinematic", "music"):
+            per[f"bas_{variant}"].append(beat_alignment(tracked, true, sigma, variant))
+    out = {k: float(np.mean(v)) for k, v in per.items()}
+    out.update({f"{k}_per_song": [float(x) for x in v] for k, v in per.items()})
+    return out
+
+
 def shuffled(n: int) -> list[int]:
     """A derangement of n songs (each scored against the next one's beats), n >= 2."""
     if n < 2:
@@ -448,6 +469,8 @@ def music_benchmark(ckpt, opts: MusicBenchmarkOptions, log: Callable[[str], None
                 diffs[f"w={w:g} minus unconditioned, {key}"] = paired_song_difference(
                     m, rows["unconditioned (w=0)"], key, opts.boots, opts.seed)
         out[gname] = {"songs": [s.name for s in songs], "rows": summary, "diffs": diffs}
+        if songs[0].true_beats is not None:
+            out[gname]["tracker"] = tracker_scores(songs, sampler.fps)
         log(f"{gname}: {len(songs)} songs x {opts.k} samples scored ({time.perf_counter() - t0:.0f} s so far)")
     out["wall_s"] = time.perf_counter() - t0
     return out
@@ -514,6 +537,10 @@ def markdown(results: dict) -> str:
         lines.append("")
         for name, d in g["diffs"].items():
             lines.append(f"* {name}: {d['diff']:+.3f} [{d['ci'][0]:+.3f}, {d['ci'][1]:+.3f}]")
+        if "tracker" in g:
+            t = g["tracker"]
+            lines.append(f"* the beat column the model reads (librosa's beats), scored as a dance's beats against the "
+                         f"true beats: {t['bas_kinematic']:.3f} (kinematic) / {t['bas_music']:.3f} (music)")
         lines.append("")
     return "\n".join(lines)
 
@@ -526,6 +553,9 @@ def flat_metrics(results: dict) -> dict[str, float]:
             for k, v in r.items():
                 if isinstance(v, float):
                     out[f"{gname}/{row}/{k}"] = v
+        for k, v in results[gname].get("tracker", {}).items():
+            if isinstance(v, float):
+                out[f"{gname}/beat tracker/{k}"] = v
     return out
 
 

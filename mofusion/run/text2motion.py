@@ -119,7 +119,11 @@ def run_finetune_music2dance(cfg: ExperimentConfig) -> Path:
             backbone=_backbone(src), task=asdict(cfg.music2dance), adapter=asdict(cfg.adapter),
             native_meta=data_meta(dm), optim=asdict(cfg.optim), seed=cfg.run.seed,
             total_steps=cfg.optim.total_steps or cfg.trainer.max_steps, run_config=to_dict(cfg))
-        load_weights(module.encoder, src.encoders["music"].state_dict(), path, "the music encoder")
+        state = dict(src.encoders["music"].state_dict())
+        phase = module.encoder.phase_proj
+        if phase is not None and "phase_proj.weight" not in state:  # beat_phase: its projection starts at zero
+            state.update({f"phase_proj.{k}": v for k, v in phase.state_dict().items()})
+        load_weights(module.encoder, state, path, "the music encoder")
         _hand_off(module, src, dm, cfg, path)
         return module
 

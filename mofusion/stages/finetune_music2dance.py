@@ -3,7 +3,8 @@ music encoder's frame-aligned tokens (frozen AIST++ features, fixed standardisat
 projection that keeps training here), fine-tuned with the L1 loss on x0 and the root weight of
 :class:`~mofusion.stages.conditional.ConditionalFinetuneModule`, the music dropped with
 ``task.cond_drop`` for guidance, and with ``task.group_drop`` some training windows' feature groups
-blanked (:meth:`~mofusion.nn.encoders.MusicEncoder.blank`)."""
+blanked (:meth:`~mofusion.nn.encoders.MusicEncoder.blank`). With ``task.beat_phase`` the encoder gains the
+beat phase's zero-initialised projection, which the pretraining lacks and the hand-off keeps at zero."""
 
 from __future__ import annotations
 
@@ -37,7 +38,8 @@ class Music2DanceFinetuneModule(ConditionalFinetuneModule):
             raise ConfigError(f"music2dance.group_drop={cfg.group_drop}: a probability in [0, 1)")
         if cfg.frame_cond:  # the backbone gains the zero-initialised frame-aligned music path
             backbone = {**backbone, "model": {**backbone["model"], "frame_cond": True}}
-        self.build(backbone, MusicEncoder(int(backbone["model"]["cond_dim"]), window_norm=cfg.window_norm), cfg, adapter, native_meta, optim, seed)
+        encoder = MusicEncoder(int(backbone["model"]["cond_dim"]), window_norm=cfg.window_norm, beat_phase=cfg.beat_phase)
+        self.build(backbone, encoder, cfg, adapter, native_meta, optim, seed)
 
     def augment(self, batch: MotionBatch, g: torch.Generator) -> MotionBatch:
         """With ``group_drop``, each window's envelope, MFCCs, chroma and peaks blanked independently with

@@ -58,6 +58,8 @@ def test_bandai_factored_sentences():
     assert sentences("walk", "elderly", "factored") == (
         "a person walks in an elderly way", "a person walks", "a person moves in an elderly way")
     assert sentences("walk", "normal", "factored") == ("a person walks",)  # no style to factor out
+    assert sentences("walk", "elderly", "styled") == ("a person walks in an elderly way", "a person moves in an elderly way")
+    assert sentences("walk", "normal", "styled") == ("a person walks",)
     with pytest.raises(DataError, match="sentences='both'"):
         sentences("walk", "happy", "both")
 
@@ -70,7 +72,7 @@ def test_bandai_phrased_sentences_and_the_prompts_of_each_mode():
     assert phrases(sentences("wave-left-hand", "happy", "phrased")[0]) == ["a person waves the left hand", "happily"]
     assert sentences("walk", "normal", "phrased") == ("a person walks",)  # the neutral style: one phrase
     assert prompt(None, "elderly", "phrased") == "a person moves | in an elderly way"  # contrast's style alone
-    for mode in ("full", "factored"):  # the other modes prompt with the whole sentence, their first
+    for mode in ("full", "factored", "styled"):  # the other modes prompt with the whole sentence, their first
         assert prompt("run", "sad", mode) == sentences("run", "sad", mode)[0] == "a person runs sadly"
     with pytest.raises(DataError, match="sentences='both'.*phrased"):
         prompt("walk", "happy", "both")

@@ -50,6 +50,24 @@ def test_ground_truth_dances_score_on_their_own_beats_and_not_on_shuffled_ones()
         mb.shuffled(1)
 
 
+def test_the_beat_tracker_is_scored_against_the_true_beats_by_hand():
+    from mofusion.formats.music import BEATS
+
+    song = mb.Song("double", "synthetic", np.zeros(22050 * 4, np.float32), 22050, 75.0, 0.0,
+                   true_beats=np.arange(0.0, 4.0, 0.8))  # 75 bpm, 4 s: beats at 0, 0.8, ..., 3.2
+    feats = np.zeros((51, 35), np.float32)
+    feats[0:51:5, BEATS] = 1  # a tracker at double tempo: a beat every 0.4 s, on the true ones and halfway between
+    song._cache[12.5] = feats
+    t = mb.tracker_scores([song], 12.5)
+    off = np.exp(-0.4 ** 2 / (2 * 0.1 ** 2))  # 0.4 s from the nearest true beat
+    # kinematic: each of the 11 tracked beats (0-4 s) by its nearest true beat (the one at 4.0 s is 0.8 s past 3.2 s)
+    want = (5 * 1.0 + 5 * off + np.exp(-0.8 ** 2 / (2 * 0.1 ** 2))) / 11
+    assert t["bas_kinematic"] == pytest.approx(want) and t["bas_music"] == pytest.approx(1.0)
+    assert t["bas_kinematic_per_song"] == [pytest.approx(want)]
+    with pytest.raises(ValueError, match="real: no true beats"):
+        mb.tracker_scores([mb.Song("real", "real", np.zeros(100, np.float32), 22050)], 12.5)
+
+
 def test_the_music_benchmark_command_on_a_tiny_checkpoint(tmp_path, tiny_music_ckpt):
     from benchmarks.music2dance import main
 
@@ -63,6 +81,9 @@ def test_the_music_benchmark_command_on_a_tiny_checkpoint(tmp_path, tiny_music_c
     assert rows["model w=1"]["samples"] == 8 and "fid_k" in rows["model w=1"]
     assert res["long"]["joins"] == 2 and res["long"]["inpainted"]["at_joins"] > 0
     assert "| ground truth |" in out.read_text()
+    tr = res["synthetic"]["tracker"]  # the beat column's own score against the true beats, per song too
+    assert len(tr["bas_kinematic_per_song"]) == 8 and 0 <= tr["bas_kinematic"] <= 1
+    assert "the beat column the model reads (librosa's beats)" in out.read_text()
     from mofusion.data.procedural import TEMPO_GRID
 
     assert res["training_tempos"] == [[float(b), float(b)] for b in TEMPO_GRID]  # the tiny run's built-in dances

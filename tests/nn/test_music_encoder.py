@@ -122,3 +122,41 @@ def test_blanked_groups_standardise_to_zero_and_the_beats_are_never_blanked():
     assert torch.equal(enc.blank(feats, torch.zeros(3, 4, dtype=torch.bool)), feats)
     with pytest.raises(ValueError, match=r"expected \(3, 4\)"):
         enc.blank(feats, drop[:, :2])
+
+
+def test_beat_phase_is_the_place_in_each_beat_interval_and_starts_at_zero():
+    import math
+
+    from mofusion.formats.music import BEATS
+    from mofusion.nn.encoders.music import PHASE_DIM, beat_phase
+
+    feats = torch.zeros(4, 16, 35)
+    feats[0, [2, 6, 12], BEATS] = 1  # intervals of 4 and 6 frames
+    feats[1, [5], BEATS] = 1  # one beat: no period
+    feats[2, [3, 7, 13], BEATS] = 1  # the beat at 13 lies in the padding
+    feats[3, [1, 9], BEATS] = 0.4  # not a beat (the column is one-hot)
+    mask = torch.ones(4, 16, dtype=torch.bool)
+    mask[2, 11:] = False
+    ph = beat_phase(feats, mask)
+    assert ph.shape == (4, 16, PHASE_DIM)
+
+    def want(n, beats):  # by hand: the interval around frame n, the first before the first beat, the last after
+        k = max(0, min(len(beats) - 2, sum(b <= n for b in beats) - 1))
+        return ((n - beats[k]) / (beats[k + 1] - beats[k])) % 1.0
+
+    for b, beats in ((0, [2, 6, 12]), (2, [3, 7])):
+        for n in range(16):
+            a = 2 * math.pi * want(n, beats)
+            ref = torch.tensor([math.sin(a), math.cos(a), math.sin(2 * a), math.cos(2 * a), 1.0])
+            assert torch.allclose(ph[b, n], ref, atol=1e-5), (b, n)
+    assert torch.allclose(ph[0, [2, 6, 12], 1], torch.ones(3)) and abs(float(ph[0, 4, 1]) + 1) < 1e-6  # half a beat
+    assert not ph[1].any() and not ph[3].any()  # fewer than two beats: no phase, and the flag says so
+    # the zero-initialised projection: exactly the plain encoder's tokens until it trains
+    torch.manual_seed(0)
+    feats[..., :BEATS] = torch.randn(4, 16, BEATS)
+    plain, phased = MusicEncoder(8), MusicEncoder(8, beat_phase=True)
+    phased.load_state_dict({**plain.state_dict(), **{f"phase_proj.{k}": v for k, v in phased.phase_proj.state_dict().items()}})
+    assert plain.phase_proj is None and torch.equal(plain.encode_features(feats, mask)[0], phased.encode_features(feats, mask)[0])
+    tok, _ = phased.encode_features(feats, mask)
+    tok.sum().backward()
+    assert phased.phase_proj.weight.grad.abs().sum() > 0  # and it trains

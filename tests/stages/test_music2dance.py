@@ -33,12 +33,15 @@ def test_music2dance_finetunes_hands_off_the_encoder_and_generates(tmp_path, cap
     assert fp is not None and float(fp.weight.abs().max()) > 0
     assert "frame_proj.weight" not in pre.backbone.denoiser.state_dict()
     assert main(["finetune", *args, "trainer.max_steps=2", "music2dance.frame_cond=false", "music2dance.window_norm=true",
-                 "music2dance.group_drop=0.5",
+                 "music2dance.group_drop=0.5", "music2dance.beat_phase=true",
                  "run.name=m2d_plain"]) == 0
     mp = load_stage(tmp_path / "runs" / "m2d_plain" / "checkpoints" / "last.ckpt", expect="finetune_music2dance")
     assert mp.backbone.denoiser.frame_proj is None
     assert mp.encoder.window_norm and not m.encoder.window_norm  # the option is kept with the checkpoint
     assert mp.task.group_drop == 0.5 and m.task.group_drop == 0.0
+    # beat_phase: the pretraining lacks the phase projection, the hand-off adds it, the checkpoint keeps it
+    assert m.encoder.phase_proj is None and mp.encoder.phase_proj is not None and mp.task.beat_phase
+    assert "phase_proj.weight" not in pre.encoders["music"].state_dict()
     # the augmentation blanks whole groups in about group_drop of the windows, drawn from the step's generator
     from mofusion.data.batch import Conditions, MotionBatch
     from mofusion.formats.music import BEATS

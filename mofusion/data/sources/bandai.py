@@ -4,7 +4,8 @@ Layout: ``<root>/dataset-{1,2}/data/<dataset>_<content>_<style>_<id>.bvh`` with 
 ``.json`` sidecar ``{"content": i, "style": j}`` indexing (0-based) the lines of
 ``<dataset>/cfg/content_label.txt`` and ``style_label.txt``. The labels become a
 sentence ("a person waves the left hand in an elderly way"); with ``sentences=factored`` that
-sentence, the content alone and the style alone; with ``sentences=phrased`` the content and the style as
+sentence, the content alone and the style alone; with ``sentences=styled`` that sentence and the style
+alone; with ``sentences=phrased`` the content and the style as
 two phrases that the text encoder encodes one by one ("a person waves the left hand | in an elderly
 way", :data:`mofusion.nn.encoders.text.PHRASE_SEPARATOR`). The raw labels are kept in ``Clip.labels``.
 """
@@ -55,7 +56,7 @@ def _adverbial(style: str | None) -> str:
 
 
 #: the sentence modes of :func:`sentences`
-SENTENCE_MODES = ("full", "factored", "phrased")
+SENTENCE_MODES = ("full", "factored", "styled", "phrased")
 
 
 def prompt(content: str | None, style: str | None, mode: str = "full") -> str:
@@ -72,11 +73,16 @@ def prompt(content: str | None, style: str | None, mode: str = "full") -> str:
 def sentences(content: str, style: str, mode: str) -> tuple[str, ...]:
     """A clip's sentences: ``full`` the one sentence; ``factored`` adds the content alone ('a person
     walks') and the style alone ('a person moves in an elderly way') for a styled clip, so the text
-    binds each label separately (the full sentence stays first: benchmarks prompt with it); ``phrased``
-    the one sentence of :func:`prompt`, whose content and style the encoder encodes apart."""
+    binds each label separately (the full sentence stays first: benchmarks prompt with it); ``styled``
+    adds the style alone only, so contrast guidance's prompt ('a person moves in an elderly way') is a
+    sentence the model trained with, and no styled clip trains under the neutral style's sentence ('a
+    person walks'); ``phrased`` the one sentence of :func:`prompt`, whose content and style the encoder
+    encodes apart."""
     full = prompt(content, style, mode)  # also refuses an unknown mode
-    if mode != "factored" or not _adverbial(style):
+    if mode not in ("factored", "styled") or not _adverbial(style):
         return (full,)
+    if mode == "styled":
+        return (full, sentence(None, style))
     return (full, sentence(content, None), sentence(None, style))
 
 
@@ -86,7 +92,7 @@ class BandaiConfig(SourceConfig):
 
     datasets: List[int] = field(default_factory=lambda: [1, 2])
     split: Optional[str] = "bandai"
-    sentences: str = "full"  # full | factored | phrased (see sentences())
+    sentences: str = "full"  # full | factored | styled | phrased (see sentences())
 
 
 @register

@@ -20,6 +20,16 @@ nothing from it. Blanking the envelope, MFCCs, chroma and peaks of some training
 makes the model able to dance from the beat column alone: the one column that is the same kind of signal
 (librosa's beat tracker) on synthetic and real songs, while their envelopes and timbre differ
 (benchmarks/README.md, stop 31).
+
+**Beat phase** (``beat_phase``, fine-tuning's ``music2dance.beat_phase``). The beat column is a sparse
+impulse: to put a pose on every beat the model must infer the period from the distance between impulses,
+and at tempos it never trained on it dances at half time (stops 31-32). With ``beat_phase`` each frame also
+gets where it lies in the beat cycle, from the same column (:func:`beat_phase`): phi = 0 on a beat, rising
+linearly to 1 at the next one, continued at the nearest period before the first beat and after the last.
+Its harmonics (sin, cos of 2 pi phi and 4 pi phi) and a flag for windows with two beats or more go through
+a second, zero-initialised projection, so a fine-tuning starts exactly at the pretrained encoder. This is
+the beat-phase input of phase-based dance synthesis (e.g. Aristidou et al. 2022, "Rhythm is a Dancer"),
+here derived from librosa's beats and nothing else.
 """
 
 from __future__ import annotations
@@ -27,7 +37,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from mofusion.formats.music import CHROMA, ENVELOPE, MFCC, MUSIC_DIM, PEAKS
+from mofusion.formats.music import BEATS, CHROMA, ENVELOPE, MFCC, MUSIC_DIM, PEAKS
 from mofusion.nn.denoiser import ConditionEncoder, sinusoid
 
 
@@ -43,6 +53,31 @@ WINDOW_COLUMNS = slice(ENVELOPE.start, MFCC.stop)
 BLANK_GROUPS = (("envelope", ENVELOPE), ("mfcc", MFCC), ("chroma", CHROMA), ("peaks", slice(PEAKS, PEAKS + 1)))
 #: the floor of a window's std (feature units): a column constant over a window is centred, not blown up
 WINDOW_STD_FLOOR = 1e-2
+#: :func:`beat_phase`'s width: sin and cos of 2 pi phi and of 4 pi phi, and the window's known-phase flag
+PHASE_DIM = 5
+
+
+def beat_phase(feats: torch.Tensor, mask: torch.Tensor | None = None) -> torch.Tensor:
+    """(B, N, 35) raw features (their beat column one-hot) -> (B, N, :data:`PHASE_DIM`) float32: sin and cos of
+    2 pi phi and 4 pi phi, then 1, where phi in [0, 1) is the frame's place in its beat interval: 0 on a beat,
+    (n - b_k) / (b_{k+1} - b_k) between beats b_k < b_{k+1} (frames), continued at the first interval's period
+    before the first beat and at the last one's after the last beat. A window with fewer than two beats among
+    its valid frames (``mask`` (B, N) bool; None: all) has no period: all zeros, the flag too."""
+    B, N = feats.shape[:2]
+    beats = feats[..., BEATS].float() > 0.5
+    if mask is not None:
+        beats = beats & mask.bool().to(beats.device)
+    out = torch.zeros(B, N, PHASE_DIM, device=feats.device)
+    n = torch.arange(N, device=feats.device, dtype=torch.float32)
+    for b in range(B):
+        idx = beats[b].nonzero().squeeze(1).float()
+        if idx.numel() < 2:
+            continue
+        k = (torch.searchsorted(idx, n, right=True) - 1).clamp(0, idx.numel() - 2)  # the interval [idx[k], idx[k+1]]
+        phi = torch.remainder((n - idx[k]) / (idx[k + 1] - idx[k]), 1.0)
+        a = 2 * torch.pi * phi
+        out[b] = torch.stack([a.sin(), a.cos(), (2 * a).sin(), (2 * a).cos(), torch.ones_like(a)], -1)
+    return out
 
 
 def window_standardise(feats: torch.Tensor, mask: torch.Tensor | None = None) -> torch.Tensor:
@@ -67,7 +102,7 @@ class MusicEncoder(ConditionEncoder):
     #: token k carries motion frame k: a denoiser with ``frame_cond`` also adds it to motion token k
     frame_aligned = True
 
-    def __init__(self, dim: int, in_dim: int = MUSIC_DIM, window_norm: bool = False):
+    def __init__(self, dim: int, in_dim: int = MUSIC_DIM, window_norm: bool = False, beat_phase: bool = False):
         super().__init__()
         self.dim = int(dim)
         #: standardise the envelope and the MFCCs over each window (see the module docstring)
@@ -75,6 +110,11 @@ class MusicEncoder(ConditionEncoder):
         self.register_buffer("mean", torch.zeros(in_dim))
         self.register_buffer("std", torch.ones(in_dim))
         self.proj = nn.Linear(in_dim, self.dim)
+        #: the beat phase's projection (see the module docstring), zero-initialised; None without ``beat_phase``
+        self.phase_proj = nn.Linear(PHASE_DIM, self.dim) if beat_phase else None
+        if self.phase_proj is not None:
+            nn.init.zeros_(self.phase_proj.weight)
+            nn.init.zeros_(self.phase_proj.bias)
 
     @torch.no_grad()
     def fit(self, features: torch.Tensor) -> None:
@@ -119,6 +159,8 @@ class MusicEncoder(ConditionEncoder):
     def encode_features(self, feats: torch.Tensor, mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         x = self.standardise(feats, mask)
         tok = self.proj(x) + sinusoid(x.shape[1], self.dim, x.device, x.dtype)[None]
+        if self.phase_proj is not None:
+            tok = tok + self.phase_proj(beat_phase(feats, mask).to(x.dtype))
         return tok * mask[..., None].to(tok.dtype), mask
 
     def forward(self, conditions) -> tuple[torch.Tensor, torch.Tensor]:
