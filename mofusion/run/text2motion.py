@@ -12,6 +12,8 @@ from __future__ import annotations
 from dataclasses import asdict, replace
 from pathlib import Path
 
+import torch
+
 from mofusion.run.config import ConfigError, ExperimentConfig, to_dict
 from mofusion.run.pretrain import load_weights
 from mofusion.run.trainer import train_stage
@@ -44,13 +46,21 @@ def _backbone(src) -> dict:
     return dict(src.hparams["backbone"])
 
 
+def with_new_part(state: dict, part: torch.nn.Module | None, prefix: str) -> dict:
+    """A source stage's ``state`` plus, where it lacks them, the weights of ``part`` (a zero-initialised path
+    the fine-tuning adds: the frame-aligned music path, the beat phase's projection) under ``prefix``; the
+    strict hand-off then still fails on every other missing or unexpected key."""
+    state = dict(state)
+    if part is not None and not any(k.startswith(f"{prefix}.") for k in state):
+        state.update({f"{prefix}.{k}": v for k, v in part.state_dict().items()})
+    return state
+
+
 def _hand_off(module: ConditionalFinetuneModule, src, dm, cfg: ExperimentConfig, path: str) -> None:
     """Weights and statistics from the source stage: the denoiser (its EMA where it kept one), the
     backbone's normaliser, the adapter (from a warm-up) or fresh, and the averages restarted there. A
     frame-aligned path the source lacks (``frame_cond``) keeps its zero initialisation."""
-    state = dict(src.backbone.eval_denoiser().state_dict())
-    if module.backbone.denoiser.frame_proj is not None and "frame_proj.weight" not in state:
-        state.update({f"frame_proj.{k}": v for k, v in module.backbone.denoiser.frame_proj.state_dict().items()})
+    state = with_new_part(src.backbone.eval_denoiser().state_dict(), module.backbone.denoiser.frame_proj, "frame_proj")
     load_weights(module.backbone.denoiser, state, path, "the denoiser")
     module.backbone.set_normalizer(src.backbone.normalizer)
     src_adapter = getattr(src, "adapter", None)
@@ -119,10 +129,7 @@ def run_finetune_music2dance(cfg: ExperimentConfig) -> Path:
             backbone=_backbone(src), task=asdict(cfg.music2dance), adapter=asdict(cfg.adapter),
             native_meta=data_meta(dm), optim=asdict(cfg.optim), seed=cfg.run.seed,
             total_steps=cfg.optim.total_steps or cfg.trainer.max_steps, run_config=to_dict(cfg))
-        state = dict(src.encoders["music"].state_dict())
-        phase = module.encoder.phase_proj
-        if phase is not None and "phase_proj.weight" not in state:  # beat_phase: its projection starts at zero
-            state.update({f"phase_proj.{k}": v for k, v in phase.state_dict().items()})
+        state = with_new_part(src.encoders["music"].state_dict(), module.encoder.phase_proj, "phase_proj")
         load_weights(module.encoder, state, path, "the music encoder")
         _hand_off(module, src, dm, cfg, path)
         return module

@@ -67,17 +67,22 @@ def beat_phase(feats: torch.Tensor, mask: torch.Tensor | None = None) -> torch.T
     beats = feats[..., BEATS].float() > 0.5
     if mask is not None:
         beats = beats & mask.bool().to(beats.device)
-    out = torch.zeros(B, N, PHASE_DIM, device=feats.device)
-    n = torch.arange(N, device=feats.device, dtype=torch.float32)
-    for b in range(B):
-        idx = beats[b].nonzero().squeeze(1).float()
-        if idx.numel() < 2:
-            continue
-        k = (torch.searchsorted(idx, n, right=True) - 1).clamp(0, idx.numel() - 2)  # the interval [idx[k], idx[k+1]]
-        phi = torch.remainder((n - idx[k]) / (idx[k + 1] - idx[k]), 1.0)
-        a = 2 * torch.pi * phi
-        out[b] = torch.stack([a.sin(), a.cos(), (2 * a).sin(), (2 * a).cos(), torch.ones_like(a)], -1)
-    return out
+    n = torch.arange(N, device=feats.device).expand(B, N)
+    none_before, none_after = torch.full((B, 1), -1, device=n.device), torch.full((B, 1), N, device=n.device)
+    prev = torch.where(beats, n, -1).cummax(1).values  # the last beat at or before each frame (-1: none)
+    at_or_after = torch.where(beats, n, N).flip(1).cummin(1).values.flip(1)  # the first at or after (N: none)
+    after = torch.cat([at_or_after[:, 1:], none_after], 1)  # the first beat strictly after each frame
+    before = torch.cat([none_before, prev[:, :-1]], 1)  # the last beat strictly before
+    first, last = at_or_after[:, :1], prev[:, -1:]
+    second = after.gather(1, first.clamp(max=N - 1))
+    second_last = before.gather(1, last.clamp(min=0))
+    # each frame's interval: its own; before the first beat the first one; from the last beat on the last one
+    lo = torch.where(prev < 0, first, torch.where(after >= N, second_last, prev))
+    hi = torch.where(prev < 0, second, torch.where(after >= N, last, after))
+    phi = torch.remainder((n - lo).float() / (hi - lo).clamp_min(1).float(), 1.0)
+    a = 2 * torch.pi * phi
+    out = torch.stack([a.sin(), a.cos(), (2 * a).sin(), (2 * a).cos(), torch.ones_like(a)], -1)
+    return out * (beats.sum(1) >= 2)[:, None, None].float()
 
 
 def window_standardise(feats: torch.Tensor, mask: torch.Tensor | None = None) -> torch.Tensor:
