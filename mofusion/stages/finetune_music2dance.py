@@ -4,7 +4,8 @@ projection that keeps training here), fine-tuned with the L1 loss on x0 and the 
 :class:`~mofusion.stages.conditional.ConditionalFinetuneModule`, the music dropped with
 ``task.cond_drop`` for guidance, and with ``task.group_drop`` some training windows' feature groups
 blanked (:meth:`~mofusion.nn.encoders.MusicEncoder.blank`). With ``task.beat_phase`` the encoder gains the
-beat phase's zero-initialised projection, which the pretraining lacks and the hand-off keeps at zero."""
+beat phase's zero-initialised projection, which the pretraining lacks: the hand-off adds it at zero and it
+trains from there."""
 
 from __future__ import annotations
 

@@ -82,7 +82,8 @@ def test_the_music_benchmark_command_on_a_tiny_checkpoint(tmp_path, tiny_music_c
     assert res["long"]["joins"] == 2 and res["long"]["inpainted"]["at_joins"] > 0
     assert "| ground truth |" in out.read_text()
     tr = res["synthetic"]["tracker"]  # the beat column's own score against the true beats, per song too
-    assert len(tr["bas_kinematic_per_song"]) == 8 and 0 <= tr["bas_kinematic"] <= 1
+    songs = mb.synthetic_songs(mb.HELD_OUT_BPM, mb.HELD_OUT_OFFSETS, 3.0, "synthetic")
+    assert tr == pytest.approx(mb.tracker_scores(songs, 12.5))  # the file holds the held-out songs' own scores
     assert "the beat column the model reads (librosa's beats)" in out.read_text()
     from mofusion.data.procedural import TEMPO_GRID
 
