@@ -10,7 +10,7 @@ mofusion/evaluation/music_benchmark.py and benchmarks/README.md (music-to-dance)
 
 Usage: python benchmarks/music2dance.py --ckpt PATH [--k 4] [--guidance 1,2.5] [--steps 20]
        [--real-root ../shared/data/music] [--long-seconds 30 --window-seconds 8 --overlap-seconds 2]
-       [--synthetic-music clicks,band] [--mix-ckpt PATH --gammas 0.5,1,2,4 --mix-guidance 2.5 --mix-coarse text|music] [--loggers csv]
+       [--synthetic-music clicks,band] [--beat-refine] [--mix-ckpt PATH --gammas 0.5,1,2,4 --mix-guidance 2.5 --mix-coarse text|music] [--loggers csv]
        [--out outputs/music2dance.md]
 """
 
@@ -52,6 +52,10 @@ def main(argv=None) -> int:
     ap.add_argument("--mix-guidance", type=float, default=2.5)
     ap.add_argument("--mix-coarse", default="text", choices=("text", "music"),  # music_benchmark.MIX_COARSE
                     help="the coarse signal of alternating control (the other one is the fine signal)")
+    ap.add_argument("--beat-refine", action="store_true",
+                    help="also rows with each dance beat-refined towards its song's tracked beats (mofusion.tasks.beats), "
+                         "the unconditioned model's too")
+    ap.add_argument("--refine-iters", type=int, default=None, help="beat refinement's Adam steps (tests)")
     ap.add_argument("--boots", type=int, default=1000)
     ap.add_argument("--classifier-steps", type=int, default=None, help="evaluator training steps (tests)")
     ap.add_argument("--mix-limit", type=int, default=None, help="at most this many prompts per set (tests)")
@@ -100,10 +104,15 @@ def main(argv=None) -> int:
                 mb.check_held_out_tempos(draws, mb.HELD_OUT_BPM, "mixing: held-out")
     except (ValueError, ConfigError) as e:
         raise SystemExit(str(e)) from None
+    refine = None
+    if args.beat_refine:
+        from mofusion.tasks.beats import BeatRefineConfig
+
+        refine = BeatRefineConfig() if args.refine_iters is None else BeatRefineConfig(iters=args.refine_iters)
     opts = mb.MusicBenchmarkOptions(seconds=args.seconds, k=args.k, guidance=guidance, steps=args.steps,
                                     reference=args.reference, real_root=real_root, boots=args.boots,
                                     real_trim_db=args.trim_db or None,
-                                    synthetic_music=music_styles)
+                                    synthetic_music=music_styles, beat_refine=refine)
     results = mb.music_benchmark(args.ckpt, opts)
     parts = ["## Music-to-dance", "", mb.markdown(results)]
     if args.long_seconds > 0:
@@ -135,19 +144,20 @@ def main(argv=None) -> int:
         sampler = mix_sampler
         val_songs = mb.synthetic_songs(mb.VAL_BPM, mb.VAL_OFFSETS, args.seconds, "validation", music_styles[0])
         val = mb.mixing_rows(sampler, recognizer, mb.mixing_prompts(contents, styles, 1)[:limit], val_songs, gammas,
-                             seed=1, boots=args.boots, coarse=args.mix_coarse)
+                             seed=1, boots=args.boots, coarse=args.mix_coarse, refine=refine)
         gamma = mb.choose_gamma(val["rows"], gammas)
         test_songs = mb.shared_songs(real_root, args.seconds, opts.real_start, opts.real_trim_db) if real_root else \
             mb.synthetic_songs(mb.HELD_OUT_BPM, mb.HELD_OUT_OFFSETS, args.seconds, "synthetic", music_styles[0])
         test = mb.mixing_rows(sampler, recognizer, mb.mixing_prompts(contents, styles, 0)[:limit], test_songs, gammas,
-                              seed=0, boots=args.boots, coarse=args.mix_coarse)
+                              seed=0, boots=args.boots, coarse=args.mix_coarse, refine=refine)
         test["chosen_gamma"] = gamma
         test["passes"] = mb.mixing_passes(test["rows"][f"gamma={gamma:g}"])
         results["mixing"] = {"validation": val, "test": test, "guidance": args.mix_guidance,
                              "prompt_ckpt": args.mix_ckpt, "music_expert": args.mix_music_ckpt}
         fine = "music" if args.mix_coarse == "text" else "text"
         expert = f" (the music read by {args.mix_music_ckpt})" if args.mix_music_ckpt else ""
-        parts += [f"## Alternating control: {args.mix_coarse} coarse, {fine} fine{expert}", "",
+        retimed = "; the music-only and gamma rows beat-refined (text-only is not)" if refine is not None else ""
+        parts += [f"## Alternating control: {args.mix_coarse} coarse, {fine} fine{expert}{retimed}", "",
                   f"Validation ({len(val_songs)} synthetic songs at {', '.join(f'{b:g}' for b in mb.VAL_BPM)} bpm):", "",
                   mb.mixing_markdown(val), "", f"gamma = {gamma:g} chosen on validation. Test:", "",
                   mb.mixing_markdown(test), "",

@@ -334,7 +334,7 @@ def _cmd_generate(args) -> int:
                                window_seconds=args.window_seconds, overlap_seconds=args.overlap_seconds,
                                contrast_prompts=list(args.text_contrast or []), contrast=args.contrast,
                                music_coarse=args.music_coarse, music_expert=args.music_expert,
-                               contrast_span=span)
+                               contrast_span=span, beat_refine=args.beat_refine)
     length = "the whole song" if args.seconds is None and args.music else f"{args.seconds or 4.0:g} s"
     what = f"{len(prompts)} prompts x {args.num}" if prompts else f"{args.num} clips"
     music = f", music {args.music}" if args.music else ""
@@ -585,6 +585,9 @@ def build_parser() -> argparse.ArgumentParser:
     gen.add_argument("--overlap-seconds", type=float, default=1.0, help="the in-painted overlap of --window-seconds")
     gen.add_argument("--music", default=None, help="a song (any format libsndfile reads): dance to it (music.enabled)")
     gen.add_argument("--seconds", type=float, default=None, help="default 4; with --music the whole song")
+    gen.add_argument("--beat-refine", action="store_true",
+                     help="with --music: retime each dance so its pauses fall on the song's beats (a time warp of the "
+                          "sample, mofusion.tasks.beats); the warp is saved in the .npz as beat_time")
     gen.add_argument("--num", type=int, default=1, help="clips per prompt")
     gen.add_argument("--guidance", type=float, default=2.5, help="classifier-free guidance scale (1: none, 0: no text)")
     gen.add_argument("--steps", type=int, default=50, help="respaced sampling steps (T or more: the full chain)")

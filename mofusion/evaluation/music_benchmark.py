@@ -32,7 +32,7 @@ move together); differences are paired by song.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Callable, Sequence
 
@@ -40,6 +40,7 @@ import numpy as np
 import torch
 
 from mofusion.evaluation.resample import upsample
+from mofusion.tasks.beats import BeatRefineConfig
 from mofusion.metrics.dance import (DanceDiversity, DanceFID, beat_alignment, kinematic_beats,
                                     physical_foot_contact)
 
@@ -84,12 +85,17 @@ class Song:
         return self._cache[fps]
 
     def beats(self) -> np.ndarray:
-        """Music beat times (s): the known ones, else librosa's on the 30-frames-a-second analysis grid."""
-        from mofusion.formats.music import BEATS
-
+        """Music beat times (s) a dance is scored against: the known ones, else :meth:`tracked_beats`."""
         if self.true_beats is not None:
             return np.asarray(self.true_beats, dtype=np.float64)
-        return np.flatnonzero(self.features(FPS)[:, BEATS] > 0.5) / FPS
+        return self.tracked_beats()
+
+    def tracked_beats(self) -> np.ndarray:
+        """librosa's beat times (s) on the 30-frames-a-second analysis grid: what a user's tool knows of the
+        song (beat refinement reads these, never the true beats)."""
+        from mofusion.formats.music import beat_times
+
+        return beat_times(self.features(FPS), FPS)
 
 
 def synthetic_songs(bpms: Sequence[float], offsets: Sequence[float], seconds: float, group: str,
@@ -241,6 +247,8 @@ class DanceSampler:
         self.guidance, self.steps = float(guidance), steps
         self.fps = float(self.module.meta["fps"])
         self.bf16 = bf16_is_fast("cpu")[0] if bf16 is None else bool(bf16)
+        #: each beat-refined sample's mean joint displacement (m), in the order generated
+        self.displacements: list[float] = []
 
     def _music(self, songs: Sequence[Song], k: int) -> tuple[torch.Tensor, torch.Tensor, int]:
         """The features of songs of one length, each repeated ``k`` times: (F, mask, frames)."""
@@ -249,12 +257,15 @@ class DanceSampler:
 
     def generate(self, songs: Sequence[Song], k: int, seed: int, use_music: bool = True,
                  text: Sequence[str] | None = None, gamma: float | None = None,
-                 guidance: float | None = None, coarse: str = "text") -> list[list[np.ndarray]]:
+                 guidance: float | None = None, coarse: str = "text",
+                 refine: BeatRefineConfig | None = None) -> list[list[np.ndarray]]:
         """``k`` dances per song, each as long as its song, 30 fps (songs of one length share a batch).
         ``use_music=False``: unconditioned on the music (w = 0 for it). ``text`` (one prompt per song):
         text-conditioned; with ``gamma``, alternating control
         (:class:`~mofusion.tasks.alternating.AlternatingControl`) with ``coarse`` ("text" or "music") the
-        coarse signal and the other one the fine signal."""
+        coarse signal and the other one the fine signal. ``refine``: each dance beat-refined towards its
+        song's tracked beats (:func:`~mofusion.tasks.beats.beat_refine`; each sample's displacement is
+        appended to :attr:`displacements`, metres), whatever conditioned it."""
         if gamma is not None and text is None:
             raise ValueError("alternating control needs a text prompt per song")
         if gamma is not None and coarse not in MIX_COARSE:
@@ -266,12 +277,13 @@ class DanceSampler:
             idx = [i for i, f in enumerate(frames) if f == n]
             # each group its own alternation draws (the first keeps ``seed``: one length is as before)
             part = self._generate([songs[i] for i in idx], k, seed + group, g, use_music,
-                                  None if text is None else [text[i] for i in idx], gamma, guidance, coarse)
+                                  None if text is None else [text[i] for i in idx], gamma, guidance, coarse, refine)
             for i, dances in zip(idx, part):
                 out[i] = dances
         return out  # type: ignore[return-value]
 
-    def _generate(self, songs, k, seed, g, use_music, text, gamma, guidance, coarse) -> list[list[np.ndarray]]:
+    def _generate(self, songs, k, seed, g, use_music, text, gamma, guidance, coarse,
+                  refine=None) -> list[list[np.ndarray]]:
         """:meth:`generate` for songs of one length; ``seed`` seeds the alternation draws, ``g`` the noise."""
         from mofusion.motion.features import decode
 
@@ -299,6 +311,12 @@ class DanceSampler:
         with torch.autocast("cpu", dtype=torch.bfloat16, enabled=self.bf16):
             x = module.sample(len(songs) * k, n, steps=self.steps, generator=g, **kw)
         skel = module.skeleton
+        if refine is not None:
+            from mofusion.tasks.beats import beat_refine
+
+            r = beat_refine(x.float(), skel, self.fps, [s.tracked_beats() for s in songs for _ in range(k)], refine)
+            x = r.features
+            self.displacements += [float(d) for d in r.displacement]
         flat = [upsample(decode(xi.double(), skel, self.fps).positions().numpy(), self.fps, FPS) for xi in x.float()]
         return [flat[i * k:(i + 1) * k] for i in range(len(songs))]
 
@@ -344,13 +362,13 @@ def tracker_scores(songs: Sequence[Song], fps: float, sigma: float = 0.1) -> dic
     scored as if it were a dance's kinematic beats, against each song's true beats (synthetic songs): what a
     model that put a pose exactly on every beat of its input would score. ``{"bas_kinematic",
     "bas_music"}``: means over songs, each with ``_per_song`` values in the songs' order."""
-    from mofusion.formats.music import BEATS
+    from mofusion.formats.music import beat_times
 
     per: dict[str, list[float]] = {"bas_kinematic": [], "bas_music": []}
     for s in songs:
         if s.true_beats is None:
             raise ValueError(f"{s.name}: no true beats to score the tracker against")
-        tracked = np.flatnonzero(s.features(fps)[:, BEATS] > 0.5) / float(fps)
+        tracked = beat_times(s.features(fps), fps)
         true = np.asarray(s.true_beats, dtype=np.float64)
         true = true[true <= s.seconds + 1e-9]
         for variant in ("kinematic", "music"):
@@ -368,6 +386,8 @@ def shuffled(n: int) -> list[int]:
 
 
 METRICS = ("bas_kinematic", "bas_music", "pfc")
+#: the tag of a beat-refined row (:mod:`mofusion.tasks.beats`)
+REFINED = "beat-refined"
 
 
 def _per_song(s: DanceScores, key: str, n: int) -> np.ndarray:
@@ -429,6 +449,9 @@ class MusicBenchmarkOptions:
     #: the held-out synthetic songs' styles (procedural.MUSIC_STYLES), one group each: "synthetic" for the
     #: click tracks, "synthetic band" for the band
     synthetic_music: tuple[str, ...] = ("clicks",)
+    #: also each model row and the unconditioned row beat-refined (:mod:`mofusion.tasks.beats`), as rows of
+    #: their own beside the model's own (None: not)
+    beat_refine: BeatRefineConfig | None = None
 
 
 def music_benchmark(ckpt, opts: MusicBenchmarkOptions, log: Callable[[str], None] = print) -> dict:
@@ -445,7 +468,8 @@ def music_benchmark(ckpt, opts: MusicBenchmarkOptions, log: Callable[[str], None
     if opts.real_root:
         groups["real"] = shared_songs(opts.real_root, opts.seconds, opts.real_start, opts.real_trim_db)
     reference = reference_dances(opts.reference, opts.seconds, sampler.fps)
-    out: dict = {"options": {**opts.__dict__, "guidance": list(opts.guidance)},
+    out: dict = {"options": {**opts.__dict__, "guidance": list(opts.guidance),
+                             "beat_refine": None if opts.beat_refine is None else asdict(opts.beat_refine)},
                  "training_tempos": [list(d) for d in draws], "held_out_bpm": list(HELD_OUT_BPM)}
     for gname, songs in groups.items():
         beats = [s.beats() for s in songs]
@@ -453,22 +477,41 @@ def music_benchmark(ckpt, opts: MusicBenchmarkOptions, log: Callable[[str], None
         if songs[0].true_beats is not None:  # synthetic songs have the generator's dances as ground truth
             rows["ground truth"] = score_dances(ground_truth(songs, opts.k, sampler.fps), beats)
         rows["unconditioned (w=0)"] = score_dances(sampler.generate(songs, opts.k, opts.seed, use_music=False), beats)
-        models = {}
+        refine, moved = opts.beat_refine, {}
+
+        def refined(name: str, shuffle: bool = False, **kw) -> None:
+            # the same seed gives the same samples as the unrefined row's, then refined to their own songs
+            start = len(sampler.displacements)
+            samples = sampler.generate(songs, opts.k, opts.seed, refine=refine, **kw)
+            rows[f"{name}, {REFINED}"] = score_dances(samples, beats)
+            if shuffle:
+                rows[f"{name}, {REFINED}, shuffled music"] = score_dances(samples, beats, shuffled(len(songs)))
+            moved[f"{name}, {REFINED}"] = 100 * float(np.mean(sampler.displacements[start:]))
+
+        if refine is not None:
+            refined("unconditioned (w=0)", use_music=False)
         for w in opts.guidance:
             samples = sampler.generate(songs, opts.k, opts.seed, guidance=w)
-            models[w] = samples
             rows[f"model w={w:g}"] = score_dances(samples, beats)
             rows[f"model w={w:g}, shuffled music"] = score_dances(samples, beats, shuffled(len(songs)))
+            if refine is not None:
+                refined(f"model w={w:g}", shuffle=True, guidance=w)
         summary = {name: summarize_dances(s, reference, opts.boots, opts.seed) for name, s in rows.items()}
         diffs = {}
         for w in opts.guidance:
-            m = rows[f"model w={w:g}"]
-            for key in ("bas_kinematic", "bas_music"):
-                diffs[f"w={w:g} minus shuffled, {key}"] = paired_song_difference(
-                    m, rows[f"model w={w:g}, shuffled music"], key, opts.boots, opts.seed)
-                diffs[f"w={w:g} minus unconditioned, {key}"] = paired_song_difference(
-                    m, rows["unconditioned (w=0)"], key, opts.boots, opts.seed)
+            for tag in ("", f", {REFINED}") if refine is not None else ("",):
+                m = rows[f"model w={w:g}{tag}"]
+                for key in ("bas_kinematic", "bas_music"):
+                    diffs[f"w={w:g}{tag} minus shuffled, {key}"] = paired_song_difference(
+                        m, rows[f"model w={w:g}{tag}, shuffled music"], key, opts.boots, opts.seed)
+                    diffs[f"w={w:g}{tag} minus unconditioned{tag}, {key}"] = paired_song_difference(
+                        m, rows[f"unconditioned (w=0){tag}"], key, opts.boots, opts.seed)
+                    if tag:  # the refinement's share: the refined model above the unrefined unconditioned model
+                        diffs[f"w={w:g}{tag} minus unconditioned, {key}"] = paired_song_difference(
+                            m, rows["unconditioned (w=0)"], key, opts.boots, opts.seed)
         out[gname] = {"songs": [s.name for s in songs], "rows": summary, "diffs": diffs}
+        if moved:
+            out[gname]["displacement_cm"] = moved
         if songs[0].true_beats is not None:
             out[gname]["tracker"] = tracker_scores(songs, sampler.fps)
         log(f"{gname}: {len(songs)} songs x {opts.k} samples scored ({time.perf_counter() - t0:.0f} s so far)")
@@ -537,6 +580,8 @@ def markdown(results: dict) -> str:
         lines.append("")
         for name, d in g["diffs"].items():
             lines.append(f"* {name}: {d['diff']:+.3f} [{d['ci'][0]:+.3f}, {d['ci'][1]:+.3f}]")
+        for name, cm in g.get("displacement_cm", {}).items():
+            lines.append(f"* {name}: joints moved {cm:.1f} cm on average by the refinement")
         if "tracker" in g:
             t = g["tracker"]
             lines.append(f"* the beat column the model reads (librosa's beats), scored as a dance's beats against the "
@@ -610,11 +655,15 @@ def _boot(values: np.ndarray, cluster: np.ndarray, boots: int, seed: int) -> tup
 
 def mixing_rows(sampler: DanceSampler, recognizer, prompts: list[tuple[str, str]], songs: Sequence[Song],
                 gammas: Sequence[float], seed: int = 0, boots: int = 1000, max_seconds: float = 5.12,
-                coarse: str = "text") -> dict:
+                coarse: str = "text", refine: BeatRefineConfig | None = None) -> dict:
     """Text-only, music-only and alternating control (``coarse`` the coarse signal: "text" or "music") at each
     gamma on every
     (prompt, song) pair, one sample each: content recognition (clustered by prompt), BAS against the
-    pair's song and against a shuffled one (clustered by song), and the bars' ratios and differences."""
+    pair's song and against a shuffled one (clustered by song), and the bars' ratios and differences.
+
+    ``refine``: the music-only and alternating-control dances are beat-refined towards their songs
+    (:mod:`mofusion.tasks.beats`); text-only, the bars' reference, is not, and a row more, "text only,
+    beat-refined", shows what the retiming alone makes of it."""
     pairs = [(p, j) for p in range(len(prompts)) for j in range(len(songs))]
     pair_songs = [songs[j] for _, j in pairs]
     texts = [prompts[p][0] for p, _ in pairs]
@@ -623,9 +672,11 @@ def mixing_rows(sampler: DanceSampler, recognizer, prompts: list[tuple[str, str]
         flat = [g[0] for g in sampler.generate(pair_songs, 1, seed, **kw)]
         return _score_mix(flat, pairs, prompts, songs, recognizer, max_seconds)
 
-    scores = {"text only": run(text=texts, use_music=False), "music only": run()}
+    scores = {"text only": run(text=texts, use_music=False), "music only": run(refine=refine)}
+    if refine is not None:
+        scores[f"text only, {REFINED}"] = run(text=texts, use_music=False, refine=refine)
     for g in gammas:
-        scores[f"gamma={g:g}"] = run(text=texts, gamma=g, coarse=coarse)
+        scores[f"gamma={g:g}"] = run(text=texts, gamma=g, coarse=coarse, refine=refine)
     rows = {}
     text_acc = scores["text only"].content_ok.mean()
     music_bas = {v: scores["music only"].bas[v].mean() for v in ("kinematic", "music")}
@@ -643,7 +694,7 @@ def mixing_rows(sampler: DanceSampler, recognizer, prompts: list[tuple[str, str]
         r["content_of_text_only"] = float(s.content_ok.mean() / max(text_acc, 1e-9))
         rows[name] = r
     return {"pairs": len(pairs), "prompts": [p for p, _ in prompts], "songs": [s.name for s in songs], "rows": rows,
-            "coarse": coarse}
+            "coarse": coarse, "beat_refine": None if refine is None else asdict(refine)}
 
 
 def mixing_passes(r: dict) -> bool:

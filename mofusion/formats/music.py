@@ -117,6 +117,12 @@ def music_features(waveform: np.ndarray, sample_rate: int, opts: MusicFeatureOpt
     return out
 
 
+def beat_times(features: np.ndarray, fps: float) -> np.ndarray:
+    """Times (s) of the beats of (N, 35) features at ``fps``: their one-hot beat column (librosa's beats; at
+    the analysis rate, 30 fps, exactly where the tracker put them)."""
+    return np.flatnonzero(np.asarray(features)[:, BEATS] > 0.5) / float(fps)
+
+
 def default_music_cache() -> Path:
     """``$MOFUSION_MUSIC_CACHE``, else ``~/.cache/mofusion/music``."""
     return Path(os.environ.get("MOFUSION_MUSIC_CACHE", Path.home() / ".cache" / "mofusion" / "music"))

@@ -120,6 +120,8 @@ class PipelineConfig:
     sample_steps: int = 20
     #: at most this many test and validation clips in a text row (quick checks)
     limit: Optional[int] = None
+    #: music rows: also every dance retimed onto its song's beats (mofusion.tasks.beats), as rows of their own
+    beat_refine: bool = False
 
 
 @dataclass

@@ -52,12 +52,15 @@ def load_weights(module: torch.nn.Module, state: dict, path: str, what: str) -> 
 
 def write_samples(module: PretrainModule, out: Path, num: int, frames: int, steps: int | None, seed: int = 0,
                   progress: bool = False, text: list[str] | None = None, guidance: float = 1.0,
-                  names: list[str] | None = None, music=None, **mixing) -> list[Path]:
+                  names: list[str] | None = None, music=None, refine=None, **mixing) -> list[Path]:
     """Sample ``num`` clips (conditioned on ``text``, one sentence per clip, and / or ``music`` (features
     (num, frames, 35), mask), with guidance scale ``guidance``), decode them through FK on the module's
     skeleton, write ``<name>.bvh`` and ``<name>.npz`` (default names ``sample_XX``). ``mixing``: the
     alternating-control arguments of :meth:`CanonicalSampling.sample` (``fine_text``, ``fine_music``,
-    ``gamma``), or ``window=(frames, overlap)`` for :meth:`CanonicalSampling.sample_long`."""
+    ``gamma``), or ``window=(frames, overlap)`` for :meth:`CanonicalSampling.sample_long`. ``refine``:
+    ``(BeatRefineConfig, beat times (s))``: every clip retimed onto those beats
+    (:func:`~mofusion.tasks.beats.beat_refine`), its warp saved as ``beat_time`` (the sampled frame each
+    frame shows)."""
     names = names or [f"sample_{i:02d}" for i in range(num)]
     said = text or mixing.get("fine_text")  # the prompts, coarse or fine, saved with the clips
     g = torch.Generator(device=module.device).manual_seed(seed)
@@ -70,12 +73,23 @@ def write_samples(module: PretrainModule, out: Path, num: int, frames: int, step
                           guidance=guidance, music=music, **mixing).float().cpu()
     out.mkdir(parents=True, exist_ok=True)
     skel, fps = module.skeleton, float(module.meta["fps"])
+    warp = None
+    if refine is not None:
+        from mofusion.tasks.beats import beat_refine
+
+        cfg, beats = refine
+        r = beat_refine(x, skel, fps, [beats] * num, cfg)
+        x, warp = r.features.float(), r.time.float().numpy()
+        print(f"beat refinement: {num} clips retimed onto {len(beats)} beats; playback rate {float(r.rate.min()):.2f}-"
+              f"{float(r.rate.max()):.2f}, joints moved {100 * float(r.displacement.mean()):.1f} cm on average")
     paths = []
     for i, name in enumerate(names):
         m = decode(x[i].double(), skel, fps, name=name)
         p = out / f"{name}.bvh"
         save_bvh(p, m)
         extra = {"text": said[i]} if said else {}
+        if warp is not None:
+            extra["beat_time"] = warp[i]
         atomic_np_savez(out / f"{name}.npz", features=x[i].numpy(), positions=m.positions().numpy(), fps=fps, **extra)
         paths.append(p)
     return paths
@@ -118,7 +132,7 @@ def generate(ckpt: str, prompts: list[str], seconds: float | None, num: int, gui
              window_seconds: float | None = None, overlap_seconds: float = 1.0,
              contrast_prompts: list[str] | None = None, contrast: float = 1.0,
              music_coarse: bool = False, music_expert: str | None = None,
-             contrast_span: tuple[float, float] = FULL_SPAN) -> tuple[list[Path], float]:
+             contrast_span: tuple[float, float] = FULL_SPAN, beat_refine: bool = False) -> tuple[list[Path], float]:
     """``mofusion generate``: ``num`` clips per prompt (or ``num`` clips of the song alone), ``seconds`` long
     (None with ``music``: the whole song, in one window), from a text- and / or music-trained pretraining
     or a text-to-motion or music-to-dance checkpoint, in one batch; returns (BVH paths, seconds of wall time per clip).
@@ -130,7 +144,9 @@ def generate(ckpt: str, prompts: list[str], seconds: float | None, num: int, gui
     (:class:`~mofusion.tasks.alternating.ExpertAlternation`). ``window_seconds``: longer clips go in overlapping windows of that length,
     each in-painted from the previous one's last ``overlap_seconds``. ``contrast_prompts`` (one, or one per
     prompt): contrast guidance away from them with scale ``contrast``, at the steps ``lo T < t <= hi T`` of
-    ``contrast_span`` (:meth:`~mofusion.stages.common.CanonicalSampling.sample`'s ``contrasts``)."""
+    ``contrast_span`` (:meth:`~mofusion.stages.common.CanonicalSampling.sample`'s ``contrasts``).
+    ``beat_refine``: each clip retimed so its pauses fall on the song's beats (:mod:`mofusion.tasks.beats`;
+    librosa's beats on the 30 fps analysis grid)."""
     if window_seconds is not None and gamma is not None:
         raise MoFusionError("--window-seconds and --gamma do not combine yet: pick one")
     if gamma is not None and not prompts:
@@ -144,6 +160,8 @@ def generate(ckpt: str, prompts: list[str], seconds: float | None, num: int, gui
                             "fine one: give --text, --music and --gamma, and no --text-fine")
     if music_expert and not music_coarse:
         raise MoFusionError("--music-expert reads the coarse music of alternating control: give --music-coarse too")
+    if beat_refine and not music:
+        raise MoFusionError("--beat-refine retimes the dance onto a song's beats: give --music SONG")
     fine = per_prompt("--text-fine", fine_prompts, prompts)
     if not prompts and not music:
         raise MoFusionError("no prompt: give --text \"a person walks\", --text-file FILE or --music SONG")
@@ -218,9 +236,16 @@ def generate(ckpt: str, prompts: list[str], seconds: float | None, num: int, gui
                                 f"{fps:g} fps the overlap must be at least a frame and shorter than the window")
         if frames > w:
             mixing = {"window": (w, o)}
+    refine = None
+    if beat_refine:
+        from mofusion.formats.music import beat_times
+        from mofusion.tasks.beats import BeatRefineConfig
+
+        beats = beat_times(load_music_features(music, MusicFeatureOptions(fps=30.0)), 30.0)
+        refine = (BeatRefineConfig(), beats[beats <= (frames - 1) / fps + 1e-9])
     t0 = time.perf_counter()
     paths = write_samples(module, out, len(names), frames, steps, seed=seed, progress=progress, text=text,
-                          guidance=guidance, names=names, music=cond_music, **mixing)
+                          guidance=guidance, names=names, music=cond_music, refine=refine, **mixing)
     return paths, (time.perf_counter() - t0) / len(paths)
 
 

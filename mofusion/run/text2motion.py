@@ -183,8 +183,11 @@ def run_condition_row(cfg: ExperimentConfig) -> Path:
 
         fdir, bdir = _fine_tune_once(cfg, run_finetune_music2dance)
         real = default_data_root() / "music"
+        from mofusion.tasks.beats import BeatRefineConfig
+
         opts = mb.MusicBenchmarkOptions(guidance=tuple(p.guidance), steps=p.sample_steps, seed=cfg.run.seed,
                                         real_root=str(real) if real.is_dir() else None,
+                                        beat_refine=BeatRefineConfig() if p.beat_refine else None,
                                         **({"k": p.samples} if p.samples else {}))
         results = mb.music_benchmark(str(fdir / "checkpoints" / "last.ckpt"), opts)
         table, flat = mb.markdown(results), mb.flat_metrics(results)

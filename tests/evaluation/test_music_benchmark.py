@@ -92,9 +92,15 @@ def test_the_music_benchmark_command_on_a_tiny_checkpoint(tmp_path, tiny_music_c
     assert (tmp_path / "logs" / "csv" / "music2dance" / "version_0" / "metrics.csv").exists()
     assert main(["--ckpt", str(tiny_music_ckpt), "--k", "1", "--guidance", "1", "--steps", "2", "--reference", "3",
                  "--seconds", "3", "--no-real", "--long-seconds", "0", "--boots", "10", "--loggers", "csv",
-                 "--synthetic-music", "clicks,band", "--log-dir", str(tmp_path / "logs"), "--out", str(out)]) == 0
+                 "--synthetic-music", "clicks,band", "--log-dir", str(tmp_path / "logs"), "--out", str(out),
+                 "--beat-refine", "--refine-iters", "2"]) == 0
     res = json.loads(out.with_suffix(".json").read_text())  # one group per style, each with its ground truth
-    assert set(res["synthetic band"]["rows"]) == set(rows) and res["synthetic band"]["songs"][0].startswith("synthetic_band_")
+    refined = {"unconditioned (w=0), beat-refined", "model w=1, beat-refined", "model w=1, beat-refined, shuffled music"}
+    assert set(res["synthetic band"]["rows"]) == set(rows) | refined
+    assert res["synthetic band"]["songs"][0].startswith("synthetic_band_")
+    assert res["options"]["beat_refine"]["iters"] == 2 and res["synthetic"]["displacement_cm"]["model w=1, beat-refined"] > 0
+    assert "w=1, beat-refined minus unconditioned, beat-refined, bas_kinematic" in res["synthetic"]["diffs"]
+    assert "| model w=1, beat-refined |" in out.read_text()
     assert "**synthetic band songs**" in out.read_text()
     with pytest.raises(SystemExit, match="valid styles"):
         main(["--ckpt", str(tiny_music_ckpt), "--synthetic-music", "clicks,orchestra", "--out", str(out)])
@@ -213,6 +219,19 @@ def test_mixing_rows_bookkeeping_and_the_bars(tiny_music_ckpt):
     assert not np.allclose(music_only, text_only)
     with pytest.raises(ValueError, match="coarse='both'"):
         sampler.generate(songs[:1], 1, 0, text=prompts[0][:1], gamma=1.0, coarse="both")
+    # beat-refined: the music-only and gamma rows are retimed, text-only (the bars' reference) is not, and a row
+    # more shows the retiming alone on the text-only dances
+    from mofusion.tasks.beats import BeatRefineConfig
+
+    before = len(sampler.displacements)
+    ref = mb.mixing_rows(sampler, _FirstContent("walk"), prompts, songs, [1.0], boots=20,
+                         refine=BeatRefineConfig(iters=3))
+    assert set(ref["rows"]) == {"text only", "music only", "text only, beat-refined", "gamma=1"}
+    own = ("content_acc", "bas_kinematic", "bas_music")  # text-only's own scores (its ratios follow music-only)
+    assert all(ref["rows"]["text only"][k] == res["rows"]["text only"][k] for k in own)
+    assert ref["beat_refine"]["iters"] == 3 and res["beat_refine"] is None
+    moved = sampler.displacements[before:]
+    assert len(moved) == 3 * 4 and all(m > 0 for m in moved)  # three refined rows of 4 pairs, each retimed
     rows = {"gamma=1": {**r, "content_of_text_only": 0.9, "bas_kinematic_of_music_only": 0.85,
                         "bas_music_of_music_only": 0.9},
             "gamma=2": {**r, "content_of_text_only": 0.6, "bas_kinematic_of_music_only": 1.0,
@@ -221,3 +240,22 @@ def test_mixing_rows_bookkeeping_and_the_bars(tiny_music_ckpt):
     good = {**rows["gamma=1"], **{f"{k}_{v}": {"diff": 0.1, "ci": [0.05, 0.2]}
                                   for k in ("minus_text_only", "matched_minus_shuffled") for v in ("kinematic", "music")}}
     assert mb.mixing_passes(good) and not mb.mixing_passes(rows["gamma=2"])
+
+
+def test_the_beat_refinement_sweep_command_chooses_on_validation_songs(tmp_path, tiny_music_ckpt):
+    from benchmarks.beat_refine import main
+
+    out = tmp_path / "br.md"
+    assert main(["--ckpt", str(tiny_music_ckpt), "--rate-weights", "0.1", "--smooth-weights", "0.3,3", "--iters", "2",
+                 "--k", "1", "--seconds", "3", "--steps", "2", "--reference", "3", "--synthetic-music", "clicks",
+                 "--out", str(out)]) == 0
+    res = json.loads(out.with_suffix(".json").read_text())
+    assert list(res["rows"]) == ["as sampled", "rate 0.1, smooth 0.3", "rate 0.1, smooth 3"]
+    assert res["songs"] == [s.name for s in mb.synthetic_songs(mb.VAL_BPM, mb.VAL_OFFSETS, 3.0, "validation")]
+    assert res["chosen"] in res["settings"] and res["chosen_config"]["iters"] == 2
+    fid0 = res["rows"]["as sampled"]["fid_k"]
+    kept = [n for n in res["settings"] if res["rows"][n]["fid_k"] <= fid0] or list(res["settings"])
+    best = max(kept, key=lambda n: res["rows"][n]["bas_kinematic"] + res["rows"][n]["bas_music"])
+    assert res["chosen"] == best and f"| {best} (chosen) |" in out.read_text()
+    with pytest.raises(SystemExit, match="no checkpoint file"):
+        main(["--ckpt", str(tmp_path / "none.ckpt")])

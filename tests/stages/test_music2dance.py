@@ -77,6 +77,21 @@ def test_music2dance_finetunes_hands_off_the_encoder_and_generates(tmp_path, cap
     assert z["positions"].shape[0] == load_music_features(song, MusicFeatureOptions(fps=12.5)).shape[0]  # the whole song
     assert max(np.abs(seen[n] - z["positions"][:, k]).max() for k, n in enumerate(canonical_skeleton().joint_names)) < 1e-4
     capsys.readouterr()
+    # retimed onto the song's beats: the file read back by joint name holds the retimed clip, the warp is saved
+    out_r = tmp_path / "dance_refined"
+    assert main(["generate", "--ckpt", str(run / "checkpoints" / "last.ckpt"), "--music", str(song), "--num", "1",
+                 "--steps", "2", "--out", str(out_r), "--no-progress", "--beat-refine"]) == 0
+    assert "beat refinement: 1 clips retimed onto" in capsys.readouterr().out
+    (br,) = sorted(out_r.glob("*.bvh"))
+    zr, seen_r = np.load(br.with_suffix(".npz")), world_by_name(br)
+    names = canonical_skeleton().joint_names
+    assert max(np.abs(seen_r[n] - zr["positions"][:, k]).max() for k, n in enumerate(names)) < 1e-4
+    bt = zr["beat_time"]
+    assert bt[0] == 0 and abs(bt[-1] - (len(bt) - 1)) < 1e-5 and bool((np.diff(bt) > 0).all())
+    assert np.abs(zr["positions"] - z["positions"]).max() > 1e-4  # the same sample (seed 0), retimed
+    assert main(["generate", "--ckpt", str(run / "checkpoints" / "last.ckpt"), "--text", "a person dances",
+                 "--out", str(out_r), "--beat-refine"]) == 2
+    assert "--beat-refine retimes the dance onto a song's beats: give --music SONG" in capsys.readouterr().err
     # a backbone pretrained without music gets a one-line error
     assert main(["finetune", *args[:1], f"init_from={tiny_text_ckpt}", *args[2:], "run.name=bad",
                  "trainer.max_steps=1"]) == 2
@@ -85,7 +100,7 @@ def test_music2dance_finetunes_hands_off_the_encoder_and_generates(tmp_path, cap
     assert "needs clips with music" in capsys.readouterr().err
 
 
-def test_the_music_row_fine_tunes_once_and_benchmarks(tmp_path, capsys, tiny_music_ckpt):
+def test_the_music_row_fine_tunes_once_and_benchmarks(tmp_path, capsys, monkeypatch, tiny_music_ckpt):
     import json
 
     common = [f"data.cache_dir={tmp_path / 'cache'}", f"run.out_dir={tmp_path / 'runs'}", "trainer.accelerator=cpu",
@@ -99,7 +114,16 @@ def test_the_music_row_fine_tunes_once_and_benchmarks(tmp_path, capsys, tiny_mus
     assert "model w=1" in res["synthetic"]["rows"] and (bench / "table.md").exists()
     assert (bench / "csv").exists() or any(bench.rglob("metrics.csv"))
     capsys.readouterr()
-    assert main(args) == 0  # the finished fine-tuning is reused
+    # the finished fine-tuning is reused; pipeline.beat_refine adds the retimed rows (2 Adam steps here)
+    import functools
+
+    import mofusion.tasks.beats as beats
+
+    monkeypatch.setattr(beats, "BeatRefineConfig", functools.partial(beats.BeatRefineConfig, iters=2))
+    assert main([*args, "pipeline.beat_refine=true"]) == 0
     assert "fine-tuning: reusing" in capsys.readouterr().out
+    res = json.loads((bench / "results.json").read_text())
+    assert "model w=1, beat-refined" in res["synthetic"]["rows"]
+    assert res["options"]["beat_refine"]["iters"] == 2
     assert main(["row", "experiment=row_text2motion", f"init_from={tiny_music_ckpt}", "data=builtin", *common]) == 2
     assert "Bandai-Namco split" in capsys.readouterr().err

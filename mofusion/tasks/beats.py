@@ -1,0 +1,233 @@
+"""Beat refinement: a sampled dance retimed so that its pauses fall on the music's beats.
+
+The Beat Alignment Score reads a dance's kinematic beats, the local minima of its mean joint speed
+smoothed by a Gaussian (:func:`mofusion.metrics.dance.kinematic_beats`). The learned music conditioning
+puts them near the beats only in part (benchmarks/README.md, stops 26-34). This post-process moves them
+there the way an animator retimes keys: a monotonic time warp of each sample, output frame n showing the
+sample at time tau_n (frames, linear between frames), tau_0 = 0 and tau_{N-1} = N - 1, so the poses, the
+clip's length and its start and end are the sample's own; only the playback rate tau_{n+1} - tau_n varies.
+Slowing down at a beat and speeding up between beats makes a pause there. The warp's log-rates are found by
+Adam on a hinge on the smoothed speed's slope: between each two consecutive music beats it must rise over
+the first half of the interval and fall over the second, by a margin that is a share of the dance's mean
+speed. When every slope has its sign, the smoothed speed has one minimum at each beat (within a frame) and
+none between. Two penalties keep the retiming mild: the mean squared log-rate, and the mean squared change
+of the log-rate from frame to frame.
+
+A first version moved the poses instead (Adam on the 6D rotations and the root with a prior on the FK
+positions, like :func:`mofusion.tasks.ik.refine`): its BAS was as high, but it raised the speed between
+beats with jitter, and FID_k grew a hundredfold (benchmarks/README.md, stop 35). A warp adds no pose.
+
+The speed is measured as the metric measures it: FK positions linearly resampled to 30 fps
+(:func:`upsample_matrix`, the benchmark's :func:`mofusion.evaluation.resample.upsample`), central
+differences (``np.gradient``), a Gaussian of 5 frames at 30 fps (``scipy.ndimage.gaussian_filter1d``, mode
+``reflect``, truncated at 4 sigma). **The objective is the metric's own definition of a kinematic beat**, so
+a refined dance's BAS measures the refinement as much as the model: the benchmark reports refined rows
+beside the model's own, and the unconditioned model refined too. The beats are the song's own (librosa's,
+:func:`mofusion.formats.music.beat_times`), never a synthetic song's true ones. A sample with fewer than two
+beats is left as sampled.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+import torch
+
+from mofusion.geometry import sixd_to_matrix
+from mofusion.motion.features import FeatureSpec, decode, encode
+from mofusion.skeleton.kinematics import forward_kinematics
+from mofusion.skeleton.skeleton import Skeleton
+
+
+@dataclass(frozen=True)
+class BeatRefineConfig:
+    """``iters`` Adam steps of learning rate ``lr`` on the warp's log-rates; ``rate_weight`` times their mean
+    square and ``smooth_weight`` times the mean square of their change between frames; ``margin``: the
+    slope each half-interval must reach, as a share of the dance's mean speed per 0.1 s; the speed is
+    measured at ``fps`` (the metric's 30) and smoothed by a Gaussian of ``smooth_s`` seconds (the metric's 5
+    frames at 30 fps). The defaults were chosen on validation songs (``benchmarks/beat_refine.py``,
+    benchmarks/README.md, stop 35)."""
+
+    iters: int = 400
+    lr: float = 0.05
+    rate_weight: float = 0.1
+    smooth_weight: float = 0.3
+    margin: float = 0.05
+    fps: float = 30.0
+    smooth_s: float = 5 / 30.0
+
+    def __post_init__(self):
+        if (self.iters < 0 or not self.lr > 0 or self.rate_weight < 0 or self.smooth_weight < 0 or self.margin < 0
+                or not self.fps > 0 or self.smooth_s < 0):
+            raise ValueError(f"{self}: iters, rate_weight, smooth_weight, margin and smooth_s >= 0; lr and fps > 0")
+
+
+@dataclass
+class BeatRefinement:
+    """The retimed features (B, N, D) (every slice re-encoded from the retimed motion); ``time`` (B, N): the
+    sample's time (frames) each output frame shows; ``rate`` (B, N - 1): the playback rate between output
+    frames (1: as sampled); each sample's mean FK joint displacement from the sample (B,) metres; the hinge
+    objective before and after (B,)."""
+
+    features: torch.Tensor
+    time: torch.Tensor
+    rate: torch.Tensor
+    displacement: torch.Tensor
+    hinge_before: torch.Tensor
+    hinge_after: torch.Tensor
+
+
+def upsample_matrix(frames: int, fps_in: float, fps_out: float) -> torch.Tensor:
+    """(M, frames) float64: linear resampling along time, frames while inside the input's span (the
+    benchmark's :func:`mofusion.evaluation.resample.upsample` as a matrix)."""
+    M = int(np.floor((frames - 1) / fps_in * fps_out + 1e-9)) + 1
+    t = np.arange(M) * fps_in / fps_out
+    i0 = np.clip(np.floor(t).astype(int), 0, frames - 1)
+    i1 = np.clip(i0 + 1, 0, frames - 1)
+    a = t - i0
+    W = np.zeros((M, frames))
+    np.add.at(W, (np.arange(M), i0), 1 - a)
+    np.add.at(W, (np.arange(M), i1), a)
+    return torch.from_numpy(W)
+
+
+def gaussian_smooth(v: torch.Tensor, sigma: float) -> torch.Tensor:
+    """(B, M) smoothed along M by a Gaussian of ``sigma`` frames, as ``scipy.ndimage.gaussian_filter1d``
+    (mode ``reflect``: the edge sample repeated, ``d c b a | a b c d``; truncated at 4 sigma)."""
+    if sigma <= 0:
+        return v
+    r = int(4.0 * sigma + 0.5)
+    x = torch.arange(-r, r + 1, dtype=v.dtype, device=v.device)
+    k = torch.exp(-0.5 * (x / sigma) ** 2)
+    k = k / k.sum()
+    M = v.shape[1]
+    idx = torch.arange(-r, M + r, device=v.device)
+    # reflect about the edges: -1 -> 0, -2 -> 1, M -> M - 1, ... (periodic in 2M, as scipy's for r > M)
+    idx = torch.remainder(idx, 2 * M)
+    idx = torch.where(idx >= M, 2 * M - 1 - idx, idx)
+    return torch.nn.functional.conv1d(v[:, idx][:, None], k.flip(0)[None, None])[:, 0]
+
+
+def mean_joint_speed(P: torch.Tensor) -> torch.Tensor:
+    """(B, M, J, 3) positions -> (B, M) mean joint speed per frame (units per frame), central differences
+    inside and one-sided at the ends (``np.gradient``), to 1e-9."""
+    if P.shape[1] < 2:
+        return P.new_zeros(P.shape[:2])
+    inner = (P[:, 2:] - P[:, :-2]) / 2
+    g = torch.cat([P[:, 1:2] - P[:, :1], inner, P[:, -1:] - P[:, -2:-1]], 1)
+    # sqrt(|v|^2 + 1e-18) for |v|: a still joint's gradient is then ~0, not the direction of a rounding error
+    # (which differs between a batch and its samples alone); the value moves by at most 1e-9 a frame
+    return ((g ** 2).sum(-1) + 1e-18).sqrt().mean(-1)
+
+
+def slope_signs(beats: np.ndarray, frames: int, fps: float) -> torch.Tensor:
+    """(frames - 1,) float: +1 where the speed between frames n and n + 1 should rise (the first half of an
+    interval between consecutive ``beats`` (s)), -1 where it should fall (the second half), 0 elsewhere:
+    within half a frame of an interval's middle, and before the first beat or after the last."""
+    s = np.zeros(max(frames - 1, 0))
+    f = np.sort(np.asarray(beats, dtype=np.float64)) * fps
+    for a, b in zip(f[:-1], f[1:]):
+        mid = 0.5 * (a + b)
+        lo, hi = max(int(np.ceil(a - 0.5)), 0), min(int(np.floor(b - 0.5)), frames - 2)
+        for n in range(lo, hi + 1):
+            c = n + 0.5  # the slope sits between frames n and n + 1
+            if a <= c < mid - 0.5:
+                s[n] = 1.0
+            elif mid + 0.5 < c <= b:
+                s[n] = -1.0
+    return torch.from_numpy(s)
+
+
+def _positions(rot6: torch.Tensor, root: torch.Tensor, offsets: torch.Tensor, parents: Sequence[int]) -> torch.Tensor:
+    B, N, J = rot6.shape[:3]
+    trans = offsets.expand(B, N, J, 3).clone()
+    trans[:, :, 0] = root
+    return forward_kinematics(sixd_to_matrix(rot6), trans, parents)[1]
+
+
+def _hinge(P: torch.Tensor, W: torch.Tensor, S: torch.Tensor, cfg: BeatRefineConfig) -> torch.Tensor:
+    """(B,) the slope hinge of positions P (B, N, J, 3) at the analysis rate, in units of the mean speed."""
+    speed = gaussian_smooth(mean_joint_speed(torch.einsum("ml,bljc->bmjc", W, P)), cfg.smooth_s * cfg.fps)
+    scale = speed.mean(1, keepdim=True).detach().clamp_min(1e-6)
+    margin = cfg.margin * scale / (0.1 * cfg.fps)  # a share of the mean speed over 0.1 s
+    slope = speed[:, 1:] - speed[:, :-1]
+    return (torch.relu(margin - S * slope) * (S != 0)).sum(1) / scale[:, 0]
+
+
+def warp_time(log_rate: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """(B, N - 1) free log-rates -> (tau (B, N) frames from 0 to N - 1, rate (B, N - 1) summing to N - 1): the
+    rates are a softmax scaled to the clip, so zeros give tau_n = n (the sample as it is)."""
+    n = log_rate.shape[1]
+    rate = torch.softmax(log_rate, 1) * n
+    # the last frame is n exactly, with no gradient: a cumulative sum rounds to either side of it, and the
+    # clamp to the clip would pass or stop its gradient by that rounding
+    ends = (torch.zeros_like(rate[:, :1]), torch.cumsum(rate, 1)[:, :-1], torch.full_like(rate[:, :1], float(n)))
+    return torch.cat(ends, 1), rate
+
+
+def warp(x: torch.Tensor, tau: torch.Tensor) -> torch.Tensor:
+    """(B, N, ...) frames at times ``tau`` (B, M) in frames (clamped to the clip), by Catmull-Rom interpolation
+    of the four nearest (the end frames repeated past the ends): exact on the frames, and with a derivative
+    in ``tau`` continuous across them, so the warp's gradient at the identity, where every ``tau`` sits on a
+    frame, does not depend on which side rounding puts it (a linear blend's does)."""
+    N = x.shape[1]
+    tau = tau.clamp(0, N - 1)
+    i1 = tau.detach().floor().clamp(0, max(N - 2, 0)).long()
+    a = (tau - i1).reshape(*tau.shape, *([1] * (x.dim() - 2))).to(x.dtype)
+
+    def at(i):
+        i = i.clamp(0, N - 1)
+        return torch.gather(x, 1, i.reshape(*i.shape, *([1] * (x.dim() - 2))).expand(-1, -1, *x.shape[2:]))
+
+    p0, p1, p2, p3 = at(i1 - 1), at(i1), at(i1 + 1), at(i1 + 2)
+    return 0.5 * (2 * p1 + (p2 - p0) * a + (2 * p0 - 5 * p1 + 4 * p2 - p3) * a ** 2
+                  + (3 * p1 - p0 - 3 * p2 + p3) * a ** 3)
+
+
+def beat_refine(features: torch.Tensor, skeleton: Skeleton, fps: float, beats: Sequence[np.ndarray],
+                cfg: BeatRefineConfig = BeatRefineConfig()) -> BeatRefinement:
+    """Retime denormalised features (B, N, D) on ``skeleton`` at ``fps``, sample b towards ``beats[b]`` (s,
+    from the window's first frame). Samples are independent (batched equals one at a time)."""
+    spec = FeatureSpec.for_skeleton(skeleton)
+    B, N, D = features.shape
+    if D != spec.dim:
+        raise ValueError(f"features have D={D}, skeleton {skeleton.name!r} needs D={spec.dim}")
+    if len(beats) != B:
+        raise ValueError(f"{len(beats)} beat lists for {B} samples")
+    x = features.detach().to(torch.float64).cpu()
+    J = spec.num_joints
+    offsets = torch.as_tensor(skeleton.offsets * skeleton.unit, dtype=torch.float64)
+    P0 = _positions(x[..., spec.rotations].reshape(B, N, J, 6), x[..., spec.root_position], offsets,
+                    skeleton.parents)
+    W = upsample_matrix(N, fps, cfg.fps)
+    S = torch.stack([slope_signs(b, W.shape[0], cfg.fps) for b in beats])
+    with torch.no_grad():
+        before = _hinge(P0, W, S, cfg)
+    u = torch.zeros(B, max(N - 1, 0), dtype=torch.float64)
+    active = (S != 0).any(1) & (cfg.iters > 0 and N > 2)  # the samples that are retimed
+    if bool(active.any()):
+        u.requires_grad_(True)
+        opt = torch.optim.Adam([u], lr=cfg.lr)
+        with torch.enable_grad():
+            for _ in range(cfg.iters):
+                tau, rate = warp_time(u)
+                lr_ = rate.log()
+                # a sum over samples: each sample's gradient is its own (Adam is elementwise)
+                loss = (_hinge(warp(P0, tau), W, S, cfg) + cfg.rate_weight * (lr_ ** 2).mean(1)
+                        + cfg.smooth_weight * ((lr_[:, 1:] - lr_[:, :-1]) ** 2).mean(1)).sum()
+                opt.zero_grad()
+                loss.backward()
+                opt.step()
+        u = torch.where(active[:, None], u.detach(), torch.zeros_like(u))  # no two beats: as sampled
+    with torch.no_grad():
+        tau, rate = warp_time(u)
+        y = warp(x, tau)  # the features between frames, the 6D rotations re-orthonormalised by decode
+        out = torch.stack([encode(decode(y[b], skeleton, fps)) if active[b] else x[b]
+                           for b in range(B)]).to(torch.float64)
+        P = _positions(out[..., spec.rotations].reshape(B, N, J, 6), out[..., spec.root_position], offsets,
+                       skeleton.parents)
+        after = _hinge(P, W, S, cfg)
+        disp = (P - P0).norm(dim=-1).mean((1, 2))
+    return BeatRefinement(out.to(features.dtype).to(features.device), tau, rate, disp, before, after)

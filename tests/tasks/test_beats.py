@@ -1,0 +1,121 @@
+"""Beat refinement: the speed measured as the metric measures it (scipy and numpy oracles), the slope signs
+by hand, the warp, and a built-in dance retimed onto other beats."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from mofusion.tasks.beats import (BeatRefineConfig, beat_refine, gaussian_smooth, mean_joint_speed, slope_signs,
+                                  upsample_matrix, warp, warp_time)
+
+
+@pytest.mark.parametrize("M,sigma", [(40, 5.0), (12, 2.08), (5, 2.0), (30, 0.7)])
+def test_the_smoothing_is_scipys_reflecting_gaussian(M, sigma):
+    from scipy.ndimage import gaussian_filter1d
+
+    v = torch.randn(3, M, generator=torch.Generator().manual_seed(M), dtype=torch.float64)
+    want = gaussian_filter1d(v.numpy(), sigma, axis=1)  # mode reflect, truncate 4: the metric's
+    assert np.allclose(gaussian_smooth(v, sigma).numpy(), want, atol=1e-12)
+
+
+def test_the_speed_is_numpys_gradient_and_the_upsampling_the_benchmarks():
+    from mofusion.evaluation.resample import upsample
+
+    P = np.random.default_rng(0).normal(size=(2, 17, 4, 3))
+    want = np.linalg.norm(np.gradient(P, axis=1), axis=-1).mean(-1)
+    assert np.allclose(mean_joint_speed(torch.from_numpy(P)).numpy(), want, atol=1e-9)
+    W = upsample_matrix(17, 12.5, 30.0)
+    assert np.allclose(np.einsum("ml,ljc->mjc", W.numpy(), P[0]), upsample(P[0], 12.5, 30.0), atol=1e-12)
+
+
+def test_slope_signs_by_hand():
+    # beats at 0 and 1 s at 10 fps: slopes sit at frames n + 0.5; rising below 4.5, falling above 5.5
+    assert slope_signs(np.array([0.0, 1.0]), 11, 10.0).tolist() == [1, 1, 1, 1, 0, 0, -1, -1, -1, -1]
+    # a beat at 0.25 s alone, and frames before the first beat and after the last: no sign
+    assert slope_signs(np.array([0.25]), 11, 10.0).abs().sum() == 0
+    s = slope_signs(np.array([0.2, 0.6]), 11, 10.0)  # interval 2..6, middle 4
+    assert s.tolist() == [0, 0, 1, 0, 0, -1, 0, 0, 0, 0]
+
+
+def test_the_warp_is_the_identity_at_zero_exact_on_frames_and_smooth_across_them():
+    tau, rate = warp_time(torch.zeros(2, 5, dtype=torch.float64))
+    assert torch.equal(tau, torch.arange(6.0, dtype=torch.float64).expand(2, 6)) and torch.equal(rate, torch.ones(2, 5))
+    tau, rate = warp_time(torch.randn(2, 5, dtype=torch.float64))
+    assert float(tau[:, -1].sub(5).abs().max()) == 0 and bool((rate > 0).all()) and bool((tau[:, 1:] > tau[:, :-1]).all())
+    x = torch.randn(1, 6, 3, dtype=torch.float64, generator=torch.Generator().manual_seed(0))
+    assert torch.allclose(warp(x, torch.arange(6.0, dtype=torch.float64)[None]), x, rtol=0, atol=1e-12)
+    # Catmull-Rom: a linear sequence inside the clip is reproduced, and at 0.5 between the ends by hand
+    lin = torch.arange(18.0, dtype=torch.float64).view(1, 6, 3)
+    assert torch.allclose(warp(lin, torch.tensor([[1.5, 3.25]], dtype=torch.float64)), lin[:, [1, 3]] + torch.tensor([1.5, 0.75])[None, :, None])
+    assert float(warp(lin, torch.tensor([[0.5]], dtype=torch.float64))[0, 0, 0]) == pytest.approx(0.5 * (1.5 + 1.5 - 0.375))
+    grads = []
+    for t in (2 - 1e-9, 2.0, 2 + 1e-9):  # the derivative in tau is continuous across a frame
+        tt = torch.tensor([[t]], dtype=torch.float64, requires_grad=True)
+        grads.append(torch.autograd.grad(warp(x, tt).sum(), tt)[0].item())
+    assert max(grads) - min(grads) < 1e-6
+
+
+def _dances(n: int, fps: float = 12.5, seconds: float = 6.0):
+    """Built-in dances at 120, 112, ... bpm (their canonical features), and beats of another song: 100 bpm from
+    0.15 s."""
+    from mofusion.data import procedural as P
+    from mofusion.motion.features import encode
+
+    xs = []
+    for i in range(n):
+        spec = P.clip_spec(i, 3, kinds=("dance",))
+        params = {**spec.params, "bpm": 120.0 - 8 * i, "offset": 0.3}
+        xs.append(encode(P.generate(P.ClipSpec(i, "dance", seconds, params), fps=fps).motion))
+    return torch.stack(xs), np.arange(0.15, seconds, 0.6)
+
+
+def _bas(x: torch.Tensor, beats: np.ndarray, fps: float = 12.5) -> tuple[float, float]:
+    from mofusion.evaluation.resample import upsample
+    from mofusion.metrics.dance import beat_alignment, kinematic_beats
+    from mofusion.motion.features import decode
+    from mofusion.skeleton import canonical_skeleton
+
+    P = upsample(decode(x.double(), canonical_skeleton(), fps).positions().numpy(), fps, 30.0)
+    kb = kinematic_beats(P, 30.0)
+    return beat_alignment(kb, beats, 0.1, "kinematic"), beat_alignment(kb, beats, 0.1, "music")
+
+
+def test_a_dance_retimed_onto_other_beats_keeps_its_poses_and_ends():
+    from mofusion.motion.features import FeatureSpec
+    from mofusion.skeleton import canonical_skeleton
+
+    x, beats = _dances(3)
+    skel = canonical_skeleton()
+    r = beat_refine(x, skel, 12.5, [beats] * 3)
+    before = [_bas(x[b], beats) for b in range(3)]
+    after = [_bas(r.features[b], beats) for b in range(3)]
+    for (k0, m0), (k1, m1) in zip(before, after):
+        assert k1 > max(k0 + 0.15, 0.9) and m1 > max(m0 + 0.15, 0.75)
+    assert bool((r.hinge_after < 0.5 * r.hinge_before).all())
+    # a time warp: monotonic, the ends held, every frame a blend of two neighbouring frames of the sample
+    assert bool((r.rate > 0).all()) and float(r.time[:, 0].abs().max()) == 0 and float(r.time[:, -1].sub(x.shape[1] - 1).abs().max()) < 1e-9
+    pose = slice(0, FeatureSpec.from_dim(x.shape[-1]).root_velocity.start)  # the velocities follow the new timing
+    assert torch.allclose(r.features[:, [0, -1], pose], x[:, [0, -1], pose], atol=1e-5)
+    assert 0 < float(r.displacement.max()) < 0.2  # metres
+    # batched equals one at a time
+    one = beat_refine(x[2:], skel, 12.5, [beats])
+    assert torch.allclose(one.features, r.features[2:], atol=1e-6) and torch.allclose(one.time, r.time[2:], atol=1e-6)
+
+
+def test_without_two_beats_or_steps_the_sample_is_unchanged_and_bad_input_is_named():
+    from mofusion.skeleton import canonical_skeleton
+
+    x, beats = _dances(2, seconds=3.0)
+    skel = canonical_skeleton()
+    r = beat_refine(x, skel, 12.5, [np.array([1.0]), beats])
+    assert torch.equal(r.features[0], x[0]) and not torch.equal(r.features[1], x[1])
+    assert float(r.displacement[0]) == 0 and torch.equal(r.rate[0], torch.ones_like(r.rate[0]))
+    assert torch.equal(beat_refine(x, skel, 12.5, [beats, beats], BeatRefineConfig(iters=0)).features, x)
+    with pytest.raises(ValueError, match="1 beat lists for 2 samples"):
+        beat_refine(x, skel, 12.5, [beats])
+    with pytest.raises(ValueError, match="needs D="):
+        beat_refine(x[..., :-3], skel, 12.5, [beats, beats])
+    with pytest.raises(ValueError, match="lr and fps > 0"):
+        BeatRefineConfig(lr=0.0)
