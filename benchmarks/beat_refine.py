@@ -6,8 +6,9 @@ each --synthetic-music style), never the held-out test songs or the shared real 
 the one with the highest mean of the two BAS variants whose FID_k is no worse than the unrefined dances'.
 See mofusion/tasks/beats.py and benchmarks/README.md (stop 35).
 
-Usage: python benchmarks/beat_refine.py --ckpt PATH [--rate-weights 0.03,0.1,0.3] [--smooth-weights 0.3,1,3]
-       [--iters 400] [--k 4] [--synthetic-music clicks,band] [--out outputs/beat_refine.md]
+Usage: python benchmarks/beat_refine.py --ckpt PATH [--rate-weights 0.0003,0.001,0.003]
+       [--smooth-weights 0.003,0.01,0.03] [--margins 0.02,0.05,0.1] [--iters 400] [--k 4]
+       [--synthetic-music clicks,band] [--out outputs/beat_refine.md]
 """
 
 from __future__ import annotations
@@ -23,11 +24,16 @@ def _floats(s: str) -> list[float]:
     return [float(x) for x in s.split(",") if x.strip()]
 
 
+def _name(cfg) -> str:
+    return f"rate {cfg.rate_weight:g}, smooth {cfg.smooth_weight:g}, margin {cfg.margin:g}"
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--ckpt", required=True, help="a music-trained checkpoint")
-    ap.add_argument("--rate-weights", default="0.03,0.1,0.3")
-    ap.add_argument("--smooth-weights", default="0.3,1,3")
+    ap.add_argument("--rate-weights", default="0.0003,0.001,0.003")
+    ap.add_argument("--smooth-weights", default="0.003,0.01,0.03")
+    ap.add_argument("--margins", default="0.02,0.05,0.1")
     ap.add_argument("--iters", type=int, default=None, help="Adam steps (default: BeatRefineConfig's)")
     ap.add_argument("--k", type=int, default=4, help="samples per song")
     ap.add_argument("--seconds", type=float, default=8.0)
@@ -46,8 +52,8 @@ def main(argv=None) -> int:
 
     t0 = time.perf_counter()
     base = BeatRefineConfig() if args.iters is None else BeatRefineConfig(iters=args.iters)
-    grid = [replace(base, rate_weight=a, smooth_weight=b) for a in _floats(args.rate_weights)
-            for b in _floats(args.smooth_weights)]
+    grid = [replace(base, rate_weight=a, smooth_weight=b, margin=m) for a in _floats(args.rate_weights)
+            for b in _floats(args.smooth_weights) for m in _floats(args.margins)]
     sampler = mb.DanceSampler(args.ckpt, steps=args.steps)
     songs = [s for m in args.synthetic_music.split(",") if m.strip()
              for s in mb.synthetic_songs(mb.VAL_BPM, mb.VAL_OFFSETS, args.seconds, "validation", m.strip())]
@@ -65,7 +71,7 @@ def main(argv=None) -> int:
 
     rows = {"as sampled": scored(None)}
     for cfg in grid:
-        rows[f"rate {cfg.rate_weight:g}, smooth {cfg.smooth_weight:g}"] = scored(cfg)
+        rows[_name(cfg)] = scored(cfg)
         print(f"{len(rows) - 1}/{len(grid)} settings ({time.perf_counter() - t0:.0f} s)", flush=True)
     fid0 = rows["as sampled"]["fid_k"]
     ok = {name: r for name, r in list(rows.items())[1:] if r["fid_k"] <= fid0}
@@ -86,7 +92,7 @@ def main(argv=None) -> int:
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     atomic_write_text(out, table + "\n")
-    cfgs = {f"rate {c.rate_weight:g}, smooth {c.smooth_weight:g}": asdict(c) for c in grid}
+    cfgs = {_name(c): asdict(c) for c in grid}
     atomic_write_text(out.with_suffix(".json"), json.dumps(
         {"ckpt": args.ckpt, "songs": [s.name for s in songs], "rows": rows, "settings": cfgs, "chosen": chosen,
          "chosen_config": cfgs[chosen], "wall_s": time.perf_counter() - t0}, indent=1))

@@ -54,7 +54,8 @@ def main(argv=None) -> int:
                     help="the coarse signal of alternating control (the other one is the fine signal)")
     ap.add_argument("--beat-refine", action="store_true",
                     help="also rows with each dance beat-refined towards its song's tracked beats (mofusion.tasks.beats), "
-                         "the unconditioned model's too")
+                         "the unconditioned model's too, and the music-only and gamma rows of the mixing refined "
+                         "(the long-song join test is not refined)")
     ap.add_argument("--refine-iters", type=int, default=None, help="beat refinement's Adam steps (tests)")
     ap.add_argument("--boots", type=int, default=1000)
     ap.add_argument("--classifier-steps", type=int, default=None, help="evaluator training steps (tests)")
@@ -150,8 +151,7 @@ def main(argv=None) -> int:
             mb.synthetic_songs(mb.HELD_OUT_BPM, mb.HELD_OUT_OFFSETS, args.seconds, "synthetic", music_styles[0])
         test = mb.mixing_rows(sampler, recognizer, mb.mixing_prompts(contents, styles, 0)[:limit], test_songs, gammas,
                               seed=0, boots=args.boots, coarse=args.mix_coarse, refine=refine)
-        test["chosen_gamma"] = gamma
-        test["passes"] = mb.mixing_passes(test["rows"][f"gamma={gamma:g}"])
+        test["chosen_gamma"] = gamma  # judge_mixing below adds "passes" (and, refined, "refined_text_only_passes")
         results["mixing"] = {"validation": val, "test": test, "guidance": args.mix_guidance,
                              "prompt_ckpt": args.mix_ckpt, "music_expert": args.mix_music_ckpt}
         fine = "music" if args.mix_coarse == "text" else "text"
@@ -160,8 +160,7 @@ def main(argv=None) -> int:
         parts += [f"## Alternating control: {args.mix_coarse} coarse, {fine} fine{expert}{retimed}", "",
                   f"Validation ({len(val_songs)} synthetic songs at {', '.join(f'{b:g}' for b in mb.VAL_BPM)} bpm):", "",
                   mb.mixing_markdown(val), "", f"gamma = {gamma:g} chosen on validation. Test:", "",
-                  mb.mixing_markdown(test), "",
-                  f"At gamma = {gamma:g} the bars {'hold' if test['passes'] else 'do not all hold'}.", ""]
+                  mb.mixing_markdown(test), "", *mb.judge_mixing(test, gamma), ""]
     table = "\n".join(parts)
     print(table)
     out = Path(args.out)

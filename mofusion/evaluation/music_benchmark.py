@@ -506,7 +506,7 @@ def music_benchmark(ckpt, opts: MusicBenchmarkOptions, log: Callable[[str], None
                         m, rows[f"model w={w:g}{tag}, shuffled music"], key, opts.boots, opts.seed)
                     diffs[f"w={w:g}{tag} minus unconditioned{tag}, {key}"] = paired_song_difference(
                         m, rows[f"unconditioned (w=0){tag}"], key, opts.boots, opts.seed)
-                    if tag:  # the refinement's share: the refined model above the unrefined unconditioned model
+                    if tag:  # model and refinement together, against the unconditioned model as sampled
                         diffs[f"w={w:g}{tag} minus unconditioned, {key}"] = paired_song_difference(
                             m, rows["unconditioned (w=0)"], key, opts.boots, opts.seed)
         out[gname] = {"songs": [s.name for s in songs], "rows": summary, "diffs": diffs}
@@ -703,6 +703,22 @@ def mixing_passes(r: dict) -> bool:
     return (r["content_of_text_only"] >= 0.7 and all(r[f"bas_{v}_of_music_only"] >= 0.8 for v in ("kinematic", "music"))
             and all(r[f"minus_text_only_{v}"]["ci"][0] > 0 and r[f"matched_minus_shuffled_{v}"]["ci"][0] > 0
                     for v in ("kinematic", "music")))
+
+
+def judge_mixing(test: dict, gamma: float) -> list[str]:
+    """The bars at the chosen ``gamma`` on :func:`mixing_rows`' test results: sets ``test["passes"]`` and, where
+    the dances were beat-refined, ``test["refined_text_only_passes"]`` (the same bars for the refined text-only
+    dances, which no mixing made: if they pass too, the retiming passes them, not the mixing); the lines to
+    print."""
+    test["passes"] = mixing_passes(test["rows"][f"gamma={gamma:g}"])
+    lines = [f"At gamma = {gamma:g} the bars {'hold' if test['passes'] else 'do not all hold'}."]
+    refined = test["rows"].get(f"text only, {REFINED}")
+    if refined is not None:
+        test["refined_text_only_passes"] = mixing_passes(refined)
+        lines.append("The refined text-only dances meet the same bars: the retiming alone passes them, so this does "
+                     "not show the mixing at work." if test["refined_text_only_passes"] else
+                     "The refined text-only dances miss the same bars.")
+    return lines
 
 
 def choose_gamma(rows: dict, gammas: Sequence[float]) -> float:

@@ -4,21 +4,27 @@ The Beat Alignment Score reads a dance's kinematic beats, the local minima of it
 smoothed by a Gaussian (:func:`mofusion.metrics.dance.kinematic_beats`). The learned music conditioning
 puts them near the beats only in part (benchmarks/README.md, stops 26-34). This post-process moves them
 there the way an animator retimes keys: a monotonic time warp of each sample, output frame n showing the
-sample at time tau_n (frames, linear between frames), tau_0 = 0 and tau_{N-1} = N - 1, so the poses, the
-clip's length and its start and end are the sample's own; only the playback rate tau_{n+1} - tau_n varies.
-Slowing down at a beat and speeding up between beats makes a pause there. The warp's log-rates are found by
-Adam on a hinge on the smoothed speed's slope: between each two consecutive music beats it must rise over
-the first half of the interval and fall over the second, by a margin that is a share of the dance's mean
-speed. When every slope has its sign, the smoothed speed has one minimum at each beat (within a frame) and
-none between. Two penalties keep the retiming mild: the mean squared log-rate, and the mean squared change
-of the log-rate from frame to frame.
+sample at time tau_n (frames; Catmull-Rom between the sample's frames), tau_0 = 0 and tau_{N-1} = N - 1,
+so the clip's length and its first and last frames are the sample's, and every other frame is the sample
+interpolated at some time; only the playback rate tau_{n+1} - tau_n varies. Slowing down at a beat and
+speeding up between beats makes a pause there.
+
+The warp's log-rates are found by Adam on a hinge on the smoothed speed's slope (:func:`slope_signs`): between
+each two consecutive music beats it must rise over the first half of the interval and fall over the second,
+by a margin that is a share of the dance's mean speed; before the first beat it must fall into it and after
+the last rise out of it. Where every slope meets its sign, the smoothed speed has a minimum at each beat
+(within a frame) and no other, up to one free slope at each interval's peak. Two penalties keep the
+retiming mild: the squared log-rate and the squared change of the log-rate from frame to frame, each summed
+over the frames like the hinge over the slopes, so the balance does not depend on the clip's length. The
+fit blends FK positions and the output blends the features, so a sample whose objective ends no lower is
+returned as sampled.
 
 A first version moved the poses instead (Adam on the 6D rotations and the root with a prior on the FK
 positions, like :func:`mofusion.tasks.ik.refine`): its BAS was as high, but it raised the speed between
 beats with jitter, and FID_k grew a hundredfold (benchmarks/README.md, stop 35). A warp adds no pose.
 
 The speed is measured as the metric measures it: FK positions linearly resampled to 30 fps
-(:func:`upsample_matrix`, the benchmark's :func:`mofusion.evaluation.resample.upsample`), central
+(:func:`resample_taps`, the benchmark's :func:`mofusion.evaluation.resample.upsample`), central
 differences (``np.gradient``), a Gaussian of 5 frames at 30 fps (``scipy.ndimage.gaussian_filter1d``, mode
 ``reflect``, truncated at 4 sigma). **The objective is the metric's own definition of a kinematic beat**, so
 a refined dance's BAS measures the refinement as much as the model: the benchmark reports refined rows
@@ -43,18 +49,19 @@ from mofusion.skeleton.skeleton import Skeleton
 
 @dataclass(frozen=True)
 class BeatRefineConfig:
-    """``iters`` Adam steps of learning rate ``lr`` on the warp's log-rates; ``rate_weight`` times their mean
-    square and ``smooth_weight`` times the mean square of their change between frames; ``margin``: the
-    slope each half-interval must reach, as a share of the dance's mean speed per 0.1 s; the speed is
-    measured at ``fps`` (the metric's 30) and smoothed by a Gaussian of ``smooth_s`` seconds (the metric's 5
-    frames at 30 fps). The defaults were chosen on validation songs (``benchmarks/beat_refine.py``,
-    benchmarks/README.md, stop 35)."""
+    """``iters`` Adam steps of learning rate ``lr`` on the warp's log-rates; ``rate_weight`` times their
+    squares and ``smooth_weight`` times the squares of their change between frames, summed over the frames;
+    ``margin``: the slope each half-interval must reach, as a share of the dance's mean speed per 0.1 s; the
+    speed is measured at ``fps`` (the metric's 30) and smoothed by a Gaussian of ``smooth_s`` seconds (the
+    metric's 5 frames at 30 fps). ``rate_weight``, ``smooth_weight`` and ``margin`` were chosen on
+    validation songs (``benchmarks/beat_refine.py``, benchmarks/README.md, stop 35); ``iters`` and ``lr`` were
+    set while the method was developed on the shared songs, for convergence, and not swept."""
 
     iters: int = 400
     lr: float = 0.05
-    rate_weight: float = 0.1
-    smooth_weight: float = 0.3
-    margin: float = 0.05
+    rate_weight: float = 0.001
+    smooth_weight: float = 0.003
+    margin: float = 0.01
     fps: float = 30.0
     smooth_s: float = 5 / 30.0
 
@@ -79,18 +86,21 @@ class BeatRefinement:
     hinge_after: torch.Tensor
 
 
-def upsample_matrix(frames: int, fps_in: float, fps_out: float) -> torch.Tensor:
-    """(M, frames) float64: linear resampling along time, frames while inside the input's span (the
-    benchmark's :func:`mofusion.evaluation.resample.upsample` as a matrix)."""
+def resample_taps(frames: int, fps_in: float, fps_out: float) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """The two taps of linear resampling along time, frames while inside the input's span (the benchmark's
+    :func:`mofusion.evaluation.resample.upsample`): output frame m is ``(1 - a_m) x[i0_m] + a_m x[i1_m]``."""
     M = int(np.floor((frames - 1) / fps_in * fps_out + 1e-9)) + 1
     t = np.arange(M) * fps_in / fps_out
     i0 = np.clip(np.floor(t).astype(int), 0, frames - 1)
     i1 = np.clip(i0 + 1, 0, frames - 1)
-    a = t - i0
-    W = np.zeros((M, frames))
-    np.add.at(W, (np.arange(M), i0), 1 - a)
-    np.add.at(W, (np.arange(M), i1), a)
-    return torch.from_numpy(W)
+    return torch.from_numpy(i0), torch.from_numpy(i1), torch.from_numpy(t - i0)
+
+
+def resample(x: torch.Tensor, taps: tuple[torch.Tensor, torch.Tensor, torch.Tensor]) -> torch.Tensor:
+    """(B, N, ...) -> (B, M, ...) through :func:`resample_taps` (two gathers: a whole song stays cheap)."""
+    i0, i1, a = taps
+    a = a.to(x.dtype).reshape(1, -1, *([1] * (x.dim() - 2)))
+    return x[:, i0] * (1 - a) + x[:, i1] * a
 
 
 def gaussian_smooth(v: torch.Tensor, sigma: float) -> torch.Tensor:
@@ -124,18 +134,26 @@ def mean_joint_speed(P: torch.Tensor) -> torch.Tensor:
 
 def slope_signs(beats: np.ndarray, frames: int, fps: float) -> torch.Tensor:
     """(frames - 1,) float: +1 where the speed between frames n and n + 1 should rise (the first half of an
-    interval between consecutive ``beats`` (s)), -1 where it should fall (the second half), 0 elsewhere:
-    within half a frame of an interval's middle, and before the first beat or after the last."""
+    interval between consecutive ``beats`` (s)), -1 where it should fall (the second half), 0 where the
+    slope sits within half a frame of an interval's middle (at most one slope an interval, at its peak).
+    The first beat's interval is also mirrored before it and the last one's after it, their halves at the
+    beat only, so the speed falls into the first beat and rises out of the last; fewer than two beats give
+    no sign."""
     s = np.zeros(max(frames - 1, 0))
     f = np.sort(np.asarray(beats, dtype=np.float64)) * fps
-    for a, b in zip(f[:-1], f[1:]):
+    if len(f) < 2:
+        return torch.from_numpy(s)
+    f = np.concatenate([[2 * f[0] - f[1]], f, [2 * f[-1] - f[-2]]])
+    last = len(f) - 2
+    for k, (a, b) in enumerate(zip(f[:-1], f[1:])):
         mid = 0.5 * (a + b)
         lo, hi = max(int(np.ceil(a - 0.5)), 0), min(int(np.floor(b - 0.5)), frames - 2)
         for n in range(lo, hi + 1):
             c = n + 0.5  # the slope sits between frames n and n + 1
-            if a <= c < mid - 0.5:
+            # the mirrored intervals sign only their half at the real beat: no pause at a beat that is not there
+            if a <= c <= mid - 0.5 and k != 0:
                 s[n] = 1.0
-            elif mid + 0.5 < c <= b:
+            elif mid + 0.5 <= c <= b and k != last:
                 s[n] = -1.0
     return torch.from_numpy(s)
 
@@ -147,9 +165,10 @@ def _positions(rot6: torch.Tensor, root: torch.Tensor, offsets: torch.Tensor, pa
     return forward_kinematics(sixd_to_matrix(rot6), trans, parents)[1]
 
 
-def _hinge(P: torch.Tensor, W: torch.Tensor, S: torch.Tensor, cfg: BeatRefineConfig) -> torch.Tensor:
-    """(B,) the slope hinge of positions P (B, N, J, 3) at the analysis rate, in units of the mean speed."""
-    speed = gaussian_smooth(mean_joint_speed(torch.einsum("ml,bljc->bmjc", W, P)), cfg.smooth_s * cfg.fps)
+def _hinge(P: torch.Tensor, taps, S: torch.Tensor, cfg: BeatRefineConfig) -> torch.Tensor:
+    """(B,) the slope hinge of positions P (B, N, J, 3) at the analysis rate, summed over the slopes, in units
+    of the mean speed."""
+    speed = gaussian_smooth(mean_joint_speed(resample(P, taps)), cfg.smooth_s * cfg.fps)
     scale = speed.mean(1, keepdim=True).detach().clamp_min(1e-6)
     margin = cfg.margin * scale / (0.1 * cfg.fps)  # a share of the mean speed over 0.1 s
     slope = speed[:, 1:] - speed[:, :-1]
@@ -163,6 +182,8 @@ def warp_time(log_rate: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     rate = torch.softmax(log_rate, 1) * n
     # the last frame is n exactly, with no gradient: a cumulative sum rounds to either side of it, and the
     # clamp to the clip would pass or stop its gradient by that rounding
+    if n == 0:  # a one-frame clip: its only frame
+        return log_rate.new_zeros(log_rate.shape[0], 1), rate
     ends = (torch.zeros_like(rate[:, :1]), torch.cumsum(rate, 1)[:, :-1], torch.full_like(rate[:, :1], float(n)))
     return torch.cat(ends, 1), rate
 
@@ -201,10 +222,10 @@ def beat_refine(features: torch.Tensor, skeleton: Skeleton, fps: float, beats: S
     offsets = torch.as_tensor(skeleton.offsets * skeleton.unit, dtype=torch.float64)
     P0 = _positions(x[..., spec.rotations].reshape(B, N, J, 6), x[..., spec.root_position], offsets,
                     skeleton.parents)
-    W = upsample_matrix(N, fps, cfg.fps)
-    S = torch.stack([slope_signs(b, W.shape[0], cfg.fps) for b in beats])
+    taps = resample_taps(N, fps, cfg.fps)
+    S = torch.stack([slope_signs(b, len(taps[0]), cfg.fps) for b in beats])
     with torch.no_grad():
-        before = _hinge(P0, W, S, cfg)
+        before = _hinge(P0, taps, S, cfg)
     u = torch.zeros(B, max(N - 1, 0), dtype=torch.float64)
     active = (S != 0).any(1) & (cfg.iters > 0 and N > 2)  # the samples that are retimed
     if bool(active.any()):
@@ -214,20 +235,31 @@ def beat_refine(features: torch.Tensor, skeleton: Skeleton, fps: float, beats: S
             for _ in range(cfg.iters):
                 tau, rate = warp_time(u)
                 lr_ = rate.log()
-                # a sum over samples: each sample's gradient is its own (Adam is elementwise)
-                loss = (_hinge(warp(P0, tau), W, S, cfg) + cfg.rate_weight * (lr_ ** 2).mean(1)
-                        + cfg.smooth_weight * ((lr_[:, 1:] - lr_[:, :-1]) ** 2).mean(1)).sum()
+                # every term a sum of local terms, so each log-rate meets the same balance whatever the clip's
+                # length; and a sum over samples: each sample's gradient is its own (Adam is elementwise)
+                loss = (_hinge(warp(P0, tau), taps, S, cfg) + cfg.rate_weight * (lr_ ** 2).sum(1)
+                        + cfg.smooth_weight * ((lr_[:, 1:] - lr_[:, :-1]) ** 2).sum(1)).sum()
                 opt.zero_grad()
                 loss.backward()
                 opt.step()
-        u = torch.where(active[:, None], u.detach(), torch.zeros_like(u))  # no two beats: as sampled
-    with torch.no_grad():
-        tau, rate = warp_time(u)
+        u = u.detach()
+
+    def apply(u, active):
+        tau, rate = warp_time(torch.where(active[:, None], u, torch.zeros_like(u)))
         y = warp(x, tau)  # the features between frames, the 6D rotations re-orthonormalised by decode
-        out = torch.stack([encode(decode(y[b], skeleton, fps)) if active[b] else x[b]
-                           for b in range(B)]).to(torch.float64)
+        out = torch.stack([encode(decode(y[b], skeleton, fps)).to(torch.float64) if active[b] else x[b]
+                           for b in range(B)])
         P = _positions(out[..., spec.rotations].reshape(B, N, J, 6), out[..., spec.root_position], offsets,
                        skeleton.parents)
-        after = _hinge(P, W, S, cfg)
+        return out, tau, rate, P
+
+    with torch.no_grad():
+        out, tau, rate, P = apply(u, active)
+        after = _hinge(P, taps, S, cfg)
+        # the fit blends FK positions, the output the features: a sample that ends no better is kept as sampled
+        worse = active & (after > before)
+        if bool(worse.any()):
+            out, tau, rate, P = apply(u, active & ~worse)
+            after = torch.where(worse, before, after)
         disp = (P - P0).norm(dim=-1).mean((1, 2))
     return BeatRefinement(out.to(features.dtype).to(features.device), tau, rate, disp, before, after)

@@ -231,7 +231,8 @@ def test_mixing_rows_bookkeeping_and_the_bars(tiny_music_ckpt):
     assert all(ref["rows"]["text only"][k] == res["rows"]["text only"][k] for k in own)
     assert ref["beat_refine"]["iters"] == 3 and res["beat_refine"] is None
     moved = sampler.displacements[before:]
-    assert len(moved) == 3 * 4 and all(m > 0 for m in moved)  # three refined rows of 4 pairs, each retimed
+    # three refined rows of 4 pairs; after 3 Adam steps some are retimed (the others ended no better: as sampled)
+    assert len(moved) == 3 * 4 and any(m > 0 for m in moved)
     rows = {"gamma=1": {**r, "content_of_text_only": 0.9, "bas_kinematic_of_music_only": 0.85,
                         "bas_music_of_music_only": 0.9},
             "gamma=2": {**r, "content_of_text_only": 0.6, "bas_kinematic_of_music_only": 1.0,
@@ -240,17 +241,28 @@ def test_mixing_rows_bookkeeping_and_the_bars(tiny_music_ckpt):
     good = {**rows["gamma=1"], **{f"{k}_{v}": {"diff": 0.1, "ci": [0.05, 0.2]}
                                   for k in ("minus_text_only", "matched_minus_shuffled") for v in ("kinematic", "music")}}
     assert mb.mixing_passes(good) and not mb.mixing_passes(rows["gamma=2"])
+    test = {"rows": {"gamma=1": good, "gamma=2": rows["gamma=2"]}}
+    assert mb.judge_mixing(test, 1.0) == ["At gamma = 1 the bars hold."] and test["passes"]
+    assert "refined_text_only_passes" not in test
+    test["rows"]["text only, beat-refined"] = good  # refined text-only dances that pass as well
+    lines = mb.judge_mixing(test, 1.0)
+    assert test["refined_text_only_passes"] and "the retiming alone passes them" in lines[1]
+    test["rows"]["text only, beat-refined"] = rows["gamma=2"]
+    assert mb.judge_mixing(test, 2.0) == ["At gamma = 2 the bars do not all hold.",
+                                          "The refined text-only dances miss the same bars."]
+    assert not test["passes"] and not test["refined_text_only_passes"]
 
 
 def test_the_beat_refinement_sweep_command_chooses_on_validation_songs(tmp_path, tiny_music_ckpt):
     from benchmarks.beat_refine import main
 
     out = tmp_path / "br.md"
-    assert main(["--ckpt", str(tiny_music_ckpt), "--rate-weights", "0.1", "--smooth-weights", "0.3,3", "--iters", "2",
+    assert main(["--ckpt", str(tiny_music_ckpt), "--rate-weights", "0.001", "--smooth-weights", "0.003,0.03",
+                 "--margins", "0.05", "--iters", "2",
                  "--k", "1", "--seconds", "3", "--steps", "2", "--reference", "3", "--synthetic-music", "clicks",
                  "--out", str(out)]) == 0
     res = json.loads(out.with_suffix(".json").read_text())
-    assert list(res["rows"]) == ["as sampled", "rate 0.1, smooth 0.3", "rate 0.1, smooth 3"]
+    assert list(res["rows"]) == ["as sampled", "rate 0.001, smooth 0.003, margin 0.05", "rate 0.001, smooth 0.03, margin 0.05"]
     assert res["songs"] == [s.name for s in mb.synthetic_songs(mb.VAL_BPM, mb.VAL_OFFSETS, 3.0, "validation")]
     assert res["chosen"] in res["settings"] and res["chosen_config"]["iters"] == 2
     fid0 = res["rows"]["as sampled"]["fid_k"]

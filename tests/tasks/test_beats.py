@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 import torch
 
-from mofusion.tasks.beats import (BeatRefineConfig, beat_refine, gaussian_smooth, mean_joint_speed, slope_signs,
-                                  upsample_matrix, warp, warp_time)
+from mofusion.tasks.beats import (BeatRefineConfig, beat_refine, gaussian_smooth, mean_joint_speed, resample,
+                                  resample_taps, slope_signs, warp, warp_time)
 
 
 @pytest.mark.parametrize("M,sigma", [(40, 5.0), (12, 2.08), (5, 2.0), (30, 0.7)])
@@ -26,17 +26,23 @@ def test_the_speed_is_numpys_gradient_and_the_upsampling_the_benchmarks():
     P = np.random.default_rng(0).normal(size=(2, 17, 4, 3))
     want = np.linalg.norm(np.gradient(P, axis=1), axis=-1).mean(-1)
     assert np.allclose(mean_joint_speed(torch.from_numpy(P)).numpy(), want, atol=1e-9)
-    W = upsample_matrix(17, 12.5, 30.0)
-    assert np.allclose(np.einsum("ml,ljc->mjc", W.numpy(), P[0]), upsample(P[0], 12.5, 30.0), atol=1e-12)
+    up = resample(torch.from_numpy(P), resample_taps(17, 12.5, 30.0)).numpy()
+    assert all(np.allclose(up[b], upsample(P[b], 12.5, 30.0), atol=1e-12) for b in range(2))
 
 
 def test_slope_signs_by_hand():
-    # beats at 0 and 1 s at 10 fps: slopes sit at frames n + 0.5; rising below 4.5, falling above 5.5
-    assert slope_signs(np.array([0.0, 1.0]), 11, 10.0).tolist() == [1, 1, 1, 1, 0, 0, -1, -1, -1, -1]
-    # a beat at 0.25 s alone, and frames before the first beat and after the last: no sign
-    assert slope_signs(np.array([0.25]), 11, 10.0).abs().sum() == 0
-    s = slope_signs(np.array([0.2, 0.6]), 11, 10.0)  # interval 2..6, middle 4
-    assert s.tolist() == [0, 0, 1, 0, 0, -1, 0, 0, 0, 0]
+    # beats at 0 and 1 s at 10 fps: slopes sit at frames n + 0.5; rising up to the middle's half frame, falling
+    # from it, so the peak is frame 5; after the last beat its interval is mirrored: rising out of it
+    assert slope_signs(np.array([0.0, 1.0]), 12, 10.0).tolist() == [1, 1, 1, 1, 1, -1, -1, -1, -1, -1, 1]
+    # one beat, or none: no sign
+    assert slope_signs(np.array([0.25]), 11, 10.0).abs().sum() == 0 and slope_signs(np.zeros(0), 11, 10.0).abs().sum() == 0
+    # interval 2..6 (middle 4, on a frame), mirrored to -2..2 before and 6..10 after, their halves at the beats
+    s = slope_signs(np.array([0.2, 0.6]), 11, 10.0)
+    assert s.tolist() == [-1, -1, 1, 1, -1, -1, 1, 1, 0, 0]
+    # interval 2..5 (middle 3.5, between frames): the slope at 3.5 is free
+    assert slope_signs(np.array([0.2, 0.5]), 8, 10.0).tolist() == [0, -1, 1, 0, -1, 1, 0]
+    # beats past the clip's end only sign the slopes inside it
+    assert slope_signs(np.array([0.2, 0.6, 5.0]), 5, 10.0).tolist() == [-1, -1, 1, 1]
 
 
 def test_the_warp_is_the_identity_at_zero_exact_on_frames_and_smooth_across_them():
@@ -119,3 +125,36 @@ def test_without_two_beats_or_steps_the_sample_is_unchanged_and_bad_input_is_nam
         beat_refine(x[..., :-3], skel, 12.5, [beats, beats])
     with pytest.raises(ValueError, match="lr and fps > 0"):
         BeatRefineConfig(lr=0.0)
+
+
+def test_clips_of_one_and_two_frames_and_beats_past_the_end():
+    from mofusion.skeleton import canonical_skeleton
+
+    x, beats = _dances(1, seconds=3.0)
+    skel = canonical_skeleton()
+    for n in (1, 2, 3):
+        r = beat_refine(x[:, :n], skel, 12.5, [beats])
+        assert r.time.shape == (1, n) and r.rate.shape == (1, n - 1) and r.features.shape == x[:, :n].shape
+        assert float(r.time[0, -1]) == n - 1
+        if n < 3:
+            assert torch.equal(r.features, x[:, :n])  # nothing to retime
+    late = beat_refine(x, skel, 12.5, [np.array([0.6, 1.2, 9.0, 9.6])])  # two beats inside, two past the end
+    assert late.time.shape == (1, x.shape[1]) and float(late.hinge_after[0]) <= float(late.hinge_before[0])
+    assert not torch.equal(late.features, x)
+
+
+def test_the_objective_never_ends_higher_a_sample_that_would_is_kept_as_sampled():
+    from mofusion.skeleton import canonical_skeleton
+
+    x, beats = _dances(3, seconds=3.0)
+    skel = canonical_skeleton()
+    kept = 0
+    for cfg in (BeatRefineConfig(iters=1, lr=0.5), BeatRefineConfig(iters=3, lr=2.0), BeatRefineConfig(iters=20)):
+        r = beat_refine(x, skel, 12.5, [beats] * 3, cfg)
+        assert bool((r.hinge_after <= r.hinge_before).all())
+        for b in range(3):
+            if float(r.displacement[b]) == 0:  # kept: exactly the sample, at its own times
+                kept += 1
+                assert torch.equal(r.features[b], x[b]) and torch.equal(r.rate[b], torch.ones_like(r.rate[b]))
+                assert float(r.hinge_after[b]) == float(r.hinge_before[b])
+    assert kept > 0  # the big steps overshoot somewhere
