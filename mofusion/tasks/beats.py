@@ -74,16 +74,20 @@ class BeatRefineConfig:
 @dataclass
 class BeatRefinement:
     """The retimed features (B, N, D) (every slice re-encoded from the retimed motion); ``time`` (B, N): the
-    sample's time (frames) each output frame shows; ``rate`` (B, N - 1): the playback rate between output
-    frames (1: as sampled); each sample's mean FK joint displacement from the sample (B,) metres; the hinge
-    objective before and after (B,)."""
+    sample's time (frames) each output frame shows (:attr:`rate` its steps, 1 where as sampled); each
+    sample's mean FK joint displacement from the sample (B,) metres; the hinge objective before and after
+    (B,)."""
 
     features: torch.Tensor
     time: torch.Tensor
-    rate: torch.Tensor
     displacement: torch.Tensor
     hinge_before: torch.Tensor
     hinge_after: torch.Tensor
+
+    @property
+    def rate(self) -> torch.Tensor:
+        """(B, N - 1) the playback rate between output frames: the step of :attr:`time`."""
+        return torch.diff(self.time, dim=1)
 
 
 def resample_taps(frames: int, fps_in: float, fps_out: float) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -144,17 +148,15 @@ def slope_signs(beats: np.ndarray, frames: int, fps: float) -> torch.Tensor:
     if len(f) < 2:
         return torch.from_numpy(s)
     f = np.concatenate([[2 * f[0] - f[1]], f, [2 * f[-1] - f[-2]]])
-    last = len(f) - 2
-    for k, (a, b) in enumerate(zip(f[:-1], f[1:])):
-        mid = 0.5 * (a + b)
-        lo, hi = max(int(np.ceil(a - 0.5)), 0), min(int(np.floor(b - 0.5)), frames - 2)
-        for n in range(lo, hi + 1):
-            c = n + 0.5  # the slope sits between frames n and n + 1
-            # the mirrored intervals sign only their half at the real beat: no pause at a beat that is not there
-            if a <= c <= mid - 0.5 and k != 0:
-                s[n] = 1.0
-            elif mid + 0.5 <= c <= b and k != last:
-                s[n] = -1.0
+    c = np.arange(len(s)) + 0.5  # the slope between frames n and n + 1 sits at n + 0.5
+    k = np.searchsorted(f, c, side="right") - 1  # its interval: f[k] <= c < f[k + 1]
+    inside = (k >= 0) & (k <= len(f) - 2)
+    k = np.clip(k, 0, len(f) - 2)
+    mid = 0.5 * (f[k] + f[k + 1])
+    # the mirrored intervals (the first and the last) sign only their half at the real beat: no pause at a
+    # beat that is not there
+    s[inside & (c <= mid - 0.5) & (k != 0)] = 1.0
+    s[inside & (c >= mid + 0.5) & (k != len(f) - 2)] = -1.0
     return torch.from_numpy(s)
 
 
@@ -245,21 +247,21 @@ def beat_refine(features: torch.Tensor, skeleton: Skeleton, fps: float, beats: S
         u = u.detach()
 
     def apply(u, active):
-        tau, rate = warp_time(torch.where(active[:, None], u, torch.zeros_like(u)))
+        tau, _ = warp_time(torch.where(active[:, None], u, torch.zeros_like(u)))
         y = warp(x, tau)  # the features between frames, the 6D rotations re-orthonormalised by decode
         out = torch.stack([encode(decode(y[b], skeleton, fps)).to(torch.float64) if active[b] else x[b]
                            for b in range(B)])
         P = _positions(out[..., spec.rotations].reshape(B, N, J, 6), out[..., spec.root_position], offsets,
                        skeleton.parents)
-        return out, tau, rate, P
+        return out, tau, P
 
     with torch.no_grad():
-        out, tau, rate, P = apply(u, active)
+        out, tau, P = apply(u, active)
         after = _hinge(P, taps, S, cfg)
         # the fit blends FK positions, the output the features: a sample that ends no better is kept as sampled
         worse = active & (after > before)
         if bool(worse.any()):
-            out, tau, rate, P = apply(u, active & ~worse)
+            out, tau, P = apply(u, active & ~worse)
             after = torch.where(worse, before, after)
         disp = (P - P0).norm(dim=-1).mean((1, 2))
-    return BeatRefinement(out.to(features.dtype).to(features.device), tau, rate, disp, before, after)
+    return BeatRefinement(out.to(features.dtype).to(features.device), tau, disp, before, after)
