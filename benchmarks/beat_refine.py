@@ -60,19 +60,16 @@ def main(argv=None) -> int:
     tracked = [s.tracked_beats() for s in songs]
     reference = mb.reference_dances(args.reference, args.seconds, sampler.fps)
 
-    def scored(cfg):
-        start = len(sampler.displacements)
-        dances = sampler.generate(songs, args.k, 0, refine=cfg)
+    # one sampling, every setting refining the same dances
+    variants, moved = sampler.generate_variants(songs, args.k, 0, (None, *grid))
+    rows = {}
+    for cfg, dances, disp in zip((None, *grid), variants, moved):
         r = mb.summarize_dances(mb.score_dances(dances, tracked), reference, boots=200)
         r = {k: v for k, v in r.items() if isinstance(v, float)}
         if cfg is not None:
-            r["displacement_cm"] = 100 * float(np.mean(sampler.displacements[start:]))
-        return r
-
-    rows = {"as sampled": scored(None)}
-    for cfg in grid:
-        rows[_name(cfg)] = scored(cfg)
-        print(f"{len(rows) - 1}/{len(grid)} settings ({time.perf_counter() - t0:.0f} s)", flush=True)
+            r["displacement_cm"] = 100 * float(np.mean(disp))
+        rows["as sampled" if cfg is None else _name(cfg)] = r
+    print(f"{len(grid)} settings ({time.perf_counter() - t0:.0f} s)", flush=True)
     fid0 = rows["as sampled"]["fid_k"]
     ok = {name: r for name, r in list(rows.items())[1:] if r["fid_k"] <= fid0}
     pool = ok or dict(list(rows.items())[1:])

@@ -266,25 +266,40 @@ class DanceSampler:
         coarse signal and the other one the fine signal. ``refine``: each dance beat-refined towards its
         song's tracked beats (:func:`~mofusion.tasks.beats.beat_refine`; each sample's displacement is
         appended to :attr:`displacements`, metres), whatever conditioned it."""
+        return self.generate_variants(songs, k, seed, (refine,), use_music, text, gamma, guidance, coarse)[0][0]
+
+    def generate_variants(self, songs: Sequence[Song], k: int, seed: int,
+                          refines: Sequence[BeatRefineConfig | None], use_music: bool = True,
+                          text: Sequence[str] | None = None, gamma: float | None = None,
+                          guidance: float | None = None, coarse: str = "text"):
+        """:meth:`generate`'s dances once per entry of ``refines`` (None: as sampled), all from one sampling:
+        (dances per entry, each sample's displacement (m) per entry, in song order; empty for None). The
+        refined entries' displacements are also appended to :attr:`displacements`."""
         if gamma is not None and text is None:
             raise ValueError("alternating control needs a text prompt per song")
         if gamma is not None and coarse not in MIX_COARSE:
             raise ValueError(f"coarse={coarse!r}; valid: {', '.join(MIX_COARSE)}")
         g = torch.Generator().manual_seed(int(seed))
         frames = [s.features(self.fps).shape[0] for s in songs]
-        out: list[list[np.ndarray] | None] = [None] * len(songs)
+        out: list[list] = [[None] * len(songs) for _ in refines]
+        moved: list[list] = [[None] * len(songs) for _ in refines]
         for group, n in enumerate(sorted(set(frames))):
             idx = [i for i, f in enumerate(frames) if f == n]
             # each group its own alternation draws (the first keeps ``seed``: one length is as before)
-            part = self._generate([songs[i] for i in idx], k, seed + group, g, use_music,
-                                  None if text is None else [text[i] for i in idx], gamma, guidance, coarse, refine)
-            for i, dances in zip(idx, part):
-                out[i] = dances
-        return out  # type: ignore[return-value]
+            parts = self._generate([songs[i] for i in idx], k, seed + group, g, use_music,
+                                   None if text is None else [text[i] for i in idx], gamma, guidance, coarse, refines)
+            for v, (part, disp) in enumerate(parts):
+                for j, i in enumerate(idx):
+                    out[v][i], moved[v][i] = part[j], disp[j * k:(j + 1) * k]
+        disps = [[d for song in m for d in song] if r is not None else [] for r, m in zip(refines, moved)]
+        for d in disps:
+            self.displacements += d
+        return out, disps
 
     def _generate(self, songs, k, seed, g, use_music, text, gamma, guidance, coarse,
-                  refine=None) -> list[list[np.ndarray]]:
-        """:meth:`generate` for songs of one length; ``seed`` seeds the alternation draws, ``g`` the noise."""
+                  refines) -> list[tuple[list[list[np.ndarray]], list[float]]]:
+        """:meth:`generate_variants` for songs of one length, each entry (dances, displacements); ``seed`` seeds
+        the alternation draws, ``g`` the noise."""
         from mofusion.motion.features import decode
 
         F, M, n = self._music(songs, k)
@@ -311,14 +326,17 @@ class DanceSampler:
         with torch.autocast("cpu", dtype=torch.bfloat16, enabled=self.bf16):
             x = module.sample(len(songs) * k, n, steps=self.steps, generator=g, **kw)
         skel = module.skeleton
-        if refine is not None:
-            from mofusion.tasks.beats import beat_refine
+        outs = []
+        for refine in refines:
+            y, disp = x, [0.0] * x.shape[0]
+            if refine is not None:
+                from mofusion.tasks.beats import beat_refine
 
-            r = beat_refine(x.float(), skel, self.fps, [s.tracked_beats() for s in songs for _ in range(k)], refine)
-            x = r.features
-            self.displacements += [float(d) for d in r.displacement]
-        flat = [upsample(decode(xi.double(), skel, self.fps).positions().numpy(), self.fps, FPS) for xi in x.float()]
-        return [flat[i * k:(i + 1) * k] for i in range(len(songs))]
+                r = beat_refine(x.float(), skel, self.fps, [s.tracked_beats() for s in songs for _ in range(k)], refine)
+                y, disp = r.features, [float(d) for d in r.displacement]
+            flat = [upsample(decode(yi.double(), skel, self.fps).positions().numpy(), self.fps, FPS) for yi in y.float()]
+            outs.append(([flat[i * k:(i + 1) * k] for i in range(len(songs))], disp))
+        return outs
 
 
 # --------------------------------------------------------------------------------------------- scoring
@@ -476,26 +494,24 @@ def music_benchmark(ckpt, opts: MusicBenchmarkOptions, log: Callable[[str], None
         rows: dict[str, DanceScores] = {}
         if songs[0].true_beats is not None:  # synthetic songs have the generator's dances as ground truth
             rows["ground truth"] = score_dances(ground_truth(songs, opts.k, sampler.fps), beats)
-        rows["unconditioned (w=0)"] = score_dances(sampler.generate(songs, opts.k, opts.seed, use_music=False), beats)
         refine, moved = opts.beat_refine, {}
 
-        def refined(name: str, shuffle: bool = False, **kw) -> None:
-            # the same seed gives the same samples as the unrefined row's, then refined to their own songs
-            start = len(sampler.displacements)
-            samples = sampler.generate(songs, opts.k, opts.seed, refine=refine, **kw)
-            rows[f"{name}, {REFINED}"] = score_dances(samples, beats)
-            if shuffle:
-                rows[f"{name}, {REFINED}, shuffled music"] = score_dances(samples, beats, shuffled(len(songs)))
-            moved[f"{name}, {REFINED}"] = 100 * float(np.mean(sampler.displacements[start:]))
+        def sampled(name: str, shuffle: bool = False, **kw) -> None:
+            # the row's dances, and with ``refine`` the same dances refined to their own songs (one sampling)
+            if refine is None:
+                variants = [("", sampler.generate(songs, opts.k, opts.seed, **kw))]
+            else:
+                (plain, ref), (_, disp) = sampler.generate_variants(songs, opts.k, opts.seed, (None, refine), **kw)
+                variants = [("", plain), (f", {REFINED}", ref)]
+                moved[f"{name}, {REFINED}"] = 100 * float(np.mean(disp))
+            for tag, dances in variants:
+                rows[f"{name}{tag}"] = score_dances(dances, beats)
+                if shuffle:
+                    rows[f"{name}{tag}, shuffled music"] = score_dances(dances, beats, shuffled(len(songs)))
 
-        if refine is not None:
-            refined("unconditioned (w=0)", use_music=False)
+        sampled("unconditioned (w=0)", use_music=False)
         for w in opts.guidance:
-            samples = sampler.generate(songs, opts.k, opts.seed, guidance=w)
-            rows[f"model w={w:g}"] = score_dances(samples, beats)
-            rows[f"model w={w:g}, shuffled music"] = score_dances(samples, beats, shuffled(len(songs)))
-            if refine is not None:
-                refined(f"model w={w:g}", shuffle=True, guidance=w)
+            sampled(f"model w={w:g}", shuffle=True, guidance=w)
         summary = {name: summarize_dances(s, reference, opts.boots, opts.seed) for name, s in rows.items()}
         diffs = {}
         for w in opts.guidance:
@@ -668,13 +684,18 @@ def mixing_rows(sampler: DanceSampler, recognizer, prompts: list[tuple[str, str]
     pair_songs = [songs[j] for _, j in pairs]
     texts = [prompts[p][0] for p, _ in pairs]
 
-    def run(**kw) -> MixScores:
-        flat = [g[0] for g in sampler.generate(pair_songs, 1, seed, **kw)]
-        return _score_mix(flat, pairs, prompts, songs, recognizer, max_seconds)
+    def score(dances) -> MixScores:
+        return _score_mix([g[0] for g in dances], pairs, prompts, songs, recognizer, max_seconds)
 
-    scores = {"text only": run(text=texts, use_music=False), "music only": run(refine=refine)}
-    if refine is not None:
-        scores[f"text only, {REFINED}"] = run(text=texts, use_music=False, refine=refine)
+    def run(**kw) -> MixScores:
+        return score(sampler.generate(pair_songs, 1, seed, **kw))
+
+    if refine is None:
+        scores = {"text only": run(text=texts, use_music=False)}
+    else:  # the text-only dances as sampled (the bars' reference) and refined, from one sampling
+        (plain, ref), _ = sampler.generate_variants(pair_songs, 1, seed, (None, refine), text=texts, use_music=False)
+        scores = {"text only": score(plain), f"text only, {REFINED}": score(ref)}
+    scores["music only"] = run(refine=refine)
     for g in gammas:
         scores[f"gamma={g:g}"] = run(text=texts, gamma=g, coarse=coarse, refine=refine)
     rows = {}

@@ -223,6 +223,13 @@ def test_mixing_rows_bookkeeping_and_the_bars(tiny_music_ckpt):
     # more shows the retiming alone on the text-only dances
     from mofusion.tasks.beats import BeatRefineConfig
 
+    # one sampling, several variants: each equals its own generate call, the displacements in song order
+    cfg = BeatRefineConfig(iters=3)
+    two = mb.synthetic_songs((80.0,), (0.05,), 3.0, "t") + mb.synthetic_songs((150.0,), (0.05,), 2.0, "t")
+    (plain, refined), (none, disp) = sampler.generate_variants(two, 2, 0, (None, cfg))
+    for a, b in ((plain, sampler.generate(two, 2, 0)), (refined, sampler.generate(two, 2, 0, refine=cfg))):
+        assert all(np.array_equal(x, y) for ga, gb in zip(a, b) for x, y in zip(ga, gb))
+    assert none == [] and len(disp) == 4 and sampler.displacements[-4:] == disp  # the last generate's, the same
     before = len(sampler.displacements)
     ref = mb.mixing_rows(sampler, _FirstContent("walk"), prompts, songs, [1.0], boots=20,
                          refine=BeatRefineConfig(iters=3))
