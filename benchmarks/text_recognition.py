@@ -9,6 +9,7 @@ mofusion/evaluation/text_benchmark.py and benchmarks/README.md.
 
 Usage: python benchmarks/text_recognition.py --split bandai|bandai_compositional --ckpt [LABEL=]PATH ...
        [--k 10] [--steps 20] [--guidance 1,2.5,5] [--loggers csv] [--out outputs/text_recognition_SPLIT.md]
+       [--wise-prior PRIOR --alphas 0.25,0.5,0.75]   (each checkpoint also merged with its prior, WiSE-FT)
 """
 
 from __future__ import annotations
@@ -39,6 +40,10 @@ def main(argv=None) -> int:
                     help="the steps --contrast applies at, LO-HI fractions of T (LO T < t <= HI T), comma-separated "
                     "and swept with the scales: 0.5-1 the noisier half of the chain, 0-0.5 the cleaner half")
     ap.add_argument("--style-contrast-span", default="0-1", help="the same for --style-contrast")
+    ap.add_argument("--wise-prior", default=None,
+                    help="a prior checkpoint: each --ckpt is also scored merged with it, (1 - a) prior + a ckpt for "
+                    "each a of --alphas (WiSE-FT; mofusion merge), the merges written beside --out")
+    ap.add_argument("--alphas", default="0.25,0.5,0.75", help="the fine-tuning's weights in the --wise-prior merges")
     ap.add_argument("--boots", type=int, default=200)
     ap.add_argument("--cache-dir", default=None, help="prepared-corpus cache")
     ap.add_argument("--classifier-cache", default=None)
@@ -61,6 +66,25 @@ def main(argv=None) -> int:
         if not Path(path).is_file():
             raise SystemExit(f"--ckpt {spec}: no checkpoint file {path}")
         ckpts[label] = path
+    if args.wise_prior:
+        from mofusion.errors import ConfigError
+        from mofusion.stages.merge import merge_checkpoints
+
+        try:
+            alphas = [float(x) for x in args.alphas.split(",") if x.strip()]
+        except ValueError:
+            raise SystemExit(f"--alphas {args.alphas}: comma-separated numbers in [0, 1]") from None
+        if not alphas or any(not 0 <= a <= 1 for a in alphas):
+            raise SystemExit(f"--alphas {args.alphas}: comma-separated numbers in [0, 1]")
+        merged_dir = Path(args.out or f"outputs/text_recognition_{args.split}.md").parent / "merged"
+        for label, path in list(ckpts.items()):
+            for a in alphas:
+                dest = merged_dir / f"{label}_wise{a:g}.ckpt"
+                try:
+                    print(merge_checkpoints([args.wise_prior, path], dest, [1 - a, a]).summary())
+                except ConfigError as e:
+                    raise SystemExit(f"--wise-prior: {e}") from None
+                ckpts[f"{label} a={a:g}"] = str(dest)
     try:
         guidance = [float(x) for x in args.guidance.split(",") if x.strip()]
         contrast = [float(x) for x in args.contrast.split(",") if x.strip()] or [0.0]

@@ -347,6 +347,19 @@ def _cmd_generate(args) -> int:
     return 0
 
 
+def _cmd_merge(args) -> int:
+    from mofusion.stages.merge import merge_checkpoints
+
+    weights = None
+    if args.weights:
+        try:
+            weights = [float(x) for x in args.weights.split(",")]
+        except ValueError:
+            raise MoFusionError(f"--weights {args.weights}: comma-separated numbers, one per checkpoint") from None
+    print(merge_checkpoints(args.ckpts, args.out, weights).summary())
+    return 0
+
+
 def _render_next_to(args, paths, together: list | None = None) -> None:
     """``--render``: an MP4 next to each written BVH (``together``: one video of these side by side)."""
     if not getattr(args, "render", False):
@@ -596,6 +609,15 @@ def build_parser() -> argparse.ArgumentParser:
     gen.add_argument("--no-progress", action="store_true")
     gen.add_argument("--render", action="store_true", help="also write an MP4 next to each BVH")
     gen.set_defaults(func=_cmd_generate)
+    mg = sub.add_parser("merge", help="the weighted mean of checkpoints' weights, as a checkpoint: a fine-tuning "
+                        "interpolated with its prior (WiSE-FT), or checkpoints of one run averaged",
+                        description="Every floating tensor all checkpoints share is replaced by the weighted mean; "
+                                    "the LAST checkpoint is the base (its stage, metadata and the tensors the others "
+                                    "lack). E.g. 'mofusion merge PRIOR FINETUNED --weights 0.5,0.5 --out M.ckpt'.")
+    mg.add_argument("ckpts", nargs="+", metavar="CKPT", help="two or more checkpoints; the last is the base")
+    mg.add_argument("--weights", help="one weight per checkpoint, comma-separated, normalised to sum 1 (default: equal)")
+    mg.add_argument("--out", required=True, help="the merged checkpoint to write")
+    mg.set_defaults(func=_cmd_merge)
     sm = sub.add_parser("sample", help="sample clips from a checkpoint, as BVH (canonical skeleton, FK) and .npz")
     sm.add_argument("--ckpt", required=True)
     sm.add_argument("--num", type=int, default=4)

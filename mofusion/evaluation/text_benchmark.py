@@ -130,6 +130,7 @@ def recognition_benchmark(split: str, checkpoints: dict[str, str], opts: Benchma
                "retrieval": R.RetrievalMethod(train, embed)}
     sweep: dict[str, dict] = {}
     best_setting: dict[str, tuple] = {}  # label -> the chosen (w, c, s, c_span, s_span)
+    best_val: dict[str, float] = {}  # label -> its chosen setting's validation content + style
     for label, path in checkpoints.items():
         path = load_stage(path, expect=("pretrain", "finetune_text2motion"),
                           hint="text benchmarks need a text-trained checkpoint")  # loaded once, every scale
@@ -158,6 +159,7 @@ def recognition_benchmark(split: str, checkpoints: dict[str, str], opts: Benchma
             log(f"  {row_name(label, *setting)} validation: content {rows['m']['content_acc']:.1%}, "
                 f"style {rows['m']['style_acc']:.1%}")
         best_setting[label] = max(grid, key=lambda st: val_rows[st]["content_acc"] + val_rows[st]["style_acc"])
+        best_val[label] = val_rows[best_setting[label]]["content_acc"] + val_rows[best_setting[label]]["style_acc"]
         sweep[label] = {row_name("", *st).strip(): {k: v for k, v in r.items() if not k.endswith("_ci")}
                         for st, r in val_rows.items()}
         methods[row_name(label, 0.0)] = t2m.ModelMethod(path, 0.0, opts.steps)
@@ -188,6 +190,9 @@ def recognition_benchmark(split: str, checkpoints: dict[str, str], opts: Benchma
             "chosen_style_contrast": {k: b[2] for k, b in best_setting.items()},
             "chosen_spans": {k: {"contrast": list(b[3]), "style_contrast": list(b[4])} for k, b in best_setting.items()},
             "vs_unconditioned": diffs, "confusions": confusions,
+            # with several checkpoints (a fine-tuning's steps, its merges with the prior), the one whose chosen
+            # setting scores best on validation: a choice of checkpoint made without the test clips
+            "best_on_validation": max(best_val, key=best_val.get), "validation_score": best_val,
             "seconds": time.perf_counter() - t0}
 
 
@@ -229,13 +234,23 @@ def markdown(results: dict) -> str:
     ch = results["chance"]
     lines = [f"Split `{results['split']}`: {results['test_clips']} test clips x {results['samples_per_clip']} samples, "
              f"{results['steps']} sampling steps.", "", R.markdown(rows, (ch["content"], ch["style"]))]
-    for label, d in results["vs_unconditioned"].items():
+    def chosen(label: str) -> tuple[tuple, dict]:
         setting = chosen_setting(results, label)
-        r = results["rows"][row_name(label, *setting)]
+        return setting, results["rows"][row_name(label, *setting)]
+
+    for label, d in results["vs_unconditioned"].items():
+        setting, r = chosen(label)
         lines.append(f"{label}: {row_name('', *setting).strip()} chosen on validation; content {r['content_of_real']:.0%} and style "
                      f"{r['style_of_real']:.0%} of the real clips' accuracy; minus w=0: content "
                      f"{d['content']['diff']:+.1%} [{d['content']['ci'][0]:+.1%}, {d['content']['ci'][1]:+.1%}], "
                      f"style {d['style']['diff']:+.1%} [{d['style']['ci'][0]:+.1%}, {d['style']['ci'][1]:+.1%}].")
+    best = results.get("best_on_validation")
+    if best and len(results["chosen"]) > 1:
+        setting, r = chosen(best)
+        lines.append(f"Best on validation over the {len(results['chosen'])} checkpoints: {best}, "
+                     f"{row_name('', *setting).strip()} (validation content + style "
+                     f"{results['validation_score'][best]:.1%}); test content {r['content_acc']:.1%} "
+                     f"({r['content_of_real']:.0%} of real), style {r['style_acc']:.1%} ({r['style_of_real']:.0%}).")
     for label, conf in (results.get("confusions") or {}).items():
         lines += ["", f"What {row_name(label, *chosen_setting(results, label))} makes of each prompt (the evaluator's contents, the three "
                       "most frequent):", "", "| prompt | recognised as |", "| --- | --- |"]

@@ -278,3 +278,27 @@ def test_the_beat_refinement_sweep_command_chooses_on_validation_songs(tmp_path,
     assert res["chosen"] == best and f"| {best} (chosen) |" in out.read_text()
     with pytest.raises(SystemExit, match="no checkpoint file"):
         main(["--ckpt", str(tmp_path / "none.ckpt")])
+
+
+def test_the_accent_correction_study_fixes_a_doubled_click_track_and_keeps_a_right_one(tmp_path):
+    from benchmarks.beat_tracker import accent_candidates, accent_corrected, low_band_onsets, main, strength_at
+    from mofusion.metrics.dance import beat_alignment
+
+    (slow,) = mb.synthetic_songs([75.0], [0.05], 6.0, "t", "clicks")  # librosa tracks the eighths (150 bpm)
+    tracked, env = slow.tracked_beats(), low_band_onsets(slow)
+    assert np.median(np.diff(tracked)) == pytest.approx(0.4, abs=0.04)
+    beats, which, ratio = accent_corrected(tracked, env, slow.seconds, 0.3)
+    assert which.startswith("every other") and ratio > 1.3 and np.median(np.diff(beats)) == pytest.approx(0.8, abs=0.05)
+    assert beat_alignment(beats, slow.true_beats, 0.1, "kinematic") > 0.85 > beat_alignment(tracked, slow.true_beats, 0.1, "kinematic")
+    assert accent_corrected(tracked, env, slow.seconds, ratio)[1] == "as tracked"  # not strictly stronger: kept
+    # by hand: strength is the mean of the envelope's maximum within one frame of each beat
+    e = np.zeros(30)
+    e[[3, 9]], e[10] = 1.0, 3.0
+    assert strength_at(e, np.array([3 / 30, 9 / 30, 5.0])) == pytest.approx(2.0)  # 1 at frame 3, 3 near frame 9
+    c = accent_candidates(np.array([0.5, 1.0, 1.5, 2.0]), 2.2)
+    assert np.allclose(c["off-beat shift"], [0.75, 1.25, 1.75]) and np.allclose(c["every other (odd)"], [1.0, 2.0])
+    out = tmp_path / "bt.md"
+    assert main(["--deltas", "0.3", "--seconds", "3", "--music-dir", str(tmp_path / "none"), "--out", str(out)]) == 0
+    res = json.loads(out.with_suffix(".json").read_text())
+    assert set(res["synthetic"]) == {"validation clicks", "validation band", "held-out clicks", "held-out band"}
+    assert res["real"] == {}

@@ -1,0 +1,134 @@
+"""How far the beat column's errors on the synthetic songs could be fixed from the audio alone: librosa's
+beats against an accent-corrected variant, both scored against the songs' true beats.
+
+The correction (a study, not used by any model or by beat refinement): from librosa's beats b with median
+period P, four candidates are scored by the mean low-band (mel bands under --low-hz) onset strength at their
+beats (each within one 30 fps frame): b itself, b shifted by P / 2 (librosa on the off-beats), and every other
+beat of b, either phase (librosa at double tempo). The best candidate replaces b only where its strength
+exceeds b's by more than a factor 1 + delta: kicks and bass notes mark the beat in the built-in songs, and in
+much popular music. For the real songs (scored against librosa's own beats, so any change costs there) the
+script lists which ones each delta would change.
+
+Usage: python benchmarks/beat_tracker.py [--deltas 0.3,0.6,1.0] [--music-dir ../shared/data/music]
+       [--out outputs/beat_tracker.md]
+See benchmarks/README.md (stop 36).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+
+FPS = 30.0
+HOP = 512
+
+
+def low_band_onsets(song, low_hz: float = 200.0) -> np.ndarray:
+    """(n,) onset strength of the mel bands under ``low_hz`` on the 30 fps analysis grid."""
+    from mofusion.formats.music import _librosa
+
+    librosa = _librosa()
+    sr = int(FPS * HOP)
+    y = song.waveform if song.sr == sr else librosa.resample(song.waveform, orig_sr=song.sr, target_sr=sr,
+                                                               res_type="soxr_hq")
+    mel = librosa.feature.melspectrogram(y=y, sr=sr, hop_length=HOP, n_mels=64)
+    low = librosa.mel_frequencies(n_mels=64, fmax=sr / 2) < low_hz
+    return librosa.onset.onset_strength(S=librosa.power_to_db(mel[low]), sr=sr, hop_length=HOP)
+
+
+def strength_at(env: np.ndarray, times: np.ndarray) -> float:
+    """Mean of ``env``'s maximum within one frame of each time (s); 0 for no time inside."""
+    idx = np.rint(np.asarray(times) * FPS).astype(int)
+    vals = [env[max(i - 1, 0): i + 2].max() for i in idx if 0 <= i < len(env)]
+    return float(np.mean(vals)) if vals else 0.0
+
+
+def accent_candidates(beats: np.ndarray, seconds: float) -> dict[str, np.ndarray]:
+    """librosa's beats and the three alternatives the correction weighs."""
+    period = float(np.median(np.diff(beats)))
+    shifted = beats + period / 2
+    return {"as tracked": beats, "off-beat shift": shifted[shifted <= seconds], "every other (even)": beats[0::2],
+            "every other (odd)": beats[1::2]}
+
+
+def accent_corrected(beats: np.ndarray, env: np.ndarray, seconds: float, delta: float) -> tuple[np.ndarray, str, float]:
+    """(beats, the candidate taken, its strength over the tracked beats'); the tracked beats where fewer than
+    four or where no candidate is more than ``1 + delta`` times as strong."""
+    beats = np.asarray(beats, dtype=np.float64)
+    if len(beats) < 4:
+        return beats, "as tracked", 1.0
+    cands = accent_candidates(beats, seconds)
+    score = {k: strength_at(env, v) for k, v in cands.items()}
+    best = max(score, key=score.get)
+    ratio = score[best] / max(score["as tracked"], 1e-12)
+    if best != "as tracked" and ratio > 1 + delta:
+        return cands[best], best, ratio
+    return beats, "as tracked", ratio
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--deltas", default="0.3,0.6,1.0")
+    ap.add_argument("--low-hz", type=float, default=200.0)
+    ap.add_argument("--seconds", type=float, default=8.0)
+    ap.add_argument("--music-dir", default=None, help="real songs (default: ../shared/data/music when present)")
+    ap.add_argument("--out", default="outputs/beat_tracker.md")
+    args = ap.parse_args(argv)
+    from mofusion.evaluation import music_benchmark as mb
+    from mofusion.metrics.dance import beat_alignment
+    from mofusion.utils.io import atomic_write_text
+
+    deltas = [float(x) for x in args.deltas.split(",") if x.strip()]
+    groups = {f"{split} {style}": mb.synthetic_songs(bpm, off, args.seconds, split, style)
+              for split, bpm, off in (("validation", mb.VAL_BPM, mb.VAL_OFFSETS),
+                                      ("held-out", mb.HELD_OUT_BPM, mb.HELD_OUT_OFFSETS))
+              for style in ("clicks", "band")}
+    envs = {s.name: low_band_onsets(s, args.low_hz) for songs in groups.values() for s in songs}
+    lines = ["BAS (kinematic / music, sigma 0.1 s) of the beats themselves against the true beats; "
+             f"low band < {args.low_hz:g} Hz.", "",
+             "| songs | librosa | " + " | ".join(f"corrected, delta {d:g}" for d in deltas) + " |",
+             "| --- | --- | " + " | ".join("---" for _ in deltas) + " |"]
+    results: dict = {"synthetic": {}, "real": {}}
+    for name, songs in groups.items():
+        cols = {"librosa": []} | {d: [] for d in deltas}
+        for s in songs:
+            true = s.true_beats[s.true_beats <= s.seconds + 1e-9]
+            tracked = s.tracked_beats()
+            cols["librosa"].append([beat_alignment(tracked, true, 0.1, v) for v in ("kinematic", "music")])
+            for d in deltas:
+                b, _, _ = accent_corrected(tracked, envs[s.name], s.seconds, d)
+                cols[d].append([beat_alignment(b, true, 0.1, v) for v in ("kinematic", "music")])
+        means = {str(k): np.mean(v, axis=0).tolist() for k, v in cols.items()}
+        results["synthetic"][name] = means
+        lines.append(f"| {name} | " + " | ".join(f"{m[0]:.3f} / {m[1]:.3f}" for m in means.values()) + " |")
+    root = Path(args.music_dir) if args.music_dir else Path(__file__).resolve().parents[1].parent / "shared" / "data" / "music"
+    if root.is_dir():
+        lines += ["", "Real songs (8 s from 10 s, silence trimmed): the candidate the correction weighs highest, its "
+                  "strength over the tracked beats', and whether each delta changes the song's beats.", "",
+                  "| song | tracked beats | best candidate | ratio | " + " | ".join(f"delta {d:g}" for d in deltas) + " |",
+                  "| --- | --- | --- | --- | " + " | ".join("---" for _ in deltas) + " |"]
+        for s in mb.shared_songs(root, args.seconds, trim_db=40.0):
+            tracked, env = s.tracked_beats(), low_band_onsets(s, args.low_hz)
+            cands = accent_candidates(tracked, s.seconds) if len(tracked) >= 4 else {"as tracked": tracked}
+            score = {k: strength_at(env, v) for k, v in cands.items()}
+            best = max((k for k in score if k != "as tracked"), key=score.get, default="as tracked")
+            ratio = score[best] / max(score["as tracked"], 1e-12)
+            changed = [accent_corrected(tracked, env, s.seconds, d)[1] != "as tracked" for d in deltas]
+            results["real"][s.name] = {"beats": len(tracked), "best": best, "ratio": ratio,
+                                       "changed": dict(zip(map(str, deltas), changed))}
+            lines.append(f"| {s.name[:40]} | {len(tracked)} | {best} | {ratio:.2f} | "
+                         + " | ".join("changed" if c else "kept" for c in changed) + " |")
+    table = "\n".join(lines)
+    print(table)
+    out = Path(args.out)
+    atomic_write_text(out, table + "\n")
+    atomic_write_text(out.with_suffix(".json"), json.dumps(results, indent=1))
+    print(f"table: {out}, json: {out.with_suffix('.json')}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
