@@ -78,6 +78,8 @@ def main(argv=None) -> int:
             raise SystemExit(f"--alphas {args.alphas}: comma-separated numbers in [0, 1]")
         merged_dir = Path(args.out or f"outputs/text_recognition_{args.split}.md").parent / "merged"
         for label, path in list(ckpts.items()):
+            if Path(path).resolve() == Path(args.wise_prior).resolve():
+                continue  # the prior itself (scored as it is): its merges with itself would all be the prior
             for a in alphas:
                 dest = merged_dir / f"{label}_wise{a:g}.ckpt"
                 try:

@@ -49,10 +49,17 @@ class MergeReport:
     kept: list[str] = field(default_factory=list)
 
     def summary(self) -> str:
-        ws = ", ".join(f"{Path(s['path']).name}: {s['weight']:.3g}" for s in self.sources)
+        # the run folder too: a fine-tuning and its prior are both ".../checkpoints/last.ckpt"
+        ws = ", ".join(f"{_short(s['path'])}: {s['weight']:.3g}" for s in self.sources)
         kept = f"; {len(self.kept)} kept from the base alone" if self.kept else ""
         return (f"wrote {self.out}: a {self.stage} checkpoint, the weighted mean of {len(self.sources)} checkpoints "
                 f"({ws}); {self.averaged} tensors averaged{kept}")
+
+
+def _short(path: str) -> str:
+    p = Path(path)
+    run = p.parent.parent.name if p.parent.name == "checkpoints" else p.parent.name
+    return f"{run}/{p.name}" if run else p.name
 
 
 def normalised_weights(weights: Sequence[float] | None, n: int) -> list[float]:

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import csv
 import json
+import shutil
 
 import numpy as np
 import pytest
@@ -136,18 +137,19 @@ def test_recognition_benchmark_end_to_end(tmp_path, text_ckpt):
 def test_recognition_benchmark_with_prior_merges_chooses_a_checkpoint_on_validation(tmp_path, text_ckpt):
     shared_path("bandai-namco", "dataset-2")
     bench = _script("text_recognition")
-    out = tmp_path / "rec.md"
-    assert bench.main(["--split", "bandai_compositional", "--ckpt", f"tiny={text_ckpt}", "--wise-prior", str(text_ckpt),
-                       "--alphas", "0.5", "--k", "1", "--steps", "2", "--guidance", "2", "--classifier-steps", "3",
+    out, other = tmp_path / "rec.md", tmp_path / "other.ckpt"
+    shutil.copy(text_ckpt, other)  # a second checkpoint; the prior itself is scored but never merged with itself
+    assert bench.main(["--split", "bandai_compositional", "--ckpt", f"tiny={other}", "--ckpt", f"prior={text_ckpt}",
+                       "--wise-prior", str(text_ckpt), "--alphas", "0.5", "--k", "1", "--steps", "2", "--guidance", "2", "--classifier-steps", "3",
                        "--limit", "2", "--boots", "5", "--classifier-cache", str(tmp_path / "cls"), "--loggers", "none",
                        "--out", str(out)]) == 0
     res = json.loads(out.with_suffix(".json").read_text())
-    assert set(res["chosen"]) == {"tiny", "tiny a=0.5"} and (tmp_path / "merged" / "tiny_wise0.5.ckpt").is_file()
+    assert set(res["chosen"]) == {"tiny", "prior", "tiny a=0.5"} and (tmp_path / "merged" / "tiny_wise0.5.ckpt").is_file()
     best = res["best_on_validation"]
     assert res["validation_score"][best] == max(res["validation_score"].values())
     assert res["validation_score"][best] == pytest.approx(sum(res["validation"][best]["w=2"][k]
                                                               for k in ("content_acc", "style_acc")))
-    assert f"Best on validation over the 2 checkpoints: {best}, w=2" in out.read_text()
+    assert f"Best on validation over the 3 checkpoints: {best}, w=2" in out.read_text()
     with pytest.raises(SystemExit, match="--alphas 2: comma-separated numbers in"):
         bench.main(["--split", "bandai_compositional", "--ckpt", str(text_ckpt), "--wise-prior", str(text_ckpt),
                     "--alphas", "2", "--out", str(out)])
