@@ -109,3 +109,19 @@ def test_merge_command(pair, tmp_path, capsys):
     assert len(list(gen.glob("*.bvh"))) == 1
     assert main(["merge", str(pre), str(ft), "--weights", "a,b", "--out", str(out)]) == 2
     assert "--weights a,b: comma-separated numbers" in capsys.readouterr().err
+
+
+def test_a_merged_prior_initialises_a_fine_tuning(pair, tmp_path):
+    pre, ft = pair
+    other = tmp_path / "copy.ckpt"
+    other.write_bytes(pre.read_bytes())
+    merged = tmp_path / "soup.ckpt"
+    merge_checkpoints([other, pre], merged)  # a pretraining base: a prior for the next stage
+    assert read_checkpoint(merged, expect="pretrain").meta["merged"]["sources"][1]["path"] == str(pre.resolve())
+    run = run_finetune_text2motion(compose([
+        "experiment=finetune_text2motion", f"init_from={merged}", *TINY, "data=builtin",
+        f"data.cache_dir={tmp_path / 'cache'}", f"run.out_dir={tmp_path / 'runs'}", "trainer.precision=32-true",
+        "trainer.enable_progress_bar=false", "run.plot=false", "logger=none", "data.max_frames=32",
+        "trainer.max_steps=1", "trainer.val_check_interval=1", "optim.warmup_steps=1", "run.name=from_soup"]))
+    ck = read_checkpoint(run / "checkpoints" / "last.ckpt", expect="finetune_text2motion")
+    assert ck.meta["parent"] == {"path": str(merged.resolve()), "sha256": file_sha256(merged)}
