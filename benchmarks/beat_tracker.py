@@ -54,19 +54,25 @@ def accent_candidates(beats: np.ndarray, seconds: float) -> dict[str, np.ndarray
             "every other (odd)": beats[1::2]}
 
 
-def accent_corrected(beats: np.ndarray, env: np.ndarray, seconds: float, delta: float) -> tuple[np.ndarray, str, float]:
-    """(beats, the candidate taken, its strength over the tracked beats'); the tracked beats where fewer than
-    four or where no candidate is more than ``1 + delta`` times as strong."""
+def strongest_alternative(beats: np.ndarray, env: np.ndarray, seconds: float) -> tuple[str, np.ndarray, float]:
+    """(name, beats, strength over the tracked beats') of the strongest of the three alternatives; the tracked
+    beats themselves (ratio 1) where there are fewer than four."""
     beats = np.asarray(beats, dtype=np.float64)
     if len(beats) < 4:
-        return beats, "as tracked", 1.0
+        return "as tracked", beats, 1.0
     cands = accent_candidates(beats, seconds)
     score = {k: strength_at(env, v) for k, v in cands.items()}
-    best = max(score, key=score.get)
-    ratio = score[best] / max(score["as tracked"], 1e-12)
-    if best != "as tracked" and ratio > 1 + delta:
-        return cands[best], best, ratio
-    return beats, "as tracked", ratio
+    best = max((k for k in cands if k != "as tracked"), key=score.get)
+    return best, cands[best], score[best] / max(score["as tracked"], 1e-12)
+
+
+def accent_corrected(beats: np.ndarray, env: np.ndarray, seconds: float, delta: float) -> tuple[np.ndarray, str, float]:
+    """(beats, the candidate taken, the strongest alternative's strength over the tracked beats'): the tracked
+    beats unless an alternative is more than ``1 + delta`` times as strong."""
+    name, alt, ratio = strongest_alternative(beats, env, seconds)
+    if ratio > 1 + delta:
+        return alt, name, ratio
+    return np.asarray(beats, dtype=np.float64), "as tracked", ratio
 
 
 def main(argv=None) -> int:
@@ -97,9 +103,10 @@ def main(argv=None) -> int:
         for s in songs:
             true = s.true_beats[s.true_beats <= s.seconds + 1e-9]
             tracked = s.tracked_beats()
+            _, alt, ratio = strongest_alternative(tracked, envs[s.name], s.seconds)  # once; each delta thresholds it
             cols["librosa"].append([beat_alignment(tracked, true, 0.1, v) for v in ("kinematic", "music")])
             for d in deltas:
-                b, _, _ = accent_corrected(tracked, envs[s.name], s.seconds, d)
+                b = alt if ratio > 1 + d else tracked
                 cols[d].append([beat_alignment(b, true, 0.1, v) for v in ("kinematic", "music")])
         means = {str(k): np.mean(v, axis=0).tolist() for k, v in cols.items()}
         results["synthetic"][name] = means
@@ -111,12 +118,9 @@ def main(argv=None) -> int:
                   "| song | tracked beats | best candidate | ratio | " + " | ".join(f"delta {d:g}" for d in deltas) + " |",
                   "| --- | --- | --- | --- | " + " | ".join("---" for _ in deltas) + " |"]
         for s in mb.shared_songs(root, args.seconds, trim_db=40.0):
-            tracked, env = s.tracked_beats(), low_band_onsets(s, args.low_hz)
-            cands = accent_candidates(tracked, s.seconds) if len(tracked) >= 4 else {"as tracked": tracked}
-            score = {k: strength_at(env, v) for k, v in cands.items()}
-            best = max((k for k in score if k != "as tracked"), key=score.get, default="as tracked")
-            ratio = score[best] / max(score["as tracked"], 1e-12)
-            changed = [accent_corrected(tracked, env, s.seconds, d)[1] != "as tracked" for d in deltas]
+            tracked = s.tracked_beats()
+            best, _, ratio = strongest_alternative(tracked, low_band_onsets(s, args.low_hz), s.seconds)
+            changed = [ratio > 1 + d for d in deltas]
             results["real"][s.name] = {"beats": len(tracked), "best": best, "ratio": ratio,
                                        "changed": dict(zip(map(str, deltas), changed))}
             lines.append(f"| {s.name[:40]} | {len(tracked)} | {best} | {ratio:.2f} | "

@@ -158,8 +158,9 @@ def recognition_benchmark(split: str, checkpoints: dict[str, str], opts: Benchma
             val_rows[setting] = rows["m"]
             log(f"  {row_name(label, *setting)} validation: content {rows['m']['content_acc']:.1%}, "
                 f"style {rows['m']['style_acc']:.1%}")
-        best_setting[label] = max(grid, key=lambda st: val_rows[st]["content_acc"] + val_rows[st]["style_acc"])
-        best_val[label] = val_rows[best_setting[label]]["content_acc"] + val_rows[best_setting[label]]["style_acc"]
+        score = {st: r["content_acc"] + r["style_acc"] for st, r in val_rows.items()}
+        best_setting[label] = max(grid, key=score.get)
+        best_val[label] = score[best_setting[label]]
         sweep[label] = {row_name("", *st).strip(): {k: v for k, v in r.items() if not k.endswith("_ci")}
                         for st, r in val_rows.items()}
         methods[row_name(label, 0.0)] = t2m.ModelMethod(path, 0.0, opts.steps)
