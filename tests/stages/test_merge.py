@@ -125,3 +125,33 @@ def test_a_merged_prior_initialises_a_fine_tuning(pair, tmp_path):
         "trainer.max_steps=1", "trainer.val_check_interval=1", "optim.warmup_steps=1", "run.name=from_soup"]))
     ck = read_checkpoint(run / "checkpoints" / "last.ckpt", expect="finetune_text2motion")
     assert ck.meta["parent"] == {"path": str(merged.resolve()), "sha256": file_sha256(merged)}
+
+
+def test_a_soup_of_seeds_then_its_wise_merge_is_one_three_way_merge(pair, tmp_path):
+    """Model soups (Wortsman et al. 2022): fine-tunings of one prior with other seeds averaged, then merged with
+    the prior, equal the single merge with the product weights, so either route gives the same model."""
+    pre, ft = pair
+    run = run_finetune_text2motion(compose([
+        "experiment=finetune_text2motion", f"init_from={pre}", *TINY, "data=builtin",
+        f"data.cache_dir={tmp_path / 'cache'}", f"run.out_dir={tmp_path / 'runs'}", "trainer.precision=32-true",
+        "trainer.enable_progress_bar=false", "run.plot=false", "logger=none", "data.max_frames=32",
+        "trainer.max_steps=2", "trainer.val_check_interval=2", "optim.warmup_steps=1", "run.name=ft_s1",
+        "run.seed=1", "data.seed=1"]))
+    ft1 = run / "checkpoints" / "last.ckpt"
+    a, b, c = (read_checkpoint(p).state_dict for p in (pre, ft1, ft))
+    k = next(k for k in c if k.startswith("backbone.denoiser.") and not torch.equal(b[k], c[k]))  # seeds differ
+    soup = tmp_path / "soup.ckpt"
+    merge_checkpoints([ft1, ft], soup)
+    merge_checkpoints([pre, soup], tmp_path / "wise.ckpt", [0.5, 0.5])
+    merge_checkpoints([pre, ft1, ft], tmp_path / "three.ckpt", [0.5, 0.25, 0.25])
+    s = read_checkpoint(soup, expect="finetune_text2motion")
+    assert [src["path"] for src in s.meta["merged"]["sources"]] == [str(ft1.resolve()), str(ft.resolve())]
+    two = read_checkpoint(tmp_path / "wise.ckpt").state_dict
+    three = read_checkpoint(tmp_path / "three.ckpt").state_dict
+    for key, v in c.items():
+        if key in a and torch.is_floating_point(v):
+            # the soup is stored in fp32 once before the second merge: equal to its rounding
+            assert torch.allclose(two[key], three[key], rtol=1e-6, atol=1e-7), key
+            want = (0.5 * a[key].double() + 0.25 * b[key].double() + 0.25 * v.double()).to(v.dtype)
+            assert torch.equal(three[key], want), key
+    assert not torch.equal(three[k], c[k]) and not torch.equal(three[k], b[k])
