@@ -13,7 +13,10 @@ motion classifier scores generated motion for labelled data.
   (dataset-2's 10 contents x 7 styles), so chance is 1/10 and 1/7.
 * **Metrics** on the bottleneck features: accuracy (content, style), FID against the real test clips'
   crops, diversity (mean distance over all pairs of samples) and multimodality (mean distance over
-  pairs of samples of the same prompt); intervals are a cluster bootstrap over test clips.
+  pairs of samples of the same prompt); intervals are a cluster bootstrap over prompts: the test clips
+  that share a prompt (the takes of one held-out content-style pair) are resampled together, since their
+  samples are draws from one conditional distribution and the pairs, not the takes, are what a split
+  samples. Where every clip has its own prompt (the standard split) that is the bootstrap over clips.
 
 Methods return joint positions (L, J, 3) in metres at any frame rate; they are resampled linearly to
 30 fps (:func:`mofusion.evaluation.resample.upsample`) before the classifier reads them.
@@ -263,6 +266,34 @@ class Scored:
     style: np.ndarray
 
 
+def prompt_clusters(prompts: Sequence[str]) -> np.ndarray:
+    """One cluster id per query (test clip): clips with the same prompt share one, numbered in order of
+    first appearance, so that distinct prompts give ``arange(len(prompts))``."""
+    ids: dict[str, int] = {}
+    return np.array([ids.setdefault(p, len(ids)) for p in prompts], dtype=np.int64)
+
+
+def bootstrap_draw(rng: np.random.Generator, clusters: np.ndarray) -> np.ndarray:
+    """One cluster-bootstrap draw of query indices: as many clusters as there are, drawn with replacement,
+    each contributing all its queries. With one query per cluster (``clusters = arange(n)``) this is
+    exactly ``rng.integers(0, n, n)``."""
+    n = int(clusters.max()) + 1
+    picks = rng.integers(0, n, n)
+    if len(clusters) == n and np.array_equal(clusters, np.arange(n)):
+        return picks
+    members = [np.flatnonzero(clusters == c) for c in range(n)]
+    return np.concatenate([members[c] for c in picks])
+
+
+def _clusters(clusters: np.ndarray | None, nq: int) -> np.ndarray:
+    if clusters is None:
+        return np.arange(nq)
+    clusters = np.asarray(clusters)
+    if clusters.shape != (nq,):
+        raise ValueError(f"clusters: one id per test clip expected ({nq}), got shape {clusters.shape}")
+    return clusters
+
+
 def _stats(s: Scored, ref: Scored, truth_c: np.ndarray, truth_s: np.ndarray, clips: np.ndarray) -> dict:
     """The row's numbers on the queries ``clips`` (indices, repeats allowed: a bootstrap draw)."""
     sel = np.concatenate([np.flatnonzero(s.query == q) for q in clips])
@@ -273,13 +304,15 @@ def _stats(s: Scored, ref: Scored, truth_c: np.ndarray, truth_s: np.ndarray, cli
 
 
 def summarize(s: Scored, ref: Scored, truth_c: np.ndarray, truth_s: np.ndarray, boots: int = 200,
-              seed: int = 0) -> dict:
+              seed: int = 0, clusters: np.ndarray | None = None) -> dict:
     """Accuracy (content, style), FID against ``ref``, diversity and multimodality, with cluster-bootstrap
-    95% intervals (test clips resampled, the same draws for every row given the same ``seed``)."""
+    95% intervals: ``clusters`` (one id per test clip, :func:`prompt_clusters`; None: each clip its own) are
+    resampled, the same draws for every row given the same ``seed``."""
     nq = len(truth_c)
+    clusters = _clusters(clusters, nq)
     out = _stats(s, ref, truth_c, truth_s, np.arange(nq))
     rng = np.random.default_rng(seed)
-    draws = [_stats(s, ref, truth_c, truth_s, rng.integers(0, nq, nq)) for _ in range(boots)]
+    draws = [_stats(s, ref, truth_c, truth_s, bootstrap_draw(rng, clusters)) for _ in range(boots)]
     for k in ("content_acc", "style_acc", "fid"):
         out[f"{k}_ci"] = ([float(np.percentile([d[k] for d in draws], q)) for q in (2.5, 97.5)] if draws
                           else [float("nan")] * 2)
@@ -291,9 +324,11 @@ def summarize(s: Scored, ref: Scored, truth_c: np.ndarray, truth_s: np.ndarray, 
 
 
 def paired_difference(a: Scored, b: Scored, truth_c: np.ndarray, truth_s: np.ndarray, boots: int = 1000,
-                      seed: int = 0) -> dict:
-    """Accuracy of ``a`` minus that of ``b`` (content, style) with a paired cluster-bootstrap 95% interval."""
+                      seed: int = 0, clusters: np.ndarray | None = None) -> dict:
+    """Accuracy of ``a`` minus that of ``b`` (content, style) with a paired cluster-bootstrap 95% interval
+    (``clusters`` as in :func:`summarize`)."""
     nq = len(truth_c)
+    clusters = _clusters(clusters, nq)
 
     def per_query(s: Scored, truth, pred):
         return np.array([(pred[s.query == q] == truth[q]).mean() for q in range(nq)])
@@ -302,7 +337,7 @@ def paired_difference(a: Scored, b: Scored, truth_c: np.ndarray, truth_s: np.nda
     for name, truth in (("content", truth_c), ("style", truth_s)):
         da = per_query(a, truth, getattr(a, name)) - per_query(b, truth, getattr(b, name))
         rng = np.random.default_rng(seed)
-        boots_ = [da[rng.integers(0, nq, nq)].mean() for _ in range(boots)]
+        boots_ = [da[bootstrap_draw(rng, clusters)].mean() for _ in range(boots)]
         out[name] = {"diff": float(da.mean()), "ci": [float(np.percentile(boots_, q)) for q in (2.5, 97.5)]}
     return out
 
@@ -393,7 +428,8 @@ def evaluate_rows(recognizer: Recognizer, test: Sequence[LabelledClip], methods:
     for name, method in methods.items():
         samples, fps = method(prompts, seconds, k, seed)
         scored[name] = score_samples(recognizer, samples, fps, prompts, frames30)
-    rows = {name: summarize(s, ref, truth_c, truth_s, boots, seed) for name, s in scored.items()}
+    clusters = prompt_clusters(prompts)
+    rows = {name: summarize(s, ref, truth_c, truth_s, boots, seed, clusters) for name, s in scored.items()}
     return rows, scored
 
 

@@ -175,7 +175,8 @@ def recognition_benchmark(split: str, checkpoints: dict[str, str], opts: Benchma
     truth_c = np.array([c.content for c in test])
     truth_s = np.array([c.style for c in test])
     diffs = {label: R.paired_difference(scored[chosen_row(label)],
-                                        scored[row_name(label, 0.0)], truth_c, truth_s, seed=opts.seed)
+                                        scored[row_name(label, 0.0)], truth_c, truth_s, seed=opts.seed,
+                                        clusters=R.prompt_clusters([c.text for c in test]))
              for label in checkpoints}
     confusions = {label: content_confusions(scored[chosen_row(label)]) for label in checkpoints}
     real = rows["real"]

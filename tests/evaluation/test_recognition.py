@@ -71,6 +71,44 @@ def test_pairwise_distance_accuracy_and_paired_difference_by_hand():
     assert R.window_frames(301, 5.12) == (65, 154) and R.window_frames(40, 5.12) == (17, 39)
 
 
+def test_the_bootstrap_resamples_prompts_so_takes_of_one_pair_move_together():
+    prompts = ["a", "a", "a", "b", "c", "c"]
+    clusters = R.prompt_clusters(prompts)
+    assert clusters.tolist() == [0, 0, 0, 1, 2, 2]
+    assert R.prompt_clusters(["x", "y", "z"]).tolist() == [0, 1, 2]
+    rng, ref = np.random.default_rng(3), np.random.default_rng(3)
+    for _ in range(20):
+        draw = R.bootstrap_draw(rng, clusters)
+        picks = ref.integers(0, 3, 3)  # the same generator state: the clusters drawn
+        assert draw.tolist() == [q for c in picks for q in np.flatnonzero(clusters == c)]
+    # one clip per prompt: exactly the draws of the clip bootstrap
+    a, b = np.random.default_rng(5), np.random.default_rng(5)
+    assert all(np.array_equal(R.bootstrap_draw(a, np.arange(7)), b.integers(0, 7, 7)) for _ in range(5))
+    # 6 prompts x 3 takes whose samples are all right (prompts 0-2) or all wrong (3-5): resampling takes
+    # as if independent understates the spread; resampling prompts gives the wider interval
+    n_p, takes = 6, 3
+    query = np.repeat(np.arange(n_p * takes), 2)
+    truth_c = np.array(["walk"] * (n_p * takes))
+    truth_s = np.array(["old"] * (n_p * takes))
+    right = np.repeat(np.arange(n_p * takes) < 3 * takes, 2)
+    feats = np.random.default_rng(0).normal(size=(len(query), 2))
+    prompt = np.array([f"p{q // takes}" for q in query])
+    good = R.Scored(query, prompt, feats, np.where(right, "walk", "run"), np.array(["old"] * len(query)))
+    bad = R.Scored(query, prompt, feats, np.array(["run"] * len(query)), good.style)
+    cl = R.prompt_clusters([f"p{q // takes}" for q in range(n_p * takes)])
+    by_clip = R.summarize(good, good, truth_c, truth_s, boots=400)
+    by_prompt = R.summarize(good, good, truth_c, truth_s, boots=400, clusters=cl)
+    assert by_clip["content_acc"] == by_prompt["content_acc"] == 0.5
+    width = lambda ci: ci[1] - ci[0]
+    assert width(by_prompt["content_acc_ci"]) > 1.3 * width(by_clip["content_acc_ci"])
+    d_clip = R.paired_difference(good, bad, truth_c, truth_s, boots=400)
+    d_prompt = R.paired_difference(good, bad, truth_c, truth_s, boots=400, clusters=cl)
+    assert d_clip["content"]["diff"] == d_prompt["content"]["diff"] == pytest.approx(0.5)
+    assert width(d_prompt["content"]["ci"]) > 1.3 * width(d_clip["content"]["ci"])
+    with pytest.raises(ValueError, match="one id per test clip"):
+        R.summarize(good, good, truth_c, truth_s, boots=2, clusters=cl[:-1])
+
+
 def test_classifier_learns_is_cached_and_scores_only_the_scored_labels(tmp_path):
     train = [R.LabelledClip(f"{k}{i}", _clip(k, seed=i), k, "s" + k, f"a person {k}s", k != "extra")
              for i in range(6) for k in ("walk", "bob")]
