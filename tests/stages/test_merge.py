@@ -15,16 +15,21 @@ from mofusion.stages.merge import merge_checkpoints, normalised_weights
 from tests.stages.test_pretrain import TINY
 
 
+def _finetune(init, tmp, name: str, steps: int = 2, *extra: str):
+    """A tiny text-to-motion fine-tuning of ``init`` (``steps`` steps); its last checkpoint."""
+    run = run_finetune_text2motion(compose([
+        "experiment=finetune_text2motion", f"init_from={init}", *TINY, "data=builtin",
+        f"data.cache_dir={tmp / 'cache'}", f"run.out_dir={tmp / 'runs'}", "trainer.precision=32-true",
+        "trainer.enable_progress_bar=false", "run.plot=false", "logger=none", "data.max_frames=32",
+        f"trainer.max_steps={steps}", f"trainer.val_check_interval={steps}", "optim.warmup_steps=1",
+        f"run.name={name}", *extra]))
+    return run / "checkpoints" / "last.ckpt"
+
+
 @pytest.fixture(scope="module")
 def pair(tiny_text_ckpt, tmp_path_factory):
     """(a text pretraining checkpoint, a 2-step text-to-motion fine-tuning of it)."""
-    tmp = tmp_path_factory.mktemp("merge")
-    run = run_finetune_text2motion(compose([
-        "experiment=finetune_text2motion", f"init_from={tiny_text_ckpt}", *TINY, "data=builtin",
-        f"data.cache_dir={tmp / 'cache'}", f"run.out_dir={tmp / 'runs'}", "trainer.precision=32-true",
-        "trainer.enable_progress_bar=false", "run.plot=false", "logger=none", "data.max_frames=32",
-        "trainer.max_steps=2", "trainer.val_check_interval=2", "optim.warmup_steps=1", "run.name=ft"]))
-    return tiny_text_ckpt, run / "checkpoints" / "last.ckpt"
+    return tiny_text_ckpt, _finetune(tiny_text_ckpt, tmp_path_factory.mktemp("merge"), "ft")
 
 
 def test_merge_is_the_weighted_mean_of_shared_tensors_on_the_base(pair, tmp_path):
@@ -118,12 +123,7 @@ def test_a_merged_prior_initialises_a_fine_tuning(pair, tmp_path):
     merged = tmp_path / "soup.ckpt"
     merge_checkpoints([other, pre], merged)  # a pretraining base: a prior for the next stage
     assert read_checkpoint(merged, expect="pretrain").meta["merged"]["sources"][1]["path"] == str(pre.resolve())
-    run = run_finetune_text2motion(compose([
-        "experiment=finetune_text2motion", f"init_from={merged}", *TINY, "data=builtin",
-        f"data.cache_dir={tmp_path / 'cache'}", f"run.out_dir={tmp_path / 'runs'}", "trainer.precision=32-true",
-        "trainer.enable_progress_bar=false", "run.plot=false", "logger=none", "data.max_frames=32",
-        "trainer.max_steps=1", "trainer.val_check_interval=1", "optim.warmup_steps=1", "run.name=from_soup"]))
-    ck = read_checkpoint(run / "checkpoints" / "last.ckpt", expect="finetune_text2motion")
+    ck = read_checkpoint(_finetune(merged, tmp_path, "from_soup", 1), expect="finetune_text2motion")
     assert ck.meta["parent"] == {"path": str(merged.resolve()), "sha256": file_sha256(merged)}
 
 
@@ -131,13 +131,7 @@ def test_a_soup_of_seeds_then_its_wise_merge_is_one_three_way_merge(pair, tmp_pa
     """Model soups (Wortsman et al. 2022): fine-tunings of one prior with other seeds averaged, then merged with
     the prior, equal the single merge with the product weights, so either route gives the same model."""
     pre, ft = pair
-    run = run_finetune_text2motion(compose([
-        "experiment=finetune_text2motion", f"init_from={pre}", *TINY, "data=builtin",
-        f"data.cache_dir={tmp_path / 'cache'}", f"run.out_dir={tmp_path / 'runs'}", "trainer.precision=32-true",
-        "trainer.enable_progress_bar=false", "run.plot=false", "logger=none", "data.max_frames=32",
-        "trainer.max_steps=2", "trainer.val_check_interval=2", "optim.warmup_steps=1", "run.name=ft_s1",
-        "run.seed=1", "data.seed=1"]))
-    ft1 = run / "checkpoints" / "last.ckpt"
+    ft1 = _finetune(pre, tmp_path, "ft_s1", 2, "run.seed=1", "data.seed=1")
     a, b, c = (read_checkpoint(p).state_dict for p in (pre, ft1, ft))
     k = next(k for k in c if k.startswith("backbone.denoiser.") and not torch.equal(b[k], c[k]))  # seeds differ
     soup = tmp_path / "soup.ckpt"
