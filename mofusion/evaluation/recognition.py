@@ -273,16 +273,13 @@ def prompt_clusters(prompts: Sequence[str]) -> np.ndarray:
     return np.array([ids.setdefault(p, len(ids)) for p in prompts], dtype=np.int64)
 
 
-def bootstrap_draw(rng: np.random.Generator, clusters: np.ndarray) -> np.ndarray:
-    """One cluster-bootstrap draw of query indices: as many clusters as there are, drawn with replacement,
-    each contributing all its queries. With one query per cluster (``clusters = arange(n)``) this is
-    exactly ``rng.integers(0, n, n)``."""
+def bootstrap_draws(rng: np.random.Generator, clusters: np.ndarray, boots: int) -> list[np.ndarray]:
+    """``boots`` cluster-bootstrap draws of query indices: each draws as many clusters as there are, with
+    replacement, each contributing all its queries. With one query per cluster (``clusters = arange(n)``)
+    every draw is exactly ``rng.integers(0, n, n)``."""
     n = int(clusters.max()) + 1
-    picks = rng.integers(0, n, n)
-    if len(clusters) == n and np.array_equal(clusters, np.arange(n)):
-        return picks
     members = [np.flatnonzero(clusters == c) for c in range(n)]
-    return np.concatenate([members[c] for c in picks])
+    return [np.concatenate([members[c] for c in rng.integers(0, n, n)]) for _ in range(boots)]
 
 
 def _clusters(clusters: np.ndarray | None, nq: int) -> np.ndarray:
@@ -312,7 +309,7 @@ def summarize(s: Scored, ref: Scored, truth_c: np.ndarray, truth_s: np.ndarray, 
     clusters = _clusters(clusters, nq)
     out = _stats(s, ref, truth_c, truth_s, np.arange(nq))
     rng = np.random.default_rng(seed)
-    draws = [_stats(s, ref, truth_c, truth_s, bootstrap_draw(rng, clusters)) for _ in range(boots)]
+    draws = [_stats(s, ref, truth_c, truth_s, d) for d in bootstrap_draws(rng, clusters, boots)]
     for k in ("content_acc", "style_acc", "fid"):
         out[f"{k}_ci"] = ([float(np.percentile([d[k] for d in draws], q)) for q in (2.5, 97.5)] if draws
                           else [float("nan")] * 2)
@@ -337,7 +334,7 @@ def paired_difference(a: Scored, b: Scored, truth_c: np.ndarray, truth_s: np.nda
     for name, truth in (("content", truth_c), ("style", truth_s)):
         da = per_query(a, truth, getattr(a, name)) - per_query(b, truth, getattr(b, name))
         rng = np.random.default_rng(seed)
-        boots_ = [da[bootstrap_draw(rng, clusters)].mean() for _ in range(boots)]
+        boots_ = [da[d].mean() for d in bootstrap_draws(rng, clusters, boots)]
         out[name] = {"diff": float(da.mean()), "ci": [float(np.percentile(boots_, q)) for q in (2.5, 97.5)]}
     return out
 

@@ -77,13 +77,12 @@ def test_the_bootstrap_resamples_prompts_so_takes_of_one_pair_move_together():
     assert clusters.tolist() == [0, 0, 0, 1, 2, 2]
     assert R.prompt_clusters(["x", "y", "z"]).tolist() == [0, 1, 2]
     rng, ref = np.random.default_rng(3), np.random.default_rng(3)
-    for _ in range(20):
-        draw = R.bootstrap_draw(rng, clusters)
+    for draw in R.bootstrap_draws(rng, clusters, 20):
         picks = ref.integers(0, 3, 3)  # the same generator state: the clusters drawn
         assert draw.tolist() == [q for c in picks for q in np.flatnonzero(clusters == c)]
     # one clip per prompt: exactly the draws of the clip bootstrap
     a, b = np.random.default_rng(5), np.random.default_rng(5)
-    assert all(np.array_equal(R.bootstrap_draw(a, np.arange(7)), b.integers(0, 7, 7)) for _ in range(5))
+    assert all(np.array_equal(d, b.integers(0, 7, 7)) for d in R.bootstrap_draws(a, np.arange(7), 5))
     # 6 prompts x 3 takes whose samples are all right (prompts 0-2) or all wrong (3-5): resampling takes
     # as if independent understates the spread; resampling prompts gives the wider interval
     n_p, takes = 6, 3
