@@ -7,7 +7,7 @@ the one with the highest mean of the two BAS variants whose FID_k is no worse th
 See mofusion/tasks/beats.py and benchmarks/README.md (stop 35).
 
 Usage: python benchmarks/beat_refine.py --ckpt PATH [--rate-weights 0.0003,0.001,0.003]
-       [--smooth-weights 0.003,0.01,0.03] [--margins 0.02,0.05,0.1] [--iters 400] [--k 4]
+       [--smooth-weights 0.001,0.003,0.01] [--margins 0.02,0.05,0.1] [--iters 1000] [--k 4]
        [--synthetic-music clicks,band] [--out outputs/beat_refine.md]
 """
 
@@ -32,7 +32,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--ckpt", required=True, help="a music-trained checkpoint")
     ap.add_argument("--rate-weights", default="0.0003,0.001,0.003")
-    ap.add_argument("--smooth-weights", default="0.003,0.01,0.03")
+    ap.add_argument("--smooth-weights", default="0.001,0.003,0.01")
     ap.add_argument("--margins", default="0.02,0.05,0.1")
     ap.add_argument("--iters", type=int, default=None, help="Adam steps (default: BeatRefineConfig's)")
     ap.add_argument("--k", type=int, default=4, help="samples per song")

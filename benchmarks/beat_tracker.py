@@ -27,16 +27,23 @@ HOP = 512
 
 
 def low_band_onsets(song, low_hz: float = 200.0) -> np.ndarray:
-    """(n,) onset strength of the mel bands under ``low_hz`` on the 30 fps analysis grid."""
-    from mofusion.formats.music import _librosa
+    """(n,) onset strength of the mel bands under ``low_hz`` on the 30 fps analysis grid
+    (:func:`mofusion.formats.music.low_band_onsets`)."""
+    from mofusion.formats.music import _librosa, low_band_onsets as onsets
 
-    librosa = _librosa()
     sr = int(FPS * HOP)
-    y = song.waveform if song.sr == sr else librosa.resample(song.waveform, orig_sr=song.sr, target_sr=sr,
-                                                               res_type="soxr_hq")
-    mel = librosa.feature.melspectrogram(y=y, sr=sr, hop_length=HOP, n_mels=64)
-    low = librosa.mel_frequencies(n_mels=64, fmax=sr / 2) < low_hz
-    return librosa.onset.onset_strength(S=librosa.power_to_db(mel[low]), sr=sr, hop_length=HOP)
+    y = song.waveform if song.sr == sr else _librosa().resample(song.waveform, orig_sr=song.sr, target_sr=sr,
+                                                                res_type="soxr_hq")
+    return onsets(y, sr, HOP, low_hz)
+
+
+def column_beats(song, bpm, phase: str) -> np.ndarray:
+    """The beat column's times (s) at 30 fps with the tracker started at ``bpm`` (None: librosa's estimate)
+    and ``phase`` (:attr:`mofusion.formats.music.MusicFeatureOptions.beat_phase`)."""
+    from mofusion.formats.music import MusicFeatureOptions, beat_times, music_features
+
+    f = music_features(song.waveform, song.sr, MusicFeatureOptions(fps=FPS, beat_phase=phase), song.name, bpm=bpm)
+    return beat_times(f, FPS)
 
 
 def strength_at(env: np.ndarray, times: np.ndarray) -> float:
@@ -88,21 +95,25 @@ def main(argv=None) -> int:
     from mofusion.utils.io import atomic_write_text
 
     deltas = [float(x) for x in args.deltas.split(",") if x.strip()]
-    groups = {f"{split} {style}": mb.synthetic_songs(bpm, off, args.seconds, split, style)
+    groups = {f"{split} {style}": mb.synthetic_songs(bpm, off, args.seconds, split, style, known_tempo=False)
               for split, bpm, off in (("validation", mb.VAL_BPM, mb.VAL_OFFSETS),
                                       ("held-out", mb.HELD_OUT_BPM, mb.HELD_OUT_OFFSETS))
               for style in ("clicks", "band")}
     envs = {s.name: low_band_onsets(s, args.low_hz) for songs in groups.values() for s in songs}
     lines = ["BAS (kinematic / music, sigma 0.1 s) of the beats themselves against the true beats; "
              f"low band < {args.low_hz:g} Hz.", "",
-             "| songs | librosa | " + " | ".join(f"corrected, delta {d:g}" for d in deltas) + " |",
-             "| --- | --- | " + " | ".join("---" for _ in deltas) + " |"]
+             "| songs | librosa (the reference's column) | from the known tempo | from the known tempo, phase "
+             "from the low band (shipped) | " + " | ".join(f"corrected, delta {d:g}" for d in deltas) + " |",
+             "| --- | --- | --- | --- | " + " | ".join("---" for _ in deltas) + " |"]
     results: dict = {"synthetic": {}, "real": {}}
     for name, songs in groups.items():
-        cols = {"librosa": []} | {d: [] for d in deltas}
+        cols = {"librosa": [], "known tempo": [], "known tempo, low-band phase": []} | {d: [] for d in deltas}
         for s in songs:
             true = s.true_beats[s.true_beats <= s.seconds + 1e-9]
-            tracked = s.tracked_beats()
+            tracked = column_beats(s, None, "tracker")
+            for col, bpm, phase in (("known tempo", s.bpm, "tracker"), ("known tempo, low-band phase", s.bpm, "low_band")):
+                b = column_beats(s, bpm, phase)
+                cols[col].append([beat_alignment(b, true, 0.1, v) for v in ("kinematic", "music")])
             _, alt, ratio = strongest_alternative(tracked, envs[s.name], s.seconds)  # once; each delta thresholds it
             cols["librosa"].append([beat_alignment(tracked, true, 0.1, v) for v in ("kinematic", "music")])
             for d in deltas:
@@ -115,15 +126,18 @@ def main(argv=None) -> int:
     if root.is_dir():
         lines += ["", "Real songs (8 s from 10 s, silence trimmed): the candidate the correction weighs highest, its "
                   "strength over the tracked beats', and whether each delta changes the song's beats.", "",
-                  "| song | tracked beats | best candidate | ratio | " + " | ".join(f"delta {d:g}" for d in deltas) + " |",
-                  "| --- | --- | --- | --- | " + " | ".join("---" for _ in deltas) + " |"]
+                  "| song | tracked beats | shipped column (low-band phase) | best candidate | ratio | "
+                  + " | ".join(f"delta {d:g}" for d in deltas) + " |",
+                  "| --- | --- | --- | --- | --- | " + " | ".join("---" for _ in deltas) + " |"]
         for s in mb.shared_songs(root, args.seconds, trim_db=40.0):
-            tracked = s.tracked_beats()
+            tracked = column_beats(s, None, "tracker")
             best, _, ratio = strongest_alternative(tracked, low_band_onsets(s, args.low_hz), s.seconds)
             changed = [ratio > 1 + d for d in deltas]
-            results["real"][s.name] = {"beats": len(tracked), "best": best, "ratio": ratio,
+            shipped = column_beats(s, None, "low_band")
+            same = shipped.shape == tracked.shape and bool(np.allclose(shipped, tracked))
+            results["real"][s.name] = {"beats": len(tracked), "shipped_same": same, "best": best, "ratio": ratio,
                                        "changed": dict(zip(map(str, deltas), changed))}
-            lines.append(f"| {s.name[:40]} | {len(tracked)} | {best} | {ratio:.2f} | "
+            lines.append(f"| {s.name[:40]} | {len(tracked)} | {'the same' if same else 'moved'} | {best} | {ratio:.2f} | "
                          + " | ".join("changed" if c else "kept" for c in changed) + " |")
     table = "\n".join(lines)
     print(table)

@@ -10,7 +10,7 @@ mofusion/evaluation/music_benchmark.py and benchmarks/README.md (music-to-dance)
 
 Usage: python benchmarks/music2dance.py --ckpt PATH [--k 4] [--guidance 1,2.5] [--steps 20]
        [--real-root ../shared/data/music] [--long-seconds 30 --window-seconds 8 --overlap-seconds 2]
-       [--synthetic-music clicks,band] [--beat-refine] [--mix-ckpt PATH --gammas 0.5,1,2,4 --mix-guidance 2.5 --mix-coarse text|music] [--loggers csv]
+       [--synthetic-music clicks,band] [--beat-refine] [--estimated-tempo] [--mix-ckpt PATH --gammas 0.5,1,2,4 --mix-guidance 2.5 --mix-coarse text|music] [--loggers csv]
        [--out outputs/music2dance.md]
 """
 
@@ -58,6 +58,9 @@ def main(argv=None) -> int:
                          "(the long-song join test is not refined)")
     ap.add_argument("--refine-iters", type=int, default=None, help="beat refinement's Adam steps (tests)")
     ap.add_argument("--boots", type=int, default=1000)
+    ap.add_argument("--estimated-tempo", action="store_true",
+                    help="start the synthetic songs' beat tracker at librosa's tempo estimate, not at their known "
+                         "tempo (how checkpoints before stop 38 were scored)")
     ap.add_argument("--classifier-steps", type=int, default=None, help="evaluator training steps (tests)")
     ap.add_argument("--mix-limit", type=int, default=None, help="at most this many prompts per set (tests)")
     ap.add_argument("--loggers", default="csv", help="comma list of csv, tensorboard, wandb (offline), none")
@@ -113,7 +116,8 @@ def main(argv=None) -> int:
     opts = mb.MusicBenchmarkOptions(seconds=args.seconds, k=args.k, guidance=guidance, steps=args.steps,
                                     reference=args.reference, real_root=real_root, boots=args.boots,
                                     real_trim_db=args.trim_db or None,
-                                    synthetic_music=music_styles, beat_refine=refine)
+                                    synthetic_music=music_styles, beat_refine=refine,
+                                    known_tempo=not args.estimated_tempo)
     results = mb.music_benchmark(args.ckpt, opts)
     parts = ["## Music-to-dance", "", mb.markdown(results)]
     if args.long_seconds > 0:
@@ -121,7 +125,7 @@ def main(argv=None) -> int:
             song = mb.shared_songs(real_root, args.long_seconds, opts.real_start, opts.real_trim_db)[0]
         else:
             song = mb.synthetic_songs(mb.HELD_OUT_BPM[:1], mb.HELD_OUT_OFFSETS[:1], args.long_seconds, "long",
-                                       music_styles[0])[0]
+                                       music_styles[0], known_tempo=not args.estimated_tempo)[0]
         j = mb.long_sequence_joins(args.ckpt, song, args.window_seconds, args.overlap_seconds, args.k, args.steps)
         results["long"] = j
         parts += ["## Long songs in windows", "",
@@ -143,12 +147,14 @@ def main(argv=None) -> int:
         contents, styles = recognizer.scored_contents, recognizer.scored_styles
         limit = args.mix_limit or len(contents)
         sampler = mix_sampler
-        val_songs = mb.synthetic_songs(mb.VAL_BPM, mb.VAL_OFFSETS, args.seconds, "validation", music_styles[0])
+        val_songs = mb.synthetic_songs(mb.VAL_BPM, mb.VAL_OFFSETS, args.seconds, "validation", music_styles[0],
+                                       known_tempo=not args.estimated_tempo)
         val = mb.mixing_rows(sampler, recognizer, mb.mixing_prompts(contents, styles, 1)[:limit], val_songs, gammas,
                              seed=1, boots=args.boots, coarse=args.mix_coarse, refine=refine)
         gamma = mb.choose_gamma(val["rows"], gammas)
         test_songs = mb.shared_songs(real_root, args.seconds, opts.real_start, opts.real_trim_db) if real_root else \
-            mb.synthetic_songs(mb.HELD_OUT_BPM, mb.HELD_OUT_OFFSETS, args.seconds, "synthetic", music_styles[0])
+            mb.synthetic_songs(mb.HELD_OUT_BPM, mb.HELD_OUT_OFFSETS, args.seconds, "synthetic", music_styles[0],
+                               known_tempo=not args.estimated_tempo)
         test = mb.mixing_rows(sampler, recognizer, mb.mixing_prompts(contents, styles, 0)[:limit], test_songs, gammas,
                               seed=0, boots=args.boots, coarse=args.mix_coarse, refine=refine)
         test["chosen_gamma"] = gamma  # judge_mixing below adds "passes" (and, refined, "refined_text_only_passes")

@@ -1,7 +1,8 @@
 # finetune_music2dance_wide (training tempos in bands with gaps) with the beat phase
-# (finetune_music2dance_phase). In the slow band librosa's beat column runs at twice the dance's tempo, as
-# it does on the held-out songs at 75-80 bpm, so the model meets a phase that it must follow every other
-# beat. Budget: 1,500 steps; measured at stop 34 (benchmarks/README.md).
+# (finetune_music2dance_phase). Since stop 38 the built-in songs' beat column starts at their known tempo
+# and has its phase checked on the low band (mofusion.formats.music), so it is right in every band and the
+# model learns to follow it at slow and fast tempos; before, librosa ran at twice the dance's tempo in the
+# slow band. Budget: 1,500 steps; measured at stops 34 and 38 (benchmarks/README.md).
 extends: finetune_music2dance_wide
 music2dance:
   beat_phase: true

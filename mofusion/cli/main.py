@@ -309,6 +309,11 @@ def _cmd_generate(args) -> int:
         raise MoFusionError(f"--seconds {args.seconds:g}: give a duration above 0 and at most 600")
     if args.music and not Path(args.music).is_file():
         raise MoFusionError(f"--music {args.music}: no such audio file")
+    if args.bpm is not None:
+        if not args.music:
+            raise MoFusionError("--bpm is the tempo of --music: give --music too")
+        if not (math.isfinite(args.bpm) and 0 < args.bpm <= 400):
+            raise MoFusionError(f"--bpm {args.bpm:g}: give the song's tempo, above 0 and at most 400")
     if not math.isfinite(args.guidance):
         raise MoFusionError(f"--guidance {args.guidance}: must be a finite number")
     if not math.isfinite(args.contrast):
@@ -334,7 +339,7 @@ def _cmd_generate(args) -> int:
                                window_seconds=args.window_seconds, overlap_seconds=args.overlap_seconds,
                                contrast_prompts=list(args.text_contrast or []), contrast=args.contrast,
                                music_coarse=args.music_coarse, music_expert=args.music_expert,
-                               contrast_span=span, beat_refine=args.beat_refine)
+                               contrast_span=span, beat_refine=args.beat_refine, bpm=args.bpm)
     length = "the whole song" if args.seconds is None and args.music else f"{args.seconds or 4.0:g} s"
     what = f"{len(prompts)} prompts x {args.num}" if prompts else f"{args.num} clips"
     music = f", music {args.music}" if args.music else ""
@@ -597,6 +602,9 @@ def build_parser() -> argparse.ArgumentParser:
                      help="longer clips go in overlapping windows of this length, each in-painted from the last")
     gen.add_argument("--overlap-seconds", type=float, default=1.0, help="the in-painted overlap of --window-seconds")
     gen.add_argument("--music", default=None, help="a song (any format libsndfile reads): dance to it (music.enabled)")
+    gen.add_argument("--bpm", type=float, default=None,
+                     help="with --music: the song's known tempo, where its beat tracker starts (as AIST++'s features "
+                          "start it at each AIST++ song's; default: librosa's estimate)")
     gen.add_argument("--seconds", type=float, default=None, help="default 4; with --music the whole song")
     gen.add_argument("--beat-refine", action="store_true",
                      help="with --music: retime each dance so its pauses fall on the song's beats (a time warp of the "

@@ -38,6 +38,7 @@ import torch
 
 from mofusion.data.source import Clip, DataError, Item, MotionSource, source_class
 from mofusion.formats.audio import read_audio, write_wav
+from mofusion.formats.music import check_bpm
 from mofusion.motion.features import CODEC_VERSION, FeatureSpec, encode, resample
 from mofusion.skeleton.canonical import canonical_skeleton
 from mofusion.skeleton.skeleton import Skeleton
@@ -47,7 +48,7 @@ from mofusion.skeleton.retarget import RetargetPlan, retarget
 log = logging.getLogger("mofusion.data")
 
 #: bump when what prepare writes changes
-PREPARE_VERSION = 1
+PREPARE_VERSION = 2  # 2: clips keep their music's known tempo (music_bpm)
 #: clips loaded to fit a retargeting plan per native skeleton
 FIT_CLIPS = 12
 
@@ -96,6 +97,7 @@ class ClipRecord:
     music_start: int = -1  # sample index into music.npy, -1 when none
     music_length: int = 0
     music_offset: float = 0.0  # seconds into the clip's audio where frame 0 sits
+    music_bpm: float = 0.0  # the music's known tempo (bpm), 0 when unknown
 
 
 class PreparedCorpus:
@@ -166,8 +168,10 @@ class PreparedCorpus:
             for start, length in spans:
                 owner = next(c.id for c in self.clips if c.music_start == start)
                 try:
+                    bpm = next(c.music_bpm for c in self.clips if c.music_start == start) or None
                     f = music_features(np.asarray(self.music[start: start + length]), self.music_sr,
-                                       MusicFeatureOptions(fps=self.fps), name=f"{self.name}:{owner} (its music)")
+                                       MusicFeatureOptions(fps=self.fps), name=f"{self.name}:{owner} (its music)",
+                                       bpm=bpm)
                 except AudioError as e:
                     log.warning("%s: music skipped", e)
                     skipped += 1
@@ -391,6 +395,7 @@ def _process(item: Item):
         skel = motion.skeleton
         return ("ok", dict(id=clip.id, x=x, texts=list(clip.texts), labels=dict(clip.labels), keys=list(clip.keys),
                            split=clip.split, music=clip.music, wave=wave, music_offset=clip.music_offset,
+                           music_bpm=float(check_bpm(clip.music_bpm, clip.id) or 0.0),
                            skeleton=skel.to_dict(), signature=skel.signature(), rig=rig))
     except _NeedsPlan as e:
         return ("defer", item.id, e.signature)
@@ -562,7 +567,7 @@ def _build(name, source, items, opts, key, root: Path, final: Path) -> PreparedC
         start = 0
         for r in ok:
             rec = ClipRecord(r["id"], start, int(r["x"].shape[0]), r["texts"], r["labels"], r["keys"], r["split"],
-                             music_offset=float(r["music_offset"]))
+                             music_offset=float(r["music_offset"]), music_bpm=float(r["music_bpm"]))
             start += rec.length
             wave = r["wave"]
             if wave is not None:  # the clip's own track (built-in beats): written as WAV, stored once

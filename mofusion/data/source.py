@@ -41,6 +41,9 @@ class Clip:
         music: an audio file path, or None.
         music_waveform: (S,) float32 audio instead of a file (the built-in corpus), with ``music_sr``.
         music_offset: seconds into the audio where frame 0 sits.
+        music_bpm: the music's known tempo (beats per minute: AIST++'s music names, the built-in corpus's
+            songs), where its beat tracker starts (:func:`mofusion.formats.music.music_features`); None when
+            unknown.
         keys: extra global keys for exclusion lists, e.g. ``("amass:KIT/4/WalkingStraightForward01_poses",)``.
         split: "train" / "val" / "test" when the source itself decides (KIT's split files,
             LaFAN1's subjects); None to leave it to the split file.
@@ -54,6 +57,7 @@ class Clip:
     music_waveform: np.ndarray | None = None
     music_sr: int = 0
     music_offset: float = 0.0
+    music_bpm: float | None = None
     keys: tuple[str, ...] = ()
     split: str | None = None
 

@@ -13,8 +13,10 @@ training, cropped to the benchmark's length from ``real_start`` seconds in.
 **Beats.** A synthetic song's music beats are the synthesiser's own beat times (its kicks). A real song's
 are librosa's (the features' one-hot beat column, :mod:`mofusion.formats.music`, on the 30-frames-a-second
 analysis grid), as AIST++ scores against extracted beats. librosa is not used for the synthetic songs
-because it locks onto their off-beat clicks or doubles their tempo on some of them (at 120 bpm its beats
-sit half a beat late; at 80 bpm it finds 21 beats in 8 s for 11), which would score a perfect dance low.
+because on its own it locks onto their off-beat clicks or doubles their tempo on some of them (at 120 bpm
+its beats sit half a beat late; at 80 bpm it finds 21 beats in 8 s for 11), which would score a perfect
+dance low. The column the model reads is started at a synthetic song's tempo and phase-checked on the low
+band (:class:`Song`; :func:`tracker_scores` scores it against the true beats).
 
 **Motion.** Every motion is scored at 30 fps on the canonical skeleton (metres): the model's samples (and
 the ground truth, generated at the model's rate) are linearly upsampled from 12.5 fps, so both pass the
@@ -60,7 +62,10 @@ FEET = (7, 10, 8, 11)
 @dataclass
 class Song:
     """A song cropped to the benchmark's length: mono waveform at ``sr`` Hz; ``group`` "synthetic",
-    "validation" or "real"; ``bpm`` / ``offset`` for the synthetic ones (None for real songs)."""
+    "validation" or "real"; ``bpm`` / ``offset`` for the synthetic ones (None for real songs).
+    ``known_tempo``: the beat tracker of :meth:`features` starts at ``bpm``, as AIST++'s extraction starts
+    it at each AIST++ song's tempo and the built-in corpus's training features start it at each song's
+    (False: at librosa's estimate, as for a song of unknown tempo)."""
 
     name: str
     group: str
@@ -70,6 +75,7 @@ class Song:
     offset: float | None = None
     #: the beat times (s) where they are known (synthetic songs)
     true_beats: np.ndarray | None = None
+    known_tempo: bool = True
     _cache: dict = field(default_factory=dict, repr=False)
 
     @property
@@ -81,7 +87,9 @@ class Song:
         from mofusion.formats.music import MusicFeatureOptions, music_features
 
         if fps not in self._cache:
-            self._cache[fps] = music_features(self.waveform, self.sr, MusicFeatureOptions(fps=fps), name=self.name)
+            bpm = self.bpm if self.known_tempo else None
+            self._cache[fps] = music_features(self.waveform, self.sr, MusicFeatureOptions(fps=fps), name=self.name,
+                                              bpm=bpm)
         return self._cache[fps]
 
     def beats(self) -> np.ndarray:
@@ -99,10 +107,12 @@ class Song:
 
 
 def synthetic_songs(bpms: Sequence[float], offsets: Sequence[float], seconds: float, group: str,
-                    music: str = "clicks") -> list[Song]:
+                    music: str = "clicks", known_tempo: bool = True) -> list[Song]:
     """The built-in corpus's songs at every (bpm, offset): its click-and-kick tracks, or with ``music="band"``
     its randomised band (:func:`mofusion.data.procedural.synth_band`; the k-th song's arrangement drawn
-    from seed 10,000 + k, where the training clips' seeds are hashed from the corpus seed and clip index)."""
+    from seed 10,000 + k, where the training clips' seeds are hashed from the corpus seed and clip index).
+    ``known_tempo``: their features' beat tracker starts at their tempo, as the training songs' does
+    (:class:`Song`)."""
     from mofusion.data.procedural import AUDIO_SR, MUSIC_STYLES, synth_band, synth_beats
 
     if music not in MUSIC_STYLES:
@@ -115,7 +125,7 @@ def synthetic_songs(bpms: Sequence[float], offsets: Sequence[float], seconds: fl
             else:
                 wave, beats = synth_beats(seconds, b, o)
             name = f"{group}_{b:g}bpm_{o:g}s" if music == "clicks" else f"{group}_{music}_{b:g}bpm_{o:g}s"
-            out.append(Song(name, group, wave, AUDIO_SR, b, o, beats))
+            out.append(Song(name, group, wave, AUDIO_SR, b, o, beats, known_tempo=known_tempo))
     return out
 
 
@@ -470,6 +480,9 @@ class MusicBenchmarkOptions:
     #: also each model row and the unconditioned row beat-refined (:mod:`mofusion.tasks.beats`), as rows of
     #: their own beside the model's own (None: not)
     beat_refine: BeatRefineConfig | None = None
+    #: the synthetic songs' features start the beat tracker at their tempo (:class:`Song`); False: at
+    #: librosa's estimate, as every checkpoint before stop 38 was scored (and its built-in songs trained)
+    known_tempo: bool = True
 
 
 def music_benchmark(ckpt, opts: MusicBenchmarkOptions, log: Callable[[str], None] = print) -> dict:
@@ -481,7 +494,8 @@ def music_benchmark(ckpt, opts: MusicBenchmarkOptions, log: Callable[[str], None
     sampler = DanceSampler(ckpt, steps=opts.steps)
     draws = module_tempos(sampler.module)
     check_held_out_tempos(draws, HELD_OUT_BPM, "held-out")
-    groups = {synthetic_group(m): synthetic_songs(HELD_OUT_BPM, HELD_OUT_OFFSETS, opts.seconds, "synthetic", m)
+    groups = {synthetic_group(m): synthetic_songs(HELD_OUT_BPM, HELD_OUT_OFFSETS, opts.seconds, "synthetic", m,
+                                                  known_tempo=opts.known_tempo)
               for m in opts.synthetic_music}
     if opts.real_root:
         groups["real"] = shared_songs(opts.real_root, opts.seconds, opts.real_start, opts.real_trim_db)

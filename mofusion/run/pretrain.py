@@ -132,7 +132,8 @@ def generate(ckpt: str, prompts: list[str], seconds: float | None, num: int, gui
              window_seconds: float | None = None, overlap_seconds: float = 1.0,
              contrast_prompts: list[str] | None = None, contrast: float = 1.0,
              music_coarse: bool = False, music_expert: str | None = None,
-             contrast_span: tuple[float, float] = FULL_SPAN, beat_refine: bool = False) -> tuple[list[Path], float]:
+             contrast_span: tuple[float, float] = FULL_SPAN, beat_refine: bool = False,
+             bpm: float | None = None) -> tuple[list[Path], float]:
     """``mofusion generate``: ``num`` clips per prompt (or ``num`` clips of the song alone), ``seconds`` long
     (None with ``music``: the whole song, in one window), from a text- and / or music-trained pretraining
     or a text-to-motion or music-to-dance checkpoint, in one batch; returns (BVH paths, seconds of wall time per clip).
@@ -146,7 +147,8 @@ def generate(ckpt: str, prompts: list[str], seconds: float | None, num: int, gui
     prompt): contrast guidance away from them with scale ``contrast``, at the steps ``lo T < t <= hi T`` of
     ``contrast_span`` (:meth:`~mofusion.stages.common.CanonicalSampling.sample`'s ``contrasts``).
     ``beat_refine``: each clip retimed so its pauses fall on the song's beats (:mod:`mofusion.tasks.beats`;
-    librosa's beats on the 30 fps analysis grid)."""
+    librosa's beats on the 30 fps analysis grid). ``bpm``: the song's known tempo, where its beat tracker
+    starts (:func:`mofusion.formats.music.music_features`; None: librosa's estimate)."""
     if window_seconds is not None and gamma is not None:
         raise MoFusionError("--window-seconds and --gamma do not combine yet: pick one")
     if gamma is not None and not prompts:
@@ -188,7 +190,7 @@ def generate(ckpt: str, prompts: list[str], seconds: float | None, num: int, gui
     if music:
         from mofusion.formats.music import MusicFeatureOptions, load_music_features, music_window
 
-        feats = load_music_features(music, MusicFeatureOptions(fps=fps))
+        feats = load_music_features(music, MusicFeatureOptions(fps=fps), bpm=bpm)
         warn_far_music(module.encoders["music"], feats, music)
         frames = feats.shape[0] if seconds is None else int(round(seconds * fps))
         window = music_window(feats, 0, frames)
@@ -241,7 +243,7 @@ def generate(ckpt: str, prompts: list[str], seconds: float | None, num: int, gui
         from mofusion.formats.music import beat_times
         from mofusion.tasks.beats import BeatRefineConfig
 
-        beats = beat_times(load_music_features(music, MusicFeatureOptions(fps=30.0)), 30.0)
+        beats = beat_times(load_music_features(music, MusicFeatureOptions(fps=30.0), bpm=bpm), 30.0)
         refine = (BeatRefineConfig(), beats[beats <= (frames - 1) / fps + 1e-9])
     t0 = time.perf_counter()
     paths = write_samples(module, out, len(names), frames, steps, seed=seed, progress=progress, text=text,

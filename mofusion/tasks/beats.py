@@ -53,14 +53,15 @@ class BeatRefineConfig:
     squares and ``smooth_weight`` times the squares of their change between frames, summed over the frames;
     ``margin``: the slope each half-interval must reach, as a share of the dance's mean speed per 0.1 s; the
     speed is measured at ``fps`` (the metric's 30) and smoothed by a Gaussian of ``smooth_s`` seconds (the
-    metric's 5 frames at 30 fps). ``rate_weight``, ``smooth_weight`` and ``margin`` were chosen on
-    validation songs (``benchmarks/beat_refine.py``, benchmarks/README.md, stop 35); ``iters`` and ``lr`` were
-    set while the method was developed on the shared songs, for convergence, and not swept."""
+    metric's 5 frames at 30 fps). ``rate_weight``, ``smooth_weight``, ``margin`` and ``iters`` were chosen on
+    validation songs (``benchmarks/beat_refine.py``; benchmarks/README.md, stops 35 and 38: at 400 steps the
+    fit had not converged, 1,000 and 2,000 score the same); ``lr`` was set while the method was developed on
+    the shared songs, and not swept."""
 
-    iters: int = 400
+    iters: int = 1000
     lr: float = 0.05
     rate_weight: float = 0.001
-    smooth_weight: float = 0.003
+    smooth_weight: float = 0.001
     margin: float = 0.01
     fps: float = 30.0
     smooth_s: float = 5 / 30.0

@@ -134,24 +134,32 @@ def test_music_windows_follow_the_motion(tmp_path):
 
 def test_music_features_are_frame_aligned_with_the_motion(tmp_path):
     """data.music_features: AIST++ features per motion frame; every kick of the built-in dances (their beats,
-    labels["beats"], in seconds of the clip's track) has an onset peak within one frame, in window
-    coordinates. (librosa's beat tracker may lock onto the off-beat clicks instead: the beat column's phase
-    is the tracker's, so the onsets are what checks the alignment.)"""
+    labels["beats"], in seconds of the clip's track) has an onset peak within one frame and a beat within 1.5, in window
+    coordinates: the clips keep their song's tempo (music_bpm), where the beat tracker starts, and the
+    beats' phase is checked on the low band (librosa alone locks onto the off-beat clicks of most of them)."""
+    from mofusion.formats.music import MUSIC_FEATURES_VERSION
+
     dm = _dm(tmp_path, overrides=["builtin.num_clips=24", "builtin.kinds=[dance]", "batch_size=4",
                                   "music_features=true", "min_frames=40"])
     corpus = dm.corpora["builtin"]
     b = dm.train_dataset()[0]
     cond = b.conditions
     assert cond.music_features.shape == (4, b.num_frames, 35) and cond.music_features_mask.shape == (4, b.num_frames)
-    assert (corpus.path / "music_features-v1.npz").exists()  # computed once, kept with the corpus
+    assert (corpus.path / f"music_features-v{MUSIC_FEATURES_VERSION}.npz").exists()  # computed once, kept
+    dances = [c for c in corpus.clips if c.music_start >= 0]
+    assert dances and all(c.music_bpm == pytest.approx(float(c.labels["bpm"]), abs=1e-3) for c in dances)
     checked = 0
     for k in range(4):
         rec = next(c for c in corpus.clips if c.id == b.clip_id[k])
         truth = (np.array([float(x) for x in rec.labels["beats"].split()]) - rec.music_offset) * b.fps - int(b.start[k])
         onsets = np.flatnonzero(cond.music_features[k, :, 33].numpy())
-        assert cond.music_features_mask[k].float().mean() > 0.9 and len(onsets)
+        beats = np.flatnonzero(cond.music_features[k, :, 34].numpy())
+        assert cond.music_features_mask[k].float().mean() > 0.9 and len(onsets) and len(beats)
         for t in truth[(truth >= 2) & (truth <= b.num_frames - 3)]:
             assert np.abs(onsets - t).min() <= 1.0, (b.clip_id[k], t, onsets)
+            # the tracker's own jitter (a frame at 30 fps) plus the nearest 12.5 fps frame; an off-beat is
+            # half a period away, at least 2.7 frames at the training tempos (at most 140 bpm)
+            assert np.abs(beats - t).min() <= 1.5, (b.clip_id[k], t, beats)
             checked += 1
     assert checked >= 4
     sub = cond.select([2, 0])

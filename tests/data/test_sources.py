@@ -213,11 +213,20 @@ def test_aistpp_fixture_with_real_music(tmp_path):
     src = _source("aistpp", root=str(tmp_path), fps=30.0)
     clip = src.load(src.items()[0])
     assert clip.music == str(tmp_path / "wav" / "mBR0.ogg") and clip.labels["music"] == "mBR0"
+    assert clip.music_bpm == 80.0  # the music name's tempo, where its beat tracker starts
     assert torch.allclose(clip.motion.positions(), m.positions(), atol=1e-6)
     with open(tmp_path / "motions" / "gBR_sBM_cAll_d04_mXX9_ch02.pkl", "wb") as f:
         pickle.dump({"smpl_poses": poses, "smpl_trans": trans, "smpl_scaling": np.array([1.0])}, f)
     with pytest.raises(DataError, match="no music mXX9"):
         src.load(next(i for i in src.items() if "mXX9" in i.id))
+
+
+def test_aistpp_music_names_give_their_tempo_as_the_reference_extraction_reads_it():
+    """AIST++'s ``_get_tempo``: nine genres at 80 + 10 d bpm, house at 110 + 5 d; anything else is unknown."""
+    from mofusion.data.sources.aistpp import music_tempo
+
+    assert [music_tempo(m) for m in ("mBR0", "mBR9", "mPO3", "mJB5", "mHO0", "mHO5")] == [80, 170, 110, 130, 110, 135]
+    assert music_tempo("mXX9") is None and music_tempo("mBR") is None and music_tempo("mBRx") is None
 
 
 def test_builtin_source_is_deterministic_and_split():

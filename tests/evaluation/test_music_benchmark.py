@@ -281,11 +281,14 @@ def test_the_beat_refinement_sweep_command_chooses_on_validation_songs(tmp_path,
 
 
 def test_the_accent_correction_study_fixes_a_doubled_click_track_and_keeps_a_right_one(tmp_path):
-    from benchmarks.beat_tracker import accent_candidates, accent_corrected, low_band_onsets, main, strength_at
+    from benchmarks.beat_tracker import (accent_candidates, accent_corrected, column_beats, low_band_onsets, main,
+                                         strength_at)
     from mofusion.metrics.dance import beat_alignment
 
-    (slow,) = mb.synthetic_songs([75.0], [0.05], 6.0, "t", "clicks")  # librosa tracks the eighths (150 bpm)
-    tracked, env = slow.tracked_beats(), low_band_onsets(slow)
+    (slow,) = mb.synthetic_songs([75.0], [0.05], 6.0, "t", "clicks")
+    # librosa alone, from its own tempo estimate, tracks the eighths (150 bpm); the shipped column does not
+    tracked, env = column_beats(slow, None, "tracker"), low_band_onsets(slow)
+    assert np.median(np.diff(slow.tracked_beats())) == pytest.approx(0.8, abs=0.05)
     assert np.median(np.diff(tracked)) == pytest.approx(0.4, abs=0.04)
     beats, which, ratio = accent_corrected(tracked, env, slow.seconds, 0.3)
     assert which.startswith("every other") and ratio > 1.3 and np.median(np.diff(beats)) == pytest.approx(0.8, abs=0.05)
@@ -301,4 +304,5 @@ def test_the_accent_correction_study_fixes_a_doubled_click_track_and_keeps_a_rig
     assert main(["--deltas", "0.3", "--seconds", "3", "--music-dir", str(tmp_path / "none"), "--out", str(out)]) == 0
     res = json.loads(out.with_suffix(".json").read_text())
     assert set(res["synthetic"]) == {"validation clicks", "validation band", "held-out clicks", "held-out band"}
+    assert set(res["synthetic"]["held-out clicks"]) == {"librosa", "known tempo", "known tempo, low-band phase", "0.3"}
     assert res["real"] == {}

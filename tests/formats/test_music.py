@@ -99,3 +99,54 @@ def test_silence_is_trimmed_at_both_ends_and_silent_audio_is_kept():
     assert np.array_equal(y, x[a:b])
     quiet = np.zeros(SR, np.float32)
     assert trim_silence(quiet, SR)[1] == (0, SR) and trim_silence(quiet, SR)[0].size == SR
+
+
+def _dist_s(beats: np.ndarray, truth: np.ndarray) -> np.ndarray:
+    """Each beat's distance (s) to the nearest true beat."""
+    return np.abs(np.asarray(beats)[:, None] - np.asarray(truth)[None]).min(1)
+
+
+def test_the_beats_phase_follows_the_kick_where_the_off_beat_click_is_louder():
+    """The built-in click track: a kick on each beat, a sharp click between. From its known tempo librosa
+    tracks the clicks (half a period off); the low-band phase check puts the column on the kicks."""
+    from mofusion.data.procedural import AUDIO_SR, synth_beats
+
+    y, truth = synth_beats(8.0, 75.0, 0.05)
+    ref = M.beat_times(M.music_features(y, AUDIO_SR, M.MusicFeatureOptions(beat_phase="tracker"), bpm=75.0), 30.0)
+    ours = M.beat_times(M.music_features(y, AUDIO_SR, bpm=75.0), 30.0)
+    assert np.median(_dist_s(ref, truth)) > 0.3  # the tracker alone: on the clicks, 0.4 s from the beats
+    assert len(ours) >= len(truth) - 3 and _dist_s(ours, truth).max() <= 1.5 / 30.0
+    # a track with onsets on its beats alone is left as the tracker put it (the moved beats land on silence)
+    y, clicks = click_track(120.0, 8.0, 0.25)
+    a = M.music_features(y, SR, M.MusicFeatureOptions(beat_phase="tracker"))
+    assert np.array_equal(M.music_features(y, SR), a)
+    with pytest.raises(ValueError, match="beat_phase='kick'"):
+        M.music_features(y, SR, M.MusicFeatureOptions(beat_phase="kick"))
+    # the rule itself: moved by half the median period when the moved beats are stronger, else kept
+    env = np.zeros(100)
+    env[[15, 35, 55, 75]] = 1.0
+    assert M.beat_phase(np.array([5, 25, 45, 65]), env).tolist() == [15, 35, 55, 75]
+    assert M.beat_phase(np.array([15, 35, 55, 75]), env).tolist() == [15, 35, 55, 75]
+    assert M.beat_phase(np.array([15]), env).tolist() == [15]
+
+
+def test_a_known_tempo_keeps_the_tracker_off_double_time_and_is_part_of_the_cache_key(tmp_path):
+    """AIST++'s extraction starts the tracker at the song's tempo: on the built-in band at 75 bpm librosa's
+    own estimate runs at double tempo, from the known tempo it keeps the song's."""
+    from mofusion.data.procedural import AUDIO_SR, synth_band
+
+    y, truth = synth_band(8.0, 75.0, 0.05, seed=10_000)
+    est = M.beat_times(M.music_features(y, AUDIO_SR), 30.0)
+    known = M.beat_times(M.music_features(y, AUDIO_SR, bpm=75.0), 30.0)
+    assert np.median(np.diff(est)) == pytest.approx(0.4, abs=0.05)  # double time
+    assert np.median(np.diff(known)) == pytest.approx(0.8, abs=0.05)
+    assert np.median(_dist_s(known, truth)) <= 1.5 / 30.0
+    wav = tmp_path / "band.wav"
+    write_wav(wav, y, AUDIO_SR)
+    opts = M.MusicFeatureOptions()
+    assert M.music_cache_key(wav, opts, 75.0) != M.music_cache_key(wav, opts) == M.music_cache_key(wav, opts, None)
+    assert np.array_equal(M.load_music_features(wav, cache_dir=tmp_path / "c", bpm=75.0)[:, M.BEATS],
+                          M.music_features(y, AUDIO_SR, bpm=75.0)[:, M.BEATS])
+    for bad in (0.0, -5.0, float("nan"), 1e4):
+        with pytest.raises(ValueError, match=f"{wav}: tempo"):
+            M.load_music_features(wav, cache_dir=tmp_path / "c", bpm=bad)

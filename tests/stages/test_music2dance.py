@@ -92,6 +92,14 @@ def test_music2dance_finetunes_hands_off_the_encoder_and_generates(tmp_path, cap
     assert main(["generate", "--ckpt", str(run / "checkpoints" / "last.ckpt"), "--text", "a person dances",
                  "--out", str(out_r), "--beat-refine"]) == 2
     assert "--beat-refine retimes the dance onto a song's beats: give --music SONG" in capsys.readouterr().err
+    # a known tempo starts the song's beat tracker there (and is its own cache entry); it needs a song
+    assert main(["generate", "--ckpt", str(run / "checkpoints" / "last.ckpt"), "--music", str(song), "--num", "1",
+                 "--steps", "2", "--out", str(tmp_path / "dance_bpm"), "--no-progress", "--bpm", "120"]) == 0
+    assert len(list((tmp_path / "dance_bpm").glob("*.bvh"))) == 1
+    for bad, msg in ((["--music", str(song), "--bpm", "0"], "--bpm 0: give the song's tempo"),
+                     (["--text", "a person dances", "--bpm", "120"], "--bpm is the tempo of --music: give --music too")):
+        assert main(["generate", "--ckpt", str(run / "checkpoints" / "last.ckpt"), *bad, "--out", str(out_r)]) == 2
+        assert msg in capsys.readouterr().err
     # a backbone pretrained without music gets a one-line error
     assert main(["finetune", *args[:1], f"init_from={tiny_text_ckpt}", *args[2:], "run.name=bad",
                  "trainer.max_steps=1"]) == 2

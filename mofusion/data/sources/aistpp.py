@@ -38,6 +38,24 @@ def music_id(name: str) -> str:
     return parts[4]
 
 
+#: AIST++'s music genres at 80-170 bpm in steps of 10 (the music name's digit), and house at 110-135 in 5s
+_TEMPO_TENS = ("mBR", "mPO", "mLO", "mMH", "mLH", "mWA", "mKR", "mJS", "mJB")
+
+
+def music_tempo(mid: str) -> float | None:
+    """The tempo (bpm) an AIST++ music name encodes, as the reference extraction reads it (AIST++ API /
+    FACT ``_get_tempo``, reused by Bailando and EDGE): ``mBR0`` is 80 bpm, ``mBR9`` 170; house, ``mHO0``
+    to ``mHO5``, 110 to 135. Its beat tracker starts there (:func:`mofusion.formats.music.music_features`).
+    None for a name outside that scheme (a user's own music): its tracker starts at librosa's estimate."""
+    if len(mid) != 4 or not mid[3].isdigit():
+        return None
+    if mid[:3] in _TEMPO_TENS:
+        return float(int(mid[3]) * 10 + 80)
+    if mid[:3] == "mHO":
+        return float(int(mid[3]) * 5 + 110)
+    return None
+
+
 @register
 class AistppSource(MotionSource):
     name = "aistpp"
@@ -82,4 +100,4 @@ class AistppSource(MotionSource):
         music = self._music(item.id)
         motion = smpl_motion(poses, trans / scale, self.cfg.fps, up="y", name=item.id)
         labels = {"genre": item.id.split("_")[0], "music": music_id(item.id)}
-        return Clip(item.id, motion, labels=labels, music=str(music))
+        return Clip(item.id, motion, labels=labels, music=str(music), music_bpm=music_tempo(music_id(item.id)))

@@ -90,4 +90,5 @@ class BuiltinSource(MotionSource):
         rnd = (item.data.index // len(self.cfg.kinds)) % 10
         split = "test" if rnd == 0 else ("val" if rnd == 1 else "train")
         return Clip(item.id, g.motion, texts=(g.text,), labels=g.labels, music_waveform=g.audio,
-                    music_sr=g.audio_sr if g.audio is not None else 0, split=split)
+                    music_sr=g.audio_sr if g.audio is not None else 0, split=split,
+                    music_bpm=float(item.data.params["bpm"]) if g.audio is not None else None)
