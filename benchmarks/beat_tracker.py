@@ -47,10 +47,11 @@ def column_beats(song, bpm, phase: str) -> np.ndarray:
 
 
 def strength_at(env: np.ndarray, times: np.ndarray) -> float:
-    """Mean of ``env``'s maximum within one frame of each time (s); 0 for no time inside."""
-    idx = np.rint(np.asarray(times) * FPS).astype(int)
-    vals = [env[max(i - 1, 0): i + 2].max() for i in idx if 0 <= i < len(env)]
-    return float(np.mean(vals)) if vals else 0.0
+    """Mean of ``env``'s maximum within one frame of each time (s); 0 for no time inside
+    (:func:`mofusion.formats.music.onset_strength_at` on the 30 fps frames)."""
+    from mofusion.formats.music import onset_strength_at
+
+    return onset_strength_at(env, np.rint(np.asarray(times) * FPS).astype(int))
 
 
 def accent_candidates(beats: np.ndarray, seconds: float) -> dict[str, np.ndarray]:

@@ -59,8 +59,8 @@ def main(argv=None) -> int:
     ap.add_argument("--refine-iters", type=int, default=None, help="beat refinement's Adam steps (tests)")
     ap.add_argument("--boots", type=int, default=1000)
     ap.add_argument("--estimated-tempo", action="store_true",
-                    help="start the synthetic songs' beat tracker at librosa's tempo estimate, not at their known "
-                         "tempo (how checkpoints before stop 38 were scored)")
+                    help="start the synthetic songs' beat tracker at librosa's tempo estimate, as for a song of "
+                         "unknown tempo, not at their known tempo")
     ap.add_argument("--classifier-steps", type=int, default=None, help="evaluator training steps (tests)")
     ap.add_argument("--mix-limit", type=int, default=None, help="at most this many prompts per set (tests)")
     ap.add_argument("--loggers", default="csv", help="comma list of csv, tensorboard, wandb (offline), none")

@@ -166,12 +166,11 @@ class PreparedCorpus:
             spans = sorted({(c.music_start, c.music_length) for c in self.clips if c.music_start >= 0})
             parts, rows, table, skipped = [], 0, [], 0
             for start, length in spans:
-                owner = next(c.id for c in self.clips if c.music_start == start)
+                owner = next(c for c in self.clips if c.music_start == start)  # clips sharing a song share its tempo
                 try:
-                    bpm = next(c.music_bpm for c in self.clips if c.music_start == start) or None
                     f = music_features(np.asarray(self.music[start: start + length]), self.music_sr,
-                                       MusicFeatureOptions(fps=self.fps), name=f"{self.name}:{owner} (its music)",
-                                       bpm=bpm)
+                                       MusicFeatureOptions(fps=self.fps), name=f"{self.name}:{owner.id} (its music)",
+                                       bpm=owner.music_bpm or None)
                 except AudioError as e:
                     log.warning("%s: music skipped", e)
                     skipped += 1

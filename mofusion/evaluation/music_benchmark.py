@@ -481,7 +481,7 @@ class MusicBenchmarkOptions:
     #: their own beside the model's own (None: not)
     beat_refine: BeatRefineConfig | None = None
     #: the synthetic songs' features start the beat tracker at their tempo (:class:`Song`); False: at
-    #: librosa's estimate, as every checkpoint before stop 38 was scored (and its built-in songs trained)
+    #: librosa's estimate, as for a song of unknown tempo (the phase check on the low band still applies)
     known_tempo: bool = True
 
 

@@ -97,7 +97,7 @@ def low_band_onsets(y: np.ndarray, sr: int, hop: int, low_hz: float = 200.0) -> 
     return librosa.onset.onset_strength(S=librosa.power_to_db(mel[low]), sr=sr, hop_length=hop)
 
 
-def _strength_at(env: np.ndarray, frames: np.ndarray) -> float:
+def onset_strength_at(env: np.ndarray, frames: np.ndarray) -> float:
     """Mean over ``frames`` of ``env``'s maximum within one frame of each; 0 for none inside."""
     vals = [env[max(i - 1, 0): i + 2].max() for i in np.asarray(frames, dtype=int) if 0 <= i < len(env)]
     return float(np.mean(vals)) if vals else 0.0
@@ -118,7 +118,7 @@ def beat_phase(beats: np.ndarray, low_env: np.ndarray) -> np.ndarray:
     half = float(np.median(np.diff(beats))) / 2.0
     moved = np.rint(beats + half).astype(beats.dtype)
     moved = moved[moved < len(low_env)]
-    if _strength_at(low_env, moved) > _strength_at(low_env, beats):
+    if onset_strength_at(low_env, moved) > onset_strength_at(low_env, beats):
         return moved
     return beats
 
