@@ -113,11 +113,12 @@ def main(argv=None) -> int:
         from mofusion.tasks.beats import BeatRefineConfig
 
         refine = BeatRefineConfig() if args.refine_iters is None else BeatRefineConfig(iters=args.refine_iters)
+    known_tempo = not args.estimated_tempo  # the synthetic songs' beat tracker starts at their tempo
     opts = mb.MusicBenchmarkOptions(seconds=args.seconds, k=args.k, guidance=guidance, steps=args.steps,
                                     reference=args.reference, real_root=real_root, boots=args.boots,
                                     real_trim_db=args.trim_db or None,
                                     synthetic_music=music_styles, beat_refine=refine,
-                                    known_tempo=not args.estimated_tempo)
+                                    known_tempo=known_tempo)
     results = mb.music_benchmark(args.ckpt, opts)
     parts = ["## Music-to-dance", "", mb.markdown(results)]
     if args.long_seconds > 0:
@@ -125,7 +126,7 @@ def main(argv=None) -> int:
             song = mb.shared_songs(real_root, args.long_seconds, opts.real_start, opts.real_trim_db)[0]
         else:
             song = mb.synthetic_songs(mb.HELD_OUT_BPM[:1], mb.HELD_OUT_OFFSETS[:1], args.long_seconds, "long",
-                                       music_styles[0], known_tempo=not args.estimated_tempo)[0]
+                                       music_styles[0], known_tempo=known_tempo)[0]
         j = mb.long_sequence_joins(args.ckpt, song, args.window_seconds, args.overlap_seconds, args.k, args.steps)
         results["long"] = j
         parts += ["## Long songs in windows", "",
@@ -148,13 +149,13 @@ def main(argv=None) -> int:
         limit = args.mix_limit or len(contents)
         sampler = mix_sampler
         val_songs = mb.synthetic_songs(mb.VAL_BPM, mb.VAL_OFFSETS, args.seconds, "validation", music_styles[0],
-                                       known_tempo=not args.estimated_tempo)
+                                       known_tempo=known_tempo)
         val = mb.mixing_rows(sampler, recognizer, mb.mixing_prompts(contents, styles, 1)[:limit], val_songs, gammas,
                              seed=1, boots=args.boots, coarse=args.mix_coarse, refine=refine)
         gamma = mb.choose_gamma(val["rows"], gammas)
         test_songs = mb.shared_songs(real_root, args.seconds, opts.real_start, opts.real_trim_db) if real_root else \
             mb.synthetic_songs(mb.HELD_OUT_BPM, mb.HELD_OUT_OFFSETS, args.seconds, "synthetic", music_styles[0],
-                               known_tempo=not args.estimated_tempo)
+                               known_tempo=known_tempo)
         test = mb.mixing_rows(sampler, recognizer, mb.mixing_prompts(contents, styles, 0)[:limit], test_songs, gammas,
                               seed=0, boots=args.boots, coarse=args.mix_coarse, refine=refine)
         test["chosen_gamma"] = gamma  # judge_mixing below adds "passes" (and, refined, "refined_text_only_passes")
