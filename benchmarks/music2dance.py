@@ -10,7 +10,7 @@ mofusion/evaluation/music_benchmark.py and benchmarks/README.md (music-to-dance)
 
 Usage: python benchmarks/music2dance.py --ckpt PATH [--k 4] [--guidance 1,2.5] [--steps 20]
        [--real-root ../shared/data/music] [--long-seconds 30 --window-seconds 8 --overlap-seconds 2]
-       [--synthetic-music clicks,band] [--beat-refine] [--estimated-tempo] [--mix-ckpt PATH --gammas 0.5,1,2,4 --mix-guidance 2.5 --mix-coarse text|music] [--loggers csv]
+       [--dance-window-seconds 5 --dance-overlap-seconds 2] [--synthetic-music clicks,band] [--beat-refine] [--estimated-tempo] [--mix-ckpt PATH --gammas 0.5,1,2,4 --mix-guidance 2.5 --mix-coarse text|music] [--loggers csv]
        [--out outputs/music2dance.md]
 """
 
@@ -20,6 +20,8 @@ import argparse
 import json
 import os
 from pathlib import Path
+
+from mofusion.tasks.long import DANCE_OVERLAP_S, DANCE_WINDOW_S
 
 
 def _floats(s: str) -> list[float]:
@@ -39,6 +41,12 @@ def main(argv=None) -> int:
     ap.add_argument("--trim-db", type=float, default=60.0,
                     help="cut the real songs' leading and trailing silence at this many dB below their peak (0: keep it)")
     ap.add_argument("--long-seconds", type=float, default=30.0, help="length of the long-song join test (0: skip)")
+    ap.add_argument("--dance-window-seconds", type=float, default=DANCE_WINDOW_S,
+                    help="the dance rows' sampling window (s): longer dances go in overlapping windows, each "
+                         "in-painted from the last (0: one window; the default was chosen on validation songs by "
+                         "benchmarks/dance_window.py; the mixing rows stay one window)")
+    ap.add_argument("--dance-overlap-seconds", type=float, default=DANCE_OVERLAP_S,
+                    help="the overlap of --dance-window-seconds")
     ap.add_argument("--window-seconds", type=float, default=8.0)
     ap.add_argument("--overlap-seconds", type=float, default=2.0)
     ap.add_argument("--synthetic-music", default="clicks",
@@ -118,7 +126,8 @@ def main(argv=None) -> int:
                                     reference=args.reference, real_root=real_root, boots=args.boots,
                                     real_trim_db=args.trim_db or None,
                                     synthetic_music=music_styles, beat_refine=refine,
-                                    known_tempo=known_tempo)
+                                    known_tempo=known_tempo, window_s=args.dance_window_seconds or None,
+                                    overlap_s=args.dance_overlap_seconds)
     results = mb.music_benchmark(args.ckpt, opts)
     parts = ["## Music-to-dance", "", mb.markdown(results)]
     if args.long_seconds > 0:

@@ -599,8 +599,11 @@ def build_parser() -> argparse.ArgumentParser:
                      help="the steps --text-contrast applies at, LO-HI fractions of T (LO T < t <= HI T): 0.5-1 the "
                      "noisier half of the chain, where the action is set (benchmarks/README.md, stop 33)")
     gen.add_argument("--window-seconds", type=float, default=None,
-                     help="longer clips go in overlapping windows of this length, each in-painted from the last")
-    gen.add_argument("--overlap-seconds", type=float, default=1.0, help="the in-painted overlap of --window-seconds")
+                     help="longer clips go in overlapping windows of this length, each in-painted from the last "
+                          "(default: with --music and no --gamma, 5 s windows overlapping by 2 s, chosen on validation "
+                          "songs; otherwise one window; 0: one window)")
+    gen.add_argument("--overlap-seconds", type=float, default=None,
+                     help="the in-painted overlap of --window-seconds (default 1 s; 2 s for the dance window)")
     gen.add_argument("--music", default=None, help="a song (any format libsndfile reads): dance to it (music.enabled)")
     gen.add_argument("--bpm", type=float, default=None,
                      help="with --music: the song's known tempo, where its beat tracker starts (as AIST++'s features "

@@ -43,6 +43,7 @@ import torch
 
 from mofusion.evaluation.resample import upsample
 from mofusion.tasks.beats import BeatRefineConfig
+from mofusion.tasks.long import DANCE_OVERLAP_S, DANCE_WINDOW_S
 from mofusion.metrics.dance import (DanceDiversity, DanceFID, beat_alignment, kinematic_beats,
                                     physical_foot_contact)
 
@@ -238,6 +239,14 @@ def _music_module(ckpt):
     return module
 
 
+def window_frames(window_s: float | None, overlap_s: float, fps: float) -> tuple[int, int] | None:
+    """(frames, overlap) at ``fps`` of a sampling window of ``window_s`` seconds overlapping by ``overlap_s``;
+    None for one window (``window_s`` None or 0)."""
+    if not window_s:
+        return None
+    return int(round(window_s * fps)), int(round(overlap_s * fps))
+
+
 class DanceSampler:
     """A music- (and text-) trained checkpoint or stage module as a dance method: samples at its frame rate
     with ``steps`` respaced steps and classifier-free guidance ``guidance``, decoded by FK, upsampled to 30
@@ -245,10 +254,16 @@ class DanceSampler:
 
     ``music_expert``: a music-trained checkpoint or module that reads the music wherever this one would
     (music-only dances, and the music steps of alternating control with the music coarse,
-    :class:`~mofusion.tasks.alternating.ExpertAlternation`) while this one reads the prompts."""
+    :class:`~mofusion.tasks.alternating.ExpertAlternation`) while this one reads the prompts.
+
+    ``window``: (frames, overlap) of :meth:`~mofusion.stages.common.CanonicalSampling.sample_long`. Dances
+    longer than ``frames`` that read no prompt (the music-only, shuffled and unconditioned rows) go in
+    overlapping windows, each in-painted from the last, so no frame lies at positions that the training windows
+    rarely reached (benchmarks/README.md, stop 39). Prompted and alternating dances stay one window each:
+    alternating control has no windowed sampler. None: one window for every dance."""
 
     def __init__(self, ckpt, guidance: float = 1.0, steps: int | None = 20, bf16: bool | None = None,
-                 music_expert=None):
+                 music_expert=None, window: tuple[int, int] | None = None):
         from mofusion.stages.checkpoint import load_music_expert
         from mofusion.utils.hardware import bf16_is_fast
 
@@ -257,8 +272,19 @@ class DanceSampler:
         self.guidance, self.steps = float(guidance), steps
         self.fps = float(self.module.meta["fps"])
         self.bf16 = bf16_is_fast("cpu")[0] if bf16 is None else bool(bf16)
+        self.window: tuple[int, int] | None = None
+        self.use_window(window)
         #: each beat-refined sample's mean joint displacement (m), in the order generated
         self.displacements: list[float] = []
+
+    def use_window(self, window: tuple[int, int] | None) -> None:
+        """Sample later dances in ``window`` = (frames, overlap) (see the class), or in one window (None); a
+        ValueError names a pair that is not 0 < overlap < frames."""
+        if window is not None:
+            from mofusion.tasks.long import window_starts
+
+            window_starts(int(window[0]) + 1, int(window[0]), int(window[1]))
+        self.window = None if window is None else (int(window[0]), int(window[1]))
 
     def _music(self, songs: Sequence[Song], k: int) -> tuple[torch.Tensor, torch.Tensor, int]:
         """The features of songs of one length, each repeated ``k`` times: (F, mask, frames)."""
@@ -334,7 +360,11 @@ class DanceSampler:
         elif prompts is None:
             kw["guidance"] = 1.0  # nothing to guide: the unconditional model
         with torch.autocast("cpu", dtype=torch.bfloat16, enabled=self.bf16):
-            x = module.sample(len(songs) * k, n, steps=self.steps, generator=g, **kw)
+            if self.window is not None and n > self.window[0] and gamma is None and prompts is None:
+                x = module.sample_long(len(songs) * k, n, *self.window, steps=self.steps, generator=g,
+                                       guidance=kw["guidance"], music=kw.get("music"))
+            else:
+                x = module.sample(len(songs) * k, n, steps=self.steps, generator=g, **kw)
         skel = module.skeleton
         outs = []
         for refine in refines:
@@ -483,6 +513,10 @@ class MusicBenchmarkOptions:
     #: the synthetic songs' features start the beat tracker at their tempo (:class:`Song`); False: at
     #: librosa's estimate, as for a song of unknown tempo (the phase check on the low band still applies)
     known_tempo: bool = True
+    #: the dances' sampling window (s) and its in-painted overlap (:class:`DanceSampler`'s ``window``), chosen on
+    #: validation songs (:data:`~mofusion.tasks.long.DANCE_WINDOW_S`); None or 0: one window for the whole dance
+    window_s: float | None = DANCE_WINDOW_S
+    overlap_s: float = DANCE_OVERLAP_S
 
 
 def music_benchmark(ckpt, opts: MusicBenchmarkOptions, log: Callable[[str], None] = print) -> dict:
@@ -492,6 +526,7 @@ def music_benchmark(ckpt, opts: MusicBenchmarkOptions, log: Callable[[str], None
 
     t0 = time.perf_counter()
     sampler = DanceSampler(ckpt, steps=opts.steps)
+    sampler.use_window(window_frames(opts.window_s, opts.overlap_s, sampler.fps))
     draws = module_tempos(sampler.module)
     check_held_out_tempos(draws, HELD_OUT_BPM, "held-out")
     groups = {synthetic_group(m): synthetic_songs(HELD_OUT_BPM, HELD_OUT_OFFSETS, opts.seconds, "synthetic", m,
@@ -595,10 +630,13 @@ def markdown(results: dict) -> str:
         lines += [f"Held-out synthetic tempos: {tempos_text([(b, b) for b in results['held_out_bpm']])}; this "
                   f"checkpoint's training dances (with its parents'): "
                   f"{tempos_text([tuple(d) for d in results['training_tempos']])}.", ""]
+    o = results["options"]
+    sampled = (f"in {o['window_s']:g} s windows overlapping by {o['overlap_s']:g} s" if o.get("window_s")
+               else "in one window")
     for gname in song_groups(results):
         g = results[gname]
         lines += [f"**{gname} songs** ({len(g['songs'])}: {', '.join(g['songs'])}); "
-                  f"{results['options']['k']} samples each, {results['options']['seconds']:g} s:", "",
+                  f"{o['k']} samples each, {o['seconds']:g} s, sampled {sampled}:", "",
                   "| row | BAS (kinematic) | BAS (music) | PFC | FID_k | FID_g | Div_k | Div_g |",
                   "| --- | --- | --- | --- | --- | --- | --- | --- |"]
         for name, r in g["rows"].items():

@@ -129,13 +129,13 @@ def per_prompt(flag: str, given: list[str] | None, prompts: list[str]) -> list[s
 def generate(ckpt: str, prompts: list[str], seconds: float | None, num: int, guidance: float, steps: int | None,
              out: Path, seed: int = 0, progress: bool = True, music: str | None = None,
              fine_prompts: list[str] | None = None, gamma: float | None = None,
-             window_seconds: float | None = None, overlap_seconds: float = 1.0,
+             window_seconds: float | None = None, overlap_seconds: float | None = None,
              contrast_prompts: list[str] | None = None, contrast: float = 1.0,
              music_coarse: bool = False, music_expert: str | None = None,
              contrast_span: tuple[float, float] = FULL_SPAN, beat_refine: bool = False,
              bpm: float | None = None) -> tuple[list[Path], float]:
     """``mofusion generate``: ``num`` clips per prompt (or ``num`` clips of the song alone), ``seconds`` long
-    (None with ``music``: the whole song, in one window), from a text- and / or music-trained pretraining
+    (None with ``music``: the whole song), from a text- and / or music-trained pretraining
     or a text-to-motion or music-to-dance checkpoint, in one batch; returns (BVH paths, seconds of wall time per clip).
 
     ``gamma``: alternating control, the prompts coarse and the fine signal ``fine_prompts`` (one, or one
@@ -143,13 +143,18 @@ def generate(ckpt: str, prompts: list[str], seconds: float | None, num: int, gui
     better trade on the shared songs, benchmarks/README.md, stop 30); ``music_expert``: with ``music_coarse``, a
     music-to-dance checkpoint fine-tuned from this one reads the music
     (:class:`~mofusion.tasks.alternating.ExpertAlternation`). ``window_seconds``: longer clips go in overlapping windows of that length,
-    each in-painted from the previous one's last ``overlap_seconds``. ``contrast_prompts`` (one, or one per
+    each in-painted from the previous one's last ``overlap_seconds`` (default 1 s). None: with ``music`` and
+    without ``gamma``, the dance window :data:`~mofusion.tasks.long.DANCE_WINDOW_S` with
+    :data:`~mofusion.tasks.long.DANCE_OVERLAP_S` (or ``overlap_seconds``), chosen on validation songs; otherwise one
+    window. 0: one window. ``contrast_prompts`` (one, or one per
     prompt): contrast guidance away from them with scale ``contrast``, at the steps ``lo T < t <= hi T`` of
     ``contrast_span`` (:meth:`~mofusion.stages.common.CanonicalSampling.sample`'s ``contrasts``).
     ``beat_refine``: each clip retimed so its pauses fall on the song's beats (:mod:`mofusion.tasks.beats`;
     librosa's beats on the 30 fps analysis grid). ``bpm``: the song's known tempo, where its beat tracker
     starts (:func:`mofusion.formats.music.music_features`; None: librosa's estimate)."""
-    if window_seconds is not None and gamma is not None:
+    if window_seconds is not None and window_seconds < 0:
+        raise MoFusionError(f"--window-seconds {window_seconds:g}: give a length in seconds, or 0 for one window")
+    if window_seconds and gamma is not None:
         raise MoFusionError("--window-seconds and --gamma do not combine yet: pick one")
     if gamma is not None and not prompts:
         raise MoFusionError("--gamma mixes a coarse prompt (--text) with --text-fine or --music: give --text")
@@ -168,7 +173,7 @@ def generate(ckpt: str, prompts: list[str], seconds: float | None, num: int, gui
     if not prompts and not music:
         raise MoFusionError("no prompt: give --text \"a person walks\", --text-file FILE or --music SONG")
     if contrast_prompts:
-        if not prompts or music or gamma is not None or window_seconds is not None:
+        if not prompts or music or gamma is not None or window_seconds:
             raise MoFusionError("--text-contrast guides --text away from another prompt: give --text, without "
                                 "--music, --gamma or --window-seconds")
         if any(not c.strip() for c in contrast_prompts):
@@ -231,13 +236,21 @@ def generate(ckpt: str, prompts: list[str], seconds: float | None, num: int, gui
             cond_music = None
     if contrasts:
         mixing = {"contrasts": [([c for c in contrasts for _ in range(num)], float(contrast), tuple(contrast_span))]}
-    if window_seconds is not None:
+    if window_seconds is None and music and gamma is None:  # dances: the validated window (tasks/long.py)
+        from mofusion.tasks.long import DANCE_OVERLAP_S, DANCE_WINDOW_S
+
+        window_seconds = DANCE_WINDOW_S
+        overlap_seconds = DANCE_OVERLAP_S if overlap_seconds is None else overlap_seconds
+    overlap_seconds = 1.0 if overlap_seconds is None else overlap_seconds
+    if window_seconds:
         w, o = int(round(window_seconds * fps)), int(round(overlap_seconds * fps))
         if not 0 < o < w:
             raise MoFusionError(f"--window-seconds {window_seconds:g} and --overlap-seconds {overlap_seconds:g}: at "
                                 f"{fps:g} fps the overlap must be at least a frame and shorter than the window")
         if frames > w:
             mixing = {"window": (w, o)}
+            print(f"sampling: {frames} frames in {window_seconds:g} s windows overlapping by {overlap_seconds:g} s, "
+                  "each in-painted from the last (--window-seconds 0: one window)")
     refine = None
     if beat_refine:
         from mofusion.formats.music import beat_times

@@ -10,6 +10,13 @@ from __future__ import annotations
 
 import numpy as np
 
+#: the window (s) and overlap (s) that music-driven dances are sampled in when they are longer than the window
+#: (``mofusion generate --music``, ``benchmarks/music2dance.py``'s dance rows): chosen on the validation songs by
+#: ``benchmarks/dance_window.py``. In one window of the training windows' longest length, a dance's last second
+#: falls off its beats (benchmarks/README.md, stop 39)
+DANCE_WINDOW_S = 5.0
+DANCE_OVERLAP_S = 2.0
+
 
 def window_starts(frames: int, window: int, overlap: int) -> list[int]:
     """First frames of the windows covering ``frames``: steps of ``window - overlap``; the last window ends at

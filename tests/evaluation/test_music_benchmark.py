@@ -164,6 +164,36 @@ def test_dances_are_as_long_as_their_songs_and_scored_on_the_beats_they_span(tin
     assert len(mb.beats_within(long.beats(), gt[0])) == len(mb.beats_within(short.beats(), gt[0])) < len(long.beats())
 
 
+def test_a_sampling_window_puts_long_dances_in_in_painted_windows_and_leaves_the_rest_alone(tiny_music_ckpt):
+    song = mb.synthetic_songs((120.0,), (0.05,), 4.0, "t")[0]  # 51 frames at 12.5 fps
+    one = mb.DanceSampler(str(tiny_music_ckpt), steps=2, bf16=False)
+    windowed = mb.DanceSampler(str(tiny_music_ckpt), steps=2, bf16=False, window=(30, 10))
+    calls = []
+    real = windowed.module.sample_long
+
+    def spy(num, frames, window, overlap, **kw):
+        calls.append((num, frames, window, overlap, kw["music"] is not None))
+        return real(num, frames, window, overlap, **kw)
+
+    windowed.module.sample_long = spy
+    long_ = windowed.generate([song], 2, seed=0)
+    uncond = windowed.generate([song], 2, seed=0, use_music=False)
+    assert calls == [(2, 51, 30, 10, True), (2, 51, 30, 10, False)]  # the music rows and the unconditioned one
+    plain = one.generate([song], 2, seed=0)
+    assert long_[0][0].shape == plain[0][0].shape and not np.allclose(long_[0][0], plain[0][0])
+    assert uncond[0][0].shape == plain[0][0].shape
+    # a dance no longer than the window is sampled in one, exactly as without a window
+    windowed.use_window((60, 10))
+    np.testing.assert_array_equal(windowed.generate([song], 2, seed=0)[0][0], plain[0][0])
+    # prompted dances stay one window (alternating control has no windowed sampler)
+    windowed.use_window((30, 10))
+    windowed.generate([song], 1, seed=0, text=["a person walks"])
+    assert len(calls) == 2
+    assert mb.window_frames(5.0, 2.0, 12.5) == (62, 25) and mb.window_frames(0, 2.0, 12.5) is None
+    with pytest.raises(ValueError, match="need 0 < overlap < window"):
+        windowed.use_window((20, 20))
+
+
 def test_shared_songs_are_cropped_and_then_lose_their_silent_ends(tmp_path):
     from mofusion.formats.audio import write_wav
 

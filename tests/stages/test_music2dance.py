@@ -100,6 +100,21 @@ def test_music2dance_finetunes_hands_off_the_encoder_and_generates(tmp_path, cap
                      (["--text", "a person dances", "--bpm", "120"], "--bpm is the tempo of --music: give --music too")):
         assert main(["generate", "--ckpt", str(run / "checkpoints" / "last.ckpt"), *bad, "--out", str(out_r)]) == 2
         assert msg in capsys.readouterr().err
+    # a song longer than the dance window goes in in-painted windows by default (tasks/long.py), or in one
+    long_song = tmp_path / "long.wav"
+    write_wav(long_song, click_track(120.0, 7.0, 0.1)[0], 22050)
+    ckpt = str(run / "checkpoints" / "last.ckpt")
+    for extra, windowed in (([], True), (["--window-seconds", "0"], False)):
+        d = tmp_path / f"long_{windowed}"
+        assert main(["generate", "--ckpt", ckpt, "--music", str(long_song), "--num", "1", "--steps", "2",
+                     "--out", str(d), "--no-progress", *extra]) == 0
+        said = capsys.readouterr().out
+        assert ("in 5 s windows overlapping by 2 s" in said) == windowed, said
+        (lb,) = sorted(d.glob("*.bvh"))
+        assert np.load(lb.with_suffix(".npz"))["positions"].shape[0] == \
+            load_music_features(long_song, MusicFeatureOptions(fps=12.5)).shape[0]
+    assert main(["generate", "--ckpt", ckpt, "--music", str(long_song), "--window-seconds", "-1", "--out", str(d)]) == 2
+    assert "--window-seconds -1: give a length in seconds, or 0 for one window" in capsys.readouterr().err
     # a backbone pretrained without music gets a one-line error
     assert main(["finetune", *args[:1], f"init_from={tiny_text_ckpt}", *args[2:], "run.name=bad",
                  "trainer.max_steps=1"]) == 2
