@@ -24,21 +24,19 @@ def _floats(s: str) -> list[float]:
 
 
 def per_second(samples, beats, sigma: float = 0.1) -> dict[int, float]:
-    """Each kinematic beat's score to the nearest music beat (exp(-d^2 / 2 sigma^2)), averaged by the second
-    of the dance it falls in: {second: mean}. ``samples``: per song, its dances (M, J, 3) at 30 fps."""
+    """Each kinematic beat's score to the nearest music beat (metrics.dance.beat_scores, the kinematic BAS of
+    one beat), averaged by the second of the dance it falls in: {second: mean}. ``samples``: per song, its
+    dances (M, J, 3) at 30 fps; ``beats``: per song, its music beats (s)."""
     import numpy as np
 
     from mofusion.evaluation.music_benchmark import FPS, beats_within
-    from mofusion.metrics.dance import kinematic_beats
+    from mofusion.metrics.dance import beat_scores, kinematic_beats
 
     acc: dict[int, list[float]] = {}
     for group, b in zip(samples, beats):
         for x in group:
-            kb, mb_ = kinematic_beats(x, FPS), beats_within(b, x)
-            if len(kb) == 0 or len(mb_) == 0:
-                continue
-            d = np.abs(kb[:, None] - mb_[None]).min(1)
-            for t, v in zip(kb, np.exp(-(d ** 2) / (2 * sigma ** 2))):
+            kb = kinematic_beats(x, FPS)
+            for t, v in zip(kb, beat_scores(kb, beats_within(b, x), sigma)):
                 acc.setdefault(int(t), []).append(float(v))
     return {s: float(np.mean(v)) for s, v in sorted(acc.items())}
 

@@ -281,9 +281,9 @@ class DanceSampler:
         """Sample later dances in ``window`` = (frames, overlap) (see the class), or in one window (None); a
         ValueError names a pair that is not 0 < overlap < frames."""
         if window is not None:
-            from mofusion.tasks.long import window_starts
+            from mofusion.tasks.long import check_window
 
-            window_starts(int(window[0]) + 1, int(window[0]), int(window[1]))
+            check_window(int(window[0]), int(window[1]))
         self.window = None if window is None else (int(window[0]), int(window[1]))
 
     def _music(self, songs: Sequence[Song], k: int) -> tuple[torch.Tensor, torch.Tensor, int]:

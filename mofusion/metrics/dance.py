@@ -45,17 +45,27 @@ def kinematic_beats(positions: np.ndarray, fps: float, smooth_s: float = 5 / 30.
     return argrelextrema(speed, np.less)[0] / fps
 
 
-def beat_alignment(motion_beats: np.ndarray, music_beats: np.ndarray, sigma: float = 0.1,
-                   variant: str = "kinematic") -> float:
-    """The score of one sequence (beats in seconds); 0 when the averaged-over set is empty."""
+def beat_scores(motion_beats: np.ndarray, music_beats: np.ndarray, sigma: float = 0.1,
+                variant: str = "kinematic") -> np.ndarray:
+    """Each beat of the averaged-over set (the motion's for ``kinematic``, the music's for ``music``; beats in
+    seconds) scored exp(-d^2 / 2 sigma^2) by its distance d to the nearest beat of the other set, in its
+    order; empty when either set is."""
     if variant not in VARIANTS:
         raise ValueError(f"variant must be one of {VARIANTS}, got {variant!r}")
     a, b = (np.asarray(motion_beats, float), np.asarray(music_beats, float))
     over, to = (a, b) if variant == "kinematic" else (b, a)
     if len(over) == 0 or len(to) == 0:
-        return 0.0
+        return np.zeros(0)
     d = np.abs(over[:, None] - to[None]).min(1)
-    return float(np.exp(-(d ** 2) / (2 * sigma ** 2)).mean())
+    return np.exp(-(d ** 2) / (2 * sigma ** 2))
+
+
+def beat_alignment(motion_beats: np.ndarray, music_beats: np.ndarray, sigma: float = 0.1,
+                   variant: str = "kinematic") -> float:
+    """The score of one sequence (beats in seconds): the mean of :func:`beat_scores`; 0 when the
+    averaged-over set is empty."""
+    s = beat_scores(motion_beats, music_beats, sigma, variant)
+    return float(s.mean()) if len(s) else 0.0
 
 
 class BeatAlignmentScore(Metric):

@@ -18,11 +18,16 @@ DANCE_WINDOW_S = 5.0
 DANCE_OVERLAP_S = 2.0
 
 
+def check_window(window: int, overlap: int) -> None:
+    """A ValueError unless ``window`` (frames) is at least 2 and 0 < ``overlap`` < ``window``."""
+    if window < 2 or not 0 < overlap < window:
+        raise ValueError(f"window {window} and overlap {overlap}: need 0 < overlap < window")
+
+
 def window_starts(frames: int, window: int, overlap: int) -> list[int]:
     """First frames of the windows covering ``frames``: steps of ``window - overlap``; the last window ends at
     the last frame (so it may overlap its predecessor by more than ``overlap``)."""
-    if window < 2 or not 0 < overlap < window:
-        raise ValueError(f"window {window} and overlap {overlap}: need 0 < overlap < window")
+    check_window(window, overlap)
     if frames <= window:
         return [0]
     starts = [0]

@@ -310,6 +310,26 @@ def test_the_beat_refinement_sweep_command_chooses_on_validation_songs(tmp_path,
         main(["--ckpt", str(tmp_path / "none.ckpt")])
 
 
+def test_the_dance_window_command_chooses_on_validation_songs(tmp_path, tiny_music_ckpt):
+    from benchmarks.dance_window import main, per_second
+
+    out = tmp_path / "dw.md"
+    assert main(["--ckpt", str(tiny_music_ckpt), "--windows", "0,1.6", "--overlap", "0.4", "--seeds", "0",
+                 "--k", "1", "--seconds", "3", "--steps", "2", "--synthetic-music", "clicks", "--out", str(out)]) == 0
+    res = json.loads(out.with_suffix(".json").read_text())
+    assert list(res["rows"]) == ["one window", "1.6 s windows, 0.4 s overlap"]
+    for r in res["rows"].values():
+        assert r["mean"] == pytest.approx((r["clicks"]["bas_kinematic"] + r["clicks"]["bas_music"]) / 2)
+    assert res["chosen"] == max(res["rows"], key=lambda n: res["rows"][n]["mean"])
+    assert f"| **{res['chosen']}** |" in out.read_text()
+    with pytest.raises(SystemExit, match="need 0 < overlap < window"):
+        main(["--ckpt", str(tiny_music_ckpt), "--windows", "0.4", "--overlap", "0.4", "--out", str(out)])
+    # each kinematic beat lands in its second: ground-truth dances score near 1 in every second they span
+    song = mb.synthetic_songs((120.0,), (0.3,), 4.0, "t")[0]
+    by_s = per_second(mb.ground_truth([song], 2), [song.beats()])
+    assert sorted(by_s) == [0, 1, 2, 3] and min(by_s.values()) > 0.9
+
+
 def test_the_accent_correction_study_fixes_a_doubled_click_track_and_keeps_a_right_one(tmp_path):
     from benchmarks.beat_tracker import (accent_candidates, accent_corrected, column_beats, low_band_onsets, main,
                                          strength_at)

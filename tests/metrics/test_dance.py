@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import torch
 
-from mofusion.metrics.dance import BeatAlignmentScore, beat_alignment, kinematic_beats
+from mofusion.metrics.dance import BeatAlignmentScore, beat_alignment, beat_scores, kinematic_beats
 from mofusion.skeleton import canonical_skeleton
 
 FPS, BPM = 30.0, 120.0  # a beat every 15 frames
@@ -38,6 +38,16 @@ def test_stops_on_the_beats_score_one_in_both_variants():
         assert beat_alignment(kb, inner, variant=variant) == pytest.approx(1.0)
     # half a beat off: exp(-0.25^2 / (2 * 0.1^2)) = exp(-3.125)
     assert beat_alignment(kb, inner + 0.25, variant="kinematic") == pytest.approx(np.exp(-3.125), rel=1e-6)
+
+
+def test_each_beat_is_scored_by_its_nearest_beat_of_the_other_set_by_hand():
+    motion, music = np.array([0.0, 0.1, 1.05]), np.array([0.0, 1.0])
+    # kinematic: over the motion's beats, distances 0, 0.1, 0.05 -> exp(-d^2 / 0.02)
+    np.testing.assert_allclose(beat_scores(motion, music), [1.0, np.exp(-0.5), np.exp(-0.125)])
+    # music: over the music's beats, distances 0 and 0.05
+    np.testing.assert_allclose(beat_scores(motion, music, variant="music"), [1.0, np.exp(-0.125)])
+    assert beat_alignment(motion, music) == pytest.approx((1 + np.exp(-0.5) + np.exp(-0.125)) / 3)
+    assert beat_scores(motion, np.zeros(0)).shape == (0,) and beat_alignment(np.zeros(0), music) == 0.0
 
 
 def test_jitter_costs_the_kinematic_variant_only():
