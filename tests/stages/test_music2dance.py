@@ -111,8 +111,9 @@ def test_music2dance_finetunes_hands_off_the_encoder_and_generates(tmp_path, cap
         said = capsys.readouterr().out
         assert ("in 5 s windows overlapping by 2 s" in said) == windowed, said
         (lb,) = sorted(d.glob("*.bvh"))
-        assert np.load(lb.with_suffix(".npz"))["positions"].shape[0] == \
-            load_music_features(long_song, MusicFeatureOptions(fps=12.5)).shape[0]
+        zl, seen_l = np.load(lb.with_suffix(".npz")), world_by_name(lb)
+        assert zl["positions"].shape[0] == load_music_features(long_song, MusicFeatureOptions(fps=12.5)).shape[0]
+        assert max(np.abs(seen_l[n] - zl["positions"][:, k]).max() for k, n in enumerate(names)) < 1e-4
     assert main(["generate", "--ckpt", ckpt, "--music", str(long_song), "--window-seconds", "-1", "--out", str(d)]) == 2
     assert "--window-seconds -1: give a length in seconds, or 0 for one window" in capsys.readouterr().err
     # a backbone pretrained without music gets a one-line error
