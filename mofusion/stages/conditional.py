@@ -117,7 +117,9 @@ class ConditionalFinetuneModule(StageModule, CanonicalSampling):
         m = self.native_meta
         return {"num_joints": int(m["num_joints"]), "skeleton": m["skeleton"], "fps": m["fps"]}
 
-    def _loss(self, batch: MotionBatch, g: torch.Generator, keep: torch.Tensor, denoiser, adapter) -> torch.Tensor:
+    def _loss(self, batch: MotionBatch, g: torch.Generator, keep: torch.Tensor, denoiser,
+              adapter) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        """The weighted L1 on x0 and the stage's :meth:`auxiliary_losses` (unweighted) of the same prediction."""
         x0 = batch.features  # normalised: canonical (no adapter) or native
         xc = x0 if adapter is None else adapter.encode(x0)
         t, _, x_t = diffusion_inputs(self.backbone.schedule, xc, g)
@@ -125,7 +127,25 @@ class ConditionalFinetuneModule(StageModule, CanonicalSampling):
         pred = pred if adapter is None else adapter.decode(pred)
         err = (pred - x0).abs() * self.feature_weight
         m = batch.mask[..., None].to(err.dtype)
-        return (err * m).sum() / (m.sum() * err.shape[-1]).clamp_min(1.0)
+        return (err * m).sum() / (m.sum() * err.shape[-1]).clamp_min(1.0), self.auxiliary_losses(batch, pred, t, keep)
+
+    def auxiliary_losses(self, batch: MotionBatch, pred: torch.Tensor, t: torch.Tensor,
+                         keep: torch.Tensor) -> dict[str, torch.Tensor]:
+        """A stage's extra loss terms on the x0 prediction ``pred`` (B, N, D, normalised like ``batch.features``)
+        at steps ``t`` (B,), with the condition kept where ``keep`` (B,): name -> scalar, each added to the loss
+        times :meth:`auxiliary_weight` and logged as ``train/<name>`` and ``val/<name>`` (``val/loss`` stays the
+        L1 alone, comparable across recipes). None here."""
+        return {}
+
+    def auxiliary_weight(self, name: str) -> float:
+        raise KeyError(name)
+
+    def denormalize_prediction(self, pred: torch.Tensor) -> torch.Tensor:
+        """An x0 prediction in the loss's space (canonical normalised, or the data's with an adapter) -> the
+        data's features, differentiably."""
+        if self.adapter is None:
+            return self.backbone.denormalize(pred)
+        return pred * self.native_std.to(pred.dtype) + self.native_mean.to(pred.dtype)
 
     def augment(self, batch: MotionBatch, g: torch.Generator) -> MotionBatch:
         """A training batch's conditions as the loss sees them (a stage may augment them; here unchanged)."""
@@ -135,7 +155,10 @@ class ConditionalFinetuneModule(StageModule, CanonicalSampling):
         g = step_generator(self.seed, self.global_step, int(self.global_rank), batch.features.device)
         keep = torch.rand(batch.batch_size, generator=g, device=batch.features.device) >= self.task.cond_drop
         batch = self.augment(batch, g)
-        loss = self._loss(batch, g, keep, self.backbone.denoiser, self.adapter)
+        loss, aux = self._loss(batch, g, keep, self.backbone.denoiser, self.adapter)
+        for name, value in aux.items():
+            self.log(f"train/{name}", value, batch_size=batch.batch_size)
+            loss = loss + self.auxiliary_weight(name) * value
         self.log("train/loss", loss, prog_bar=True, batch_size=batch.batch_size)
         self.log("train/cond_kept", keep.float().mean(), batch_size=batch.batch_size)
         return loss
@@ -148,8 +171,10 @@ class ConditionalFinetuneModule(StageModule, CanonicalSampling):
     def validation_step(self, batch: MotionBatch, batch_idx: int):
         g = step_generator(self.seed, batch_idx, 0, batch.features.device, salt=1)
         keep = torch.ones(batch.batch_size, dtype=torch.bool, device=batch.features.device)
-        loss = self._loss(batch, g, keep, self.backbone.eval_denoiser(), self.eval_adapter())
+        loss, aux = self._loss(batch, g, keep, self.backbone.eval_denoiser(), self.eval_adapter())
         self.log("val/loss", loss, prog_bar=True, batch_size=batch.batch_size, sync_dist=True)
+        for name, value in aux.items():
+            self.log(f"val/{name}", value, batch_size=batch.batch_size, sync_dist=True)
 
     def configure_optimizers(self):
         return adamw_warmup_cosine(self.net, self.optim_cfg, int(self.hparams.total_steps),

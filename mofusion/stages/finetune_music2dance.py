@@ -5,7 +5,8 @@ projection that keeps training here), fine-tuned with the L1 loss on x0 and the 
 ``task.cond_drop`` for guidance, and with ``task.group_drop`` some training windows' feature groups
 blanked (:meth:`~mofusion.nn.encoders.MusicEncoder.blank`). With ``task.beat_phase`` the encoder gains the
 beat phase's zero-initialised projection, which the pretraining lacks: the hand-off adds it at zero and it
-trains from there."""
+trains from there. With ``task.beat_loss`` the loss gains beat refinement's slope hinge on the x0 prediction
+(:meth:`Music2DanceFinetuneModule.auxiliary_losses`), like the geometric losses MDM and EDGE add to theirs."""
 
 from __future__ import annotations
 
@@ -17,9 +18,11 @@ from mofusion.configs import Music2DanceConfig
 from mofusion.data.batch import MotionBatch
 from mofusion.errors import ConfigError
 from mofusion.nn.encoders import MusicEncoder
+from mofusion.formats.music import BEATS
 from mofusion.nn.encoders.music import BLANK_GROUPS
 from mofusion.stages.checkpoint import register_stage
 from mofusion.stages.conditional import ConditionalFinetuneModule
+from mofusion.tasks.beats import BeatRefineConfig, beat_hinge
 
 
 @register_stage("finetune_music2dance")
@@ -37,6 +40,10 @@ class Music2DanceFinetuneModule(ConditionalFinetuneModule):
         cfg = Music2DanceConfig(**task)
         if not 0.0 <= float(cfg.group_drop) < 1.0:
             raise ConfigError(f"music2dance.group_drop={cfg.group_drop}: a probability in [0, 1)")
+        if not (float(cfg.beat_loss) >= 0.0 and float(cfg.beat_margin) >= 0.0):
+            raise ConfigError(f"music2dance.beat_loss={cfg.beat_loss}, music2dance.beat_margin={cfg.beat_margin}: "
+                              "both >= 0")
+        self.beat_cfg = BeatRefineConfig(margin=float(cfg.beat_margin))
         if cfg.frame_cond:  # the backbone gains the zero-initialised frame-aligned music path
             backbone = {**backbone, "model": {**backbone["model"], "frame_cond": True}}
         encoder = MusicEncoder(int(backbone["model"]["cond_dim"]), window_norm=cfg.window_norm, beat_phase=cfg.beat_phase)
@@ -52,3 +59,22 @@ class Music2DanceFinetuneModule(ConditionalFinetuneModule):
         drop = torch.rand(feats.shape[0], len(BLANK_GROUPS), generator=g, device=feats.device) < p
         self.log("train/music_groups_kept", 1.0 - drop.float().mean(), batch_size=batch.batch_size)
         return replace(batch, conditions=replace(batch.conditions, music_features=self.encoder.blank(feats, drop)))
+
+    def auxiliary_losses(self, batch: MotionBatch, pred: torch.Tensor, t: torch.Tensor,
+                         keep: torch.Tensor) -> dict[str, torch.Tensor]:
+        """With ``beat_loss``: ``beat_hinge``, the mean over the windows whose music is kept (``keep``) of
+        :func:`~mofusion.tasks.beats.beat_hinge` on the denormalised prediction against the window's own beat
+        column (a dropped song gives the model no beats to follow, so it is not asked to)."""
+        feats = batch.conditions.music_features
+        if float(self.task.beat_loss) <= 0.0 or feats is None:
+            return {}
+        x = self.denormalize_prediction(pred)
+        h = beat_hinge(x, self.skeleton, float(batch.fps), feats[..., BEATS] > 0.5, batch.mask, self.beat_cfg,
+                       root_relative=True)
+        w = keep.to(h.dtype)
+        return {"beat_hinge": (h * w).sum() / w.sum().clamp_min(1.0)}
+
+    def auxiliary_weight(self, name: str) -> float:
+        if name != "beat_hinge":
+            raise KeyError(name)
+        return float(self.task.beat_loss)

@@ -104,8 +104,8 @@ def resample_taps(frames: int, fps_in: float, fps_out: float) -> tuple[torch.Ten
 def resample(x: torch.Tensor, taps: tuple[torch.Tensor, torch.Tensor, torch.Tensor]) -> torch.Tensor:
     """(B, N, ...) -> (B, M, ...) through :func:`resample_taps` (two gathers: a whole song stays cheap)."""
     i0, i1, a = taps
-    a = a.to(x.dtype).reshape(1, -1, *([1] * (x.dim() - 2)))
-    return x[:, i0] * (1 - a) + x[:, i1] * a
+    a = a.to(x.device, x.dtype).reshape(1, -1, *([1] * (x.dim() - 2)))
+    return x[:, i0.to(x.device)] * (1 - a) + x[:, i1.to(x.device)] * a
 
 
 def gaussian_smooth(v: torch.Tensor, sigma: float) -> torch.Tensor:
@@ -168,14 +168,67 @@ def _positions(rot6: torch.Tensor, root: torch.Tensor, offsets: torch.Tensor, pa
     return forward_kinematics(sixd_to_matrix(rot6), trans, parents)[1]
 
 
-def _hinge(P: torch.Tensor, taps, S: torch.Tensor, cfg: BeatRefineConfig) -> torch.Tensor:
+def _hinge(P: torch.Tensor, taps, S: torch.Tensor, cfg: BeatRefineConfig, detach_scale: bool = True) -> torch.Tensor:
     """(B,) the slope hinge of positions P (B, N, J, 3) at the analysis rate, summed over the slopes, in units
-    of the mean speed."""
+    of the mean speed. ``detach_scale=False`` lets the gradient see the mean speed too, so that the hinge does
+    not change when the whole dance goes faster or slower (a warp barely changes it; a denoiser could)."""
     speed = gaussian_smooth(mean_joint_speed(resample(P, taps)), cfg.smooth_s * cfg.fps)
-    scale = speed.mean(1, keepdim=True).detach().clamp_min(1e-6)
+    scale = speed.mean(1, keepdim=True).clamp_min(1e-6)
+    if detach_scale:
+        scale = scale.detach()
     margin = cfg.margin * scale / (0.1 * cfg.fps)  # a share of the mean speed over 0.1 s
     slope = speed[:, 1:] - speed[:, :-1]
     return (torch.relu(margin - S * slope) * (S != 0)).sum(1) / scale[:, 0]
+
+
+def beat_hinge(features: torch.Tensor, skeleton: Skeleton, fps: float, beats: torch.Tensor,
+               mask: torch.Tensor | None = None, cfg: BeatRefineConfig = BeatRefineConfig(),
+               root_relative: bool = False) -> torch.Tensor:
+    """The refinement's slope hinge as a differentiable training term: (B,) per window, the mean over its
+    signed slopes (in units of its mean speed, so a window's length and a dance's pace do not weigh it). The
+    mean speed is in the gradient too: the term is the same for a dance and the same dance played faster, so
+    it cannot be lowered by dancing faster, only by pausing on the beats.
+
+    ``features`` (B, N, D) denormalised features on ``skeleton`` at ``fps`` (gradients flow to them);
+    ``beats`` (B, N) bool, the music's beat column on the same frames (the training windows' own librosa
+    column, frame-aligned); ``mask`` (B, N) bool, valid frames from the first (None: all): a window is
+    measured on its valid frames alone, so padding changes nothing. A window with fewer than two beats
+    scores 0. The speed is measured as the metric and :func:`beat_refine` measure it (30 fps FK positions, a
+    Gaussian of ``cfg.smooth_s``); the margin is ``cfg.margin``. ``root_relative``: the joints' speed about the
+    root's position, so that moving the whole body across the floor does not lower the term (a fine-tuning on
+    world speed learnt to travel five times as far; benchmarks/README.md, stop 40)."""
+    spec = FeatureSpec.for_skeleton(skeleton)
+    B, N, D = features.shape
+    if D != spec.dim:
+        raise ValueError(f"features have D={D}, skeleton {skeleton.name!r} needs D={spec.dim}")
+    if beats.shape != (B, N):
+        raise ValueError(f"beats have shape {tuple(beats.shape)}; expected ({B}, {N})")
+    lengths = torch.full((B,), N) if mask is None else mask.detach().bool().sum(1).cpu()
+    on = beats.detach().bool().cpu()
+    x = features.float()
+    J = spec.num_joints
+    offsets = torch.as_tensor(skeleton.offsets * skeleton.unit, dtype=x.dtype, device=x.device)
+    index, values = [], []
+    with torch.autocast(x.device.type, enabled=False):  # fp32 FK under bf16 training: the slopes are small
+        for L in sorted(set(lengths.tolist())):  # one group per valid length (a training batch: one)
+            rows = torch.nonzero(lengths == L).flatten()
+            if L < 2:
+                continue
+            xs = x[rows.to(x.device), :L]
+            P = _positions(xs[..., spec.rotations].reshape(len(rows), L, J, 6), xs[..., spec.root_position],
+                           offsets, skeleton.parents)
+            if root_relative:
+                P = P - P[:, :, :1]
+            taps = resample_taps(L, fps, cfg.fps)
+            S = torch.stack([slope_signs(np.flatnonzero(on[b, :L].numpy()) / float(fps), len(taps[0]), cfg.fps)
+                             for b in rows.tolist()]).to(x.device, x.dtype)
+            index.append(rows.to(x.device))
+            # the scale in the gradient: with it detached, a fine-tuning learnt to dance twice as fast
+            # (benchmarks/README.md, stop 40)
+            values.append(_hinge(P, taps, S, cfg, detach_scale=False) / (S != 0).sum(1).clamp_min(1).to(x.dtype))
+    if not index:
+        return x.new_zeros(B)
+    return x.new_zeros(B).index_put((torch.cat(index),), torch.cat(values))
 
 
 def warp_time(log_rate: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:

@@ -33,7 +33,7 @@ def test_music2dance_finetunes_hands_off_the_encoder_and_generates(tmp_path, cap
     assert fp is not None and float(fp.weight.abs().max()) > 0
     assert "frame_proj.weight" not in pre.backbone.denoiser.state_dict()
     assert main(["finetune", *args, "trainer.max_steps=2", "music2dance.frame_cond=false", "music2dance.window_norm=true",
-                 "music2dance.group_drop=0.5", "music2dance.beat_phase=true",
+                 "music2dance.group_drop=0.5", "music2dance.beat_phase=true", "music2dance.beat_loss=0.5",
                  "run.name=m2d_plain"]) == 0
     mp = load_stage(tmp_path / "runs" / "m2d_plain" / "checkpoints" / "last.ckpt", expect="finetune_music2dance")
     assert mp.backbone.denoiser.frame_proj is None
@@ -59,6 +59,25 @@ def test_music2dance_finetunes_hands_off_the_encoder_and_generates(tmp_path, cap
     assert m.augment(batch, torch.Generator().manual_seed(0)) is batch  # group_drop 0: nothing drawn or changed
     assert main(["finetune", *args, "trainer.max_steps=1", "music2dance.group_drop=1.0", "run.name=bad_p"]) == 2
     assert "music2dance.group_drop=1.0: a probability in [0, 1)" in capsys.readouterr().err
+    # beat_loss: the refinement's hinge on the denormalised x0 prediction, over the windows whose music is kept
+    from mofusion.tasks.beats import beat_hinge
+
+    assert mp.task.beat_loss == 0.5 and mp.auxiliary_weight("beat_hinge") == 0.5 and m.task.beat_loss == 0.0
+    beats = torch.zeros(4, 30, 35)
+    beats[:, ::6, BEATS] = 1.0  # a beat every 6 frames (125 bpm at 12.5 fps)
+    bb = MotionBatch(torch.zeros(4, 30, mp.backbone.feature_dim), torch.ones(4, 30, dtype=torch.bool), "canonical",
+                     12.5, Conditions(music_features=beats))
+    pred = torch.randn(4, 30, mp.backbone.feature_dim, generator=torch.Generator().manual_seed(1), requires_grad=True)
+    keep = torch.tensor([True, False, True, True])
+    aux = mp.auxiliary_losses(bb, pred, torch.ones(4, dtype=torch.long), keep)
+    h = beat_hinge(mp.backbone.denormalize(pred), mp.skeleton, 12.5, beats[..., BEATS] > 0.5, cfg=mp.beat_cfg,
+                   root_relative=True)
+    assert set(aux) == {"beat_hinge"} and torch.allclose(aux["beat_hinge"], h[keep].mean())
+    aux["beat_hinge"].backward()
+    assert float(pred.grad[1].abs().max()) == 0 and float(pred.grad[0].abs().max()) > 0  # a dropped song: no term
+    assert m.auxiliary_losses(bb, pred, torch.ones(4, dtype=torch.long), keep) == {}
+    assert main(["finetune", *args, "trainer.max_steps=1", "music2dance.beat_loss=-1", "run.name=bad_b"]) == 2
+    assert "music2dance.beat_loss=-1" in capsys.readouterr().err
     # generation from the fine-tuned stage, read back by joint name
     from mofusion.formats.audio import write_wav
     from mofusion.skeleton import canonical_skeleton

@@ -158,3 +158,80 @@ def test_the_objective_never_ends_higher_a_sample_that_would_is_kept_as_sampled(
                 assert torch.equal(r.features[b], x[b]) and torch.equal(r.rate[b], torch.ones_like(r.rate[b]))
                 assert float(r.hinge_after[b]) == float(r.hinge_before[b])
     assert kept > 0  # the big steps overshoot somewhere
+
+
+def _beat_column(beats_s: np.ndarray, frames: int, fps: float = 12.5) -> torch.Tensor:
+    col = torch.zeros(frames, dtype=torch.bool)
+    col[np.rint(np.asarray(beats_s) * fps).astype(int).clip(0, frames - 1)] = True
+    return col
+
+
+def test_the_training_hinge_is_the_refinements_own_per_slope_and_ignores_padding():
+    from mofusion.skeleton import canonical_skeleton
+    from mofusion.tasks.beats import beat_hinge, slope_signs
+
+    x, _ = _dances(2)
+    skel = canonical_skeleton()
+    N = x.shape[1]
+    # the dances' own beats (120 and 112 bpm from 0.3 s) and another song's (100 bpm from 0.15 s), as columns
+    own = [np.arange(0.3, 6.0, 60 / bpm) for bpm in (120.0, 112.0)]
+    cols = torch.stack([_beat_column(b, N) for b in own])
+    other = torch.stack([_beat_column(np.arange(0.15, 6.0, 0.6), N)] * 2)
+    cfg = BeatRefineConfig(margin=0.01)
+    h_own, h_other = beat_hinge(x, skel, 12.5, cols, cfg=cfg), beat_hinge(x, skel, 12.5, other, cfg=cfg)
+    assert bool((h_own < 0.5 * h_other).all()), (h_own, h_other)  # a dance pauses on its own beats
+    # the refinement's objective (summed over slopes) on the same beats, divided by the signed slopes
+    beats_s = [np.flatnonzero(c.numpy()) / 12.5 for c in other]
+    ref = beat_refine(x, skel, 12.5, beats_s, BeatRefineConfig(iters=0, margin=0.01))
+    M = int(np.floor((N - 1) / 12.5 * 30 + 1e-9)) + 1
+    count = torch.tensor([float((slope_signs(b, M, 30.0) != 0).sum()) for b in beats_s])
+    assert torch.allclose(h_other.double(), ref.hinge_before / count, rtol=1e-4)
+    # padding: a window measured on its valid frames, whatever the padded frames hold; batched equals alone
+    L = 60
+    pad = x.clone().float()
+    pad[1, L:] = torch.randn_like(pad[1, L:])
+    mask = torch.ones(2, N, dtype=torch.bool)
+    mask[1, L:] = False
+    h_pad = beat_hinge(pad, skel, 12.5, other, mask, cfg)
+    alone = beat_hinge(x[1:, :L], skel, 12.5, other[1:, :L], cfg=cfg)
+    assert torch.allclose(h_pad[1], alone[0], rtol=1e-5) and torch.allclose(h_pad[0], h_other[0], rtol=1e-5)
+    # fewer than two beats: 0; a gradient reaches the features; bad shapes are named
+    one = torch.zeros(1, N, dtype=torch.bool)
+    one[0, 10] = True
+    assert float(beat_hinge(x[:1], skel, 12.5, one, cfg=cfg)) == 0.0
+    xg = x.clone().float().requires_grad_(True)
+    beat_hinge(xg, skel, 12.5, other, cfg=cfg).sum().backward()
+    assert float(xg.grad.abs().sum()) > 0
+    with pytest.raises(ValueError, match="beats have shape"):
+        beat_hinge(x, skel, 12.5, other[:, :10])
+    # root_relative: the body's travel across the floor changes the world term, not the root-relative one
+    from mofusion.motion.features import FeatureSpec
+
+    rp = FeatureSpec.from_dim(x.shape[-1]).root_position
+    moved = x.clone().float()
+    moved[..., rp.start] += torch.linspace(0, 3.0, N) + 0.2 * torch.sin(torch.linspace(0, 20.0, N))
+    rel = beat_hinge(x.float(), skel, 12.5, other, cfg=cfg, root_relative=True)
+    assert torch.allclose(beat_hinge(moved, skel, 12.5, other, cfg=cfg, root_relative=True), rel, rtol=1e-4)
+    assert not torch.allclose(beat_hinge(moved, skel, 12.5, other, cfg=cfg), h_other, rtol=1e-2)
+
+
+def test_the_training_hinge_cannot_be_lowered_by_dancing_faster():
+    """Every position scaled by c (every speed c times, the timing the same) scores the same hinge; with the
+    mean speed in the gradient (the training term) the derivative in c is 0, with it detached (the refinement's
+    fit, where a warp cannot change the pace) it is not: a denoiser trained on that one learnt to dance faster."""
+    from mofusion.motion.features import FeatureSpec, decode
+    from mofusion.skeleton import canonical_skeleton
+    from mofusion.tasks.beats import _hinge, resample_taps, slope_signs
+
+    x, beats = _dances(1)
+    P = decode(x[0].double(), canonical_skeleton(), 12.5).positions()[None]
+    taps = resample_taps(P.shape[1], 12.5, 30.0)
+    S = slope_signs(beats, len(taps[0]), 30.0)[None].double()
+    cfg = BeatRefineConfig(margin=0.05)
+    grads = {}
+    for detach in (True, False):
+        c = torch.tensor(1.0, dtype=torch.float64, requires_grad=True)
+        h = _hinge(c * P, taps, S, cfg, detach_scale=detach)
+        assert torch.allclose(h, _hinge(3.0 * P, taps, S, cfg, detach_scale=detach))
+        grads[detach] = float(torch.autograd.grad(h.sum(), c)[0])
+    assert abs(grads[False]) < 1e-9 * max(1.0, float(h)) and abs(grads[True]) > 1e-4, grads
