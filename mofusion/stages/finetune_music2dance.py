@@ -17,8 +17,8 @@ import torch
 from mofusion.configs import Music2DanceConfig
 from mofusion.data.batch import MotionBatch
 from mofusion.errors import ConfigError
-from mofusion.nn.encoders import MusicEncoder
 from mofusion.formats.music import BEATS
+from mofusion.nn.encoders import MusicEncoder
 from mofusion.nn.encoders.music import BLANK_GROUPS
 from mofusion.stages.checkpoint import register_stage
 from mofusion.stages.conditional import ConditionalFinetuneModule
@@ -44,6 +44,7 @@ class Music2DanceFinetuneModule(ConditionalFinetuneModule):
             raise ConfigError(f"music2dance.beat_loss={cfg.beat_loss}, music2dance.beat_margin={cfg.beat_margin}: "
                               "both >= 0")
         self.beat_cfg = BeatRefineConfig(margin=float(cfg.beat_margin))
+        self._beat_skeleton = None  # built once from the meta on the term's first step, not every step
         if cfg.frame_cond:  # the backbone gains the zero-initialised frame-aligned music path
             backbone = {**backbone, "model": {**backbone["model"], "frame_cond": True}}
         encoder = MusicEncoder(int(backbone["model"]["cond_dim"]), window_norm=cfg.window_norm, beat_phase=cfg.beat_phase)
@@ -69,7 +70,9 @@ class Music2DanceFinetuneModule(ConditionalFinetuneModule):
         if float(self.task.beat_loss) <= 0.0 or feats is None:
             return {}
         x = self.denormalize_prediction(pred)
-        h = beat_hinge(x, self.skeleton, float(batch.fps), feats[..., BEATS] > 0.5, batch.mask, self.beat_cfg,
+        if self._beat_skeleton is None:
+            self._beat_skeleton = self.skeleton
+        h = beat_hinge(x, self._beat_skeleton, float(batch.fps), feats[..., BEATS] > 0.5, batch.mask, self.beat_cfg,
                        root_relative=True)
         w = keep.to(h.dtype)
         return {"beat_hinge": (h * w).sum() / w.sum().clamp_min(1.0)}

@@ -196,7 +196,7 @@ def beat_hinge(features: torch.Tensor, skeleton: Skeleton, fps: float, beats: to
     scores 0. The speed is measured as the metric and :func:`beat_refine` measure it (30 fps FK positions, a
     Gaussian of ``cfg.smooth_s``); the margin is ``cfg.margin``. ``root_relative``: the joints' speed about the
     root's position, so that moving the whole body across the floor does not lower the term (a fine-tuning on
-    world speed learnt to travel five times as far; benchmarks/README.md, stop 40)."""
+    world speed learnt to travel 2-5 times as far; benchmarks/README.md, stop 40)."""
     spec = FeatureSpec.for_skeleton(skeleton)
     B, N, D = features.shape
     if D != spec.dim:
