@@ -219,7 +219,7 @@ def test_the_training_hinge_cannot_be_lowered_by_dancing_faster():
     """Every position scaled by c (every speed c times, the timing the same) scores the same hinge; with the
     mean speed in the gradient (the training term) the derivative in c is 0, with it detached (the refinement's
     fit, where a warp cannot change the pace) it is not: a denoiser trained on that one learnt to dance faster."""
-    from mofusion.motion.features import FeatureSpec, decode
+    from mofusion.motion.features import decode
     from mofusion.skeleton import canonical_skeleton
     from mofusion.tasks.beats import _hinge, resample_taps, slope_signs
 
