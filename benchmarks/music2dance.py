@@ -10,7 +10,7 @@ mofusion/evaluation/music_benchmark.py and benchmarks/README.md (music-to-dance)
 
 Usage: python benchmarks/music2dance.py --ckpt PATH [--k 4] [--guidance 1,2.5] [--steps 20]
        [--real-root ../shared/data/music] [--long-seconds 30 --window-seconds 8 --overlap-seconds 2]
-       [--dance-window-seconds 5 --dance-overlap-seconds 2] [--synthetic-music clicks,band] [--beat-refine] [--estimated-tempo] [--mix-ckpt PATH --gammas 0.5,1,2,4 --mix-guidance 2.5 --mix-coarse text|music] [--loggers csv]
+       [--dance-window-seconds 5 --dance-overlap-seconds 2] [--synthetic-music clicks,band] [--beat-refine] [--best-of 8] [--estimated-tempo] [--mix-ckpt PATH [--mix-only] --gammas 0.5,1,2,4 --mix-guidance 2.5 --mix-coarse text|music] [--loggers csv]
        [--out outputs/music2dance.md]
 """
 
@@ -56,6 +56,8 @@ def main(argv=None) -> int:
     ap.add_argument("--mix-music-ckpt", default=None,
                     help="a music-to-dance checkpoint fine-tuned from --mix-ckpt that reads the music (music-only "
                          "rows and the music steps; needs --mix-coarse music) while --mix-ckpt reads the prompts")
+    ap.add_argument("--mix-only", action="store_true",
+                    help="with --mix-ckpt: the mixing rows alone (no dance rows, no long-song test)")
     ap.add_argument("--gammas", default="0.5,1,2,4")
     ap.add_argument("--mix-guidance", type=float, default=2.5)
     ap.add_argument("--mix-coarse", default="text", choices=("text", "music"),  # music_benchmark.MIX_COARSE
@@ -65,6 +67,11 @@ def main(argv=None) -> int:
                          "the unconditioned model's too, and the music-only and gamma rows of the mixing refined "
                          "(the long-song join test is not refined)")
     ap.add_argument("--refine-iters", type=int, default=None, help="beat refinement's Adam steps (tests)")
+    ap.add_argument("--best-of", type=int, default=1,
+                    help="also rows with each dance the best of this many samples on its song's tracked beats "
+                         "(mofusion.tasks.beats.select_on_beats), the unconditioned model's too, and the music-only "
+                         "and gamma rows of the mixing chosen so; the plain rows take each dance's first sample (1: "
+                         "no such rows)")
     ap.add_argument("--boots", type=int, default=1000)
     ap.add_argument("--estimated-tempo", action="store_true",
                     help="start the synthetic songs' beat tracker at librosa's tempo estimate, as for a song of "
@@ -85,6 +92,10 @@ def main(argv=None) -> int:
     for flag, p in (("--ckpt", args.ckpt), ("--mix-ckpt", args.mix_ckpt), ("--mix-music-ckpt", args.mix_music_ckpt)):
         if p and not Path(p).is_file():
             raise SystemExit(f"{flag} {p}: no checkpoint file")
+    if args.best_of < 1:
+        raise SystemExit(f"--best-of {args.best_of}: at least 1 sample a dance")
+    if args.mix_only and not args.mix_ckpt:
+        raise SystemExit("--mix-only keeps the mixing rows alone: give --mix-ckpt")
     if args.mix_music_ckpt and (not args.mix_ckpt or args.mix_coarse != "music"):
         raise SystemExit("--mix-music-ckpt reads the coarse music: it needs --mix-ckpt and --mix-coarse music")
     real_root = args.real_root
@@ -103,7 +114,7 @@ def main(argv=None) -> int:
             raise ValueError(f"--synthetic-music {args.synthetic_music!r}: valid styles are {list(MUSIC_STYLES)}")
         # the mixing checkpoints are loaded and matched before any scoring
         mix_sampler = mb.DanceSampler(args.mix_ckpt, guidance=args.mix_guidance, steps=args.steps,
-                                      music_expert=args.mix_music_ckpt) if args.mix_ckpt else None
+                                      music_expert=args.mix_music_ckpt, best_of=args.best_of) if args.mix_ckpt else None
         # every synthetic test or validation tempo must lie outside each model's training dances
         from mofusion.stages.checkpoint import read_checkpoint
 
@@ -127,10 +138,13 @@ def main(argv=None) -> int:
                                     real_trim_db=args.trim_db or None,
                                     synthetic_music=music_styles, beat_refine=refine,
                                     known_tempo=known_tempo, window_s=args.dance_window_seconds or None,
-                                    overlap_s=args.dance_overlap_seconds)
-    results = mb.music_benchmark(args.ckpt, opts)
-    parts = ["## Music-to-dance", "", mb.markdown(results)]
-    if args.long_seconds > 0:
+                                    overlap_s=args.dance_overlap_seconds, best_of=args.best_of)
+    if args.mix_only:
+        results, parts = {"wall_s": 0.0}, []
+    else:
+        results = mb.music_benchmark(args.ckpt, opts)
+        parts = ["## Music-to-dance", "", mb.markdown(results)]
+    if args.long_seconds > 0 and not args.mix_only:
         if real_root:
             song = mb.shared_songs(real_root, args.long_seconds, opts.real_start, opts.real_trim_db)[0]
         else:
@@ -160,19 +174,19 @@ def main(argv=None) -> int:
         val_songs = mb.synthetic_songs(mb.VAL_BPM, mb.VAL_OFFSETS, args.seconds, "validation", music_styles[0],
                                        known_tempo=known_tempo)
         val = mb.mixing_rows(sampler, recognizer, mb.mixing_prompts(contents, styles, 1)[:limit], val_songs, gammas,
-                             seed=1, boots=args.boots, coarse=args.mix_coarse, refine=refine)
+                             seed=1, boots=args.boots, coarse=args.mix_coarse, refine=refine, best=args.best_of > 1)
         gamma = mb.choose_gamma(val["rows"], gammas)
         test_songs = mb.shared_songs(real_root, args.seconds, opts.real_start, opts.real_trim_db) if real_root else \
             mb.synthetic_songs(mb.HELD_OUT_BPM, mb.HELD_OUT_OFFSETS, args.seconds, "synthetic", music_styles[0],
                                known_tempo=known_tempo)
         test = mb.mixing_rows(sampler, recognizer, mb.mixing_prompts(contents, styles, 0)[:limit], test_songs, gammas,
-                              seed=0, boots=args.boots, coarse=args.mix_coarse, refine=refine)
+                              seed=0, boots=args.boots, coarse=args.mix_coarse, refine=refine, best=args.best_of > 1)
         test["chosen_gamma"] = gamma  # judge_mixing below adds "passes" (and, refined, "refined_text_only_passes")
         results["mixing"] = {"validation": val, "test": test, "guidance": args.mix_guidance,
                              "prompt_ckpt": args.mix_ckpt, "music_expert": args.mix_music_ckpt}
         fine = "music" if args.mix_coarse == "text" else "text"
         expert = f" (the music read by {args.mix_music_ckpt})" if args.mix_music_ckpt else ""
-        retimed = "; the music-only and gamma rows beat-refined (text-only is not)" if refine is not None else ""
+        retimed = f"; the music-only and gamma rows {test['post']} (text-only is not)" if test["post"] else ""
         parts += [f"## Alternating control: {args.mix_coarse} coarse, {fine} fine{expert}{retimed}", "",
                   f"Validation ({len(val_songs)} synthetic songs at {', '.join(f'{b:g}' for b in mb.VAL_BPM)} bpm):", "",
                   mb.mixing_markdown(val), "", f"gamma = {gamma:g} chosen on validation. Test:", "",

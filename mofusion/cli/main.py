@@ -339,7 +339,8 @@ def _cmd_generate(args) -> int:
                                window_seconds=args.window_seconds, overlap_seconds=args.overlap_seconds,
                                contrast_prompts=list(args.text_contrast or []), contrast=args.contrast,
                                music_coarse=args.music_coarse, music_expert=args.music_expert,
-                               contrast_span=span, beat_refine=args.beat_refine, bpm=args.bpm)
+                               contrast_span=span, beat_refine=args.beat_refine, bpm=args.bpm,
+                               best_of=args.best_of)
     length = "the whole song" if args.seconds is None and args.music else f"{args.seconds or 4.0:g} s"
     what = f"{len(prompts)} prompts x {args.num}" if prompts else f"{args.num} clips"
     music = f", music {args.music}" if args.music else ""
@@ -612,6 +613,10 @@ def build_parser() -> argparse.ArgumentParser:
     gen.add_argument("--beat-refine", action="store_true",
                      help="with --music: retime each dance so its pauses fall on the song's beats (a time warp of the "
                           "sample, mofusion.tasks.beats); the warp is saved in the .npz as beat_time")
+    gen.add_argument("--best-of", type=int, default=1,
+                     help="with --music: sample this many candidates a clip and keep the one whose pauses lie best on "
+                          "the song's beats (mofusion.tasks.beats.select_on_beats; nothing is moved, before "
+                          "--beat-refine); the candidates' scores are saved in the .npz as beat_choice")
     gen.add_argument("--num", type=int, default=1, help="clips per prompt")
     gen.add_argument("--guidance", type=float, default=2.5, help="classifier-free guidance scale (1: none, 0: no text)")
     gen.add_argument("--steps", type=int, default=50, help="respaced sampling steps (T or more: the full chain)")

@@ -260,10 +260,14 @@ class DanceSampler:
     longer than ``frames`` that read no prompt (the music-only, shuffled and unconditioned rows) go in
     overlapping windows, each in-painted from the last, so no frame lies at positions that the training windows
     rarely reached (benchmarks/README.md, stop 39). Prompted and alternating dances stay one window each:
-    alternating control has no windowed sampler. None: one window for every dance."""
+    alternating control has no windowed sampler. None: one window for every dance.
+
+    ``best_of``: K candidates are sampled for each dance (:meth:`generate_variants`'s ``chosen`` entries take
+    the one whose pauses lie best on its song's tracked beats, :func:`~mofusion.tasks.beats.select_on_beats`;
+    the others the first candidate, a plain sample). 1: one sample a dance."""
 
     def __init__(self, ckpt, guidance: float = 1.0, steps: int | None = 20, bf16: bool | None = None,
-                 music_expert=None, window: tuple[int, int] | None = None):
+                 music_expert=None, window: tuple[int, int] | None = None, best_of: int = 1):
         from mofusion.stages.checkpoint import load_music_expert
         from mofusion.utils.hardware import bf16_is_fast
 
@@ -274,6 +278,9 @@ class DanceSampler:
         self.bf16 = bf16_is_fast("cpu")[0] if bf16 is None else bool(bf16)
         self.window: tuple[int, int] | None = None
         self.use_window(window)
+        if int(best_of) < 1:
+            raise ValueError(f"best_of={best_of}: at least 1 candidate a dance")
+        self.best_of = int(best_of)
         #: each beat-refined sample's mean joint displacement (m), in the order generated
         self.displacements: list[float] = []
 
@@ -294,23 +301,31 @@ class DanceSampler:
     def generate(self, songs: Sequence[Song], k: int, seed: int, use_music: bool = True,
                  text: Sequence[str] | None = None, gamma: float | None = None,
                  guidance: float | None = None, coarse: str = "text",
-                 refine: BeatRefineConfig | None = None) -> list[list[np.ndarray]]:
+                 refine: BeatRefineConfig | None = None, best: bool = False) -> list[list[np.ndarray]]:
         """``k`` dances per song, each as long as its song, 30 fps (songs of one length share a batch).
         ``use_music=False``: unconditioned on the music (w = 0 for it). ``text`` (one prompt per song):
         text-conditioned; with ``gamma``, alternating control
         (:class:`~mofusion.tasks.alternating.AlternatingControl`) with ``coarse`` ("text" or "music") the
         coarse signal and the other one the fine signal. ``refine``: each dance beat-refined towards its
         song's tracked beats (:func:`~mofusion.tasks.beats.beat_refine`; each sample's displacement is
-        appended to :attr:`displacements`, metres), whatever conditioned it."""
-        return self.generate_variants(songs, k, seed, (refine,), use_music, text, gamma, guidance, coarse)[0][0]
+        appended to :attr:`displacements`, metres), whatever conditioned it. ``best``: each dance the best of
+        :attr:`best_of` candidates on its song's tracked beats (before any refinement)."""
+        return self.generate_variants(songs, k, seed, (refine,), use_music, text, gamma, guidance, coarse,
+                                      (best,))[0][0]
 
     def generate_variants(self, songs: Sequence[Song], k: int, seed: int,
                           refines: Sequence[BeatRefineConfig | None], use_music: bool = True,
                           text: Sequence[str] | None = None, gamma: float | None = None,
-                          guidance: float | None = None, coarse: str = "text"):
+                          guidance: float | None = None, coarse: str = "text",
+                          chosen: Sequence[bool] | None = None):
         """:meth:`generate`'s dances once per entry of ``refines`` (None: as sampled), all from one sampling:
         (dances per entry, each sample's displacement (m) per entry, in song order; empty for None). The
-        refined entries' displacements are also appended to :attr:`displacements`."""
+        refined entries' displacements are also appended to :attr:`displacements`. ``chosen`` (one flag per
+        entry; None: none): that entry takes each dance's best of the sampler's :attr:`best_of` candidates on
+        its song's tracked beats, the others its first candidate (then the refinement, if any)."""
+        chosen = [False] * len(refines) if chosen is None else [bool(c) for c in chosen]
+        if len(chosen) != len(refines):
+            raise ValueError(f"{len(chosen)} chosen flags for {len(refines)} entries")
         if gamma is not None and text is None:
             raise ValueError("alternating control needs a text prompt per song")
         if gamma is not None and coarse not in MIX_COARSE:
@@ -323,7 +338,8 @@ class DanceSampler:
             idx = [i for i, f in enumerate(frames) if f == n]
             # each group its own alternation draws (the first keeps ``seed``: one length is as before)
             parts = self._generate([songs[i] for i in idx], k, seed + group, g, use_music,
-                                   None if text is None else [text[i] for i in idx], gamma, guidance, coarse, refines)
+                                   None if text is None else [text[i] for i in idx], gamma, guidance, coarse, refines,
+                                   chosen)
             for v, (part, disp) in enumerate(parts):
                 for j, i in enumerate(idx):
                     out[v][i], moved[v][i] = part[j], disp[j * k:(j + 1) * k]
@@ -333,14 +349,15 @@ class DanceSampler:
         return out, disps
 
     def _generate(self, songs, k, seed, g, use_music, text, gamma, guidance, coarse,
-                  refines) -> list[tuple[list[list[np.ndarray]], list[float]]]:
+                  refines, chosen) -> list[tuple[list[list[np.ndarray]], list[float]]]:
         """:meth:`generate_variants` for songs of one length, each entry (dances, displacements); ``seed`` seeds
         the alternation draws, ``g`` the noise."""
         from mofusion.motion.features import decode
 
-        F, M, n = self._music(songs, k)
+        K = self.best_of if any(chosen) else 1
+        F, M, n = self._music(songs, k * K)  # candidate c of dance j of song i: row (i k + j) K + c
         w = self.guidance if guidance is None else float(guidance)
-        prompts = None if text is None else [t for t in text for _ in range(k)]
+        prompts = None if text is None else [t for t in text for _ in range(k * K)]
         kw: dict = {"text": prompts, "guidance": w}
         module = self.module
         if gamma is not None:
@@ -361,13 +378,20 @@ class DanceSampler:
             kw["guidance"] = 1.0  # nothing to guide: the unconditional model
         with torch.autocast("cpu", dtype=torch.bfloat16, enabled=self.bf16):
             if self.window is not None and n > self.window[0] and gamma is None and prompts is None:
-                x = module.sample_long(len(songs) * k, n, *self.window, steps=self.steps, generator=g,
+                x = module.sample_long(len(songs) * k * K, n, *self.window, steps=self.steps, generator=g,
                                        guidance=kw["guidance"], music=kw.get("music"))
             else:
-                x = module.sample(len(songs) * k, n, steps=self.steps, generator=g, **kw)
+                x = module.sample(len(songs) * k * K, n, steps=self.steps, generator=g, **kw)
         skel = module.skeleton
+        x = x.reshape(len(songs) * k, K, *x.shape[1:])
+        first, best = x[:, 0], x[:, 0]
+        if K > 1:
+            from mofusion.tasks.beats import select_on_beats
+
+            best = select_on_beats(x.float(), skel, self.fps, [s.tracked_beats() for s in songs for _ in range(k)]).take(x)
         outs = []
-        for refine in refines:
+        for refine, pick in zip(refines, chosen):
+            x = best if pick else first
             y, disp = x, [0.0] * x.shape[0]
             if refine is not None:
                 from mofusion.tasks.beats import beat_refine
@@ -448,6 +472,11 @@ METRICS = ("bas_kinematic", "bas_music", "pfc")
 REFINED = "beat-refined"
 
 
+def best_of_tag(k: int) -> str:
+    """The tag of a row whose dances are each the best of ``k`` samples on their song's beats."""
+    return f"best of {k}"
+
+
 def _per_song(s: DanceScores, key: str, n: int) -> np.ndarray:
     v = getattr(s, key)
     return np.array([v[s.song == i].mean() for i in range(n)])
@@ -517,6 +546,15 @@ class MusicBenchmarkOptions:
     #: validation songs (:data:`~mofusion.tasks.long.DANCE_WINDOW_S`); None or 0: one window for the whole dance
     window_s: float | None = DANCE_WINDOW_S
     overlap_s: float = DANCE_OVERLAP_S
+    #: also each model row and the unconditioned row with every dance the best of this many samples on its
+    #: song's tracked beats (:func:`~mofusion.tasks.beats.select_on_beats`), as rows of their own, from the
+    #: same sampling (the plain rows take each dance's first candidate), and with ``beat_refine`` the chosen
+    #: dances refined too; 1: not
+    best_of: int = 1
+
+    def __post_init__(self):
+        if int(self.best_of) < 1:
+            raise ValueError(f"best_of={self.best_of}: at least 1 sample a dance")
 
 
 def music_benchmark(ckpt, opts: MusicBenchmarkOptions, log: Callable[[str], None] = print) -> dict:
@@ -525,7 +563,7 @@ def music_benchmark(ckpt, opts: MusicBenchmarkOptions, log: Callable[[str], None
     import time
 
     t0 = time.perf_counter()
-    sampler = DanceSampler(ckpt, steps=opts.steps)
+    sampler = DanceSampler(ckpt, steps=opts.steps, best_of=opts.best_of)
     sampler.use_window(window_frames(opts.window_s, opts.overlap_s, sampler.fps))
     draws = module_tempos(sampler.module)
     check_held_out_tempos(draws, HELD_OUT_BPM, "held-out")
@@ -544,15 +582,24 @@ def music_benchmark(ckpt, opts: MusicBenchmarkOptions, log: Callable[[str], None
         if songs[0].true_beats is not None:  # synthetic songs have the generator's dances as ground truth
             rows["ground truth"] = score_dances(ground_truth(songs, opts.k, sampler.fps), beats)
         refine, moved = opts.beat_refine, {}
+        # the rows' post-processes, one sampling for all: (tag, refinement, best of K)
+        posts = [("", None, False)]
+        if refine is not None:
+            posts.append((f", {REFINED}", refine, False))
+        if opts.best_of > 1:
+            posts.append((f", {best_of_tag(opts.best_of)}", None, True))
+            if refine is not None:  # the chosen dances retimed: refinement from a dance nearer the beats
+                posts.append((f", {best_of_tag(opts.best_of)}, {REFINED}", refine, True))
+        tags = [t for t, _, _ in posts]
 
         def sampled(name: str, shuffle: bool = False, **kw) -> None:
-            # the row's dances, and with ``refine`` the same dances refined to their own songs (one sampling)
-            if refine is None:
-                variants = [("", sampler.generate(songs, opts.k, opts.seed, **kw))]
-            else:
-                (plain, ref), (_, disp) = sampler.generate_variants(songs, opts.k, opts.seed, (None, refine), **kw)
-                variants = [("", plain), (f", {REFINED}", ref)]
-                moved[f"{name}, {REFINED}"] = 100 * float(np.mean(disp))
+            # the row's dances, and the same dances refined to their own songs or chosen among candidates
+            dances, disps = sampler.generate_variants(songs, opts.k, opts.seed, [r for _, r, _ in posts],
+                                                      chosen=[c for _, _, c in posts], **kw)
+            variants = list(zip(tags, dances))
+            for (tag, r, _), disp in zip(posts, disps):
+                if r is not None:
+                    moved[f"{name}{tag}"] = 100 * float(np.mean(disp))
             for tag, dances in variants:
                 rows[f"{name}{tag}"] = score_dances(dances, beats)
                 if shuffle:
@@ -564,14 +611,14 @@ def music_benchmark(ckpt, opts: MusicBenchmarkOptions, log: Callable[[str], None
         summary = {name: summarize_dances(s, reference, opts.boots, opts.seed) for name, s in rows.items()}
         diffs = {}
         for w in opts.guidance:
-            for tag in ("", f", {REFINED}") if refine is not None else ("",):
+            for tag in tags:
                 m = rows[f"model w={w:g}{tag}"]
                 for key in ("bas_kinematic", "bas_music"):
                     diffs[f"w={w:g}{tag} minus shuffled, {key}"] = paired_song_difference(
                         m, rows[f"model w={w:g}{tag}, shuffled music"], key, opts.boots, opts.seed)
                     diffs[f"w={w:g}{tag} minus unconditioned{tag}, {key}"] = paired_song_difference(
                         m, rows[f"unconditioned (w=0){tag}"], key, opts.boots, opts.seed)
-                    if tag:  # model and refinement together, against the unconditioned model as sampled
+                    if tag:  # model and post-process together, against the unconditioned model as sampled
                         diffs[f"w={w:g}{tag} minus unconditioned, {key}"] = paired_song_difference(
                             m, rows["unconditioned (w=0)"], key, opts.boots, opts.seed)
         out[gname] = {"songs": [s.name for s in songs], "rows": summary, "diffs": diffs}
@@ -723,7 +770,7 @@ def _boot(values: np.ndarray, cluster: np.ndarray, boots: int, seed: int) -> tup
 
 def mixing_rows(sampler: DanceSampler, recognizer, prompts: list[tuple[str, str]], songs: Sequence[Song],
                 gammas: Sequence[float], seed: int = 0, boots: int = 1000, max_seconds: float = 5.12,
-                coarse: str = "text", refine: BeatRefineConfig | None = None) -> dict:
+                coarse: str = "text", refine: BeatRefineConfig | None = None, best: bool = False) -> dict:
     """Text-only, music-only and alternating control (``coarse`` the coarse signal: "text" or "music") at each
     gamma on every
     (prompt, song) pair, one sample each: content recognition (clustered by prompt), BAS against the
@@ -731,7 +778,10 @@ def mixing_rows(sampler: DanceSampler, recognizer, prompts: list[tuple[str, str]
 
     ``refine``: the music-only and alternating-control dances are beat-refined towards their songs
     (:mod:`mofusion.tasks.beats`); text-only, the bars' reference, is not, and a row more, "text only,
-    beat-refined", shows what the retiming alone makes of it."""
+    beat-refined", shows what the retiming alone makes of it. ``best``: likewise each of those dances the best of
+    the sampler's :attr:`~DanceSampler.best_of` candidates on its song's beats (before any refinement), and a
+    row "text only, best of K" shows what the choice alone makes of the text-only dances."""
+    post = ", ".join([*([best_of_tag(sampler.best_of)] if best else []), *([REFINED] if refine is not None else [])])
     pairs = [(p, j) for p in range(len(prompts)) for j in range(len(songs))]
     pair_songs = [songs[j] for _, j in pairs]
     texts = [prompts[p][0] for p, _ in pairs]
@@ -740,13 +790,14 @@ def mixing_rows(sampler: DanceSampler, recognizer, prompts: list[tuple[str, str]
         return _score_mix([g[0] for g in dances], pairs, prompts, songs, recognizer, max_seconds)
 
     def run(**kw) -> MixScores:
-        return score(sampler.generate(pair_songs, 1, seed, **kw))
+        return score(sampler.generate(pair_songs, 1, seed, best=best, **kw))
 
-    if refine is None:
+    if not post:
         scores = {"text only": run(text=texts, use_music=False)}
-    else:  # the text-only dances as sampled (the bars' reference) and refined, from one sampling
-        (plain, ref), _ = sampler.generate_variants(pair_songs, 1, seed, (None, refine), text=texts, use_music=False)
-        scores = {"text only": score(plain), f"text only, {REFINED}": score(ref)}
+    else:  # the text-only dances as sampled (the bars' reference) and post-processed, from one sampling
+        (plain, ref), _ = sampler.generate_variants(pair_songs, 1, seed, (None, refine), text=texts, use_music=False,
+                                                    chosen=(False, best))
+        scores = {"text only": score(plain), f"text only, {post}": score(ref)}
     scores["music only"] = run(refine=refine)
     for g in gammas:
         scores[f"gamma={g:g}"] = run(text=texts, gamma=g, coarse=coarse, refine=refine)
@@ -767,7 +818,8 @@ def mixing_rows(sampler: DanceSampler, recognizer, prompts: list[tuple[str, str]
         r["content_of_text_only"] = float(s.content_ok.mean() / max(text_acc, 1e-9))
         rows[name] = r
     return {"pairs": len(pairs), "prompts": [p for p, _ in prompts], "songs": [s.name for s in songs], "rows": rows,
-            "coarse": coarse, "beat_refine": None if refine is None else asdict(refine)}
+            "coarse": coarse, "beat_refine": None if refine is None else asdict(refine),
+            "best_of": sampler.best_of if best else 1, "post": post}
 
 
 def mixing_passes(r: dict) -> bool:
@@ -785,12 +837,16 @@ def judge_mixing(test: dict, gamma: float) -> list[str]:
     print."""
     test["passes"] = mixing_passes(test["rows"][f"gamma={gamma:g}"])
     lines = [f"At gamma = {gamma:g} the bars {'hold' if test['passes'] else 'do not all hold'}."]
-    refined = test["rows"].get(f"text only, {REFINED}")
+    post = test.get("post") or REFINED
+    refined = test["rows"].get(f"text only, {post}")
     if refined is not None:
+        what = "retiming" if post == REFINED else ("choice among samples" if REFINED not in post else
+                                                   "choice and the retiming")
+        name = "refined text-only dances" if post == REFINED else f"text-only dances ({post})"
         test["refined_text_only_passes"] = mixing_passes(refined)
-        lines.append("The refined text-only dances meet the same bars: the retiming alone passes them, so this does "
+        lines.append(f"The {name} meet the same bars: the {what} alone passes them, so this does "
                      "not show the mixing at work." if test["refined_text_only_passes"] else
-                     "The refined text-only dances miss the same bars.")
+                     f"The {name} miss the same bars.")
     return lines
 
 

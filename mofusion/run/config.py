@@ -122,6 +122,9 @@ class PipelineConfig:
     limit: Optional[int] = None
     #: music rows: also every dance retimed onto its song's beats (mofusion.tasks.beats), as rows of their own
     beat_refine: bool = False
+    #: music rows: also every dance the best of this many samples on its song's beats
+    #: (mofusion.tasks.beats.select_on_beats), as rows of their own; 1: not
+    best_of: int = 1
 
 
 @dataclass
@@ -289,6 +292,7 @@ def check_ranges(cfg: ExperimentConfig) -> None:
     from mofusion.diffusion.samplers import SAMPLERS
     need(cfg.inbetween.sampler in SAMPLERS, "inbetween.sampler", cfg.inbetween.sampler, f"one of {sorted(SAMPLERS)}")
     need(cfg.inbetween.sample_steps >= 1, "inbetween.sample_steps", cfg.inbetween.sample_steps, "at least 1")
+    need(cfg.pipeline.best_of >= 1, "pipeline.best_of", cfg.pipeline.best_of, "at least 1 sample a dance")
 
 
 def to_dict(cfg: ExperimentConfig) -> dict:

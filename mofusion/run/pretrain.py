@@ -52,7 +52,7 @@ def load_weights(module: torch.nn.Module, state: dict, path: str, what: str) -> 
 
 def write_samples(module: PretrainModule, out: Path, num: int, frames: int, steps: int | None, seed: int = 0,
                   progress: bool = False, text: list[str] | None = None, guidance: float = 1.0,
-                  names: list[str] | None = None, music=None, refine=None, **mixing) -> list[Path]:
+                  names: list[str] | None = None, music=None, refine=None, best_of=None, **mixing) -> list[Path]:
     """Sample ``num`` clips (conditioned on ``text``, one sentence per clip, and / or ``music`` (features
     (num, frames, 35), mask), with guidance scale ``guidance``), decode them through FK on the module's
     skeleton, write ``<name>.bvh`` and ``<name>.npz`` (default names ``sample_XX``). ``mixing``: the
@@ -60,19 +60,36 @@ def write_samples(module: PretrainModule, out: Path, num: int, frames: int, step
     ``gamma``), or ``window=(frames, overlap)`` for :meth:`CanonicalSampling.sample_long`. ``refine``:
     ``(BeatRefineConfig, beat times (s))``: every clip retimed onto those beats
     (:func:`~mofusion.tasks.beats.beat_refine`), its warp saved as ``beat_time`` (the sampled frame each
-    frame shows)."""
+    frame shows). ``best_of``: ``(K, beat times (s))``: K candidates are sampled for each clip and the one
+    whose pauses lie best on those beats is kept (:func:`~mofusion.tasks.beats.select_on_beats`, before any
+    refinement); each clip's candidates' objectives are saved as ``beat_choice`` and the kept one's index as
+    ``beat_chosen``."""
     names = names or [f"sample_{i:02d}" for i in range(num)]
     said = text or mixing.get("fine_text")  # the prompts, coarse or fine, saved with the clips
     g = torch.Generator(device=module.device).manual_seed(seed)
     window = mixing.pop("window", None)
+    K = 1 if best_of is None else int(best_of[0])
+    if K > 1:  # every per-clip argument once per candidate: candidate c of clip i is row i K + c
+        text, music = each_candidate(text, K), each_candidate(music, K)
+        mixing = {key: each_candidate(v, K) for key, v in mixing.items()}
     if window is not None:  # overlapping in-painted windows
-        x = module.sample_long(num, frames, window[0], window[1], steps=steps, generator=g, text=text,
+        x = module.sample_long(num * K, frames, window[0], window[1], steps=steps, generator=g, text=text,
                                guidance=guidance, music=music, progress=progress).float().cpu()
     else:
-        x = module.sample(num, frames, steps=steps, generator=g, progress=progress, text=text,
+        x = module.sample(num * K, frames, steps=steps, generator=g, progress=progress, text=text,
                           guidance=guidance, music=music, **mixing).float().cpu()
     out.mkdir(parents=True, exist_ok=True)
     skel, fps = module.skeleton, float(module.meta["fps"])
+    choice = None
+    if K > 1:
+        from mofusion.tasks.beats import select_on_beats
+
+        x = x.reshape(num, K, *x.shape[1:])
+        choice = select_on_beats(x, skel, fps, [best_of[1]] * num)
+        x = choice.take(x)
+        print(f"best of {K}: each clip the candidate whose pauses lie best on the song's {len(best_of[1])} beats; "
+              f"objective {float(choice.objective.min(1).values.mean()):.3f} kept, "
+              f"{float(choice.objective.mean()):.3f} the candidates' mean (0: a pause on every beat)")
     warp = None
     if refine is not None:
         from mofusion.tasks.beats import beat_refine
@@ -90,9 +107,25 @@ def write_samples(module: PretrainModule, out: Path, num: int, frames: int, step
         extra = {"text": said[i]} if said else {}
         if warp is not None:
             extra["beat_time"] = warp[i]
+        if choice is not None:
+            extra["beat_choice"] = choice.objective[i].numpy()
+            extra["beat_chosen"] = int(choice.index[i])
         atomic_np_savez(out / f"{name}.npz", features=x[i].numpy(), positions=m.positions().numpy(), fps=fps, **extra)
         paths.append(p)
     return paths
+
+
+def each_candidate(v, k: int):
+    """A per-clip sampling argument with each clip's entry repeated ``k`` times (clip i's at rows i k ..
+    i k + k - 1): lists, tensors and tuples of tensors (music features and mask); anything else (a scale, a
+    seed, a module) as it is."""
+    if isinstance(v, list):
+        return [a for a in v for _ in range(k)]
+    if isinstance(v, torch.Tensor):
+        return v.repeat_interleave(k, 0)
+    if isinstance(v, tuple) and v and all(isinstance(t, torch.Tensor) for t in v):
+        return tuple(t.repeat_interleave(k, 0) for t in v)
+    return v
 
 
 def render_samples(paths: list[Path], out: Path, loggers=()) -> Path:
@@ -133,7 +166,7 @@ def generate(ckpt: str, prompts: list[str], seconds: float | None, num: int, gui
              contrast_prompts: list[str] | None = None, contrast: float = 1.0,
              music_coarse: bool = False, music_expert: str | None = None,
              contrast_span: tuple[float, float] = FULL_SPAN, beat_refine: bool = False,
-             bpm: float | None = None) -> tuple[list[Path], float]:
+             bpm: float | None = None, best_of: int = 1) -> tuple[list[Path], float]:
     """``mofusion generate``: ``num`` clips per prompt (or ``num`` clips of the song alone), ``seconds`` long
     (None with ``music``: the whole song), from a text- and / or music-trained pretraining
     or a text-to-motion or music-to-dance checkpoint, in one batch; returns (BVH paths, seconds of wall time per clip).
@@ -151,7 +184,8 @@ def generate(ckpt: str, prompts: list[str], seconds: float | None, num: int, gui
     ``contrast_span`` (:meth:`~mofusion.stages.common.CanonicalSampling.sample`'s ``contrasts``).
     ``beat_refine``: each clip retimed so its pauses fall on the song's beats (:mod:`mofusion.tasks.beats`;
     librosa's beats on the 30 fps analysis grid). ``bpm``: the song's known tempo, where its beat tracker
-    starts (:func:`mofusion.formats.music.music_features`; None: librosa's estimate)."""
+    starts (:func:`mofusion.formats.music.music_features`; None: librosa's estimate). ``best_of``: each clip
+    the best of that many samples on the song's beats (:func:`~mofusion.tasks.beats.select_on_beats`)."""
     if window_seconds is not None and window_seconds < 0:
         raise MoFusionError(f"--window-seconds {window_seconds:g}: give a length in seconds, or 0 for one window")
     if window_seconds and gamma is not None:
@@ -169,6 +203,10 @@ def generate(ckpt: str, prompts: list[str], seconds: float | None, num: int, gui
         raise MoFusionError("--music-expert reads the coarse music of alternating control: give --music-coarse too")
     if beat_refine and not music:
         raise MoFusionError("--beat-refine retimes the dance onto a song's beats: give --music SONG")
+    if best_of < 1:
+        raise MoFusionError(f"--best-of {best_of}: at least 1 sample a clip")
+    if best_of > 1 and not music:
+        raise MoFusionError("--best-of chooses among samples by a song's beats: give --music SONG")
     fine = per_prompt("--text-fine", fine_prompts, prompts)
     if not prompts and not music:
         raise MoFusionError("no prompt: give --text \"a person walks\", --text-file FILE or --music SONG")
@@ -251,16 +289,19 @@ def generate(ckpt: str, prompts: list[str], seconds: float | None, num: int, gui
             mixing = {"window": (w, o)}
             print(f"sampling: {frames} frames in {window_seconds:g} s windows overlapping by {overlap_seconds:g} s, "
                   "each in-painted from the last (--window-seconds 0: one window)")
-    refine = None
-    if beat_refine:
+    refine = choose = None
+    if beat_refine or best_of > 1:
         from mofusion.formats.music import beat_times
         from mofusion.tasks.beats import BeatRefineConfig
 
         beats = beat_times(load_music_features(music, MusicFeatureOptions(fps=30.0), bpm=bpm), 30.0)
-        refine = (BeatRefineConfig(), beats[beats <= (frames - 1) / fps + 1e-9])
+        beats = beats[beats <= (frames - 1) / fps + 1e-9]
+        refine = (BeatRefineConfig(), beats) if beat_refine else None
+        choose = (best_of, beats) if best_of > 1 else None
     t0 = time.perf_counter()
     paths = write_samples(module, out, len(names), frames, steps, seed=seed, progress=progress, text=text,
-                          guidance=guidance, names=names, music=cond_music, refine=refine, **mixing)
+                          guidance=guidance, names=names, music=cond_music, refine=refine, best_of=choose,
+                          **mixing)
     return paths, (time.perf_counter() - t0) / len(paths)
 
 

@@ -187,7 +187,7 @@ def run_condition_row(cfg: ExperimentConfig) -> Path:
 
         opts = mb.MusicBenchmarkOptions(guidance=tuple(p.guidance), steps=p.sample_steps, seed=cfg.run.seed,
                                         real_root=str(real) if real.is_dir() else None,
-                                        beat_refine=BeatRefineConfig() if p.beat_refine else None,
+                                        beat_refine=BeatRefineConfig() if p.beat_refine else None, best_of=p.best_of,
                                         **({"k": p.samples} if p.samples else {}))
         results = mb.music_benchmark(str(fdir / "checkpoints" / "last.ckpt"), opts)
         table, flat = mb.markdown(results), mb.flat_metrics(results)

@@ -263,10 +263,9 @@ def warp(x: torch.Tensor, tau: torch.Tensor) -> torch.Tensor:
                   + (3 * p1 - p0 - 3 * p2 + p3) * a ** 3)
 
 
-def beat_refine(features: torch.Tensor, skeleton: Skeleton, fps: float, beats: Sequence[np.ndarray],
-                cfg: BeatRefineConfig = BeatRefineConfig()) -> BeatRefinement:
-    """Retime denormalised features (B, N, D) on ``skeleton`` at ``fps``, sample b towards ``beats[b]`` (s,
-    from the window's first frame). Samples are independent (batched equals one at a time)."""
+def _objective_inputs(features: torch.Tensor, skeleton: Skeleton, fps: float, beats: Sequence[np.ndarray],
+                      cfg: BeatRefineConfig):
+    """fp64 CPU features, their FK positions, the resampling taps and the slope signs of each sample's beats."""
     spec = FeatureSpec.for_skeleton(skeleton)
     B, N, D = features.shape
     if D != spec.dim:
@@ -276,10 +275,77 @@ def beat_refine(features: torch.Tensor, skeleton: Skeleton, fps: float, beats: S
     x = features.detach().to(torch.float64).cpu()
     J = spec.num_joints
     offsets = torch.as_tensor(skeleton.offsets * skeleton.unit, dtype=torch.float64)
-    P0 = _positions(x[..., spec.rotations].reshape(B, N, J, 6), x[..., spec.root_position], offsets,
-                    skeleton.parents)
+    P = _positions(x[..., spec.rotations].reshape(B, N, J, 6), x[..., spec.root_position], offsets,
+                   skeleton.parents)
     taps = resample_taps(N, fps, cfg.fps)
     S = torch.stack([slope_signs(b, len(taps[0]), cfg.fps) for b in beats])
+    return x, P, taps, S
+
+
+def beat_objective(features: torch.Tensor, skeleton: Skeleton, fps: float, beats: Sequence[np.ndarray],
+                   cfg: BeatRefineConfig = BeatRefineConfig()) -> torch.Tensor:
+    """(B,) float64: the refinement's objective of each sample as it is (:func:`beat_refine`'s
+    ``hinge_before``), against ``beats[b]`` (s, from the window's first frame): the slope hinge summed over
+    the signed slopes, in units of the sample's mean speed; 0 where fewer than two beats. Denormalised
+    features (B, N, D) on ``skeleton`` at ``fps``; samples are independent."""
+    _, P, taps, S = _objective_inputs(features, skeleton, fps, beats, cfg)
+    with torch.no_grad():
+        return _hinge(P, taps, S, cfg)
+
+
+def positions_objective(positions: torch.Tensor, fps: float, beats: Sequence[np.ndarray],
+                        cfg: BeatRefineConfig = BeatRefineConfig()) -> torch.Tensor:
+    """:func:`beat_objective` of joint positions (B, M, J, 3) metres at ``fps`` (the benchmark's 30 fps
+    dances: at the analysis rate the resampling is the identity, and linear upsampling is what
+    :func:`beat_objective` applies to the model's frames, so both give the same value to rounding)."""
+    P = torch.as_tensor(positions, dtype=torch.float64)
+    if len(beats) != P.shape[0]:
+        raise ValueError(f"{len(beats)} beat lists for {P.shape[0]} dances")
+    taps = resample_taps(P.shape[1], fps, cfg.fps)
+    S = torch.stack([slope_signs(b, len(taps[0]), cfg.fps) for b in beats])
+    with torch.no_grad():
+        return _hinge(P, taps, S, cfg)
+
+
+@dataclass
+class BeatSelection:
+    """Best-of-K on the beats: ``index`` (B,) the chosen candidate of each dance, ``objective`` (B, K) each
+    candidate's :func:`beat_objective`."""
+
+    index: torch.Tensor
+    objective: torch.Tensor
+
+    def take(self, candidates: torch.Tensor) -> torch.Tensor:
+        """(B, K, ...) -> (B, ...): each dance's chosen candidate."""
+        return candidates[torch.arange(candidates.shape[0], device=candidates.device), self.index.to(candidates.device)]
+
+
+def select_on_beats(candidates: torch.Tensor, skeleton: Skeleton, fps: float, beats: Sequence[np.ndarray],
+                    cfg: BeatRefineConfig = BeatRefineConfig()) -> BeatSelection:
+    """Of K sampled candidates (B, K, N, D) (denormalised features on ``skeleton`` at ``fps``) of each of B
+    dances, the one whose pauses lie best on ``beats[b]`` (s): the lowest :func:`beat_objective` (ties: the
+    first). Unlike :func:`beat_refine` nothing is moved: every chosen dance is one of the model's own
+    samples, so it is as natural as the model's samples are; the choice reads the song's beats (librosa's),
+    never a synthetic song's true ones. The objective is the metric's own definition of a kinematic beat, so
+    a chosen dance's BAS measures the choice as much as the model: the benchmark scores the unconditioned
+    model's best of K too. Dances with fewer than two beats keep their first candidate."""
+    B, K, N, D = candidates.shape
+    if len(beats) != B:
+        raise ValueError(f"{len(beats)} beat lists for {B} dances")
+    obj = beat_objective(candidates.reshape(B * K, N, D), skeleton, fps, [b for b in beats for _ in range(K)], cfg)
+    obj = obj.reshape(B, K)
+    return BeatSelection(obj.argmin(1), obj)  # argmin returns the first of equal minima (torch's docs)
+
+
+def beat_refine(features: torch.Tensor, skeleton: Skeleton, fps: float, beats: Sequence[np.ndarray],
+                cfg: BeatRefineConfig = BeatRefineConfig()) -> BeatRefinement:
+    """Retime denormalised features (B, N, D) on ``skeleton`` at ``fps``, sample b towards ``beats[b]`` (s,
+    from the window's first frame). Samples are independent (batched equals one at a time)."""
+    spec = FeatureSpec.for_skeleton(skeleton)
+    x, P0, taps, S = _objective_inputs(features, skeleton, fps, beats, cfg)
+    B, N, _ = x.shape
+    J = spec.num_joints
+    offsets = torch.as_tensor(skeleton.offsets * skeleton.unit, dtype=torch.float64)
     with torch.no_grad():
         before = _hinge(P0, taps, S, cfg)
     u = torch.zeros(B, max(N - 1, 0), dtype=torch.float64)

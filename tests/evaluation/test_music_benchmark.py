@@ -7,6 +7,7 @@ import json
 
 import numpy as np
 import pytest
+import torch
 
 from mofusion.evaluation import music_benchmark as mb
 
@@ -93,10 +94,17 @@ def test_the_music_benchmark_command_on_a_tiny_checkpoint(tmp_path, tiny_music_c
     assert main(["--ckpt", str(tiny_music_ckpt), "--k", "1", "--guidance", "1", "--steps", "2", "--reference", "3",
                  "--seconds", "3", "--no-real", "--long-seconds", "0", "--boots", "10", "--loggers", "csv",
                  "--synthetic-music", "clicks,band", "--log-dir", str(tmp_path / "logs"), "--out", str(out),
-                 "--beat-refine", "--refine-iters", "2"]) == 0
+                 "--beat-refine", "--refine-iters", "2", "--best-of", "2"]) == 0
     res = json.loads(out.with_suffix(".json").read_text())  # one group per style, each with its ground truth
     refined = {"unconditioned (w=0), beat-refined", "model w=1, beat-refined", "model w=1, beat-refined, shuffled music"}
-    assert set(res["synthetic band"]["rows"]) == set(rows) | refined
+    chosen = {f"{r}, best of 2{t}" for r in ("unconditioned (w=0)", "model w=1") for t in ("", ", beat-refined")}
+    chosen |= {f"model w=1, best of 2{t}, shuffled music" for t in ("", ", beat-refined")}
+    assert set(res["synthetic band"]["rows"]) == set(rows) | refined | chosen
+    assert res["options"]["best_of"] == 2 and "model w=1, best of 2" not in res["synthetic"]["displacement_cm"]
+    assert res["synthetic"]["displacement_cm"]["model w=1, best of 2, beat-refined"] >= 0
+    for d in ("w=1, best of 2 minus unconditioned, best of 2, bas_music", "w=1, best of 2 minus unconditioned, bas_music",
+              "w=1, best of 2 minus shuffled, bas_kinematic"):
+        assert d in res["synthetic"]["diffs"]
     assert res["synthetic band"]["songs"][0].startswith("synthetic_band_")
     assert res["options"]["beat_refine"]["iters"] == 2 and res["synthetic"]["displacement_cm"]["model w=1, beat-refined"] > 0
     assert "w=1, beat-refined minus unconditioned, beat-refined, bas_kinematic" in res["synthetic"]["diffs"]
@@ -104,6 +112,10 @@ def test_the_music_benchmark_command_on_a_tiny_checkpoint(tmp_path, tiny_music_c
     assert "**synthetic band songs**" in out.read_text()
     with pytest.raises(SystemExit, match="valid styles"):
         main(["--ckpt", str(tiny_music_ckpt), "--synthetic-music", "clicks,orchestra", "--out", str(out)])
+    with pytest.raises(SystemExit, match="--best-of 0: at least 1"):
+        main(["--ckpt", str(tiny_music_ckpt), "--best-of", "0", "--out", str(out)])
+    with pytest.raises(SystemExit, match="--mix-only keeps the mixing rows alone: give --mix-ckpt"):
+        main(["--ckpt", str(tiny_music_ckpt), "--mix-only", "--out", str(out)])
     ck = str(tiny_music_ckpt)
     with pytest.raises(SystemExit, match="needs --mix-ckpt and --mix-coarse music"):
         main(["--ckpt", ck, "--mix-ckpt", ck, "--mix-music-ckpt", ck, "--out", str(out)])  # the text coarse
@@ -288,6 +300,73 @@ def test_mixing_rows_bookkeeping_and_the_bars(tiny_music_ckpt):
     assert mb.judge_mixing(test, 2.0) == ["At gamma = 2 the bars do not all hold.",
                                           "The refined text-only dances miss the same bars."]
     assert not test["passes"] and not test["refined_text_only_passes"]
+
+
+def test_best_of_k_keeps_one_of_its_candidates_and_the_plain_rows_the_first(tiny_music_ckpt):
+    from mofusion.tasks.beats import select_on_beats
+
+    K, k = 3, 2
+    two = mb.synthetic_songs((80.0,), (0.05,), 3.0, "t") + mb.synthetic_songs((150.0,), (0.05,), 2.0, "t")
+    one = mb.DanceSampler(str(tiny_music_ckpt), steps=2, bf16=False)
+    many = mb.DanceSampler(str(tiny_music_ckpt), steps=2, bf16=False, best_of=K)
+    # the candidates are the samples a one-sample sampler draws for k K dances: candidate c of dance j is its j K + c
+    every = one.generate(two, k * K, 0)
+    (plain, best), _ = many.generate_variants(two, k, 0, (None, None), chosen=(False, True))
+    hits = 0
+    for i in range(len(two)):
+        for j in range(k):
+            cands = every[i][j * K:(j + 1) * K]
+            assert np.array_equal(plain[i][j], cands[0])
+            (c,) = [c for c in range(K) if np.array_equal(best[i][j], cands[c])]
+            hits += c != 0
+    assert hits > 0  # some dance kept another candidate than its first
+    # the kept one has the lowest objective among the candidates' features: the shorter song is sampled first
+    # (songs go by length), so the same noise draws it again
+    m = many.module
+    F, M, n = many._music(two[1:], k * K)
+    x = m.sample(k * K, n, steps=2, generator=torch.Generator().manual_seed(0), music=(F, M), guidance=1.0).float()
+    sel = select_on_beats(x.reshape(k, K, *x.shape[1:]), m.skeleton, many.fps, [two[1].tracked_beats()] * k)
+    for j in range(k):
+        assert np.array_equal(best[1][j], every[1][j * K + int(sel.index[j])])
+    # without a chosen entry nothing more is sampled: best_of changes no plain row
+    assert all(np.array_equal(a, b) for ga, gb in zip(many.generate(two, k, 0), one.generate(two, k, 0))
+               for a, b in zip(ga, gb))
+    # the mixing: music-only and gamma rows chosen, text-only (the bars' reference) as sampled, and a row more
+    prompts = mb.mixing_prompts(["walk", "run"], ["happy", "sad"])
+    songs = mb.synthetic_songs((80.0, 150.0), (0.05,), 3.0, "t")
+    mix = mb.mixing_rows(many, _FirstContent("walk"), prompts, songs, [1.0], boots=20, best=True)
+    assert set(mix["rows"]) == {"text only", "text only, best of 3", "music only", "gamma=1"}
+    assert mix["post"] == "best of 3" and mix["best_of"] == 3
+    mix["rows"]["gamma=2"] = mix["rows"]["gamma=1"]
+    assert mb.judge_mixing(mix, 1.0)[1].startswith("The text-only dances (best of 3)")
+    with pytest.raises(ValueError, match="best_of=0"):
+        mb.DanceSampler(str(tiny_music_ckpt), best_of=0)
+    with pytest.raises(ValueError, match="1 chosen flags for 2 entries"):
+        many.generate_variants(two, k, 0, (None, None), chosen=(True,))
+
+
+def test_the_best_of_k_command_scores_nested_choices_on_validation_songs(tmp_path, tiny_music_ckpt):
+    from benchmarks.best_of import main
+
+    out = tmp_path / "bo.md"
+    assert main(["--ckpt", str(tiny_music_ckpt), "--best-of", "1,3", "--k", "1", "--seconds", "3", "--steps", "2",
+                 "--reference", "3", "--synthetic-music", "clicks", "--tolerance", "0", "--out", str(out)]) == 0
+    res = json.loads(out.with_suffix(".json").read_text())
+    assert list(res["rows"]) == ["best of 1", "best of 3"]
+    assert res["songs"]["clicks"] == [s.name for s in mb.synthetic_songs(mb.VAL_BPM, mb.VAL_OFFSETS, 3.0, "validation")]
+    # best of 1 is the plain sampler's first dance of each song: the same BAS as scoring it directly
+    sampler = mb.DanceSampler(str(tiny_music_ckpt), steps=2)
+    songs = mb.synthetic_songs(mb.VAL_BPM, mb.VAL_OFFSETS, 3.0, "validation")
+    first = [[g[0]] for g in sampler.generate(songs, 3, 0)]
+    sc = mb.score_dances(first, [np.asarray(s.true_beats) for s in songs])
+    assert res["rows"]["best of 1"]["clicks"]["bas_kinematic"] == pytest.approx(float(sc.bas_kinematic.mean()))
+    r = res["rows"]
+    want = "best of 1" if r["best of 1"]["mean"] >= r["best of 3"]["mean"] else "best of 3"
+    assert res["chosen"] == want and "(chosen)" in out.read_text()
+    with pytest.raises(SystemExit, match="each at least 1"):
+        main(["--ckpt", str(tiny_music_ckpt), "--best-of", "0,2", "--out", str(out)])
+    with pytest.raises(SystemExit, match="no checkpoint file"):
+        main(["--ckpt", str(tmp_path / "x.ckpt"), "--out", str(out)])
 
 
 def test_the_beat_refinement_sweep_command_chooses_on_validation_songs(tmp_path, tiny_music_ckpt):

@@ -111,6 +111,24 @@ def test_music2dance_finetunes_hands_off_the_encoder_and_generates(tmp_path, cap
     assert main(["generate", "--ckpt", str(run / "checkpoints" / "last.ckpt"), "--text", "a person dances",
                  "--out", str(out_r), "--beat-refine"]) == 2
     assert "--beat-refine retimes the dance onto a song's beats: give --music SONG" in capsys.readouterr().err
+    # the best of 3 samples on the song's beats: the kept clip is one of the candidates (seed 0 draws them again as
+    # --num 3), its file read back by joint name; the candidates' objectives are saved
+    out_b, out_3 = tmp_path / "dance_best", tmp_path / "dance_three"
+    for o, extra in ((out_b, ["--best-of", "3"]), (out_3, ["--num", "3"])):
+        assert main(["generate", "--ckpt", str(run / "checkpoints" / "last.ckpt"), "--music", str(song), "--steps", "2",
+                     "--out", str(o), "--no-progress", "--window-seconds", "0", *extra]) == 0
+    assert "best of 3: each clip the candidate whose pauses lie best" in capsys.readouterr().out
+    (bb,) = sorted(out_b.glob("*.bvh"))
+    zb, seen_b = np.load(bb.with_suffix(".npz")), world_by_name(bb)
+    assert max(np.abs(seen_b[n] - zb["positions"][:, k]).max() for k, n in enumerate(names)) < 1e-4
+    c = int(zb["beat_chosen"])
+    assert zb["beat_choice"].shape == (3,) and zb["beat_choice"][c] == zb["beat_choice"].min()
+    three = [np.load(f)["positions"] for f in sorted(out_3.glob("*.npz"))]
+    assert np.allclose(zb["positions"], three[c], atol=1e-5)
+    for bad, msg in ((["--text", "a person dances", "--best-of", "2"], "--best-of chooses among samples by a song's beats"),
+                     (["--music", str(song), "--best-of", "0"], "--best-of 0: at least 1 sample a clip")):
+        assert main(["generate", "--ckpt", str(run / "checkpoints" / "last.ckpt"), *bad, "--out", str(out_b)]) == 2
+        assert msg in capsys.readouterr().err
     # a known tempo starts the song's beat tracker there (and is its own cache entry); it needs a song
     assert main(["generate", "--ckpt", str(run / "checkpoints" / "last.ckpt"), "--music", str(song), "--num", "1",
                  "--steps", "2", "--out", str(tmp_path / "dance_bpm"), "--no-progress", "--bpm", "120"]) == 0
@@ -163,10 +181,12 @@ def test_the_music_row_fine_tunes_once_and_benchmarks(tmp_path, capsys, monkeypa
     import mofusion.tasks.beats as beats
 
     monkeypatch.setattr(beats, "BeatRefineConfig", functools.partial(beats.BeatRefineConfig, iters=2))
-    assert main([*args, "pipeline.beat_refine=true"]) == 0
+    assert main([*args, "pipeline.beat_refine=true", "pipeline.best_of=2"]) == 0
     assert "fine-tuning: reusing" in capsys.readouterr().out
     res = json.loads((bench / "results.json").read_text())
-    assert "model w=1, beat-refined" in res["synthetic"]["rows"]
-    assert res["options"]["beat_refine"]["iters"] == 2
+    assert {"model w=1, beat-refined", "model w=1, best of 2"} <= set(res["synthetic"]["rows"])
+    assert res["options"]["beat_refine"]["iters"] == 2 and res["options"]["best_of"] == 2
+    assert main([*args, "pipeline.best_of=0"]) == 2
+    assert "pipeline.best_of=0: at least 1 sample a dance" in capsys.readouterr().err
     assert main(["row", "experiment=row_text2motion", f"init_from={tiny_music_ckpt}", "data=builtin", *common]) == 2
     assert "Bandai-Namco split" in capsys.readouterr().err

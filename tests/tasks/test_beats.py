@@ -7,8 +7,9 @@ import numpy as np
 import pytest
 import torch
 
-from mofusion.tasks.beats import (BeatRefineConfig, beat_refine, gaussian_smooth, mean_joint_speed, resample,
-                                  resample_taps, slope_signs, warp, warp_time)
+from mofusion.tasks.beats import (BeatRefineConfig, beat_objective, beat_refine, gaussian_smooth, mean_joint_speed,
+                                  positions_objective, resample, resample_taps, select_on_beats, slope_signs, warp,
+                                  warp_time)
 
 
 @pytest.mark.parametrize("M,sigma", [(40, 5.0), (12, 2.08), (5, 2.0), (30, 0.7)])
@@ -108,6 +109,55 @@ def test_a_dance_retimed_onto_other_beats_keeps_its_poses_and_ends():
     # batched equals one at a time
     one = beat_refine(x[2:], skel, 12.5, [beats])
     assert torch.allclose(one.features, r.features[2:], atol=1e-6) and torch.allclose(one.time, r.time[2:], atol=1e-6)
+
+
+def _dance_at(bpm: float, offset: float, index: int, fps: float = 12.5, seconds: float = 6.0) -> torch.Tensor:
+    from mofusion.data import procedural as P
+    from mofusion.motion.features import encode
+
+    spec = P.clip_spec(index, 3, kinds=("dance",))
+    params = {**spec.params, "bpm": bpm, "offset": offset}
+    return encode(P.generate(P.ClipSpec(index, "dance", seconds, params), fps=fps).motion)
+
+
+def test_best_of_k_keeps_the_candidate_that_pauses_on_the_beats_and_moves_nothing():
+    from mofusion.skeleton import canonical_skeleton
+
+    skel = canonical_skeleton()
+    # two dances, each with three candidates: at another tempo, half a beat late, and on the song's own beats
+    # (120 bpm from 0.3 s, and 100 bpm from 0.2 s); the one on the beats sits at another place in each row
+    songs = [(120.0, 0.3), (100.0, 0.2)]
+    beats = [np.arange(o, 6.0, 60.0 / b) for b, o in songs]
+    rows = [[_dance_at(90.0, 0.3, 0), _dance_at(120.0, 0.3 + 0.25, 1), _dance_at(120.0, 0.3, 2)],
+            [_dance_at(100.0, 0.2, 3), _dance_at(140.0, 0.2, 4), _dance_at(100.0, 0.2 + 0.3, 5)]]
+    x = torch.stack([torch.stack(r) for r in rows])  # (2, 3, N, D)
+    sel = select_on_beats(x, skel, 12.5, beats)
+    assert sel.index.tolist() == [2, 0] and sel.objective.shape == (2, 3)
+    # the choice is the best candidate by the metric too, in both variants
+    for b in range(2):
+        scores = [_bas(x[b, c], beats[b]) for c in range(3)]
+        c = int(sel.index[b])
+        assert all(scores[c][0] > scores[o][0] and scores[c][1] > scores[o][1] for o in range(3) if o != c), scores
+    # nothing is moved: the kept dance is the sample itself, bit for bit
+    assert torch.equal(sel.take(x), x[torch.arange(2), sel.index])
+    # the objective is the refinement's own, before it moves anything, and batched equals one at a time
+    flat = x.reshape(6, *x.shape[2:])
+    per = [b for b in beats for _ in range(3)]
+    want = beat_refine(flat, skel, 12.5, per, BeatRefineConfig(iters=0)).hinge_before
+    assert torch.allclose(beat_objective(flat, skel, 12.5, per), want, rtol=0, atol=1e-12)
+    assert torch.allclose(select_on_beats(x[1:], skel, 12.5, beats[1:]).objective, sel.objective[1:], rtol=0, atol=1e-12)
+    # the same objective from the benchmark's 30 fps positions (linearly upsampled, as the objective resamples)
+    from mofusion.evaluation.resample import upsample
+    from mofusion.motion.features import decode
+
+    P30 = torch.from_numpy(np.stack([upsample(decode(f.double(), skel, 12.5).positions().numpy(), 12.5, 30.0)
+                                     for f in flat]))
+    assert torch.allclose(positions_objective(P30, 30.0, per), want, rtol=1e-6, atol=1e-8)
+    # fewer than two beats: every candidate scores 0, and the first is kept
+    none = select_on_beats(x, skel, 12.5, [np.array([1.0]), np.zeros(0)])
+    assert none.index.tolist() == [0, 0] and float(none.objective.abs().max()) == 0
+    with pytest.raises(ValueError, match="1 beat lists for 2 dances"):
+        select_on_beats(x, skel, 12.5, beats[:1])
 
 
 def test_without_two_beats_or_steps_the_sample_is_unchanged_and_bad_input_is_named():
