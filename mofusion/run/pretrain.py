@@ -70,6 +70,8 @@ def write_samples(module: PretrainModule, out: Path, num: int, frames: int, step
     window = mixing.pop("window", None)
     K = 1 if best_of is None else int(best_of[0])
     if K > 1:  # every per-clip argument once per candidate: candidate c of clip i is row i K + c
+        if "contrasts" in mixing:  # its lists are per contrast, then per clip: not repeated here
+            raise ValueError("best_of does not combine with contrasts")
         text, music = each_candidate(text, K), each_candidate(music, K)
         mixing = {key: each_candidate(v, K) for key, v in mixing.items()}
     if window is not None:  # overlapping in-painted windows
