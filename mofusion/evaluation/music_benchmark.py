@@ -596,14 +596,12 @@ def music_benchmark(ckpt, opts: MusicBenchmarkOptions, log: Callable[[str], None
             # the row's dances, and the same dances refined to their own songs or chosen among candidates
             dances, disps = sampler.generate_variants(songs, opts.k, opts.seed, [r for _, r, _ in posts],
                                                       chosen=[c for _, _, c in posts], **kw)
-            variants = list(zip(tags, dances))
-            for (tag, r, _), disp in zip(posts, disps):
+            for (tag, r, _), d, disp in zip(posts, dances, disps):
                 if r is not None:
                     moved[f"{name}{tag}"] = 100 * float(np.mean(disp))
-            for tag, dances in variants:
-                rows[f"{name}{tag}"] = score_dances(dances, beats)
+                rows[f"{name}{tag}"] = score_dances(d, beats)
                 if shuffle:
-                    rows[f"{name}{tag}, shuffled music"] = score_dances(dances, beats, shuffled(len(songs)))
+                    rows[f"{name}{tag}, shuffled music"] = score_dances(d, beats, shuffled(len(songs)))
 
         sampled("unconditioned (w=0)", use_music=False)
         for w in opts.guidance:
