@@ -10,7 +10,7 @@ mofusion/evaluation/music_benchmark.py and benchmarks/README.md (music-to-dance)
 
 Usage: python benchmarks/music2dance.py --ckpt PATH [--k 4] [--guidance 1,2.5] [--steps 20]
        [--real-root ../shared/data/music] [--long-seconds 30 --window-seconds 8 --overlap-seconds 2]
-       [--dance-window-seconds 5 --dance-overlap-seconds 2] [--synthetic-music clicks,band] [--beat-refine] [--best-of 8] [--estimated-tempo] [--mix-ckpt PATH [--mix-only] --gammas 0.5,1,2,4 --mix-guidance 2.5 --mix-coarse text|music] [--loggers csv]
+       [--dance-window-seconds 5 --dance-overlap-seconds 2] [--synthetic-music clicks,band] [--beat-refine] [--best-of 8] [--estimated-tempo] [--mix-ckpt PATH [--mix-only] --gammas 0.5,1,2,4 --mix-guidance 2.5 [--mix-fine-guidance 10] --mix-coarse text|music] [--loggers csv]
        [--out outputs/music2dance.md]
 """
 
@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 from pathlib import Path
 
@@ -60,6 +61,8 @@ def main(argv=None) -> int:
                     help="with --mix-ckpt: the mixing rows alone (no dance rows, no long-song test)")
     ap.add_argument("--gammas", default="0.5,1,2,4")
     ap.add_argument("--mix-guidance", type=float, default=2.5)
+    ap.add_argument("--mix-fine-guidance", type=float, default=None,
+                    help="alternating control: the guidance scale at the fine signal's steps (default: --mix-guidance)")
     ap.add_argument("--mix-coarse", default="text", choices=("text", "music"),  # music_benchmark.MIX_COARSE
                     help="the coarse signal of alternating control (the other one is the fine signal)")
     ap.add_argument("--beat-refine", action="store_true",
@@ -96,6 +99,10 @@ def main(argv=None) -> int:
         raise SystemExit(f"--best-of {args.best_of}: at least 1 sample a dance")
     if args.mix_only and not args.mix_ckpt:
         raise SystemExit("--mix-only keeps the mixing rows alone: give --mix-ckpt")
+    if args.mix_fine_guidance is not None and not args.mix_ckpt:
+        raise SystemExit("--mix-fine-guidance scales the fine steps of alternating control: give --mix-ckpt")
+    if args.mix_fine_guidance is not None and not math.isfinite(args.mix_fine_guidance):
+        raise SystemExit(f"--mix-fine-guidance {args.mix_fine_guidance}: must be a finite number")
     if args.mix_music_ckpt and (not args.mix_ckpt or args.mix_coarse != "music"):
         raise SystemExit("--mix-music-ckpt reads the coarse music: it needs --mix-ckpt and --mix-coarse music")
     real_root = args.real_root
@@ -114,7 +121,8 @@ def main(argv=None) -> int:
             raise ValueError(f"--synthetic-music {args.synthetic_music!r}: valid styles are {list(MUSIC_STYLES)}")
         # the mixing checkpoints are loaded and matched before any scoring
         mix_sampler = mb.DanceSampler(args.mix_ckpt, guidance=args.mix_guidance, steps=args.steps,
-                                      music_expert=args.mix_music_ckpt, best_of=args.best_of) if args.mix_ckpt else None
+                                      music_expert=args.mix_music_ckpt, best_of=args.best_of,
+                                      fine_guidance=args.mix_fine_guidance) if args.mix_ckpt else None
         # every synthetic test or validation tempo must lie outside each model's training dances
         from mofusion.stages.checkpoint import read_checkpoint
 
@@ -187,6 +195,8 @@ def main(argv=None) -> int:
         fine = "music" if args.mix_coarse == "text" else "text"
         expert = f" (the music read by {args.mix_music_ckpt})" if args.mix_music_ckpt else ""
         retimed = f"; the music-only and gamma rows {test['post']} (text-only is not)" if test["post"] else ""
+        if args.mix_fine_guidance is not None:
+            retimed += f"; guidance {args.mix_guidance:g} at the {args.mix_coarse} steps, {args.mix_fine_guidance:g} at the {fine} steps"
         parts += [f"## Alternating control: {args.mix_coarse} coarse, {fine} fine{expert}{retimed}", "",
                   f"Validation ({len(val_songs)} synthetic songs at {', '.join(f'{b:g}' for b in mb.VAL_BPM)} bpm):", "",
                   mb.mixing_markdown(val), "", f"gamma = {gamma:g} chosen on validation. Test:", "",

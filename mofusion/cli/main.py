@@ -333,6 +333,8 @@ def _cmd_generate(args) -> int:
         raise MoFusionError(f"--music-expert {args.music_expert}: no such checkpoint")
     if args.gamma is not None and not (args.gamma >= 0):
         raise MoFusionError(f"--gamma {args.gamma}: give a number >= 0 (inf: the fine signal alone)")
+    if args.fine_guidance is not None and not math.isfinite(args.fine_guidance):
+        raise MoFusionError(f"--fine-guidance {args.fine_guidance}: must be a finite number")
     paths, per_clip = generate(args.ckpt, prompts, args.seconds, args.num, args.guidance, args.steps,
                                Path(args.out), seed=args.seed, progress=not args.no_progress, music=args.music,
                                fine_prompts=list(args.text_fine or []), gamma=args.gamma,
@@ -340,7 +342,7 @@ def _cmd_generate(args) -> int:
                                contrast_prompts=list(args.text_contrast or []), contrast=args.contrast,
                                music_coarse=args.music_coarse, music_expert=args.music_expert,
                                contrast_span=span, beat_refine=args.beat_refine, bpm=args.bpm,
-                               best_of=args.best_of)
+                               best_of=args.best_of, fine_guidance=args.fine_guidance)
     length = "the whole song" if args.seconds is None and args.music else f"{args.seconds or 4.0:g} s"
     what = f"{len(prompts)} prompts x {args.num}" if prompts else f"{args.num} clips"
     music = f", music {args.music}" if args.music else ""
@@ -587,6 +589,9 @@ def build_parser() -> argparse.ArgumentParser:
     gen.add_argument("--gamma", type=float, default=None,
                      help="alternating control: the coarse signal (--text) with probability (t/T)^gamma at step t, "
                      "else the fine one (--text-fine or --music); 0: coarse only, inf: fine only")
+    gen.add_argument("--fine-guidance", type=float, default=None,
+                     help="with --gamma: the guidance scale at the fine signal's steps (default: --guidance, which "
+                          "then scales the coarse steps only)")
     gen.add_argument("--music-coarse", action="store_true",
                      help="with --text, --music and --gamma: the music is the coarse signal and the prompt the fine one")
     gen.add_argument("--music-expert", default=None,

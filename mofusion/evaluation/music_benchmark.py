@@ -264,10 +264,14 @@ class DanceSampler:
 
     ``best_of``: K candidates are sampled for each dance (:meth:`generate_variants`'s ``chosen`` entries take
     the one whose pauses lie best on its song's tracked beats, :func:`~mofusion.tasks.beats.select_on_beats`;
-    the others the first candidate, a plain sample). 1: one sample a dance."""
+    the others the first candidate, a plain sample). 1: one sample a dance.
+
+    ``fine_guidance``: in alternating control, the guidance scale at the fine signal's steps (the prompt's,
+    with the music coarse); ``guidance`` stays the coarse signal's and every other row's. None: ``guidance``."""
 
     def __init__(self, ckpt, guidance: float = 1.0, steps: int | None = 20, bf16: bool | None = None,
-                 music_expert=None, window: tuple[int, int] | None = None, best_of: int = 1):
+                 music_expert=None, window: tuple[int, int] | None = None, best_of: int = 1,
+                 fine_guidance: float | None = None):
         from mofusion.stages.checkpoint import load_music_expert
         from mofusion.utils.hardware import bf16_is_fast
 
@@ -281,6 +285,7 @@ class DanceSampler:
         if int(best_of) < 1:
             raise ValueError(f"best_of={best_of}: at least 1 candidate a dance")
         self.best_of = int(best_of)
+        self.fine_guidance = None if fine_guidance is None else float(fine_guidance)
         #: each beat-refined sample's mean joint displacement (m), in the order generated
         self.displacements: list[float] = []
 
@@ -370,6 +375,8 @@ class DanceSampler:
                 if self.expert is not None:
                     kw["coarse_expert"] = self.expert
             kw.update(gamma=float(gamma), alternation_seed=int(seed))
+            if self.fine_guidance is not None:
+                kw["fine_guidance"] = self.fine_guidance
         elif use_music:
             kw["music"] = (F, M)
             if self.expert is not None and prompts is None:
@@ -778,7 +785,10 @@ def mixing_rows(sampler: DanceSampler, recognizer, prompts: list[tuple[str, str]
     (:mod:`mofusion.tasks.beats`); text-only, the bars' reference, is not, and a row more, "text only,
     beat-refined", shows what the retiming alone makes of it. ``best``: likewise each of those dances the best of
     the sampler's :attr:`~DanceSampler.best_of` candidates on its song's beats (before any refinement), and a
-    row "text only, best of K" shows what the choice alone makes of the text-only dances."""
+    row "text only, best of K" shows what the choice alone makes of the text-only dances. With the sampler's
+    :attr:`~DanceSampler.fine_guidance` (the prompt's scale at the fine steps) set and unlike its guidance, a row
+    "text only, w=W" gives the text-only dances at that scale, as sampled: the content the prompt alone reaches
+    there (the bars' reference stays text-only at the sampler's own guidance)."""
     post = ", ".join([*([best_of_tag(sampler.best_of)] if best else []), *([REFINED] if refine is not None else [])])
     pairs = [(p, j) for p in range(len(prompts)) for j in range(len(songs))]
     pair_songs = [songs[j] for _, j in pairs]
@@ -796,6 +806,9 @@ def mixing_rows(sampler: DanceSampler, recognizer, prompts: list[tuple[str, str]
         (plain, ref), _ = sampler.generate_variants(pair_songs, 1, seed, (None, refine), text=texts, use_music=False,
                                                     chosen=(False, best))
         scores = {"text only": score(plain), f"text only, {post}": score(ref)}
+    wf = sampler.fine_guidance
+    if wf is not None and wf != sampler.guidance:
+        scores[fine_tag(wf)] = score(sampler.generate(pair_songs, 1, seed, text=texts, use_music=False, guidance=wf))
     scores["music only"] = run(refine=refine)
     for g in gammas:
         scores[f"gamma={g:g}"] = run(text=texts, gamma=g, coarse=coarse, refine=refine)
@@ -817,7 +830,13 @@ def mixing_rows(sampler: DanceSampler, recognizer, prompts: list[tuple[str, str]
         rows[name] = r
     return {"pairs": len(pairs), "prompts": [p for p, _ in prompts], "songs": [s.name for s in songs], "rows": rows,
             "coarse": coarse, "beat_refine": None if refine is None else asdict(refine),
-            "best_of": sampler.best_of if best else 1, "post": post}
+            "best_of": sampler.best_of if best else 1, "post": post, "guidance": sampler.guidance,
+            "fine_guidance": wf}
+
+
+def fine_tag(w: float) -> str:
+    """The name of :func:`mixing_rows`' row of text-only dances at the fine steps' guidance scale ``w``."""
+    return f"text only, w={w:g}"
 
 
 def mixing_passes(r: dict) -> bool:
@@ -845,6 +864,14 @@ def judge_mixing(test: dict, gamma: float) -> list[str]:
         lines.append(f"The {name} meet the same bars: the {what} alone passes them, so this does "
                      "not show the mixing at work." if test["refined_text_only_passes"] else
                      f"The {name} miss the same bars.")
+    wf = test.get("fine_guidance")
+    at_wf = test["rows"].get(fine_tag(wf)) if wf is not None else None
+    if at_wf is not None:
+        r = test["rows"][f"gamma={gamma:g}"]
+        share = r["content_acc"] / max(at_wf["content_acc"], 1e-9)
+        lines.append(f"The prompt's steps were guided at w = {wf:g}: text-only dances at that scale are recognised "
+                     f"{at_wf['content_acc']:.2f} of the time, and gamma = {gamma:g} keeps {share:.0%} of that "
+                     f"({'at or above' if share >= 0.7 else 'under'} the 70% bar against this reference too).")
     return lines
 
 

@@ -301,7 +301,8 @@ class CanonicalSampling:
                normalized: bool = False, text_parts: list[list[str]] | None = None,
                text_contrast: list[str] | None = None, contrast: float = 0.0,
                contrasts: Sequence[tuple] = (),
-               coarse_expert: "CanonicalSampling | None" = None) -> torch.Tensor:
+               coarse_expert: "CanonicalSampling | None" = None,
+               fine_guidance: float | None = None) -> torch.Tensor:
         """Samples, denormalised features (num, frames, D) of the stage's skeleton, with ``steps`` model calls
         (None: all T, ancestral); ``progress`` shows a bar of model calls.
 
@@ -314,7 +315,9 @@ class CanonicalSampling:
         ``gamma``: alternating control (:class:`~mofusion.tasks.alternating.AlternatingControl`): ``text`` /
         ``music`` are the coarse signal, ``fine_text`` / ``fine_music`` the fine one, chosen per sample and
         step with probability ``(t / T) ** gamma`` (draws seeded by ``alternation_seed``; the hook is
-        appended to ``hooks_out`` when given); guidance applies to whichever is drawn. ``normalized``: return
+        appended to ``hooks_out`` when given); guidance applies to whichever is drawn, with scale ``guidance`` at
+        the coarse signal's steps and ``fine_guidance`` at the fine signal's (None: ``guidance`` too), so a
+        prompt read at few steps can be followed harder there. ``normalized``: return
         the sampler's normalised canonical features instead (what :meth:`sample_long` chains).
 
         ``text_parts``: composed guidance (Liu et al. 2022, Composable Diffusion, the conjunction): P lists of
@@ -387,7 +390,7 @@ class CanonicalSampling:
                 raise ConfigError("alternating control needs a coarse (--text / --music) and a fine signal "
                                   "(--text-fine, or --music with --text)")
             cnet = coarse_expert._guided(coarse_expert.eval_denoiser(), num, text, guidance, music)
-            fnet = self._guided(net, num, fine_text, guidance, fine_music)
+            fnet = self._guided(net, num, fine_text, guidance if fine_guidance is None else fine_guidance, fine_music)
             hooks = ExpertAlternation(gamma, T, alternation_seed)
             if hooks_out is not None:
                 hooks_out.append(hooks)
@@ -402,7 +405,15 @@ class CanonicalSampling:
             hooks = AlternatingControl(coarse, fine, gamma, T, alternation_seed)
             if hooks_out is not None:
                 hooks_out.append(hooks)
-            model = lambda x, t, c: self._mix(net, x, t, mask, c, guidance)  # noqa: E731
+            if fine_guidance is None or float(fine_guidance) == float(guidance):
+                model = lambda x, t, c: self._mix(net, x, t, mask, c, guidance)  # noqa: E731
+            else:
+                wc, wf = float(guidance), float(fine_guidance)
+
+                def model(x, t, c):  # each sample the scale of the signal it drew at this call
+                    u = net(x, t, mask, None)
+                    w = torch.where(hooks.draws[-1][1].to(x.device), wc, wf).to(u.dtype)[:, None, None]
+                    return u + w * (net(x, t, mask, c) - u)
         with model_call_progress(model, calls, f"sample {num}x{frames}", progress) as fn:
             x = s.sample(fn, (num, frames, D), generator=generator, device=self.device, hooks=hooks)
         return x if normalized else self.features_out(x)

@@ -302,6 +302,34 @@ def test_mixing_rows_bookkeeping_and_the_bars(tiny_music_ckpt):
     assert not test["passes"] and not test["refined_text_only_passes"]
 
 
+def test_the_fine_steps_guidance_scale_in_the_mixing_rows(tiny_music_ckpt):
+    """``fine_guidance``: the gamma rows' prompt steps at their own scale (gamma = inf is the prompt alone at
+    that scale, exactly), the single-signal rows unchanged, a row of text-only dances at that scale, and a
+    judge line against it."""
+    plain = mb.DanceSampler(str(tiny_music_ckpt), steps=2, bf16=False, guidance=2.0)
+    fine = mb.DanceSampler(str(tiny_music_ckpt), steps=2, bf16=False, guidance=2.0, fine_guidance=5.0)
+    songs = mb.synthetic_songs((80.0, 150.0), (0.05,), 3.0, "t")
+    text = ["a person walks happily"]
+    at5 = plain.generate(songs[:1], 1, 0, text=text, use_music=False, guidance=5.0)[0][0]
+    assert np.array_equal(fine.generate(songs[:1], 1, 0, text=text, gamma=float("inf"), coarse="music")[0][0], at5)
+    assert np.array_equal(fine.generate(songs[:1], 1, 0, text=text, gamma=0.0, coarse="music")[0][0],
+                          plain.generate(songs[:1], 1, 0)[0][0])  # the music alone keeps the coarse scale
+    assert not np.allclose(fine.generate(songs[:1], 1, 0, text=text, gamma=1.0, coarse="music")[0][0],
+                           plain.generate(songs[:1], 1, 0, text=text, gamma=1.0, coarse="music")[0][0])
+    prompts = mb.mixing_prompts(["walk", "run"], ["happy", "sad"])
+    a = mb.mixing_rows(plain, _FirstContent("walk"), prompts, songs, [1.0], boots=20, coarse="music")
+    b = mb.mixing_rows(fine, _FirstContent("walk"), prompts, songs, [1.0], boots=20, coarse="music")
+    assert set(b["rows"]) == {"text only", "text only, w=5", "music only", "gamma=1"} and "text only, w=5" not in a["rows"]
+    assert b["fine_guidance"] == 5.0 and a["fine_guidance"] is None and b["guidance"] == 2.0
+    own = ("content_acc", "bas_kinematic", "bas_music")
+    for row in ("text only", "music only"):
+        assert all(a["rows"][row][k] == b["rows"][row][k] for k in own)
+    lines = mb.judge_mixing(b, 1.0)
+    assert lines[-1].startswith("The prompt's steps were guided at w = 5: text-only dances at that scale are "
+                                "recognised 0.50 of the time, and gamma = 1 keeps 100% of that (at or above")
+    assert len(mb.judge_mixing(a, 1.0)) == 1
+
+
 def test_best_of_k_keeps_one_of_its_candidates_and_the_plain_rows_the_first(tiny_music_ckpt):
     from mofusion.tasks.beats import select_on_beats
 

@@ -117,3 +117,52 @@ def test_a_coarse_expert_reads_the_music_and_the_model_the_prompt(tiny_music_ckp
         _draw(m, gamma=1.0, coarse_expert=other, **kw)
     with pytest.raises(ConfigError, match="alternating control only"):
         _draw(m, music=music, coarse_expert=expert)
+
+
+def test_each_signal_is_guided_with_its_own_scale(text_model, tiny_music_ckpt):
+    """``fine_guidance``: gamma = inf is the fine signal alone at its own scale and gamma = 0 the coarse one at
+    ``guidance``, exactly, with one model and with a coarse expert; equal scales are the one-scale run."""
+    import copy
+
+    from mofusion.stages.checkpoint import load_stage
+
+    m = text_model
+    assert torch.equal(_draw(m, text=A, fine_text=B, gamma=math.inf, guidance=1.5, fine_guidance=4.0),
+                       _draw(m, text=B, guidance=4.0))
+    assert torch.equal(_draw(m, text=A, fine_text=B, gamma=0.0, guidance=1.5, fine_guidance=4.0),
+                       _draw(m, text=A, guidance=1.5))
+    assert torch.equal(_draw(m, text=A, fine_text=B, gamma=1.0, guidance=2.0, fine_guidance=2.0),
+                       _draw(m, text=A, fine_text=B, gamma=1.0, guidance=2.0))
+    hooks: list = []
+    x = _draw(m, text=A, fine_text=B, gamma=1.0, guidance=1.5, fine_guidance=4.0, hooks_out=hooks)
+    assert any(not bool(u.all()) for _, u in hooks[0].draws)  # some fine steps, where the scale differs
+    assert not torch.equal(x, _draw(m, text=A, fine_text=B, gamma=1.0, guidance=1.5, fine_guidance=1.5))
+    # with a coarse expert (the music read by another model), the prompt at its own scale
+    mm = load_stage(tiny_music_ckpt, expect="pretrain")
+    g = torch.Generator().manual_seed(0)
+    music = (torch.rand(2, 12, 35, generator=g), torch.ones(2, 12, dtype=torch.bool))
+    expert = copy.deepcopy(mm)
+    kw = dict(music=music, fine_text=B, guidance=2.0, coarse_expert=expert)
+    assert torch.equal(_draw(mm, gamma=math.inf, fine_guidance=3.5, **kw), _draw(mm, text=B, guidance=3.5))
+    assert torch.equal(_draw(mm, gamma=0.0, fine_guidance=3.5, **kw), _draw(expert, music=music, guidance=2.0))
+
+
+def test_generate_guides_the_fine_prompt_at_its_own_scale(text_model, tmp_path, capsys):
+    """``--fine-guidance``: with --gamma inf the fine prompt alone at that scale, read back from the .npz; refused
+    without --gamma."""
+    import numpy as np
+
+    from mofusion.cli.main import main
+
+    ck = str(text_model.path)
+    common = ["--num", "1", "--steps", "3", "--seconds", "1", "--no-progress"]
+    assert main(["generate", "--ckpt", ck, "--text", "a person walks", "--text-fine", "a person dances",
+                 "--gamma", "inf", "--guidance", "1.5", "--fine-guidance", "4", "--out", str(tmp_path / "mix"),
+                 *common]) == 0
+    assert main(["generate", "--ckpt", ck, "--text", "a person dances", "--guidance", "4", "--out",
+                 str(tmp_path / "one"), *common]) == 0
+    (a,), (b,) = sorted((tmp_path / "mix").glob("*.npz")), sorted((tmp_path / "one").glob("*.npz"))
+    assert np.array_equal(np.load(a)["features"], np.load(b)["features"])
+    assert main(["generate", "--ckpt", ck, "--text", "a person walks", "--fine-guidance", "4",
+                 "--out", str(tmp_path / "x"), *common]) == 2
+    assert "give --gamma too" in capsys.readouterr().err
