@@ -346,7 +346,10 @@ def _cmd_generate(args) -> int:
     length = "the whole song" if args.seconds is None and args.music else f"{args.seconds or 4.0:g} s"
     what = f"{len(prompts)} prompts x {args.num}" if prompts else f"{args.num} clips"
     music = f", music {args.music}" if args.music else ""
-    print(f"wrote {len(paths)} clips ({what}, {length}{music}, guidance {args.guidance:g}, {args.steps} steps) to "
+    scale = f"guidance {args.guidance:g}"
+    if args.fine_guidance is not None:
+        scale += f" ({args.fine_guidance:g} at the fine steps)"
+    print(f"wrote {len(paths)} clips ({what}, {length}{music}, {scale}, {args.steps} steps) to "
           f"{args.out}: BVH on the checkpoint's skeleton and .npz (features, positions, the prompt); "
           f"{per_clip:.2f} s per clip")
     for p in paths:

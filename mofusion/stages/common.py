@@ -344,6 +344,8 @@ class CanonicalSampling:
         """
         pairs = [*contrasts, *([(text_contrast, contrast)] if text_contrast is not None else [])]
         pairs = [contrast_term(p) for p in pairs]
+        if fine_guidance is not None and gamma is None:
+            raise ConfigError("fine_guidance scales the fine signal's steps of alternating control: give gamma too")
         if coarse_expert is not None and (gamma is None or pairs or text_parts is not None):
             raise ConfigError("a coarse expert takes part in alternating control only (gamma), without contrast or parts")
         if pairs:

@@ -137,6 +137,10 @@ def test_each_signal_is_guided_with_its_own_scale(text_model, tiny_music_ckpt):
     x = _draw(m, text=A, fine_text=B, gamma=1.0, guidance=1.5, fine_guidance=4.0, hooks_out=hooks)
     assert any(not bool(u.all()) for _, u in hooks[0].draws)  # some fine steps, where the scale differs
     assert not torch.equal(x, _draw(m, text=A, fine_text=B, gamma=1.0, guidance=1.5, fine_guidance=1.5))
+    from mofusion.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="give gamma too"):
+        _draw(m, text=A, fine_guidance=4.0)
     # with a coarse expert (the music read by another model), the prompt at its own scale
     mm = load_stage(tiny_music_ckpt, expect="pretrain")
     g = torch.Generator().manual_seed(0)
@@ -163,6 +167,7 @@ def test_generate_guides_the_fine_prompt_at_its_own_scale(text_model, tmp_path, 
                  str(tmp_path / "one"), *common]) == 0
     (a,), (b,) = sorted((tmp_path / "mix").glob("*.npz")), sorted((tmp_path / "one").glob("*.npz"))
     assert np.array_equal(np.load(a)["features"], np.load(b)["features"])
+    assert "guidance 1.5 (4 at the fine steps)" in capsys.readouterr().out
     assert main(["generate", "--ckpt", ck, "--text", "a person walks", "--fine-guidance", "4",
                  "--out", str(tmp_path / "x"), *common]) == 2
     assert "give --gamma too" in capsys.readouterr().err
