@@ -10,7 +10,7 @@ mofusion/evaluation/music_benchmark.py and benchmarks/README.md (music-to-dance)
 
 Usage: python benchmarks/music2dance.py --ckpt PATH [--k 4] [--guidance 1,2.5] [--steps 20]
        [--real-root ../shared/data/music] [--long-seconds 30 --window-seconds 8 --overlap-seconds 2]
-       [--dance-window-seconds 5 --dance-overlap-seconds 2] [--synthetic-music clicks,band] [--beat-refine] [--best-of 8] [--estimated-tempo] [--mix-ckpt PATH [--mix-only] --gammas 0.5,1,2,4 --mix-guidance 2.5 [--mix-fine-guidance 10] --mix-coarse text|music] [--loggers csv]
+       [--dance-window-seconds 5 --dance-overlap-seconds 2] [--synthetic-music clicks,band] [--beat-refine] [--best-of 8] [--estimated-tempo] [--mix-ckpt PATH [--mix-only] --gammas 0.5,1,2,4 --mix-guidance 2.5 [--mix-fine-guidance 2.5,5,8] --mix-coarse text|music] [--loggers csv]
        [--out outputs/music2dance.md]
 """
 
@@ -61,8 +61,9 @@ def main(argv=None) -> int:
                     help="with --mix-ckpt: the mixing rows alone (no dance rows, no long-song test)")
     ap.add_argument("--gammas", default="0.5,1,2,4")
     ap.add_argument("--mix-guidance", type=float, default=2.5)
-    ap.add_argument("--mix-fine-guidance", type=float, default=None,
-                    help="alternating control: the guidance scale at the fine signal's steps (default: --mix-guidance)")
+    ap.add_argument("--mix-fine-guidance", default=None,
+                    help="alternating control: the guidance scale at the fine signal's steps (default: --mix-guidance); "
+                         "a list (2.5,5,8): the scale is chosen with gamma on validation, and test runs the chosen one")
     ap.add_argument("--mix-coarse", default="text", choices=("text", "music"),  # music_benchmark.MIX_COARSE
                     help="the coarse signal of alternating control (the other one is the fine signal)")
     ap.add_argument("--beat-refine", action="store_true",
@@ -99,10 +100,16 @@ def main(argv=None) -> int:
         raise SystemExit(f"--best-of {args.best_of}: at least 1 sample a dance")
     if args.mix_only and not args.mix_ckpt:
         raise SystemExit("--mix-only keeps the mixing rows alone: give --mix-ckpt")
-    if args.mix_fine_guidance is not None and not args.mix_ckpt:
-        raise SystemExit("--mix-fine-guidance scales the fine steps of alternating control: give --mix-ckpt")
-    if args.mix_fine_guidance is not None and not math.isfinite(args.mix_fine_guidance):
-        raise SystemExit(f"--mix-fine-guidance {args.mix_fine_guidance}: must be a finite number")
+    fines: list = [None]
+    if args.mix_fine_guidance is not None:
+        if not args.mix_ckpt:
+            raise SystemExit("--mix-fine-guidance scales the fine steps of alternating control: give --mix-ckpt")
+        try:
+            fines = _floats(args.mix_fine_guidance)
+        except ValueError:
+            fines = []
+        if not fines or not all(math.isfinite(w) for w in fines) or len(set(fines)) < len(fines):
+            raise SystemExit(f"--mix-fine-guidance {args.mix_fine_guidance!r}: give distinct finite scales, e.g. 2.5,5,8")
     if args.mix_music_ckpt and (not args.mix_ckpt or args.mix_coarse != "music"):
         raise SystemExit("--mix-music-ckpt reads the coarse music: it needs --mix-ckpt and --mix-coarse music")
     real_root = args.real_root
@@ -122,7 +129,7 @@ def main(argv=None) -> int:
         # the mixing checkpoints are loaded and matched before any scoring
         mix_sampler = mb.DanceSampler(args.mix_ckpt, guidance=args.mix_guidance, steps=args.steps,
                                       music_expert=args.mix_music_ckpt, best_of=args.best_of,
-                                      fine_guidance=args.mix_fine_guidance) if args.mix_ckpt else None
+                                      fine_guidance=fines[0]) if args.mix_ckpt else None
         # every synthetic test or validation tempo must lie outside each model's training dances
         from mofusion.stages.checkpoint import read_checkpoint
 
@@ -181,9 +188,14 @@ def main(argv=None) -> int:
         sampler = mix_sampler
         val_songs = mb.synthetic_songs(mb.VAL_BPM, mb.VAL_OFFSETS, args.seconds, "validation", music_styles[0],
                                        known_tempo=known_tempo)
-        val = mb.mixing_rows(sampler, recognizer, mb.mixing_prompts(contents, styles, 1)[:limit], val_songs, gammas,
-                             seed=1, boots=args.boots, coarse=args.mix_coarse, refine=refine, best=args.best_of > 1)
-        gamma = mb.choose_gamma(val["rows"], gammas)
+        vals = {}
+        for w in fines:  # each scale of the fine steps on validation; test runs the chosen one
+            sampler.fine_guidance = w
+            vals[w] = mb.mixing_rows(sampler, recognizer, mb.mixing_prompts(contents, styles, 1)[:limit], val_songs,
+                                     gammas, seed=1, boots=args.boots, coarse=args.mix_coarse, refine=refine,
+                                     best=args.best_of > 1)
+        wf, gamma = mb.choose_mixing(vals, gammas)
+        sampler.fine_guidance, val = wf, vals[wf]
         test_songs = mb.shared_songs(real_root, args.seconds, opts.real_start, opts.real_trim_db) if real_root else \
             mb.synthetic_songs(mb.HELD_OUT_BPM, mb.HELD_OUT_OFFSETS, args.seconds, "synthetic", music_styles[0],
                                known_tempo=known_tempo)
@@ -192,14 +204,20 @@ def main(argv=None) -> int:
         test["chosen_gamma"] = gamma  # judge_mixing below adds "passes" (and, refined, "refined_text_only_passes")
         results["mixing"] = {"validation": val, "test": test, "guidance": args.mix_guidance,
                              "prompt_ckpt": args.mix_ckpt, "music_expert": args.mix_music_ckpt}
+        if len(fines) > 1:
+            results["mixing"]["validation_by_fine_guidance"] = {f"{w:g}": v for w, v in vals.items()}
         fine = "music" if args.mix_coarse == "text" else "text"
         expert = f" (the music read by {args.mix_music_ckpt})" if args.mix_music_ckpt else ""
         retimed = f"; the music-only and gamma rows {test['post']} (text-only is not)" if test["post"] else ""
-        if args.mix_fine_guidance is not None:
-            retimed += f"; guidance {args.mix_guidance:g} at the {args.mix_coarse} steps, {args.mix_fine_guidance:g} at the {fine} steps"
-        parts += [f"## Alternating control: {args.mix_coarse} coarse, {fine} fine{expert}{retimed}", "",
-                  f"Validation ({len(val_songs)} synthetic songs at {', '.join(f'{b:g}' for b in mb.VAL_BPM)} bpm):", "",
-                  mb.mixing_markdown(val), "", f"gamma = {gamma:g} chosen on validation. Test:", "",
+        scales = (f"; guidance {args.mix_guidance:g} at the {args.mix_coarse} steps, {wf:g} at the {fine} steps"
+                  if wf is not None else "")
+        parts += [f"## Alternating control: {args.mix_coarse} coarse, {fine} fine{expert}{retimed}{scales}", ""]
+        where = f"Validation ({len(val_songs)} synthetic songs at {', '.join(f'{b:g}' for b in mb.VAL_BPM)} bpm"
+        for w, v in vals.items():
+            parts += [f"{where}{'' if len(fines) == 1 else f'; {w:g} at the {fine} steps'}):", "",
+                      mb.mixing_markdown(v), ""]
+        chosen = f"gamma = {gamma:g}" + ("" if len(fines) == 1 else f" and {wf:g} at the {fine} steps")
+        parts += [f"{chosen} chosen on validation. Test:", "",
                   mb.mixing_markdown(test), "", *mb.judge_mixing(test, gamma), ""]
     table = "\n".join(parts)
     print(table)

@@ -875,14 +875,22 @@ def judge_mixing(test: dict, gamma: float) -> list[str]:
     return lines
 
 
+def mixing_margin(r: dict) -> float:
+    """A gamma row's worse margin over the two ratio bars: min(content / 0.7, the weaker BAS variant / 0.8)."""
+    return min(r["content_of_text_only"] / 0.7, min(r[f"bas_{v}_of_music_only"] for v in ("kinematic", "music")) / 0.8)
+
+
 def choose_gamma(rows: dict, gammas: Sequence[float]) -> float:
-    """The gamma whose worse margin over the two ratio bars (content / 0.7, BAS / 0.8, the weaker variant)
-    is largest, on validation."""
-    def margin(g):
-        r = rows[f"gamma={g:g}"]
-        return min(r["content_of_text_only"] / 0.7,
-                   min(r[f"bas_{v}_of_music_only"] for v in ("kinematic", "music")) / 0.8)
-    return max(gammas, key=margin)
+    """The gamma whose :func:`mixing_margin` is largest, on validation (ties: the first)."""
+    return max(gammas, key=lambda g: mixing_margin(rows[f"gamma={g:g}"]))
+
+
+def choose_mixing(validations: dict, gammas: Sequence[float]):
+    """Of several :func:`mixing_rows` validation results, keyed by the fine steps' guidance scale, the (scale,
+    gamma) whose :func:`mixing_margin` is largest (ties: the first scale, then the first gamma)."""
+    best = {w: choose_gamma(v["rows"], gammas) for w, v in validations.items()}
+    w = max(best, key=lambda k: mixing_margin(validations[k]["rows"][f"gamma={best[k]:g}"]))
+    return w, best[w]
 
 
 def mixing_markdown(res: dict) -> str:

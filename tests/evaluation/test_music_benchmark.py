@@ -463,3 +463,32 @@ def test_the_accent_correction_study_fixes_a_doubled_click_track_and_keeps_a_rig
     assert set(res["synthetic"]) == {"validation clicks", "validation band", "held-out clicks", "held-out band"}
     assert set(res["synthetic"]["held-out clicks"]) == {"librosa", "known tempo", "known tempo, low-band phase", "0.3"}
     assert res["real"] == {}
+
+
+def test_the_mixing_command_chooses_the_fine_steps_scale_with_gamma_on_validation(tmp_path, tiny_music_ckpt):
+    """``--mix-fine-guidance 2.5,5``: each scale's validation rows, the (scale, gamma) of the largest margin, and
+    test at that scale alone; one scale: no choice. Needs Bandai-Namco for the evaluator."""
+    from benchmarks.music2dance import main
+    from tests.conftest import shared_path
+
+    shared_path("bandai-namco", "dataset-2")
+    ck, out = str(tiny_music_ckpt), tmp_path / "mix.md"
+    common = ["--ckpt", ck, "--mix-ckpt", ck, "--mix-coarse", "music", "--mix-only", "--no-real", "--seconds", "3",
+              "--steps", "2", "--gammas", "1,4", "--mix-limit", "2", "--classifier-steps", "3", "--boots", "5",
+              "--long-seconds", "0", "--out", str(out)]
+    assert main([*common, "--mix-guidance", "2.5", "--mix-fine-guidance", "2.5,5"]) == 0
+    mix = json.loads(out.with_suffix(".json").read_text())["mixing"]
+    by = mix["validation_by_fine_guidance"]
+    assert set(by) == {"2.5", "5"} and "text only, w=5" in by["5"]["rows"] and "text only, w=2.5" not in by["2.5"]["rows"]
+    margins = {(w, g): mb.mixing_margin(by[w]["rows"][f"gamma={g:g}"]) for w in by for g in (1.0, 4.0)}
+    w, g = max(margins, key=margins.get)  # the first of equal margins, as the command's rule
+    assert mix["test"]["fine_guidance"] == float(w) and mix["test"]["chosen_gamma"] == g
+    assert mix["validation"] == by[w]
+    md = out.read_text()
+    assert "; 5 at the text steps):" in md and f"and {float(w):g} at the text steps chosen on validation" in md
+    with pytest.raises(SystemExit, match="give distinct finite scales"):
+        main([*common, "--mix-fine-guidance", "5,5"])
+    with pytest.raises(SystemExit, match="give distinct finite scales"):
+        main([*common, "--mix-fine-guidance", "inf"])
+    with pytest.raises(SystemExit, match="give --mix-ckpt"):
+        main(["--ckpt", ck, "--mix-fine-guidance", "5", "--out", str(out)])
