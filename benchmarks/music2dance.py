@@ -10,7 +10,7 @@ mofusion/evaluation/music_benchmark.py and benchmarks/README.md (music-to-dance)
 
 Usage: python benchmarks/music2dance.py --ckpt PATH [--k 4] [--guidance 1,2.5] [--steps 20]
        [--real-root ../shared/data/music] [--long-seconds 30 --window-seconds 8 --overlap-seconds 2]
-       [--dance-window-seconds 5 --dance-overlap-seconds 2] [--synthetic-music clicks,band] [--beat-refine] [--best-of 8] [--estimated-tempo] [--mix-ckpt PATH [--mix-only] --gammas 0.5,1,2,4 --mix-guidance 2.5 [--mix-fine-guidance 2.5,5,8] --mix-coarse text|music] [--loggers csv]
+       [--dance-window-seconds 5 --dance-overlap-seconds 2] [--synthetic-music clicks,band] [--beat-refine] [--best-of 8] [--estimated-tempo] [--mix-ckpt PATH [--mix-only] --gammas 0.5,1,2,4 --mix-guidance 2.5 [--mix-fine-guidance 2.5,5,8] [--mix-coarse-anchor 0,2] --mix-coarse text|music] [--loggers csv]
        [--out outputs/music2dance.md]
 """
 
@@ -27,6 +27,26 @@ from mofusion.tasks.long import DANCE_OVERLAP_S, DANCE_WINDOW_S
 
 def _floats(s: str) -> list[float]:
     return [float(x) for x in s.split(",") if x.strip()]
+
+
+def _setting_list(flag: str, value: str, mix_ckpt, what: str, example: str) -> list[float]:
+    """An alternation setting's list of values (chosen with gamma on validation); SystemExit naming ``flag``
+    without --mix-ckpt, or for a list that is empty, repeats a value or holds a non-finite one."""
+    if not mix_ckpt:
+        raise SystemExit(f"{flag} {what}: give --mix-ckpt")
+    try:
+        values = _floats(value)
+    except ValueError:
+        values = []
+    if not values or not all(math.isfinite(v) for v in values) or len(set(values)) < len(values):
+        raise SystemExit(f"{flag} {value!r}: give distinct finite {example}")
+    return values
+
+
+def setting_tag(fine_guidance, anchor: float) -> str:
+    """The JSON key of one alternation setting's validation (``validation_by_setting``)."""
+    w = "none" if fine_guidance is None else f"{fine_guidance:g}"
+    return f"fine_guidance={w}, coarse_anchor={anchor:g}"
 
 
 def main(argv=None) -> int:
@@ -53,7 +73,9 @@ def main(argv=None) -> int:
     ap.add_argument("--synthetic-music", default="clicks",
                     help="held-out synthetic songs' styles, comma-separated (clicks, band); the first also makes "
                          "the validation and long songs")
-    ap.add_argument("--mix-ckpt", default=None, help="a text- and music-trained checkpoint for alternating control")
+    ap.add_argument("--mix-ckpt", default=None,
+                    help="a text- and music-trained checkpoint for alternating control (with --mix-music-ckpt, any "
+                         "text-trained one of the same pretraining, a text-to-motion fine-tuning included)")
     ap.add_argument("--mix-music-ckpt", default=None,
                     help="a music-to-dance checkpoint fine-tuned from --mix-ckpt that reads the music (music-only "
                          "rows and the music steps; needs --mix-coarse music) while --mix-ckpt reads the prompts")
@@ -64,6 +86,10 @@ def main(argv=None) -> int:
     ap.add_argument("--mix-fine-guidance", default=None,
                     help="alternating control: the guidance scale at the fine signal's steps (default: --mix-guidance); "
                          "a list (2.5,5,8): the scale is chosen with gamma on validation, and test runs the chosen one")
+    ap.add_argument("--mix-coarse-anchor", default=None,
+                    help="alternating control: the weight of the coarse signal's guidance direction added at the fine "
+                         "steps (CanonicalSampling.sample's coarse_anchor; default 0, plain alternating control); a "
+                         "list (0,2): chosen with gamma (and --mix-fine-guidance) on validation")
     ap.add_argument("--mix-coarse", default="text", choices=("text", "music"),  # music_benchmark.MIX_COARSE
                     help="the coarse signal of alternating control (the other one is the fine signal)")
     ap.add_argument("--beat-refine", action="store_true",
@@ -102,14 +128,13 @@ def main(argv=None) -> int:
         raise SystemExit("--mix-only keeps the mixing rows alone: give --mix-ckpt")
     fines: list = [None]
     if args.mix_fine_guidance is not None:
-        if not args.mix_ckpt:
-            raise SystemExit("--mix-fine-guidance scales the fine steps of alternating control: give --mix-ckpt")
-        try:
-            fines = _floats(args.mix_fine_guidance)
-        except ValueError:
-            fines = []
-        if not fines or not all(math.isfinite(w) for w in fines) or len(set(fines)) < len(fines):
-            raise SystemExit(f"--mix-fine-guidance {args.mix_fine_guidance!r}: give distinct finite scales, e.g. 2.5,5,8")
+        fines = _setting_list("--mix-fine-guidance", args.mix_fine_guidance, args.mix_ckpt,
+                              "scales the fine steps of alternating control", "scales, e.g. 2.5,5,8")
+    anchors: list = [0.0]
+    if args.mix_coarse_anchor is not None:
+        anchors = _setting_list("--mix-coarse-anchor", args.mix_coarse_anchor, args.mix_ckpt,
+                                "pulls the fine steps of alternating control", "weights, e.g. 0,2")
+    settings = [(w, a) for w in fines for a in anchors]  # validation runs each; test the chosen one
     if args.mix_music_ckpt and (not args.mix_ckpt or args.mix_coarse != "music"):
         raise SystemExit("--mix-music-ckpt reads the coarse music: it needs --mix-ckpt and --mix-coarse music")
     real_root = args.real_root
@@ -129,7 +154,7 @@ def main(argv=None) -> int:
         # the mixing checkpoints are loaded and matched before any scoring
         mix_sampler = mb.DanceSampler(args.mix_ckpt, guidance=args.mix_guidance, steps=args.steps,
                                       music_expert=args.mix_music_ckpt, best_of=args.best_of,
-                                      fine_guidance=fines[0]) if args.mix_ckpt else None
+                                      fine_guidance=fines[0], coarse_anchor=anchors[0]) if args.mix_ckpt else None
         # every synthetic test or validation tempo must lie outside each model's training dances
         from mofusion.stages.checkpoint import read_checkpoint
 
@@ -188,14 +213,14 @@ def main(argv=None) -> int:
         sampler = mix_sampler
         val_songs = mb.synthetic_songs(mb.VAL_BPM, mb.VAL_OFFSETS, args.seconds, "validation", music_styles[0],
                                        known_tempo=known_tempo)
-        vals = {}
-        for w in fines:  # each scale of the fine steps on validation; test runs the chosen one
-            sampler.fine_guidance = w
-            vals[w] = mb.mixing_rows(sampler, recognizer, mb.mixing_prompts(contents, styles, 1)[:limit], val_songs,
-                                     gammas, seed=1, boots=args.boots, coarse=args.mix_coarse, refine=refine,
-                                     best=args.best_of > 1)
-        wf, gamma = mb.choose_mixing(vals, gammas)
-        sampler.fine_guidance, val = wf, vals[wf]
+        vals, singles = {}, {}  # the single-signal rows are sampled once, whatever the setting
+        for w, a in settings:  # each setting of the fine steps on validation; test runs the chosen one
+            sampler.fine_guidance, sampler.coarse_anchor = w, a
+            vals[w, a] = mb.mixing_rows(sampler, recognizer, mb.mixing_prompts(contents, styles, 1)[:limit],
+                                        val_songs, gammas, seed=1, boots=args.boots, coarse=args.mix_coarse,
+                                        refine=refine, best=args.best_of > 1, singles=singles)
+        (wf, anchor), gamma = mb.choose_mixing(vals, gammas)
+        sampler.fine_guidance, sampler.coarse_anchor, val = wf, anchor, vals[wf, anchor]
         test_songs = mb.shared_songs(real_root, args.seconds, opts.real_start, opts.real_trim_db) if real_root else \
             mb.synthetic_songs(mb.HELD_OUT_BPM, mb.HELD_OUT_OFFSETS, args.seconds, "synthetic", music_styles[0],
                                known_tempo=known_tempo)
@@ -204,19 +229,25 @@ def main(argv=None) -> int:
         test["chosen_gamma"] = gamma  # judge_mixing below adds "passes" (and, refined, "refined_text_only_passes")
         results["mixing"] = {"validation": val, "test": test, "guidance": args.mix_guidance,
                              "prompt_ckpt": args.mix_ckpt, "music_expert": args.mix_music_ckpt}
-        if len(fines) > 1:
-            results["mixing"]["validation_by_fine_guidance"] = {f"{w:g}": v for w, v in vals.items()}
+        if len(fines) > 1 and len(anchors) == 1:
+            results["mixing"]["validation_by_fine_guidance"] = {f"{w:g}": v for (w, _), v in vals.items()}
+        if len(settings) > 1:
+            results["mixing"]["validation_by_setting"] = {setting_tag(w, a): v for (w, a), v in vals.items()}
         fine = "music" if args.mix_coarse == "text" else "text"
         expert = f" (the music read by {args.mix_music_ckpt})" if args.mix_music_ckpt else ""
         retimed = f"; the music-only and gamma rows {test['post']} (text-only is not)" if test["post"] else ""
         scales = (f"; guidance {args.mix_guidance:g} at the {args.mix_coarse} steps, {wf:g} at the {fine} steps"
                   if wf is not None else "")
+        if len(anchors) > 1 or anchor != 0.0:
+            scales += f"; the {args.mix_coarse} direction at the {fine} steps with weight {anchor:g}"
         parts += [f"## Alternating control: {args.mix_coarse} coarse, {fine} fine{expert}{retimed}{scales}", ""]
         where = f"Validation ({len(val_songs)} synthetic songs at {', '.join(f'{b:g}' for b in mb.VAL_BPM)} bpm"
-        for w, v in vals.items():
-            parts += [f"{where}{'' if len(fines) == 1 else f'; {w:g} at the {fine} steps'}):", "",
-                      mb.mixing_markdown(v), ""]
-        chosen = f"gamma = {gamma:g}" + ("" if len(fines) == 1 else f" and {wf:g} at the {fine} steps")
+        for (w, a), v in vals.items():
+            what = [*([] if len(fines) == 1 else [f"{w:g} at the {fine} steps"]),
+                    *([] if len(anchors) == 1 else [f"anchor {a:g}"])]
+            parts += [f"{where}{''.join('; ' + x for x in what)}):", "", mb.mixing_markdown(v), ""]
+        chosen = (f"gamma = {gamma:g}" + ("" if len(fines) == 1 else f" and {wf:g} at the {fine} steps")
+                  + ("" if len(anchors) == 1 else f" and anchor {anchor:g}"))
         parts += [f"{chosen} chosen on validation. Test:", "",
                   mb.mixing_markdown(test), "", *mb.judge_mixing(test, gamma), ""]
     table = "\n".join(parts)

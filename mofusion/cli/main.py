@@ -335,6 +335,8 @@ def _cmd_generate(args) -> int:
         raise MoFusionError(f"--gamma {args.gamma}: give a number >= 0 (inf: the fine signal alone)")
     if args.fine_guidance is not None and not math.isfinite(args.fine_guidance):
         raise MoFusionError(f"--fine-guidance {args.fine_guidance}: must be a finite number")
+    if not math.isfinite(args.coarse_anchor):
+        raise MoFusionError(f"--coarse-anchor {args.coarse_anchor}: must be a finite number")
     paths, per_clip = generate(args.ckpt, prompts, args.seconds, args.num, args.guidance, args.steps,
                                Path(args.out), seed=args.seed, progress=not args.no_progress, music=args.music,
                                fine_prompts=list(args.text_fine or []), gamma=args.gamma,
@@ -342,13 +344,16 @@ def _cmd_generate(args) -> int:
                                contrast_prompts=list(args.text_contrast or []), contrast=args.contrast,
                                music_coarse=args.music_coarse, music_expert=args.music_expert,
                                contrast_span=span, beat_refine=args.beat_refine, bpm=args.bpm,
-                               best_of=args.best_of, fine_guidance=args.fine_guidance)
+                               best_of=args.best_of, fine_guidance=args.fine_guidance,
+                               coarse_anchor=args.coarse_anchor)
     length = "the whole song" if args.seconds is None and args.music else f"{args.seconds or 4.0:g} s"
     what = f"{len(prompts)} prompts x {args.num}" if prompts else f"{args.num} clips"
     music = f", music {args.music}" if args.music else ""
     scale = f"guidance {args.guidance:g}"
     if args.fine_guidance is not None:
         scale += f" ({args.fine_guidance:g} at the fine steps)"
+    if args.coarse_anchor:
+        scale += f", the coarse direction at the fine steps x{args.coarse_anchor:g}"
     print(f"wrote {len(paths)} clips ({what}, {length}{music}, {scale}, {args.steps} steps) to "
           f"{args.out}: BVH on the checkpoint's skeleton and .npz (features, positions, the prompt); "
           f"{per_clip:.2f} s per clip")
@@ -595,6 +600,9 @@ def build_parser() -> argparse.ArgumentParser:
     gen.add_argument("--fine-guidance", type=float, default=None,
                      help="with --gamma: the guidance scale at the fine signal's steps (default: --guidance, which "
                           "then scales the coarse steps only)")
+    gen.add_argument("--coarse-anchor", type=float, default=0.0,
+                     help="with --gamma: at the fine signal's steps, also guide towards the coarse signal with this "
+                          "weight, x0_u + w_f (x0_f - x0_u) + lambda (x0_c - x0_u) (0: plain alternating control)")
     gen.add_argument("--music-coarse", action="store_true",
                      help="with --text, --music and --gamma: the music is the coarse signal and the prompt the fine one")
     gen.add_argument("--music-expert", default=None,

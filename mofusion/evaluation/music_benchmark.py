@@ -239,6 +239,19 @@ def _music_module(ckpt):
     return module
 
 
+def _prompt_module(ckpt):
+    """A text-trained stage module (a pretraining, or a music-to-dance or text-to-motion fine-tuning), or a
+    checkpoint path loaded as one: the prompt reader of alternating control beside a music expert."""
+    from mofusion.stages.checkpoint import load_stage
+
+    module = ckpt if not isinstance(ckpt, (str, Path)) else load_stage(
+        ckpt, expect=("pretrain", "finetune_music2dance", "finetune_text2motion"),
+        hint="beside a music expert, the prompts are read by a text-trained checkpoint")
+    if "text" not in module.encoders:
+        raise ValueError(f"{ckpt}: trained without text (text.enabled=false), so it cannot read the prompts")
+    return module
+
+
 def window_frames(window_s: float | None, overlap_s: float, fps: float) -> tuple[int, int] | None:
     """(frames, overlap) at ``fps`` of a sampling window of ``window_s`` seconds overlapping by ``overlap_s``;
     None for one window (``window_s`` None or 0)."""
@@ -254,7 +267,9 @@ class DanceSampler:
 
     ``music_expert``: a music-trained checkpoint or module that reads the music wherever this one would
     (music-only dances, and the music steps of alternating control with the music coarse,
-    :class:`~mofusion.tasks.alternating.ExpertAlternation`) while this one reads the prompts.
+    :class:`~mofusion.tasks.alternating.ExpertAlternation`) while this one reads the prompts. With an expert,
+    ``ckpt`` may be any text-trained checkpoint of the same features and normalisation, a text-to-motion
+    fine-tuning included (it needs no music encoder).
 
     ``window``: (frames, overlap) of :meth:`~mofusion.stages.common.CanonicalSampling.sample_long`. Dances
     longer than ``frames`` that read no prompt (the music-only, shuffled and unconditioned rows) go in
@@ -267,15 +282,20 @@ class DanceSampler:
     the others the first candidate, a plain sample). 1: one sample a dance.
 
     ``fine_guidance``: in alternating control, the guidance scale at the fine signal's steps (the prompt's,
-    with the music coarse); ``guidance`` stays the coarse signal's and every other row's. None: ``guidance``."""
+    with the music coarse); ``guidance`` stays the coarse signal's and every other row's. None: ``guidance``.
+
+    ``coarse_anchor``: in alternating control, the weight of the coarse signal's guidance direction added at
+    the fine signal's steps (:meth:`~mofusion.stages.common.CanonicalSampling.sample`'s ``coarse_anchor``;
+    0: plain alternating control)."""
 
     def __init__(self, ckpt, guidance: float = 1.0, steps: int | None = 20, bf16: bool | None = None,
                  music_expert=None, window: tuple[int, int] | None = None, best_of: int = 1,
-                 fine_guidance: float | None = None):
+                 fine_guidance: float | None = None, coarse_anchor: float = 0.0):
         from mofusion.stages.checkpoint import load_music_expert
         from mofusion.utils.hardware import bf16_is_fast
 
-        self.module = _music_module(ckpt)
+        # beside a music expert, which reads every song, this model reads only the prompts
+        self.module = _music_module(ckpt) if music_expert is None else _prompt_module(ckpt)
         self.expert = None if music_expert is None else load_music_expert(music_expert, self.module)
         self.guidance, self.steps = float(guidance), steps
         self.fps = float(self.module.meta["fps"])
@@ -286,6 +306,7 @@ class DanceSampler:
             raise ValueError(f"best_of={best_of}: at least 1 candidate a dance")
         self.best_of = int(best_of)
         self.fine_guidance = None if fine_guidance is None else float(fine_guidance)
+        self.coarse_anchor = float(coarse_anchor)
         #: each beat-refined sample's mean joint displacement (m), in the order generated
         self.displacements: list[float] = []
 
@@ -377,6 +398,8 @@ class DanceSampler:
             kw.update(gamma=float(gamma), alternation_seed=int(seed))
             if self.fine_guidance is not None:
                 kw["fine_guidance"] = self.fine_guidance
+            if self.coarse_anchor != 0.0:
+                kw["coarse_anchor"] = self.coarse_anchor
         elif use_music:
             kw["music"] = (F, M)
             if self.expert is not None and prompts is None:
@@ -775,7 +798,8 @@ def _boot(values: np.ndarray, cluster: np.ndarray, boots: int, seed: int) -> tup
 
 def mixing_rows(sampler: DanceSampler, recognizer, prompts: list[tuple[str, str]], songs: Sequence[Song],
                 gammas: Sequence[float], seed: int = 0, boots: int = 1000, max_seconds: float = 5.12,
-                coarse: str = "text", refine: BeatRefineConfig | None = None, best: bool = False) -> dict:
+                coarse: str = "text", refine: BeatRefineConfig | None = None, best: bool = False,
+                singles: dict | None = None) -> dict:
     """Text-only, music-only and alternating control (``coarse`` the coarse signal: "text" or "music") at each
     gamma on every
     (prompt, song) pair, one sample each: content recognition (clustered by prompt), BAS against the
@@ -788,7 +812,13 @@ def mixing_rows(sampler: DanceSampler, recognizer, prompts: list[tuple[str, str]
     row "text only, best of K" shows what the choice alone makes of the text-only dances. With the sampler's
     :attr:`~DanceSampler.fine_guidance` (the prompt's scale at the fine steps) set and unlike its guidance, a row
     "text only, w=W" gives the text-only dances at that scale, as sampled: the content the prompt alone reaches
-    there (the bars' reference stays text-only at the sampler's own guidance)."""
+    there (the bars' reference stays text-only at the sampler's own guidance).
+
+    ``singles``: a dict shared by calls that differ only in the sampler's alternation settings
+    (:attr:`~DanceSampler.fine_guidance`, :attr:`~DanceSampler.coarse_anchor`): the single-signal rows (text-only,
+    music-only, and the text-only rows at a fine scale), which those settings do not touch, are sampled by the
+    first call and reused by the others, keyed by everything that does make them (prompts, songs, seed, the
+    sampler's guidance, steps and K, the post-processing)."""
     post = ", ".join([*([best_of_tag(sampler.best_of)] if best else []), *([REFINED] if refine is not None else [])])
     pairs = [(p, j) for p in range(len(prompts)) for j in range(len(songs))]
     pair_songs = [songs[j] for _, j in pairs]
@@ -800,16 +830,31 @@ def mixing_rows(sampler: DanceSampler, recognizer, prompts: list[tuple[str, str]
     def run(**kw) -> MixScores:
         return score(sampler.generate(pair_songs, 1, seed, best=best, **kw))
 
-    if not post:
-        scores = {"text only": run(text=texts, use_music=False)}
-    else:  # the text-only dances as sampled (the bars' reference) and post-processed, from one sampling
+    key = (tuple(prompts), tuple(s.name for s in songs), seed, max_seconds, sampler.guidance, sampler.steps,
+           sampler.best_of, best, None if refine is None else repr(refine), id(recognizer))
+    cache = {} if singles is None else singles.setdefault(key, {})
+
+    def single(name: str, make) -> MixScores:
+        if name not in cache:
+            cache.update(make())
+        return cache[name]
+
+    def text_rows() -> dict:
+        if not post:
+            return {"text only": run(text=texts, use_music=False)}
+        # the text-only dances as sampled (the bars' reference) and post-processed, from one sampling
         (plain, ref), _ = sampler.generate_variants(pair_songs, 1, seed, (None, refine), text=texts, use_music=False,
                                                     chosen=(False, best))
-        scores = {"text only": score(plain), f"text only, {post}": score(ref)}
+        return {"text only": score(plain), f"text only, {post}": score(ref)}
+
+    scores = {"text only": single("text only", text_rows)}
+    if post:
+        scores[f"text only, {post}"] = single(f"text only, {post}", text_rows)
     wf = sampler.fine_guidance
     if wf is not None and wf != sampler.guidance:
-        scores[fine_tag(wf)] = score(sampler.generate(pair_songs, 1, seed, text=texts, use_music=False, guidance=wf))
-    scores["music only"] = run(refine=refine)
+        scores[fine_tag(wf)] = single(fine_tag(wf), lambda: {fine_tag(wf): score(sampler.generate(
+            pair_songs, 1, seed, text=texts, use_music=False, guidance=wf))})
+    scores["music only"] = single("music only", lambda: {"music only": run(refine=refine)})
     for g in gammas:
         scores[f"gamma={g:g}"] = run(text=texts, gamma=g, coarse=coarse, refine=refine)
     rows = {}
@@ -831,7 +876,7 @@ def mixing_rows(sampler: DanceSampler, recognizer, prompts: list[tuple[str, str]
     return {"pairs": len(pairs), "prompts": [p for p, _ in prompts], "songs": [s.name for s in songs], "rows": rows,
             "coarse": coarse, "beat_refine": None if refine is None else asdict(refine),
             "best_of": sampler.best_of if best else 1, "post": post, "guidance": sampler.guidance,
-            "fine_guidance": wf}
+            "fine_guidance": wf, "coarse_anchor": sampler.coarse_anchor}
 
 
 def fine_tag(w: float) -> str:
@@ -886,8 +931,9 @@ def choose_gamma(rows: dict, gammas: Sequence[float]) -> float:
 
 
 def choose_mixing(validations: dict, gammas: Sequence[float]):
-    """Of several :func:`mixing_rows` validation results, keyed by the fine steps' guidance scale, the (scale,
-    gamma) whose :func:`mixing_margin` is largest (ties: the first scale, then the first gamma)."""
+    """Of several :func:`mixing_rows` validation results, keyed by their alternation setting (the fine steps'
+    guidance scale, or a (scale, anchor) pair), the (setting, gamma) whose :func:`mixing_margin` is largest
+    (ties: the first setting, then the first gamma)."""
     best = {w: choose_gamma(v["rows"], gammas) for w, v in validations.items()}
     w = max(best, key=lambda k: mixing_margin(validations[k]["rows"][f"gamma={best[k]:g}"]))
     return w, best[w]

@@ -169,7 +169,7 @@ def generate(ckpt: str, prompts: list[str], seconds: float | None, num: int, gui
              music_coarse: bool = False, music_expert: str | None = None,
              contrast_span: tuple[float, float] = FULL_SPAN, beat_refine: bool = False,
              bpm: float | None = None, best_of: int = 1,
-             fine_guidance: float | None = None) -> tuple[list[Path], float]:
+             fine_guidance: float | None = None, coarse_anchor: float = 0.0) -> tuple[list[Path], float]:
     """``mofusion generate``: ``num`` clips per prompt (or ``num`` clips of the song alone), ``seconds`` long
     (None with ``music``: the whole song), from a text- and / or music-trained pretraining
     or a text-to-motion or music-to-dance checkpoint, in one batch; returns (BVH paths, seconds of wall time per clip).
@@ -189,7 +189,9 @@ def generate(ckpt: str, prompts: list[str], seconds: float | None, num: int, gui
     librosa's beats on the 30 fps analysis grid). ``bpm``: the song's known tempo, where its beat tracker
     starts (:func:`mofusion.formats.music.music_features`; None: librosa's estimate). ``best_of``: each clip
     the best of that many samples on the song's beats (:func:`~mofusion.tasks.beats.select_on_beats`).
-    ``fine_guidance``: with ``gamma``, the guidance scale at the fine signal's steps (None: ``guidance``)."""
+    ``fine_guidance``: with ``gamma``, the guidance scale at the fine signal's steps (None: ``guidance``).
+    ``coarse_anchor``: with ``gamma``, the weight of the coarse signal's guidance direction added at the fine
+    signal's steps (:meth:`~mofusion.stages.common.CanonicalSampling.sample`; 0: plain alternating control)."""
     if window_seconds is not None and window_seconds < 0:
         raise MoFusionError(f"--window-seconds {window_seconds:g}: give a length in seconds, or 0 for one window")
     if window_seconds and gamma is not None:
@@ -202,6 +204,9 @@ def generate(ckpt: str, prompts: list[str], seconds: float | None, num: int, gui
         raise MoFusionError("--text-fine is the fine signal of alternating control: give --gamma too")
     if fine_guidance is not None and gamma is None:
         raise MoFusionError("--fine-guidance scales the fine steps of alternating control: give --gamma too")
+    if coarse_anchor and gamma is None:
+        raise MoFusionError("--coarse-anchor pulls the fine steps of alternating control towards the coarse signal: "
+                            "give --gamma too")
     if music_coarse and (gamma is None or not music or fine_prompts):
         raise MoFusionError("--music-coarse makes the music alternating control's coarse signal and the prompt its "
                             "fine one: give --text, --music and --gamma, and no --text-fine")
@@ -280,6 +285,8 @@ def generate(ckpt: str, prompts: list[str], seconds: float | None, num: int, gui
             cond_music = None
         if fine_guidance is not None:
             mixing["fine_guidance"] = float(fine_guidance)
+        if coarse_anchor:
+            mixing["coarse_anchor"] = float(coarse_anchor)
     if contrasts:
         mixing = {"contrasts": [([c for c in contrasts for _ in range(num)], float(contrast), tuple(contrast_span))]}
     if window_seconds is None and music and gamma is None:  # dances: the validated window (tasks/long.py)

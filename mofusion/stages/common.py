@@ -302,7 +302,7 @@ class CanonicalSampling:
                text_contrast: list[str] | None = None, contrast: float = 0.0,
                contrasts: Sequence[tuple] = (),
                coarse_expert: "CanonicalSampling | None" = None,
-               fine_guidance: float | None = None) -> torch.Tensor:
+               fine_guidance: float | None = None, coarse_anchor: float = 0.0) -> torch.Tensor:
         """Samples, denormalised features (num, frames, D) of the stage's skeleton, with ``steps`` model calls
         (None: all T, ancestral); ``progress`` shows a bar of model calls.
 
@@ -317,7 +317,12 @@ class CanonicalSampling:
         step with probability ``(t / T) ** gamma`` (draws seeded by ``alternation_seed``; the hook is
         appended to ``hooks_out`` when given); guidance applies to whichever is drawn, with scale ``guidance`` at
         the coarse signal's steps and ``fine_guidance`` at the fine signal's (None: ``guidance`` too), so a
-        prompt read at few steps can be followed harder there. ``normalized``: return
+        prompt read at few steps can be followed harder there. ``coarse_anchor`` = lambda: at the fine signal's
+        steps the coarse signal still pulls, its guidance direction added with weight lambda,
+        ``x0_u + w_f (x0_f - x0_u) + lambda (x0_c - x0_u)`` (the conjunction of Composable Diffusion, Liu et al.
+        2022, at those steps only; with a coarse expert, ``x0_c - x0_u`` is the expert's own). The coarse steps
+        are unchanged, lambda = 0 is plain alternating control, and gamma = inf with lambda > 0 is the
+        conjunction at every step. It costs the coarse signal's two model calls at the fine steps. ``normalized``: return
         the sampler's normalised canonical features instead (what :meth:`sample_long` chains).
 
         ``text_parts``: composed guidance (Liu et al. 2022, Composable Diffusion, the conjunction): P lists of
@@ -346,6 +351,10 @@ class CanonicalSampling:
         pairs = [contrast_term(p) for p in pairs]
         if fine_guidance is not None and gamma is None:
             raise ConfigError("fine_guidance scales the fine signal's steps of alternating control: give gamma too")
+        coarse_anchor = float(coarse_anchor)
+        if coarse_anchor != 0.0 and (gamma is None or not math.isfinite(coarse_anchor)):
+            raise ConfigError(f"coarse_anchor={coarse_anchor:g} pulls the fine steps of alternating control towards "
+                              "the coarse signal: give gamma too, and a finite weight")
         if coarse_expert is not None and (gamma is None or pairs or text_parts is not None):
             raise ConfigError("a coarse expert takes part in alternating control only (gamma), without contrast or parts")
         if pairs:
@@ -391,12 +400,24 @@ class CanonicalSampling:
             if (text is None and music is None) or (fine_text is None and fine_music is None):
                 raise ConfigError("alternating control needs a coarse (--text / --music) and a fine signal "
                                   "(--text-fine, or --music with --text)")
-            cnet = coarse_expert._guided(coarse_expert.eval_denoiser(), num, text, guidance, music)
-            fnet = self._guided(net, num, fine_text, guidance if fine_guidance is None else fine_guidance, fine_music)
+            wf = guidance if fine_guidance is None else fine_guidance
             hooks = ExpertAlternation(gamma, T, alternation_seed)
             if hooks_out is not None:
                 hooks_out.append(hooks)
-            model = lambda x, t, c: hooks.combine(x, t, lambda a, b: cnet(a, b, mask), lambda a, b: fnet(a, b, mask))  # noqa: E731
+            if coarse_anchor == 0.0:
+                cnet = coarse_expert._guided(coarse_expert.eval_denoiser(), num, text, guidance, music)
+                fnet = self._guided(net, num, fine_text, wf, fine_music)
+                model = lambda x, t, c: hooks.combine(x, t, lambda a, b: cnet(a, b, mask), lambda a, b: fnet(a, b, mask))  # noqa: E731
+            else:
+                cdir = coarse_expert._directions(coarse_expert.eval_denoiser(), num, text, music)
+                fdir = self._directions(net, num, fine_text, fine_music)
+                wc = float(guidance)
+
+                def model(x, t, c):  # both models at every call: the fine steps read the expert's direction too
+                    cu, cc = cdir(x, t, mask)
+                    fu, fc = fdir(x, t, mask)
+                    use = hooks.draws[-1][1].to(x.device)[:, None, None]
+                    return torch.where(use, cu + wc * (cc - cu), fu + wf * (fc - fu) + coarse_anchor * (cc - cu))
         else:
             from mofusion.tasks.alternating import AlternatingControl
 
@@ -407,7 +428,14 @@ class CanonicalSampling:
             hooks = AlternatingControl(coarse, fine, gamma, T, alternation_seed)
             if hooks_out is not None:
                 hooks_out.append(hooks)
-            if fine_guidance is None or float(fine_guidance) == float(guidance):
+            if coarse_anchor != 0.0:
+                wc, wf = float(guidance), float(guidance if fine_guidance is None else fine_guidance)
+
+                def model(x, t, c):  # the coarse signal's direction at every call, the fine one's where drawn
+                    u, xc, xf = net(x, t, mask, None), net(x, t, mask, coarse), net(x, t, mask, fine)
+                    use = hooks.draws[-1][1].to(x.device)[:, None, None]
+                    return torch.where(use, u + wc * (xc - u), u + wf * (xf - u) + coarse_anchor * (xc - u))
+            elif fine_guidance is None or float(fine_guidance) == float(guidance):
                 model = lambda x, t, c: self._mix(net, x, t, mask, c, guidance)  # noqa: E731
             else:
                 wc, wf = float(guidance), float(fine_guidance)
@@ -511,6 +539,16 @@ class CanonicalSampling:
         conds = Conditions(text=None if text is None else list(text), music_features=feats, music_features_mask=fmask)
         with torch.no_grad():
             return condition_tokens(self.encoders, conds, torch.ones(num, dtype=torch.bool, device=self.device))
+
+    def _directions(self, net, num: int, text: list[str] | None, music=None):
+        """``(x_t, t, mask) -> (x0_u, x0_c)``: the unconditional prediction and the one conditional on ``text``
+        and / or ``music`` (both unconditional when neither is given); guidance is built from the two."""
+        cond = self._tokens(num, text, music)
+
+        def fn(x, t, m):
+            u = net(x, t, m, None)
+            return u, (u if cond is None else net(x, t, m, cond))
+        return fn
 
     def _guided(self, net, num: int, text: list[str] | None, w: float, music=None):
         """``(x_t, t, mask) -> x0``: unconditional, conditional on ``text`` and / or ``music``, or guided with

@@ -7,7 +7,11 @@ steps (t = T is pure noise), so early, noisy steps follow c_c (the overall motio
 both are exact (the chosen signal's own tokens, no draw decides). The draws come from their own seeded
 generator, so the sampler's noise is the same as a single-signal run's, and ``draws`` records them.
 
-Classifier-free guidance applies to whichever signal is drawn: ``x0_u + w (x0_{c_drawn} - x0_u)``.
+Classifier-free guidance applies to whichever signal is drawn: ``x0_u + w (x0_{c_drawn} - x0_u)``. With a
+coarse anchor lambda (:meth:`~mofusion.stages.common.CanonicalSampling.sample`'s ``coarse_anchor``), a fine step
+also keeps the coarse signal's direction, ``x0_u + w_f (x0_f - x0_u) + lambda (x0_c - x0_u)``: the conjunction
+of Composable Diffusion (Liu et al. 2022) at the fine steps, the coarse steps unchanged. The sampler builds that
+sum; these hooks only draw.
 
 **A coarse expert** (:class:`ExpertAlternation`): the coarse signal's prediction may come from another model
 of the same backbone, features and schedule, e.g. a music-to-dance fine-tuning for the music while the

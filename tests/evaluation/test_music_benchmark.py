@@ -330,6 +330,52 @@ def test_the_fine_steps_guidance_scale_in_the_mixing_rows(tiny_music_ckpt):
     assert len(mb.judge_mixing(a, 1.0)) == 1
 
 
+def test_the_coarse_anchor_in_the_mixing_rows(tiny_music_ckpt, monkeypatch):
+    """``coarse_anchor``: the music steps untouched (gamma = 0 is the music alone, exactly), the prompt's steps
+    pulled (gamma = 1 changes), the JSON records it, and a shared ``singles`` dict samples the single-signal
+    rows once for several settings."""
+    plain = mb.DanceSampler(str(tiny_music_ckpt), steps=2, bf16=False, guidance=2.0)
+    anchored = mb.DanceSampler(str(tiny_music_ckpt), steps=2, bf16=False, guidance=2.0, coarse_anchor=1.5)
+    songs = mb.synthetic_songs((80.0, 150.0), (0.05,), 3.0, "t")
+    text = ["a person walks happily"]
+    assert np.array_equal(anchored.generate(songs[:1], 1, 0, text=text, gamma=0.0, coarse="music")[0][0],
+                          plain.generate(songs[:1], 1, 0)[0][0])
+    assert not np.allclose(anchored.generate(songs[:1], 1, 0, text=text, gamma=1.0, coarse="music")[0][0],
+                           plain.generate(songs[:1], 1, 0, text=text, gamma=1.0, coarse="music")[0][0])
+    calls = []
+    real = mb.DanceSampler.generate_variants
+    monkeypatch.setattr(mb.DanceSampler, "generate_variants",
+                        lambda self, *a, **kw: calls.append(a[6] if len(a) > 6 else kw.get("gamma")) or real(self, *a, **kw))
+    prompts, singles, rec = mb.mixing_prompts(["walk", "run"], ["happy", "sad"]), {}, _FirstContent("walk")
+    a = mb.mixing_rows(plain, rec, prompts, songs, [4.0], boots=20, coarse="music", singles=singles)
+    assert calls == [None, None, 4.0] and a["coarse_anchor"] == 0.0
+    plain.coarse_anchor = 1.5
+    b = mb.mixing_rows(plain, rec, prompts, songs, [4.0], boots=20, coarse="music", singles=singles)
+    assert calls == [None, None, 4.0, 4.0] and b["coarse_anchor"] == 1.5  # the gamma row alone is sampled again
+    assert a["rows"]["text only"] == b["rows"]["text only"] and a["rows"]["music only"] == b["rows"]["music only"]
+
+
+def test_a_text_to_motion_fine_tuning_reads_the_prompts_beside_a_music_expert(tiny_music_ckpt, tmp_path):
+    """With a music expert, the prompt model may be a text-to-motion fine-tuning (no music encoder): text-only
+    dances are its own, gamma = 0 is the expert's music alone, exactly; without an expert it is refused."""
+    from tests.stages.test_merge import _finetune
+
+    t2m = _finetune(tiny_music_ckpt, tmp_path, "t2m")
+    mix = mb.DanceSampler(str(t2m), steps=2, bf16=False, guidance=2.0, music_expert=str(tiny_music_ckpt))
+    alone = mb.DanceSampler(str(tiny_music_ckpt), steps=2, bf16=False, guidance=2.0)
+    assert "music" not in mix.module.encoders
+    songs = mb.synthetic_songs((80.0,), (0.05,), 3.0, "t")
+    text = ["a person walks happily"]
+    assert np.array_equal(mix.generate(songs, 1, 0, text=text, gamma=0.0, coarse="music")[0][0],
+                          alone.generate(songs, 1, 0)[0][0])
+    assert not np.allclose(mix.generate(songs, 1, 0, text=text, use_music=False)[0][0],
+                           alone.generate(songs, 1, 0, text=text, use_music=False)[0][0])
+    from mofusion.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="needs a music-trained checkpoint"):
+        mb.DanceSampler(str(t2m), steps=2, bf16=False)
+
+
 def test_best_of_k_keeps_one_of_its_candidates_and_the_plain_rows_the_first(tiny_music_ckpt):
     from mofusion.tasks.beats import select_on_beats
 
@@ -492,3 +538,19 @@ def test_the_mixing_command_chooses_the_fine_steps_scale_with_gamma_on_validatio
         main([*common, "--mix-fine-guidance", "inf"])
     with pytest.raises(SystemExit, match="give --mix-ckpt"):
         main(["--ckpt", ck, "--mix-fine-guidance", "5", "--out", str(out)])
+    # the coarse anchor as a list: chosen with gamma on validation, the single-signal rows sampled once
+    assert main([*common, "--mix-coarse-anchor", "0,1"]) == 0
+    mix = json.loads(out.with_suffix(".json").read_text())["mixing"]
+    by = mix["validation_by_setting"]
+    assert set(by) == {"fine_guidance=none, coarse_anchor=0", "fine_guidance=none, coarse_anchor=1"}
+    a0, a1 = (by[f"fine_guidance=none, coarse_anchor={a}"] for a in (0, 1))
+    assert a0["rows"]["music only"] == a1["rows"]["music only"] and a0["rows"]["text only"] == a1["rows"]["text only"]
+    margins = {(a, g): mb.mixing_margin(by[f"fine_guidance=none, coarse_anchor={a}"]["rows"][f"gamma={g:g}"])
+               for a in (0, 1) for g in (1.0, 4.0)}
+    a, g = max(margins, key=margins.get)
+    assert mix["test"]["coarse_anchor"] == float(a) and mix["test"]["chosen_gamma"] == g
+    assert "validation_by_fine_guidance" not in mix and "; anchor 1):" in out.read_text()
+    with pytest.raises(SystemExit, match="give distinct finite weights"):
+        main([*common, "--mix-coarse-anchor", "1,1"])
+    with pytest.raises(SystemExit, match="give --mix-ckpt"):
+        main(["--ckpt", ck, "--mix-coarse-anchor", "1", "--out", str(out)])

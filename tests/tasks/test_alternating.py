@@ -171,3 +171,64 @@ def test_generate_guides_the_fine_prompt_at_its_own_scale(text_model, tmp_path, 
     assert main(["generate", "--ckpt", ck, "--text", "a person walks", "--fine-guidance", "4",
                  "--out", str(tmp_path / "x"), *common]) == 2
     assert "give --gamma too" in capsys.readouterr().err
+
+
+def test_the_coarse_anchor_adds_the_coarse_direction_at_the_fine_steps(text_model, tiny_music_ckpt):
+    """``coarse_anchor`` = lambda: gamma = inf is the conjunction of both prompts at every step (Composable
+    Diffusion's, as ``text_parts`` samples it); gamma = 0 is the coarse signal alone, untouched; a coarse
+    expert with the model's own weights gives the one-model run; lambda needs gamma and a finite value."""
+    import copy
+
+    from mofusion.errors import ConfigError
+    from mofusion.stages.checkpoint import load_stage
+
+    m = text_model
+    w = 1.5
+    conj = _draw(m, text_parts=[B, A], guidance=w)  # x0_u + w (x0_B - x0_u) + w (x0_A - x0_u)
+    assert torch.allclose(_draw(m, text=A, fine_text=B, gamma=math.inf, guidance=2.0, fine_guidance=w,
+                                coarse_anchor=w), conj, atol=1e-5)
+    assert torch.equal(_draw(m, text=A, fine_text=B, gamma=0.0, guidance=w, coarse_anchor=0.7),
+                       _draw(m, text=A, guidance=w))
+    plain = _draw(m, text=A, fine_text=B, gamma=1.0, guidance=w)
+    assert torch.equal(_draw(m, text=A, fine_text=B, gamma=1.0, guidance=w, coarse_anchor=0.0), plain)
+    assert not torch.allclose(_draw(m, text=A, fine_text=B, gamma=1.0, guidance=w, coarse_anchor=0.7), plain)
+    for bad in (dict(text=A, coarse_anchor=0.5), dict(text=A, fine_text=B, gamma=1.0, coarse_anchor=math.nan)):
+        with pytest.raises(ConfigError, match="coarse_anchor"):
+            _draw(m, **bad)
+    # a coarse expert (here the model's own weights): its direction at the fine steps, as with one model
+    mm = load_stage(tiny_music_ckpt, expect="pretrain")
+    g = torch.Generator().manual_seed(0)
+    music = (torch.rand(2, 12, 35, generator=g), torch.ones(2, 12, dtype=torch.bool))
+    kw = dict(music=music, fine_text=B, gamma=1.0, guidance=2.0, fine_guidance=3.0, coarse_anchor=0.8)
+    hooks: list = []
+    one = _draw(mm, hooks_out=hooks, **kw)
+    assert any(bool(u.any()) and not bool(u.all()) for _, u in hooks[0].draws)  # calls with both kinds of draw
+    assert torch.allclose(_draw(mm, coarse_expert=copy.deepcopy(mm), **kw), one, atol=1e-5)
+    assert torch.equal(_draw(mm, coarse_expert=copy.deepcopy(mm), **{**kw, "gamma": 0.0}),
+                       _draw(mm, music=music, guidance=2.0))
+
+
+def test_generate_anchors_the_fine_steps_to_the_coarse_prompt(text_model, tmp_path, capsys):
+    """``--coarse-anchor``: with --gamma inf, --fine-guidance w and --coarse-anchor w, the clip is the
+    conjunction of both prompts at every step (``text_parts``, sampled here with the command's seed), read back
+    from the .npz; refused without --gamma or with a non-finite weight."""
+    import numpy as np
+
+    from mofusion.cli.main import main
+
+    ck, m = str(text_model.path), text_model
+    common = ["--num", "1", "--steps", "3", "--seconds", "1", "--no-progress"]
+    assert main(["generate", "--ckpt", ck, "--text", "a person walks", "--text-fine", "a person dances",
+                 "--gamma", "inf", "--guidance", "2", "--fine-guidance", "1.5", "--coarse-anchor", "1.5",
+                 "--out", str(tmp_path / "mix"), *common]) == 0
+    assert "the coarse direction at the fine steps x1.5" in capsys.readouterr().out
+    (a,) = sorted((tmp_path / "mix").glob("*.npz"))
+    got = np.load(a)["features"]
+    want = m.sample(1, got.shape[0], steps=3, generator=torch.Generator().manual_seed(0),
+                    text_parts=[["a person dances"], ["a person walks"]], guidance=1.5)[0].float().numpy()
+    assert np.allclose(got, want, atol=1e-4)
+    for bad, why in ((["--coarse-anchor", "1"], "give --gamma too"),
+                     (["--text-fine", "a person dances", "--gamma", "1", "--coarse-anchor", "nan"], "finite")):
+        assert main(["generate", "--ckpt", ck, "--text", "a person walks", *bad, "--out", str(tmp_path / "x"),
+                     *common]) == 2
+        assert why in capsys.readouterr().err
