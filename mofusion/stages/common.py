@@ -413,11 +413,14 @@ class CanonicalSampling:
                 fdir = self._directions(net, num, fine_text, fine_music)
                 wc = float(guidance)
 
-                def model(x, t, c):  # both models at every call: the fine steps read the expert's direction too
+                def model(x, t, c):  # the expert at every call: the fine steps read its direction too
                     cu, cc = cdir(x, t, mask)
+                    use = hooks.draws[-1][1].to(x.device)
+                    if bool(use.all()):  # no sample at a fine step: the fine model is not called
+                        return cu + wc * (cc - cu)
                     fu, fc = fdir(x, t, mask)
-                    use = hooks.draws[-1][1].to(x.device)[:, None, None]
-                    return torch.where(use, cu + wc * (cc - cu), fu + wf * (fc - fu) + coarse_anchor * (cc - cu))
+                    return torch.where(use[:, None, None], cu + wc * (cc - cu),
+                                       fu + wf * (fc - fu) + coarse_anchor * (cc - cu))
         else:
             from mofusion.tasks.alternating import AlternatingControl
 
@@ -432,9 +435,12 @@ class CanonicalSampling:
                 wc, wf = float(guidance), float(guidance if fine_guidance is None else fine_guidance)
 
                 def model(x, t, c):  # the coarse signal's direction at every call, the fine one's where drawn
-                    u, xc, xf = net(x, t, mask, None), net(x, t, mask, coarse), net(x, t, mask, fine)
-                    use = hooks.draws[-1][1].to(x.device)[:, None, None]
-                    return torch.where(use, u + wc * (xc - u), u + wf * (xf - u) + coarse_anchor * (xc - u))
+                    u, xc = net(x, t, mask, None), net(x, t, mask, coarse)
+                    use = hooks.draws[-1][1].to(x.device)
+                    if bool(use.all()):  # no sample at a fine step: no fine call
+                        return u + wc * (xc - u)
+                    xf = net(x, t, mask, fine)
+                    return torch.where(use[:, None, None], u + wc * (xc - u), u + wf * (xf - u) + coarse_anchor * (xc - u))
             elif fine_guidance is None or float(fine_guidance) == float(guidance):
                 model = lambda x, t, c: self._mix(net, x, t, mask, c, guidance)  # noqa: E731
             else:
