@@ -10,7 +10,7 @@ mofusion/evaluation/music_benchmark.py and benchmarks/README.md (music-to-dance)
 
 Usage: python benchmarks/music2dance.py --ckpt PATH [--k 4] [--guidance 1,2.5] [--steps 20]
        [--real-root ../shared/data/music] [--long-seconds 30 --window-seconds 8 --overlap-seconds 2]
-       [--dance-window-seconds 5 --dance-overlap-seconds 2] [--synthetic-music clicks,band] [--beat-refine] [--best-of 8] [--estimated-tempo] [--mix-ckpt PATH [--mix-only] --gammas 0.5,1,2,4 --mix-guidance 2.5 [--mix-fine-guidance 2.5,5,8] [--mix-coarse-anchor 0,2] --mix-coarse text|music] [--loggers csv]
+       [--dance-window-seconds 5 --dance-overlap-seconds 2] [--synthetic-music clicks,band] [--beat-refine] [--best-of 8] [--estimated-tempo] [--mix-ckpt PATH [--mix-only] --gammas 0.5,1,2,4 --mix-guidance 2.5 [--mix-fine-guidance 2.5,5,8] [--mix-coarse-anchor 0,2] [--mix-val-music DIR] [--mix-test-every] --mix-coarse text|music] [--loggers csv]
        [--out outputs/music2dance.md]
 """
 
@@ -47,6 +47,33 @@ def setting_tag(fine_guidance, anchor: float) -> str:
     """The JSON key of one alternation setting's validation (``validation_by_setting``)."""
     w = "none" if fine_guidance is None else f"{fine_guidance:g}"
     return f"fine_guidance={w}, coarse_anchor={anchor:g}"
+
+
+def _agreement_markdown(vals: dict, tests: dict, gammas, agree: dict, chosen, gamma) -> list[str]:
+    """``--mix-test-every``'s table: each (setting, gamma) cell's validation margin beside its test shares and
+    margin, and how the two rank the cells."""
+    from mofusion.evaluation import music_benchmark as mb
+
+    lines = ["Test at every setting (a diagnostic of validation: the choice above is validation's alone). Shares: "
+             "content of text-only's, kinematic and music BAS of music-only's; the bars pass where all of "
+             "`mixing_passes` hold:", "",
+             "| setting | gamma | validation margin | test shares | test margin | bars |",
+             "| --- | --- | --- | --- | --- | --- |"]
+    for k, t in tests.items():
+        for g in gammas:
+            r = t["rows"][f"gamma={g:g}"]
+            mark = "**" if (k, g) == (chosen, gamma) else ""
+            shares = (f"{r['content_of_text_only']:.0%} / {r['bas_kinematic_of_music_only']:.0%} / "
+                      f"{r['bas_music_of_music_only']:.0%}")
+            lines.append(f"| {mark}{setting_tag(*k)}{mark} | {g:g} | {mb.mixing_margin(vals[k]['rows'][f'gamma={g:g}']):.2f} "
+                         f"| {shares} | {mb.mixing_margin(r):.2f} | {'pass' if mb.mixing_passes(r) else '-'} |")
+    rho = agree["spearman"]
+    best = agree["test_best"]
+    lines += ["", f"Spearman rank correlation of the validation and test margins over {len(agree['cells'])} cells: "
+              + ("undefined" if rho is None else f"{rho:+.2f}") + f". Best on test: {best['setting']}, gamma "
+              f"{best['gamma']:g} (margin {best['test_margin']:.2f}); the chosen cell ranks "
+              f"{agree['chosen_test_rank']} of {len(agree['cells'])} on test.", ""]
+    return lines
 
 
 def main(argv=None) -> int:
@@ -90,6 +117,12 @@ def main(argv=None) -> int:
                     help="alternating control: the weight of the coarse signal's guidance direction added at the fine "
                          "steps (CanonicalSampling.sample's coarse_anchor; default 0, plain alternating control); a "
                          "list (0,2): chosen with gamma (and --mix-fine-guidance) on validation")
+    ap.add_argument("--mix-val-music", default=None,
+                    help="a folder of real songs, none of them a test song, that choose gamma and the alternation "
+                         "setting in place of the synthetic validation songs (cropped as the real test songs)")
+    ap.add_argument("--mix-test-every", action="store_true",
+                    help="diagnostic: after testing the chosen setting, test every other one too, and report how "
+                         "validation's margins rank the cells against test's (the choice stays validation's)")
     ap.add_argument("--mix-coarse", default="text", choices=("text", "music"),  # music_benchmark.MIX_COARSE
                     help="the coarse signal of alternating control (the other one is the fine signal)")
     ap.add_argument("--beat-refine", action="store_true",
@@ -115,6 +148,7 @@ def main(argv=None) -> int:
     from dataclasses import replace
 
     from mofusion.errors import ConfigError
+    from mofusion.formats.audio import AudioError
     from mofusion.evaluation import music_benchmark as mb
     from mofusion.evaluation.loggers import benchmark_loggers, log_rows
     from mofusion.utils.io import atomic_write_text
@@ -135,6 +169,12 @@ def main(argv=None) -> int:
         anchors = _setting_list("--mix-coarse-anchor", args.mix_coarse_anchor, args.mix_ckpt,
                                 "pulls the fine steps of alternating control", "weights, e.g. 0,2")
     settings = [(w, a) for w in fines for a in anchors]  # validation runs each; test the chosen one
+    if args.mix_test_every and not args.mix_ckpt:
+        raise SystemExit("--mix-test-every tests the mixing's settings: give --mix-ckpt")
+    if args.mix_val_music and not args.mix_ckpt:
+        raise SystemExit("--mix-val-music chooses the mixing's setting: give --mix-ckpt")
+    if args.mix_val_music and not Path(args.mix_val_music).is_dir():
+        raise SystemExit(f"--mix-val-music {args.mix_val_music}: no such folder")
     if args.mix_music_ckpt and (not args.mix_ckpt or args.mix_coarse != "music"):
         raise SystemExit("--mix-music-ckpt reads the coarse music: it needs --mix-ckpt and --mix-coarse music")
     real_root = args.real_root
@@ -149,6 +189,14 @@ def main(argv=None) -> int:
         music_styles = tuple(v.strip() for v in args.synthetic_music.split(",") if v.strip())
         from mofusion.data.procedural import MUSIC_STYLES
 
+        val_real = None  # the real validation songs, read (and a bad file named) before any sampling
+        if args.mix_val_music:
+            mb.check_disjoint_songs(args.mix_val_music, real_root)
+            if not mb.audio_files(args.mix_val_music):
+                raise ValueError(f"--mix-val-music {args.mix_val_music}: no audio files "
+                                 f"({', '.join(mb.AUDIO_SUFFIXES)})")
+            val_real = mb.shared_songs(args.mix_val_music, args.seconds, mb.MusicBenchmarkOptions.real_start,
+                                       args.trim_db or None, group="validation")
         if not music_styles or set(music_styles) - set(MUSIC_STYLES):
             raise ValueError(f"--synthetic-music {args.synthetic_music!r}: valid styles are {list(MUSIC_STYLES)}")
         # the mixing checkpoints are loaded and matched before any scoring
@@ -165,7 +213,7 @@ def main(argv=None) -> int:
                 draws = mb.module_tempos(m)
                 mb.check_held_out_tempos(draws, mb.VAL_BPM, "mixing: validation")
                 mb.check_held_out_tempos(draws, mb.HELD_OUT_BPM, "mixing: held-out")
-    except (ValueError, ConfigError) as e:
+    except (ValueError, ConfigError, AudioError) as e:
         raise SystemExit(str(e)) from None
     refine = None
     if args.beat_refine:
@@ -211,8 +259,14 @@ def main(argv=None) -> int:
         contents, styles = recognizer.scored_contents, recognizer.scored_styles
         limit = args.mix_limit or len(contents)
         sampler = mix_sampler
-        val_songs = mb.synthetic_songs(mb.VAL_BPM, mb.VAL_OFFSETS, args.seconds, "validation", music_styles[0],
-                                       known_tempo=known_tempo)
+        if val_real is not None:  # real songs, cropped as the real test songs are
+            val_songs = val_real
+            where = f"Validation ({len(val_songs)} songs of {args.mix_val_music}"
+        else:
+            val_songs = mb.synthetic_songs(mb.VAL_BPM, mb.VAL_OFFSETS, args.seconds, "validation", music_styles[0],
+                                           known_tempo=known_tempo)
+            where = (f"Validation ({len(val_songs)} synthetic {music_styles[0]} songs at "
+                     f"{', '.join(f'{b:g}' for b in mb.VAL_BPM)} bpm")
         vals, singles = {}, {}  # the single-signal rows are sampled once, whatever the setting
         for w, a in settings:  # each setting of the fine steps on validation; test runs the chosen one
             sampler.fine_guidance, sampler.coarse_anchor = w, a
@@ -224,15 +278,36 @@ def main(argv=None) -> int:
         test_songs = mb.shared_songs(real_root, args.seconds, opts.real_start, opts.real_trim_db) if real_root else \
             mb.synthetic_songs(mb.HELD_OUT_BPM, mb.HELD_OUT_OFFSETS, args.seconds, "synthetic", music_styles[0],
                                known_tempo=known_tempo)
-        test = mb.mixing_rows(sampler, recognizer, mb.mixing_prompts(contents, styles, 0)[:limit], test_songs, gammas,
-                              seed=0, boots=args.boots, coarse=args.mix_coarse, refine=refine, best=args.best_of > 1)
+        test_singles: dict = {}
+
+        def test_rows():
+            return mb.mixing_rows(sampler, recognizer, mb.mixing_prompts(contents, styles, 0)[:limit], test_songs,
+                                  gammas, seed=0, boots=args.boots, coarse=args.mix_coarse, refine=refine,
+                                  best=args.best_of > 1, singles=test_singles)
+
+        test = test_rows()
+        tests = {(wf, anchor): test}
+        if args.mix_test_every:  # a diagnostic of validation, after the chosen setting's test, which it leaves alone
+            for w, a in settings:
+                if (w, a) not in tests:
+                    sampler.fine_guidance, sampler.coarse_anchor = w, a
+                    tests[w, a] = test_rows()
+            sampler.fine_guidance, sampler.coarse_anchor = wf, anchor
         test["chosen_gamma"] = gamma  # judge_mixing below adds "passes" (and, refined, "refined_text_only_passes")
         results["mixing"] = {"validation": val, "test": test, "guidance": args.mix_guidance,
-                             "prompt_ckpt": args.mix_ckpt, "music_expert": args.mix_music_ckpt}
+                             "prompt_ckpt": args.mix_ckpt, "music_expert": args.mix_music_ckpt,
+                             "validation_music": args.mix_val_music or f"synthetic {music_styles[0]}"}
         if len(fines) > 1 and len(anchors) == 1:
             results["mixing"]["validation_by_fine_guidance"] = {f"{w:g}": v for (w, _), v in vals.items()}
         if len(settings) > 1:
             results["mixing"]["validation_by_setting"] = {setting_tag(w, a): v for (w, a), v in vals.items()}
+        if args.mix_test_every:
+            results["mixing"]["test_by_setting"] = {setting_tag(w, a): v for (w, a), v in tests.items()}
+            agree = mb.margin_agreement(vals, tests, gammas)
+            for c in agree["cells"]:
+                c["setting"] = setting_tag(*c["setting"])
+            agree["test_best"]["setting"] = setting_tag(*agree["test_best"]["setting"])
+            results["mixing"]["agreement"] = agree
         fine = "music" if args.mix_coarse == "text" else "text"
         expert = f" (the music read by {args.mix_music_ckpt})" if args.mix_music_ckpt else ""
         retimed = f"; the music-only and gamma rows {test['post']} (text-only is not)" if test["post"] else ""
@@ -241,7 +316,6 @@ def main(argv=None) -> int:
         if len(anchors) > 1 or anchor != 0.0:
             scales += f"; the {args.mix_coarse} direction at the {fine} steps with weight {anchor:g}"
         parts += [f"## Alternating control: {args.mix_coarse} coarse, {fine} fine{expert}{retimed}{scales}", ""]
-        where = f"Validation ({len(val_songs)} synthetic songs at {', '.join(f'{b:g}' for b in mb.VAL_BPM)} bpm"
         for (w, a), v in vals.items():
             what = [*([] if len(fines) == 1 else [f"{w:g} at the {fine} steps"]),
                     *([] if len(anchors) == 1 else [f"anchor {a:g}"])]
@@ -250,6 +324,8 @@ def main(argv=None) -> int:
                   + ("" if len(anchors) == 1 else f" and anchor {anchor:g}"))
         parts += [f"{chosen} chosen on validation. Test:", "",
                   mb.mixing_markdown(test), "", *mb.judge_mixing(test, gamma), ""]
+        if args.mix_test_every:
+            parts += _agreement_markdown(vals, tests, gammas, agree, (wf, anchor), gamma)
     table = "\n".join(parts)
     print(table)
     out = Path(args.out)

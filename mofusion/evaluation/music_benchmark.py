@@ -130,27 +130,54 @@ def synthetic_songs(bpms: Sequence[float], offsets: Sequence[float], seconds: fl
     return out
 
 
-def shared_songs(root: str | Path, seconds: float, start: float = 10.0, trim_db: float | None = None) -> list[Song]:
+AUDIO_SUFFIXES = (".ogg", ".wav", ".flac", ".mp3")
+
+
+def audio_files(root: str | Path) -> list[Path]:
+    """The audio files directly in ``root`` (:data:`AUDIO_SUFFIXES`), sorted by name."""
+    return [p for p in sorted(Path(root).iterdir()) if p.suffix.lower() in AUDIO_SUFFIXES]
+
+
+def shared_songs(root: str | Path, seconds: float, start: float = 10.0, trim_db: float | None = None,
+                 group: str = "real") -> list[Song]:
     """The real songs of ``root`` (every audio file libsndfile reads), each cropped to ``seconds`` from
     ``start`` s (from 0 where the song is shorter). ``trim_db``: each crop's leading and trailing silence
     (quieter than ``trim_db`` dB below its loudest frame, :func:`mofusion.formats.audio.trim_silence`) is
     then cut, so no dance is scored over seconds without music (the shared solo trumpet is a 5.3 s loop
-    file whose last 2.3 s are silent)."""
+    file whose last 2.3 s are silent). ``group``: the songs' :attr:`Song.group` ("validation" for a folder
+    of real songs that chooses the mixing's setting, :func:`check_disjoint_songs`)."""
     from mofusion.formats.audio import read_audio, trim_silence
 
     out = []
-    for p in sorted(Path(root).iterdir()):
-        if p.suffix.lower() not in (".ogg", ".wav", ".flac", ".mp3"):
-            continue
+    for p in audio_files(root):
         y, sr = read_audio(p)
         a = int(start * sr) if y.size >= int((start + seconds) * sr) else 0
         y = y[a: a + int(round(seconds * sr))]
         if trim_db:
             y = trim_silence(y, sr, trim_db)[0]
-        out.append(Song(p.stem, "real", np.asarray(y, dtype=np.float32), sr))
+        out.append(Song(p.stem, group, np.asarray(y, dtype=np.float32), sr))
     if not out:
         raise FileNotFoundError(f"{root}: no audio files")
     return out
+
+
+def check_disjoint_songs(validation: str | Path, test: str | Path | None) -> None:
+    """A folder of validation songs must share no song with the test folder: ValueError naming the folders,
+    or the two files whose bytes are the same (a copy under another name counts)."""
+    import hashlib
+
+    if test is None:
+        return
+    if Path(validation).resolve() == Path(test).resolve():
+        raise ValueError(f"validation songs {validation}: the test songs' own folder; give songs never tested on")
+
+    def digests(root) -> dict[str, Path]:
+        return {hashlib.sha256(p.read_bytes()).hexdigest(): p for p in audio_files(root)}
+
+    tested = digests(test)
+    for h, p in digests(validation).items():
+        if h in tested:
+            raise ValueError(f"validation song {p} is the test song {tested[h]}: give songs never tested on")
 
 
 def _dance(bpm: float | None, offset: float | None, seconds: float, index: int, seed: int, fps: float) -> np.ndarray:
@@ -937,6 +964,29 @@ def choose_mixing(validations: dict, gammas: Sequence[float]):
     best = {w: choose_gamma(v["rows"], gammas) for w, v in validations.items()}
     w = max(best, key=lambda k: mixing_margin(validations[k]["rows"][f"gamma={best[k]:g}"]))
     return w, best[w]
+
+
+def margin_agreement(validations: dict, tests: dict, gammas: Sequence[float]) -> dict:
+    """How far validation's ranking of the alternation cells carries to test: for every (setting, gamma) cell
+    of :func:`mixing_rows` results on both (``validations`` and ``tests`` keyed alike by setting), the two
+    :func:`mixing_margin` values; their Spearman rank correlation over the cells (None under 3 cells or with a
+    constant side); the cell best on test and the chosen (validation-best, :func:`choose_mixing`) cell's rank
+    on test (1 = best)."""
+    from scipy.stats import spearmanr
+
+    cells = [(k, g) for k in tests for g in gammas]
+    val = [mixing_margin(validations[k]["rows"][f"gamma={g:g}"]) for k, g in cells]
+    test = [mixing_margin(tests[k]["rows"][f"gamma={g:g}"]) for k, g in cells]
+    rho = None
+    if len(cells) >= 3 and len(set(val)) > 1 and len(set(test)) > 1:
+        rho = float(spearmanr(val, test).statistic)
+    chosen = choose_mixing(validations, gammas)
+    order = sorted(range(len(cells)), key=lambda i: -test[i])
+    best = cells[order[0]]
+    return {"cells": [{"setting": k, "gamma": g, "validation_margin": v, "test_margin": t}
+                      for (k, g), v, t in zip(cells, val, test)],
+            "spearman": rho, "test_best": {"setting": best[0], "gamma": best[1], "test_margin": test[order[0]]},
+            "chosen_test_rank": (order.index(cells.index(chosen)) + 1) if chosen in cells else None}
 
 
 def mixing_markdown(res: dict) -> str:

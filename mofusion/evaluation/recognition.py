@@ -205,8 +205,7 @@ def train_classifier(train: Sequence[LabelledClip], skeleton: Skeleton, cfg: Cla
     scored_s = sorted({c.style for c in train if c.scored})
     key = classifier_key(train, cfg)
     path = Path(cache_dir or default_cache_dir()) / f"classifier-{key}.pt"
-    inputs = [classifier_inputs(c.joints, skeleton) for c in train]
-    in_dim = inputs[0].shape[-1]
+    in_dim = classifier_inputs(train[0].joints[:2], skeleton).shape[-1]  # the clips' inputs only if it trains
     model = MotionClassifier(in_dim, len(contents), len(styles), cfg)
     meta = {"key": key, "version": CLASSIFIER_VERSION, "config": asdict(cfg), "train_clips": len(train)}
     if path.exists():
@@ -217,6 +216,7 @@ def train_classifier(train: Sequence[LabelledClip], skeleton: Skeleton, cfg: Cla
             return Recognizer(model.eval(), skeleton, contents, styles, scored_c, scored_s, {**meta, "path": str(path)})
         except (RuntimeError, KeyError, OSError) as e:  # a stale or damaged cache entry: retrain over it
             log.warning("classifier cache %s unreadable (%s): training again", path, e)
+    inputs = [classifier_inputs(c.joints, skeleton) for c in train]
     torch.manual_seed(cfg.seed)
     rng = np.random.default_rng(cfg.seed)
     cat = torch.cat(inputs)

@@ -539,9 +539,17 @@ def test_the_mixing_command_chooses_the_fine_steps_scale_with_gamma_on_validatio
     with pytest.raises(SystemExit, match="give --mix-ckpt"):
         main(["--ckpt", ck, "--mix-fine-guidance", "5", "--out", str(out)])
     # the coarse anchor as a list: chosen with gamma on validation, the single-signal rows sampled once
-    assert main([*common, "--mix-coarse-anchor", "0,1"]) == 0
+    assert main([*common, "--mix-coarse-anchor", "0,1", "--mix-test-every"]) == 0
     mix = json.loads(out.with_suffix(".json").read_text())["mixing"]
     by = mix["validation_by_setting"]
+    # --mix-test-every: every setting tested after the chosen one, whose test it leaves as it is
+    tb = mix["test_by_setting"]
+    assert set(tb) == set(by) and mix["test"] in tb.values()
+    assert tb["fine_guidance=none, coarse_anchor=0"]["rows"]["music only"] == \
+        tb["fine_guidance=none, coarse_anchor=1"]["rows"]["music only"]
+    agree = mix["agreement"]
+    assert len(agree["cells"]) == 4 and 1 <= agree["chosen_test_rank"] <= 4
+    assert "Test at every setting" in out.read_text() and "Spearman rank correlation" in out.read_text()
     assert set(by) == {"fine_guidance=none, coarse_anchor=0", "fine_guidance=none, coarse_anchor=1"}
     a0, a1 = (by[f"fine_guidance=none, coarse_anchor={a}"] for a in (0, 1))
     assert a0["rows"]["music only"] == a1["rows"]["music only"] and a0["rows"]["text only"] == a1["rows"]["text only"]
@@ -554,3 +562,70 @@ def test_the_mixing_command_chooses_the_fine_steps_scale_with_gamma_on_validatio
         main([*common, "--mix-coarse-anchor", "1,1"])
     with pytest.raises(SystemExit, match="give --mix-ckpt"):
         main(["--ckpt", ck, "--mix-coarse-anchor", "1", "--out", str(out)])
+
+
+def test_the_mixing_command_chooses_on_a_folder_of_real_validation_songs(tmp_path, tiny_music_ckpt):
+    """``--mix-val-music DIR``: its songs, read as the real test songs are, make the validation rows in place of
+    the synthetic ones; a folder that is the test folder, or holds a test song under another name, is refused."""
+    import shutil
+
+    import soundfile
+
+    from benchmarks.music2dance import main
+    from tests.conftest import shared_path
+
+    shared_path("bandai-namco", "dataset-2")
+    val, test = tmp_path / "val", tmp_path / "test"
+    val.mkdir()
+    test.mkdir()
+    songs = mb.synthetic_songs((100.0, 130.0, 110.0, 125.0), (0.3,), 3.0, "t")
+    for s, d in zip(songs, ("val/b_song.wav", "val/a_song.flac", "test/c_song.wav", "test/d_song.ogg")):
+        soundfile.write(tmp_path / d, s.waveform, s.sr)
+    (val / "notes.txt").write_text("not audio")
+    ck, out = str(tiny_music_ckpt), tmp_path / "mix.md"
+    common = ["--ckpt", ck, "--mix-ckpt", ck, "--mix-coarse", "music", "--mix-only", "--real-root", str(test),
+              "--seconds", "3", "--steps", "2", "--gammas", "1,4", "--mix-limit", "2", "--classifier-steps", "3",
+              "--boots", "5", "--long-seconds", "0", "--out", str(out)]
+    assert main([*common, "--mix-val-music", str(val)]) == 0
+    mix = json.loads(out.with_suffix(".json").read_text())["mixing"]
+    assert mix["validation"]["songs"] == ["a_song", "b_song"] and mix["test"]["songs"] == ["c_song", "d_song"]
+    assert mix["validation_music"] == str(val) and mix["validation"]["pairs"] == 4
+    assert f"Validation (2 songs of {val}):" in out.read_text()
+    # the validation songs' features are those of the files, cropped as the test songs are
+    (a,) = [s for s in mb.shared_songs(val, 3.0, group="validation") if s.name == "a_song"]
+    assert a.group == "validation" and np.allclose(a.waveform, songs[1].waveform, atol=1e-4)
+    for bad, match in ((test, "the test songs' own folder"), (tmp_path / "none", "no such folder")):
+        with pytest.raises(SystemExit, match=match):
+            main([*common, "--mix-val-music", str(bad)])
+    shutil.copy(test / "c_song.wav", val / "renamed.wav")
+    with pytest.raises(SystemExit, match="renamed.wav is the test song .*c_song.wav"):
+        main([*common, "--mix-val-music", str(val)])
+    (val / "renamed.wav").write_bytes(b"RIFF not a wave file")
+    with pytest.raises(SystemExit, match="renamed.wav: cannot read audio"):
+        main([*common, "--mix-val-music", str(val)])
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    with pytest.raises(SystemExit, match="no audio files"):
+        main([*common, "--mix-val-music", str(empty)])
+    with pytest.raises(SystemExit, match="give --mix-ckpt"):
+        main(["--ckpt", ck, "--mix-val-music", str(val), "--out", str(out)])
+
+
+def test_validation_and_test_margins_are_ranked_against_each_other_by_hand():
+    """``margin_agreement``: each cell's two margins, Spearman's rho over the cells (by hand: ranks 1, 2, 3, 4
+    against 2, 1, 3, 4 give 1 - 6 * 2 / (4 * 15) = 0.8), the best test cell and the chosen cell's test rank."""
+    def rows(*cells):  # content share; both BAS shares equal
+        return {"rows": {f"gamma={g:g}": {"content_of_text_only": c, "bas_kinematic_of_music_only": 1.0,
+                                          "bas_music_of_music_only": 1.0} for g, c in cells}}
+
+    val = {"a": rows((1, 0.1), (2, 0.2)), "b": rows((1, 0.3), (2, 0.4))}
+    test = {"a": rows((1, 0.2), (2, 0.1)), "b": rows((1, 0.3), (2, 0.35))}
+    agree = mb.margin_agreement(val, test, (1.0, 2.0))
+    assert [c["validation_margin"] for c in agree["cells"]] == pytest.approx([x / 0.7 for x in (0.1, 0.2, 0.3, 0.4)])
+    assert agree["spearman"] == pytest.approx(0.8)
+    assert agree["test_best"] == {"setting": "b", "gamma": 2.0, "test_margin": pytest.approx(0.35 / 0.7)}
+    assert agree["chosen_test_rank"] == 1  # validation's pick, (b, 2), is test's best too
+    test["b"] = rows((1, 0.3), (2, 0.05))
+    agree = mb.margin_agreement(val, test, (1.0, 2.0))
+    assert agree["chosen_test_rank"] == 4 and agree["test_best"]["setting"] == "b" and agree["test_best"]["gamma"] == 1
+    assert mb.margin_agreement(val, {"a": val["a"]}, (1.0, 2.0))["spearman"] is None  # two cells: undefined

@@ -108,7 +108,7 @@ def test_the_bootstrap_resamples_prompts_so_takes_of_one_pair_move_together():
         R.summarize(good, good, truth_c, truth_s, boots=2, clusters=cl[:-1])
 
 
-def test_classifier_learns_is_cached_and_scores_only_the_scored_labels(tmp_path):
+def test_classifier_learns_is_cached_and_scores_only_the_scored_labels(tmp_path, monkeypatch):
     train = [R.LabelledClip(f"{k}{i}", _clip(k, seed=i), k, "s" + k, f"a person {k}s", k != "extra")
              for i in range(6) for k in ("walk", "bob")]
     train += [R.LabelledClip(f"x{i}", _clip("walk", seed=50 + i), "extra", "sx", "x", False) for i in range(3)]
@@ -119,7 +119,11 @@ def test_classifier_learns_is_cached_and_scores_only_the_scored_labels(tmp_path)
     f, c, s = rec(test)
     assert f.shape == (2, cfg.emb_dim) and list(c) == ["walk", "bob"]  # "extra" is never predicted
     assert len(list(tmp_path.glob("classifier-*.pt"))) == 1
+    calls, inputs = [], R.classifier_inputs
+    monkeypatch.setattr(R, "classifier_inputs", lambda j, *a, **k: calls.append(len(j)) or inputs(j, *a, **k))
     again = R.train_classifier(train, SK, cfg, cache_dir=tmp_path, progress=False)  # the cache: no training
+    assert calls == [2]  # a cached classifier reads no training clip's inputs (one 2-frame probe of the width)
+    monkeypatch.undo()
     assert np.allclose(again(test)[0], f)
     other = R.classifier_key(train[:-1], cfg)
     assert other != rec.meta["key"]  # other clips, another entry
