@@ -629,3 +629,38 @@ def test_validation_and_test_margins_are_ranked_against_each_other_by_hand():
     agree = mb.margin_agreement(val, test, (1.0, 2.0))
     assert agree["chosen_test_rank"] == 4 and agree["test_best"]["setting"] == "b" and agree["test_best"]["gamma"] == 1
     assert mb.margin_agreement(val, {"a": val["a"]}, (1.0, 2.0))["spearman"] is None  # two cells: undefined
+
+
+def test_the_agreement_command_ranks_one_runs_validation_against_another_runs_test(tmp_path, capsys):
+    """``benchmarks/mixing_agreement.py``: the cells of two runs' JSONs, ranked as ``margin_agreement`` ranks
+    them (rho 0.8 by hand, as above); runs of other settings or gammas, and a JSON without the section, are
+    refused by name."""
+    from benchmarks.mixing_agreement import main
+
+    def rows(*cells):
+        return {"rows": {"music only": {}, **{f"gamma={g:g}": {"content_of_text_only": c,
+                                                               "bas_kinematic_of_music_only": 1.0,
+                                                               "bas_music_of_music_only": 1.0} for g, c in cells}}}
+
+    def write(name, key, by):
+        (tmp_path / name).write_text(json.dumps({"mixing": {key: by}}))
+        return str(tmp_path / name)
+
+    val = write("val.json", "validation_by_setting", {"a": rows((1, 0.1), (2, 0.2)), "b": rows((1, 0.3), (2, 0.4))})
+    test = write("test.json", "test_by_setting", {"a": rows((1, 0.2), (2, 0.1)), "b": rows((1, 0.3), (2, 0.35))})
+    out = tmp_path / "agree.md"
+    assert main(["--validation", val, "--test", test, "--out", str(out)]) == 0
+    md = out.read_text()
+    assert "over 4 cells: +0.80" in md and "validation's choice, b, gamma 2, ranks 1 of 4" in md
+    assert "| **b** | 2 | 0.57 | 0.50 |" in md and md.strip() in capsys.readouterr().out
+    other = write("other.json", "test_by_setting", {"a": rows((1, 0.2), (2, 0.1))})
+    with pytest.raises(SystemExit, match="settings differ"):
+        main(["--validation", val, "--test", other])
+    other = write("other.json", "test_by_setting", {"a": rows((1, 0.2), (4, 0.1)), "b": rows((1, 0.3), (4, 0.35))})
+    with pytest.raises(SystemExit, match="gammas differ"):
+        main(["--validation", val, "--test", other])
+    with pytest.raises(SystemExit, match="val.json: no mixing.test_by_setting .*--mix-test-every"):
+        main(["--validation", val, "--test", val])
+    (tmp_path / "bad.json").write_text("{")
+    with pytest.raises(SystemExit, match="bad.json: not JSON"):
+        main(["--validation", str(tmp_path / "bad.json"), "--test", test])
