@@ -60,12 +60,7 @@ def main(argv=None) -> int:
     for c in agree["cells"]:
         b = "**" if (c["setting"], c["gamma"]) == chosen else ""
         lines.append(f"| {b}{c['setting']}{b} | {c['gamma']:g} | {c['validation_margin']:.2f} | {c['test_margin']:.2f} |")
-    rho, best = agree["spearman"], agree["test_best"]
-    lines += ["", f"Spearman rank correlation over {len(agree['cells'])} cells: "
-              + ("undefined" if rho is None else f"{rho:+.2f}")
-              + f". Best on test: {best['setting']}, gamma {best['gamma']:g} (margin {best['test_margin']:.2f}); "
-              f"validation's choice, {chosen[0]}, gamma {chosen[1]:g}, ranks {agree['chosen_test_rank']} of "
-              f"{len(agree['cells'])} on test."]
+    lines += ["", f"Validation's choice: {chosen[0]}, gamma {chosen[1]:g}. {mb.agreement_summary(agree)}"]
     table = "\n".join(lines)
     print(table)
     if args.out:

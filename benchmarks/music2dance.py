@@ -67,13 +67,7 @@ def _agreement_markdown(vals: dict, tests: dict, gammas, agree: dict, chosen, ga
                       f"{r['bas_music_of_music_only']:.0%}")
             lines.append(f"| {mark}{setting_tag(*k)}{mark} | {g:g} | {mb.mixing_margin(vals[k]['rows'][f'gamma={g:g}']):.2f} "
                          f"| {shares} | {mb.mixing_margin(r):.2f} | {'pass' if mb.mixing_passes(r) else '-'} |")
-    rho = agree["spearman"]
-    best = agree["test_best"]
-    lines += ["", f"Spearman rank correlation of the validation and test margins over {len(agree['cells'])} cells: "
-              + ("undefined" if rho is None else f"{rho:+.2f}") + f". Best on test: {best['setting']}, gamma "
-              f"{best['gamma']:g} (margin {best['test_margin']:.2f}); the chosen cell ranks "
-              f"{agree['chosen_test_rank']} of {len(agree['cells'])} on test.", ""]
-    return lines
+    return [*lines, "", mb.agreement_summary(agree), ""]
 
 
 def main(argv=None) -> int:

@@ -989,6 +989,15 @@ def margin_agreement(validations: dict, tests: dict, gammas: Sequence[float]) ->
             "chosen_test_rank": (order.index(cells.index(chosen)) + 1) if chosen in cells else None}
 
 
+def agreement_summary(agree: dict) -> str:
+    """One sentence on :func:`margin_agreement`'s result (its settings as printable names)."""
+    rho, best, n = agree["spearman"], agree["test_best"], len(agree["cells"])
+    return (f"Spearman rank correlation of the validation and test margins over {n} cells: "
+            + ("undefined" if rho is None else f"{rho:+.2f}") + f". Best on test: {best['setting']}, gamma "
+            f"{best['gamma']:g} (margin {best['test_margin']:.2f}); validation's choice ranks "
+            f"{agree['chosen_test_rank']} of {n} on test.")
+
+
 def mixing_markdown(res: dict) -> str:
     lines = [f"{res['pairs']} (prompt, song) pairs, one sample each; songs: {', '.join(res['songs'])}", "",
              "| row | content acc | of text-only | BAS kin | of music-only | BAS music | of music-only | "

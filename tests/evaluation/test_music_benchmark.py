@@ -651,7 +651,7 @@ def test_the_agreement_command_ranks_one_runs_validation_against_another_runs_te
     out = tmp_path / "agree.md"
     assert main(["--validation", val, "--test", test, "--out", str(out)]) == 0
     md = out.read_text()
-    assert "over 4 cells: +0.80" in md and "validation's choice, b, gamma 2, ranks 1 of 4" in md
+    assert "over 4 cells: +0.80" in md and "Validation's choice: b, gamma 2." in md and "ranks 1 of 4" in md
     assert "| **b** | 2 | 0.57 | 0.50 |" in md and md.strip() in capsys.readouterr().out
     other = write("other.json", "test_by_setting", {"a": rows((1, 0.2), (2, 0.1))})
     with pytest.raises(SystemExit, match="settings differ"):
