@@ -10,7 +10,7 @@ mofusion/evaluation/music_benchmark.py and benchmarks/README.md (music-to-dance)
 
 Usage: python benchmarks/music2dance.py --ckpt PATH [--k 4] [--guidance 1,2.5] [--steps 20]
        [--real-root ../shared/data/music] [--long-seconds 30 --window-seconds 8 --overlap-seconds 2]
-       [--dance-window-seconds 5 --dance-overlap-seconds 2] [--synthetic-music clicks,band] [--beat-refine] [--best-of 8] [--estimated-tempo] [--mix-ckpt PATH [--mix-only] --gammas 0.5,1,2,4 --mix-guidance 2.5 [--mix-fine-guidance 2.5,5,8] [--mix-coarse-anchor 0,2] [--mix-val-music DIR] [--mix-test-every] --mix-coarse text|music] [--loggers csv]
+       [--dance-window-seconds 5 --dance-overlap-seconds 2] [--synthetic-music clicks,band] [--beat-refine] [--best-of 8] [--estimated-tempo] [--mix-ckpt PATH [--mix-only] --gammas 0.5,1,2,4 --mix-guidance 2.5 [--mix-fine-guidance 2.5,5,8] [--mix-coarse-anchor 0,2] [--mix-val-music DIR] [--mix-test-every] [--mix-test-seed 0] --mix-coarse text|music] [--loggers csv]
        [--out outputs/music2dance.md]
 """
 
@@ -135,6 +135,9 @@ def main(argv=None) -> int:
                          "unknown tempo, not at their known tempo")
     ap.add_argument("--classifier-steps", type=int, default=None, help="evaluator training steps (tests)")
     ap.add_argument("--mix-limit", type=int, default=None, help="at most this many prompts per set (tests)")
+    ap.add_argument("--mix-test-seed", type=int, default=0,
+                    help="the seed of the mixing's test dances (validation's stay at 1): other seeds show how much "
+                         "a test row moves with the sampling noise alone")
     ap.add_argument("--loggers", default="csv", help="comma list of csv, tensorboard, wandb (offline), none")
     ap.add_argument("--log-dir", default="outputs/benchmarks")
     ap.add_argument("--out", default="outputs/music2dance.md")
@@ -276,8 +279,8 @@ def main(argv=None) -> int:
 
         def test_rows():
             return mb.mixing_rows(sampler, recognizer, mb.mixing_prompts(contents, styles, 0)[:limit], test_songs,
-                                  gammas, seed=0, boots=args.boots, coarse=args.mix_coarse, refine=refine,
-                                  best=args.best_of > 1, singles=test_singles)
+                                  gammas, seed=args.mix_test_seed, boots=args.boots, coarse=args.mix_coarse,
+                                  refine=refine, best=args.best_of > 1, singles=test_singles)
 
         test = test_rows()
         tests = {(wf, anchor): test}
@@ -290,7 +293,8 @@ def main(argv=None) -> int:
         test["chosen_gamma"] = gamma  # judge_mixing below adds "passes" (and, refined, "refined_text_only_passes")
         results["mixing"] = {"validation": val, "test": test, "guidance": args.mix_guidance,
                              "prompt_ckpt": args.mix_ckpt, "music_expert": args.mix_music_ckpt,
-                             "validation_music": args.mix_val_music or f"synthetic {music_styles[0]}"}
+                             "validation_music": args.mix_val_music or f"synthetic {music_styles[0]}",
+                             "test_seed": args.mix_test_seed}
         if len(fines) > 1 and len(anchors) == 1:
             results["mixing"]["validation_by_fine_guidance"] = {f"{w:g}": v for (w, _), v in vals.items()}
         if len(settings) > 1:
@@ -316,7 +320,8 @@ def main(argv=None) -> int:
             parts += [f"{where}{''.join('; ' + x for x in what)}):", "", mb.mixing_markdown(v), ""]
         chosen = (f"gamma = {gamma:g}" + ("" if len(fines) == 1 else f" and {wf:g} at the {fine} steps")
                   + ("" if len(anchors) == 1 else f" and anchor {anchor:g}"))
-        parts += [f"{chosen} chosen on validation. Test:", "",
+        seeded = "" if args.mix_test_seed == 0 else f" (sampling seed {args.mix_test_seed})"
+        parts += [f"{chosen} chosen on validation. Test{seeded}:", "",
                   mb.mixing_markdown(test), "", *mb.judge_mixing(test, gamma), ""]
         if args.mix_test_every:
             parts += _agreement_markdown(vals, tests, gammas, agree, (wf, anchor), gamma)

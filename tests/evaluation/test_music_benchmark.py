@@ -590,7 +590,13 @@ def test_the_mixing_command_chooses_on_a_folder_of_real_validation_songs(tmp_pat
     mix = json.loads(out.with_suffix(".json").read_text())["mixing"]
     assert mix["validation"]["songs"] == ["a_song", "b_song"] and mix["test"]["songs"] == ["c_song", "d_song"]
     assert mix["validation_music"] == str(val) and mix["validation"]["pairs"] == 4
-    assert f"Validation (2 songs of {val}):" in out.read_text()
+    assert f"Validation (2 songs of {val}):" in out.read_text() and mix["test_seed"] == 0
+    # another test seed: validation (and so the choice) as before, the test dances others
+    assert main([*common, "--mix-val-music", str(val), "--mix-test-seed", "5"]) == 0
+    seeded = json.loads(out.with_suffix(".json").read_text())["mixing"]
+    assert seeded["validation"] == mix["validation"] and seeded["test_seed"] == 5
+    assert seeded["test"]["rows"]["music only"]["bas_kinematic"] != mix["test"]["rows"]["music only"]["bas_kinematic"]
+    assert "Test (sampling seed 5):" in out.read_text()
     # the validation songs' features are those of the files, cropped as the test songs are
     (a,) = [s for s in mb.shared_songs(val, 3.0, group="validation") if s.name == "a_song"]
     assert a.group == "validation" and np.allclose(a.waveform, songs[1].waveform, atol=1e-4)
