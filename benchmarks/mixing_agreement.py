@@ -56,11 +56,11 @@ def main(argv=None) -> int:
     agree = mb.margin_agreement(vals, tests, gs)
     lines = [f"Validation: {args.validation}; test: {args.test}", "",
              "| setting | gamma | validation margin | test margin |", "| --- | --- | --- | --- |"]
-    chosen = mb.choose_mixing(vals, gs)
+    chosen = agree["chosen"]
     for c in agree["cells"]:
-        b = "**" if (c["setting"], c["gamma"]) == chosen else ""
+        b = "**" if (c["setting"], c["gamma"]) == (chosen["setting"], chosen["gamma"]) else ""
         lines.append(f"| {b}{c['setting']}{b} | {c['gamma']:g} | {c['validation_margin']:.2f} | {c['test_margin']:.2f} |")
-    lines += ["", f"Validation's choice: {chosen[0]}, gamma {chosen[1]:g}. {mb.agreement_summary(agree)}"]
+    lines += ["", mb.agreement_summary(agree)]
     table = "\n".join(lines)
     print(table)
     if args.out:

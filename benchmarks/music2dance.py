@@ -49,9 +49,10 @@ def setting_tag(fine_guidance, anchor: float) -> str:
     return f"fine_guidance={w}, coarse_anchor={anchor:g}"
 
 
-def _agreement_markdown(vals: dict, tests: dict, gammas, agree: dict, chosen, gamma) -> list[str]:
-    """``--mix-test-every``'s table: each (setting, gamma) cell's validation margin beside its test shares and
-    margin, and how the two rank the cells."""
+def _agreement_markdown(tests: dict, agree: dict) -> list[str]:
+    """``--mix-test-every``'s table: each cell of ``agree`` (:func:`music_benchmark.margin_agreement` over the
+    ``tests`` keyed by :func:`setting_tag`) with its validation margin beside its test shares and margin, and how
+    the two rank the cells."""
     from mofusion.evaluation import music_benchmark as mb
 
     lines = ["Test at every setting (a diagnostic of validation: the choice above is validation's alone). Shares: "
@@ -59,14 +60,14 @@ def _agreement_markdown(vals: dict, tests: dict, gammas, agree: dict, chosen, ga
              "`mixing_passes` hold:", "",
              "| setting | gamma | validation margin | test shares | test margin | bars |",
              "| --- | --- | --- | --- | --- | --- |"]
-    for k, t in tests.items():
-        for g in gammas:
-            r = t["rows"][f"gamma={g:g}"]
-            mark = "**" if (k, g) == (chosen, gamma) else ""
-            shares = (f"{r['content_of_text_only']:.0%} / {r['bas_kinematic_of_music_only']:.0%} / "
-                      f"{r['bas_music_of_music_only']:.0%}")
-            lines.append(f"| {mark}{setting_tag(*k)}{mark} | {g:g} | {mb.mixing_margin(vals[k]['rows'][f'gamma={g:g}']):.2f} "
-                         f"| {shares} | {mb.mixing_margin(r):.2f} | {'pass' if mb.mixing_passes(r) else '-'} |")
+    chosen = agree["chosen"]
+    for c in agree["cells"]:
+        r = tests[c["setting"]]["rows"][f"gamma={c['gamma']:g}"]
+        mark = "**" if (c["setting"], c["gamma"]) == (chosen["setting"], chosen["gamma"]) else ""
+        shares = (f"{r['content_of_text_only']:.0%} / {r['bas_kinematic_of_music_only']:.0%} / "
+                  f"{r['bas_music_of_music_only']:.0%}")
+        lines.append(f"| {mark}{c['setting']}{mark} | {c['gamma']:g} | {c['validation_margin']:.2f} | {shares} | "
+                     f"{c['test_margin']:.2f} | {'pass' if mb.mixing_passes(r) else '-'} |")
     return [*lines, "", mb.agreement_summary(agree), ""]
 
 
@@ -300,11 +301,9 @@ def main(argv=None) -> int:
         if len(settings) > 1:
             results["mixing"]["validation_by_setting"] = {setting_tag(w, a): v for (w, a), v in vals.items()}
         if args.mix_test_every:
-            results["mixing"]["test_by_setting"] = {setting_tag(w, a): v for (w, a), v in tests.items()}
-            agree = mb.margin_agreement(vals, tests, gammas)
-            for c in agree["cells"]:
-                c["setting"] = setting_tag(*c["setting"])
-            agree["test_best"]["setting"] = setting_tag(*agree["test_best"]["setting"])
+            tagged = {setting_tag(w, a): v for (w, a), v in tests.items()}
+            results["mixing"]["test_by_setting"] = tagged
+            agree = mb.margin_agreement({setting_tag(w, a): v for (w, a), v in vals.items()}, tagged, gammas)
             results["mixing"]["agreement"] = agree
         fine = "music" if args.mix_coarse == "text" else "text"
         expert = f" (the music read by {args.mix_music_ckpt})" if args.mix_music_ckpt else ""
@@ -324,7 +323,7 @@ def main(argv=None) -> int:
         parts += [f"{chosen} chosen on validation. Test{seeded}:", "",
                   mb.mixing_markdown(test), "", *mb.judge_mixing(test, gamma), ""]
         if args.mix_test_every:
-            parts += _agreement_markdown(vals, tests, gammas, agree, (wf, anchor), gamma)
+            parts += _agreement_markdown(tagged, agree)
     table = "\n".join(parts)
     print(table)
     out = Path(args.out)

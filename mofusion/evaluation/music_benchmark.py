@@ -970,8 +970,8 @@ def margin_agreement(validations: dict, tests: dict, gammas: Sequence[float]) ->
     """How far validation's ranking of the alternation cells carries to test: for every (setting, gamma) cell
     of :func:`mixing_rows` results on both (``validations`` and ``tests`` keyed alike by setting), the two
     :func:`mixing_margin` values; their Spearman rank correlation over the cells (None under 3 cells or with a
-    constant side); the cell best on test and the chosen (validation-best, :func:`choose_mixing`) cell's rank
-    on test (1 = best)."""
+    constant side); the cell best on test; the chosen (validation-best, :func:`choose_mixing`) cell and its
+    rank on test (1 = best)."""
     from scipy.stats import spearmanr
 
     cells = [(k, g) for k in tests for g in gammas]
@@ -986,16 +986,17 @@ def margin_agreement(validations: dict, tests: dict, gammas: Sequence[float]) ->
     return {"cells": [{"setting": k, "gamma": g, "validation_margin": v, "test_margin": t}
                       for (k, g), v, t in zip(cells, val, test)],
             "spearman": rho, "test_best": {"setting": best[0], "gamma": best[1], "test_margin": test[order[0]]},
+            "chosen": {"setting": chosen[0], "gamma": chosen[1]},
             "chosen_test_rank": (order.index(cells.index(chosen)) + 1) if chosen in cells else None}
 
 
 def agreement_summary(agree: dict) -> str:
     """One sentence on :func:`margin_agreement`'s result (its settings as printable names)."""
-    rho, best, n = agree["spearman"], agree["test_best"], len(agree["cells"])
+    rho, best, chosen, n = agree["spearman"], agree["test_best"], agree["chosen"], len(agree["cells"])
     return (f"Spearman rank correlation of the validation and test margins over {n} cells: "
             + ("undefined" if rho is None else f"{rho:+.2f}") + f". Best on test: {best['setting']}, gamma "
-            f"{best['gamma']:g} (margin {best['test_margin']:.2f}); validation's choice ranks "
-            f"{agree['chosen_test_rank']} of {n} on test.")
+            f"{best['gamma']:g} (margin {best['test_margin']:.2f}); validation's choice, {chosen['setting']}, gamma "
+            f"{chosen['gamma']:g}, ranks {agree['chosen_test_rank']} of {n} on test.")
 
 
 def mixing_markdown(res: dict) -> str:

@@ -630,6 +630,7 @@ def test_validation_and_test_margins_are_ranked_against_each_other_by_hand():
     assert [c["validation_margin"] for c in agree["cells"]] == pytest.approx([x / 0.7 for x in (0.1, 0.2, 0.3, 0.4)])
     assert agree["spearman"] == pytest.approx(0.8)
     assert agree["test_best"] == {"setting": "b", "gamma": 2.0, "test_margin": pytest.approx(0.35 / 0.7)}
+    assert agree["chosen"] == {"setting": "b", "gamma": 2.0}
     assert agree["chosen_test_rank"] == 1  # validation's pick, (b, 2), is test's best too
     test["b"] = rows((1, 0.3), (2, 0.05))
     agree = mb.margin_agreement(val, test, (1.0, 2.0))
@@ -657,7 +658,7 @@ def test_the_agreement_command_ranks_one_runs_validation_against_another_runs_te
     out = tmp_path / "agree.md"
     assert main(["--validation", val, "--test", test, "--out", str(out)]) == 0
     md = out.read_text()
-    assert "over 4 cells: +0.80" in md and "Validation's choice: b, gamma 2." in md and "ranks 1 of 4" in md
+    assert "over 4 cells: +0.80" in md and "validation's choice, b, gamma 2, ranks 1 of 4" in md
     assert "| **b** | 2 | 0.57 | 0.50 |" in md and md.strip() in capsys.readouterr().out
     other = write("other.json", "test_by_setting", {"a": rows((1, 0.2), (2, 0.1))})
     with pytest.raises(SystemExit, match="settings differ"):
