@@ -319,9 +319,18 @@ def main(argv=None) -> int:
             parts += [f"{where}{''.join('; ' + x for x in what)}):", "", mb.mixing_markdown(v), ""]
         chosen = (f"gamma = {gamma:g}" + ("" if len(fines) == 1 else f" and {wf:g} at the {fine} steps")
                   + ("" if len(anchors) == 1 else f" and anchor {anchor:g}"))
+        def dd(res: dict, v: str, control: str) -> str:
+            d = res["rows"][f"gamma={gamma:g}"][f"matched_minus_{control}_{v}"]
+            return f"{d['diff']:+.3f} [{d['ci'][0]:+.3f}, {d['ci'][1]:+.3f}]"
+
         seeded = "" if args.mix_test_seed == 0 else f" (sampling seed {args.mix_test_seed})"
         parts += [f"{chosen} chosen on validation. Test{seeded}:", "",
-                  mb.mixing_markdown(test), "", *mb.judge_mixing(test, gamma), ""]
+                  mb.mixing_markdown(test), "", *mb.judge_mixing(test, gamma), "",
+                  f"Test per song. Two diagnostics beside the shuffled control, at gamma = {gamma:g}: matched minus "
+                  f"every other song, kinematic {dd(test, 'kinematic', 'others')}, music {dd(test, 'music', 'others')}; "
+                  f"matched minus the own song at a random phase, kinematic {dd(test, 'kinematic', 'chance')}, music "
+                  f"{dd(test, 'music', 'chance')}:", "",
+                  mb.by_song_markdown(test["rows"], ["text only", "music only", f"gamma={gamma:g}"]), ""]
         if args.mix_test_every:
             parts += _agreement_markdown(tagged, agree)
     table = "\n".join(parts)

@@ -25,7 +25,9 @@ tempo and offset (its other parameters drawn per sample); real songs have none.
 
 **Rows.** ground truth (synthetic songs), the model unconditioned (w = 0: the music is ignored), the model
 with shuffled music (each dance scored against another song's beats: a cyclic shift within the song
-group), and the model. Metrics: both Beat Alignment Score variants and PFC per sample; FID_k, FID_g,
+group that pairs no song with one of its own tempo, :func:`shuffle_partners`, over the span the dance and that song both cover, :func:`bas_on`), and the model. Beside the shuffled
+row, a diagnostic: the model's dances on their own songs at a random phase (:func:`phase_chance`), a chance
+level with no other song's tempo or length in it. Metrics: both Beat Alignment Score variants and PFC per sample; FID_k, FID_g,
 Div_k, Div_g over the row's set, against a reference set of the built-in corpus's synthetic dances at
 training draws (the only dance reference this repository has; the ``aistpp`` source gives AIST++'s to
 users with the release). Intervals: 95% percentile bootstrap over songs (clusters: a song's samples
@@ -478,19 +480,60 @@ def beats_within(beats, x: np.ndarray) -> np.ndarray:
     return b[b <= (x.shape[0] - 1) / FPS + 1e-9]
 
 
+def bas_on(x: np.ndarray, beats, end_s: float | None = None, sigma: float = 0.1,
+           kb: np.ndarray | None = None) -> dict[str, float]:
+    """Both Beat Alignment Score variants of a dance ``x`` (M frames at 30 fps) on a song's beat times (s), over
+    the span both cover: the song's beats up to the dance's end, and the dance's kinematic beats (``kb``, s;
+    computed when None) up to the song's end ``end_s`` (s; None: the song lasts at least as long as the dance).
+    A dance scored on a shorter song (shuffled music) is so not scored on its motion after that song ends,
+    where no beat is left to meet: there the kinematic variant would score the songs' lengths, not the
+    alignment. A dance on its own song covers the same span, and nothing is cut."""
+    if kb is None:
+        kb = kinematic_beats(x, FPS)
+    if end_s is not None:
+        kb = kb[kb <= end_s + 1e-9]
+    b = beats_within(beats, x)
+    return {v: beat_alignment(kb, b, sigma, v) for v in ("kinematic", "music")}
+
+
+def phase_chance(x: np.ndarray, beats, end_s: float | None = None, sigma: float = 0.1,
+                 kb: np.ndarray | None = None, shifts: int = 50) -> dict[str, float]:
+    """:func:`bas_on` of a dance on a song's beats, averaged over ``shifts`` circular shifts of the dance's
+    kinematic beats by (k + 1/2) / ``shifts`` of the scored span, k = 0 .. shifts - 1. It is the score the dance's
+    own beat train gets on those beats at a uniformly random phase: the chance level for its beat density and
+    the song's tempo. A dance minus this on its own song is its alignment above chance, with no other song's
+    tempo or length in it (as scoring on another song's beats has)."""
+    if kb is None:
+        kb = kinematic_beats(x, FPS)
+    span = (x.shape[0] - 1) / FPS if end_s is None else min((x.shape[0] - 1) / FPS, end_s)
+    kb = kb[kb <= span + 1e-9]
+    b = beats_within(beats, x)
+    b = b[b <= span + 1e-9]
+    out = {"kinematic": 0.0, "music": 0.0}
+    if span <= 0:
+        return out
+    for k in range(shifts):
+        moved = np.sort((kb + (k + 0.5) / shifts * span) % span)
+        for v in out:
+            out[v] += beat_alignment(moved, b, sigma, v) / shifts
+    return out
+
+
 def score_dances(samples: list[list[np.ndarray]], beats: Sequence[np.ndarray],
-                 beats_of: Sequence[int] | None = None, sigma: float = 0.1) -> DanceScores:
-    """Score song i's samples against the beats of song ``beats_of[i]`` (default: its own), the music beats
-    taken within each dance's span (a dance shorter than the other song is not scored on beats after its
-    end)."""
+                 beats_of: Sequence[int] | None = None, sigma: float = 0.1,
+                 ends: Sequence[float] | None = None, phase: bool = False) -> DanceScores:
+    """Score song i's samples against the beats of song ``beats_of[i]`` (default: its own), over the span the
+    dance and that song both cover (:func:`bas_on`; ``ends``: each song's length in s, None: no dance outlasts
+    the song it is scored on). ``phase``: each dance at a random phase instead, :func:`phase_chance`."""
     song, bk, bm, pfc, pos = [], [], [], [], []
+    score = phase_chance if phase else bas_on
     for i, group in enumerate(samples):
+        j = i if beats_of is None else beats_of[i]
         for x in group:
-            mb = beats_within(beats[i if beats_of is None else beats_of[i]], x)
-            kb = kinematic_beats(x, FPS)
+            s = score(x, beats[j], None if ends is None else ends[j], sigma)
             song.append(i)
-            bk.append(beat_alignment(kb, mb, sigma, "kinematic"))
-            bm.append(beat_alignment(kb, mb, sigma, "music"))
+            bk.append(s["kinematic"])
+            bm.append(s["music"])
             pfc.append(physical_foot_contact(x, FPS, FEET))
             pos.append(x)
     return DanceScores(np.array(song), np.array(bk), np.array(bm), np.array(pfc), pos)
@@ -517,11 +560,28 @@ def tracker_scores(songs: Sequence[Song], fps: float, sigma: float = 0.1) -> dic
     return out
 
 
-def shuffled(n: int) -> list[int]:
-    """A derangement of n songs (each scored against the next one's beats), n >= 2."""
+def shuffled(n: int, shift: int = 1) -> list[int]:
+    """A derangement of n songs: each scored against the beats of the song ``shift`` places after it (cyclic),
+    n >= 2."""
     if n < 2:
         raise ValueError("shuffled music needs at least 2 songs")
-    return [(i + 1) % n for i in range(n)]
+    if shift % n == 0:
+        raise ValueError(f"shift {shift} maps each of {n} songs onto itself")
+    return [(i + shift) % n for i in range(n)]
+
+
+def shuffle_partners(songs: Sequence[Song]) -> list[int]:
+    """The shuffled-music derangement of ``songs``: each song's partner is the song the smallest cyclic shift
+    after it such that no song is paired with one of its own tempo. Songs of one tempo at other offsets can
+    share the beat grid up to whole beats (the held-out songs at 0.05 and 0.8 s: 0.75 s is one beat at 80 bpm,
+    two at 160, and within 0.05 s of whole beats at 75 and 150), which would make the control a second matched
+    score. Real songs have no known tempo: the next song."""
+    n = len(songs)
+    bpm = [s.bpm for s in songs]
+    for shift in range(1, n):
+        if all(bpm[i] is None or bpm[i] != bpm[(i + shift) % n] for i in range(n)):
+            return shuffled(n, shift)
+    return shuffled(n)  # every song at one tempo: no shift avoids it
 
 
 METRICS = ("bas_kinematic", "bas_music", "pfc")
@@ -658,7 +718,10 @@ def music_benchmark(ckpt, opts: MusicBenchmarkOptions, log: Callable[[str], None
                     moved[f"{name}{tag}"] = 100 * float(np.mean(disp))
                 rows[f"{name}{tag}"] = score_dances(d, beats)
                 if shuffle:
-                    rows[f"{name}{tag}, shuffled music"] = score_dances(d, beats, shuffled(len(songs)))
+                    rows[f"{name}{tag}, shuffled music"] = score_dances(d, beats, shuffle_partners(songs),
+                                                                        ends=[sg.seconds for sg in songs])
+                    # a diagnostic beside it with no other song's tempo or length: the own song, random phase
+                    rows[f"{name}{tag}, random phase"] = score_dances(d, beats, phase=True)
 
         sampled("unconditioned (w=0)", use_music=False)
         for w in opts.guidance:
@@ -671,6 +734,8 @@ def music_benchmark(ckpt, opts: MusicBenchmarkOptions, log: Callable[[str], None
                 for key in ("bas_kinematic", "bas_music"):
                     diffs[f"w={w:g}{tag} minus shuffled, {key}"] = paired_song_difference(
                         m, rows[f"model w={w:g}{tag}, shuffled music"], key, opts.boots, opts.seed)
+                    diffs[f"w={w:g}{tag} minus random phase, {key}"] = paired_song_difference(
+                        m, rows[f"model w={w:g}{tag}, random phase"], key, opts.boots, opts.seed)
                     diffs[f"w={w:g}{tag} minus unconditioned{tag}, {key}"] = paired_song_difference(
                         m, rows[f"unconditioned (w=0){tag}"], key, opts.boots, opts.seed)
                     if tag:  # model and post-process together, against the unconditioned model as sampled
@@ -761,16 +826,32 @@ def markdown(results: dict) -> str:
 
 
 def flat_metrics(results: dict) -> dict[str, float]:
-    """``{group/row/metric: value}`` for the loggers."""
+    """``{group/row/metric: value}`` for the loggers: each song group's rows, its paired differences
+    (``group/diffs/name/diff`` and ``.../ci_low``, ``.../ci_high``) and beat tracker, and the mixing's
+    validation and test rows (``mixing/test/row/metric``, differences likewise)."""
     out = {}
-    for gname in song_groups(results):
-        for row, r in results[gname]["rows"].items():
+
+    def rows(prefix: str, rs: dict) -> None:
+        for row, r in rs.items():
             for k, v in r.items():
                 if isinstance(v, float):
-                    out[f"{gname}/{row}/{k}"] = v
+                    out[f"{prefix}/{row}/{k}"] = v
+                elif isinstance(v, dict) and set(v) == {"diff", "ci"}:
+                    diff(f"{prefix}/{row}/{k}", v)
+
+    def diff(name: str, d: dict) -> None:
+        out[f"{name}/diff"], out[f"{name}/ci_low"], out[f"{name}/ci_high"] = d["diff"], *d["ci"]
+
+    for gname in song_groups(results):
+        rows(gname, results[gname]["rows"])
+        for name, d in results[gname].get("diffs", {}).items():
+            diff(f"{gname}/diffs/{name}", d)
         for k, v in results[gname].get("tracker", {}).items():
             if isinstance(v, float):
                 out[f"{gname}/beat tracker/{k}"] = v
+    for split in ("validation", "test"):
+        if split in results.get("mixing", {}):
+            rows(f"mixing/{split}", results["mixing"][split]["rows"])
     return out
 
 
@@ -786,32 +867,76 @@ def mixing_prompts(contents: Sequence[str], styles: Sequence[str], shift: int = 
 
 @dataclass
 class MixScores:
-    """Per (prompt, song) pair: prompt and song indices, the recognised content, both BAS variants against
-    its own song and against the next song's (shuffled)."""
+    """Per (prompt, song) pair: prompt and song indices, the recognised content, and both BAS variants of each
+    pair's dance against every song's beats (``against[v][i, j]``: pair i's dance scored on song j's beats,
+    :func:`bas_on`). The pair's own song's column is its matched score, its song's partner's
+    (:func:`shuffle_partners`) its shuffled one."""
 
     prompt: np.ndarray
     song: np.ndarray
     content_ok: np.ndarray
-    bas: dict[str, np.ndarray]
-    bas_shuffled: dict[str, np.ndarray]
+    against: dict[str, np.ndarray]
+    #: per variant, each pair's dance on its own song at a random phase (:func:`phase_chance`): (pairs,)
+    chance: dict[str, np.ndarray]
+    #: each song's shuffled partner (:func:`shuffle_partners`): (songs,)
+    partner: np.ndarray
+
+    @property
+    def bas(self) -> dict[str, np.ndarray]:
+        """Each pair's dance scored against its own song, per variant: (pairs,)."""
+        return {v: a[np.arange(len(a)), self.song] for v, a in self.against.items()}
+
+    @property
+    def bas_shuffled(self) -> dict[str, np.ndarray]:
+        """Each pair's dance scored against its song's partner's beats (the benchmark's shuffled music): (pairs,)."""
+        return {v: a[np.arange(len(a)), self.partner[self.song]] for v, a in self.against.items()}
+
+    @property
+    def bas_others(self) -> dict[str, np.ndarray]:
+        """Each pair's dance scored against every other song's beats, averaged: (pairs,). Its expectation is the
+        shuffled score's over a random other song, without the draw of one song."""
+        out = {}
+        for v, a in self.against.items():
+            own = a[np.arange(len(a)), self.song]
+            out[v] = (a.sum(1) - own) / (a.shape[1] - 1)
+        return out
 
 
 def _score_mix(samples: list[np.ndarray], pairs: list[tuple[int, int]], prompts, songs, recognizer,
                max_seconds: float) -> MixScores:
+    if len(songs) < 2:
+        raise ValueError("the mixing rows score against shuffled music: they need at least 2 songs")
     beats = [s.beats() for s in songs]
     n30 = int(np.floor(max_seconds * FPS + 1e-9)) + 1
     _, content, _ = recognizer([x[:n30] for x in samples])
     ok = np.array([content[i] == prompts[p][1] for i, (p, _) in enumerate(pairs)])
-    bas = {v: [] for v in ("kinematic", "music")}
-    shuf = {v: [] for v in ("kinematic", "music")}
-    nxt = shuffled(len(songs))
-    for x, (_, j) in zip(samples, pairs):
+    against = {v: np.zeros((len(pairs), len(songs))) for v in ("kinematic", "music")}
+    chance = {v: np.zeros(len(pairs)) for v in against}
+    for i, (x, (_, own)) in enumerate(zip(samples, pairs)):
         kb = kinematic_beats(x, FPS)
-        for v in bas:
-            bas[v].append(beat_alignment(kb, beats_within(beats[j], x), 0.1, v))
-            shuf[v].append(beat_alignment(kb, beats_within(beats[nxt[j]], x), 0.1, v))
-    return MixScores(np.array([p for p, _ in pairs]), np.array([j for _, j in pairs]), ok,
-                     {v: np.array(a) for v, a in bas.items()}, {v: np.array(a) for v, a in shuf.items()})
+        for j, (b, sg) in enumerate(zip(beats, songs)):
+            for v, score in bas_on(x, b, sg.seconds, 0.1, kb).items():
+                against[v][i, j] = score
+        for v, score in phase_chance(x, beats[own], songs[own].seconds, 0.1, kb).items():
+            chance[v][i] = score
+    return MixScores(np.array([p for p, _ in pairs]), np.array([j for _, j in pairs]), ok, against, chance,
+                     np.array(shuffle_partners(songs)))
+
+
+def by_song(s: MixScores, names: Sequence[str]) -> dict:
+    """One :func:`mixing_rows` row's scores per song (a diagnostic of the song-clustered intervals): pairs and
+    content accuracy per song; per BAS variant the matched, shuffled and other-songs means per song, and the
+    (dance's song x beats' song) matrix of mean scores. Lists follow ``names``."""
+    out: dict = {"songs": list(names), "shuffled_against": [names[k] for k in s.partner],
+                 "pairs": [int((s.song == j).sum()) for j in range(len(names))],
+                 "content_acc": [float(s.content_ok[s.song == j].mean()) for j in range(len(names))]}
+    for v, a in s.against.items():
+        for key, vals in ((f"bas_{v}", s.bas[v]), (f"bas_{v}_shuffled", s.bas_shuffled[v]),
+                          (f"bas_{v}_others", s.bas_others[v])):
+            out[key] = [float(vals[s.song == j].mean()) for j in range(len(names))]
+        out[f"bas_{v}_chance"] = [float(s.chance[v][s.song == j].mean()) for j in range(len(names))]
+        out[f"against_{v}"] = [[float(a[s.song == j, k].mean()) for k in range(len(names))] for j in range(len(names))]
+    return out
 
 
 def _boot(values: np.ndarray, cluster: np.ndarray, boots: int, seed: int) -> tuple[float, list[float]]:
@@ -830,7 +955,10 @@ def mixing_rows(sampler: DanceSampler, recognizer, prompts: list[tuple[str, str]
     """Text-only, music-only and alternating control (``coarse`` the coarse signal: "text" or "music") at each
     gamma on every
     (prompt, song) pair, one sample each: content recognition (clustered by prompt), BAS against the
-    pair's song and against a shuffled one (clustered by song), and the bars' ratios and differences.
+    pair's song and against a shuffled one (clustered by song), and the bars' ratios and differences. Each row
+    also has two diagnostics beside the shuffled control, ``matched_minus_others_*`` (every other song's beats,
+    averaged) and ``matched_minus_chance_*`` (the own song's beats at a random phase, :func:`phase_chance`),
+    and its scores per song (``by_song``, :func:`by_song`); the bars read neither.
 
     ``refine``: the music-only and alternating-control dances are beat-refined towards their songs
     (:mod:`mofusion.tasks.beats`); text-only, the bars' reference, is not, and a row more, "text only,
@@ -895,10 +1023,17 @@ def mixing_rows(sampler: DanceSampler, recognizer, prompts: list[tuple[str, str]
             r[f"bas_{v}_shuffled"] = float(s.bas_shuffled[v].mean())
             r[f"matched_minus_shuffled_{v}"] = dict(zip(("diff", "ci"), _boot(s.bas[v] - s.bas_shuffled[v], s.song,
                                                                               boots, seed)))
+            # a diagnostic beside the bar's shuffled control: every other song's beats, not the next one's alone
+            r[f"matched_minus_others_{v}"] = dict(zip(("diff", "ci"), _boot(s.bas[v] - s.bas_others[v], s.song,
+                                                                            boots, seed)))
+            # and one with no other song in it: the own song's beats, the dance at a random phase
+            r[f"matched_minus_chance_{v}"] = dict(zip(("diff", "ci"), _boot(s.bas[v] - s.chance[v], s.song,
+                                                                            boots, seed)))
             r[f"minus_text_only_{v}"] = dict(zip(("diff", "ci"), _boot(s.bas[v] - scores["text only"].bas[v], s.song,
                                                                        boots, seed)))
             r[f"bas_{v}_of_music_only"] = float(s.bas[v].mean() / max(music_bas[v], 1e-9))
         r["content_of_text_only"] = float(s.content_ok.mean() / max(text_acc, 1e-9))
+        r["by_song"] = by_song(s, [sg.name for sg in songs])
         rows[name] = r
     return {"pairs": len(pairs), "prompts": [p for p, _ in prompts], "songs": [s.name for s in songs], "rows": rows,
             "coarse": coarse, "beat_refine": None if refine is None else asdict(refine),
@@ -911,12 +1046,26 @@ def fine_tag(w: float) -> str:
     return f"text only, w={w:g}"
 
 
+def mixing_failures(r: dict) -> list[str]:
+    """The issue's bars that one gamma row misses, each with its value: content >= 70% of text-only's, both BAS
+    variants >= 80% of music-only's, and both above text-only's and above shuffled (95% intervals excluding 0)."""
+    out = []
+    if r["content_of_text_only"] < 0.7:
+        out.append(f"content {r['content_of_text_only']:.0%} of text-only's (bar 70%)")
+    for v in ("kinematic", "music"):
+        if r[f"bas_{v}_of_music_only"] < 0.8:
+            out.append(f"{v} BAS {r[f'bas_{v}_of_music_only']:.0%} of music-only's (bar 80%)")
+    for v in ("kinematic", "music"):
+        for key, what in (("minus_text_only", "above text-only"), ("matched_minus_shuffled", "matched above shuffled")):
+            d = r[f"{key}_{v}"]
+            if d["ci"][0] <= 0:
+                out.append(f"{v} BAS {what}: {d['diff']:+.3f} [{d['ci'][0]:+.3f}, {d['ci'][1]:+.3f}]")
+    return out
+
+
 def mixing_passes(r: dict) -> bool:
-    """The issue's bars for one gamma row: content >= 70% of text-only's, both BAS variants >= 80% of
-    music-only's and above text-only's and above shuffled (intervals excluding 0)."""
-    return (r["content_of_text_only"] >= 0.7 and all(r[f"bas_{v}_of_music_only"] >= 0.8 for v in ("kinematic", "music"))
-            and all(r[f"minus_text_only_{v}"]["ci"][0] > 0 and r[f"matched_minus_shuffled_{v}"]["ci"][0] > 0
-                    for v in ("kinematic", "music")))
+    """Whether one gamma row meets every bar of :func:`mixing_failures`."""
+    return not mixing_failures(r)
 
 
 def judge_mixing(test: dict, gamma: float) -> list[str]:
@@ -924,8 +1073,10 @@ def judge_mixing(test: dict, gamma: float) -> list[str]:
     the dances were beat-refined, ``test["refined_text_only_passes"]`` (the same bars for the refined text-only
     dances, which no mixing made: if they pass too, the retiming passes them, not the mixing); the lines to
     print."""
-    test["passes"] = mixing_passes(test["rows"][f"gamma={gamma:g}"])
-    lines = [f"At gamma = {gamma:g} the bars {'hold' if test['passes'] else 'do not all hold'}."]
+    missed = mixing_failures(test["rows"][f"gamma={gamma:g}"])
+    test["passes"] = not missed
+    lines = [f"At gamma = {gamma:g} the bars hold." if not missed else
+             f"At gamma = {gamma:g} the bars do not all hold; missed: {'; '.join(missed)}."]
     post = test.get("post") or REFINED
     refined = test["rows"].get(f"text only, {post}")
     if refined is not None:
@@ -1002,8 +1153,8 @@ def agreement_summary(agree: dict) -> str:
 def mixing_markdown(res: dict) -> str:
     lines = [f"{res['pairs']} (prompt, song) pairs, one sample each; songs: {', '.join(res['songs'])}", "",
              "| row | content acc | of text-only | BAS kin | of music-only | BAS music | of music-only | "
-             "kin minus text-only | kin matched minus shuffled |",
-             "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+             "kin minus text-only | kin matched minus shuffled | music minus text-only | music matched minus shuffled |",
+             "| --- |" + " --- |" * 10]
     for name, r in res["rows"].items():
         def ci(k):
             return f"{r[k]:.3f} [{r[k + '_ci'][0]:.3f}, {r[k + '_ci'][1]:.3f}]"
@@ -1012,5 +1163,33 @@ def mixing_markdown(res: dict) -> str:
             return f"{r[k]['diff']:+.3f} [{r[k]['ci'][0]:+.3f}, {r[k]['ci'][1]:+.3f}]"
         lines.append(f"| {name} | {ci('content_acc')} | {r['content_of_text_only']:.0%} | {ci('bas_kinematic')} | "
                      f"{r['bas_kinematic_of_music_only']:.0%} | {ci('bas_music')} | {r['bas_music_of_music_only']:.0%} | "
-                     f"{d('minus_text_only_kinematic')} | {d('matched_minus_shuffled_kinematic')} |")
+                     f"{d('minus_text_only_kinematic')} | {d('matched_minus_shuffled_kinematic')} | "
+                     f"{d('minus_text_only_music')} | {d('matched_minus_shuffled_music')} |")
+    return "\n".join(lines)
+
+
+def by_song_markdown(rows: dict, names: Sequence[str]) -> str:
+    """Per-song tables of :func:`mixing_rows` rows (``names``: which rows): for each row and song the content
+    accuracy, then per BAS variant the matched score, the shuffled one (against its partner song, the bar's
+    control), the mean against every other song, and the own song at a random phase (:func:`phase_chance`);
+    then each row's kinematic (dance's song x beats' song) matrix. A diagnostic: with few songs, one song moves
+    a song-clustered interval."""
+    kinds = ("", "_shuffled", "_others", "_chance")
+    lines = ["| row | song | pairs | content | kin matched | kin shuffled | kin other songs | kin random phase | "
+             "music matched | music shuffled | music other songs | music random phase |",
+             "| --- |" + " --- |" * 11]
+    for name in names:
+        b = rows[name]["by_song"]
+        for j, song in enumerate(b["songs"]):
+            lines.append(f"| {name} | {song} | {b['pairs'][j]} | {b['content_acc'][j]:.2f} | "
+                         + " | ".join(f"{b[f'bas_{v}{k}'][j]:.3f}" for v in ("kinematic", "music") for k in kinds)
+                         + " |")
+    for name in names:
+        b = rows[name]["by_song"]
+        lines += ["", f"{name}: kinematic BAS, the dance's song (row) scored on each song's beats (column); "
+                  "the diagonal is matched; shuffled pairs each row with "
+                  + ", ".join(f"{a} -> {b}" for a, b in zip(b["songs"], b["shuffled_against"])) + ":", "",
+                  "| dance \\ beats | " + " | ".join(b["songs"]) + " |", "| --- |" + " --- |" * len(b["songs"])]
+        for song, vals in zip(b["songs"], b["against_kinematic"]):
+            lines.append(f"| {song} | " + " | ".join(f"{x:.3f}" for x in vals) + " |")
     return "\n".join(lines)

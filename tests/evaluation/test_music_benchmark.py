@@ -41,6 +41,11 @@ def test_ground_truth_dances_score_on_their_own_beats_and_not_on_shuffled_ones()
     other = mb.score_dances(gt, beats, mb.shuffled(len(songs)))
     assert own.bas_kinematic.min() > 0.95  # speed minima on the beats, within sigma
     assert own.bas_kinematic.mean() > other.bas_kinematic.mean() + 0.3
+    # at a random phase on their own songs the dances score the songs' chance level, far under their own
+    phase = mb.score_dances(gt, beats, phase=True)
+    assert own.bas_kinematic.mean() > phase.bas_kinematic.mean() + 0.3 and own.bas_music.mean() > phase.bas_music.mean()
+    x = gt[1][0]
+    assert phase.bas_kinematic[2] == mb.phase_chance(x, beats[1])["kinematic"]
     s = mb.summarize_dances(own, mb.reference_dances(4, 6.0), boots=20)
     assert s["songs"] == 2 and s["samples"] == 4 and s["bas_kinematic_ci"][0] <= s["bas_kinematic"] <= s["bas_kinematic_ci"][1]
     assert np.isfinite([s["fid_k"], s["fid_g"], s["div_k"], s["div_g"]]).all()
@@ -49,6 +54,26 @@ def test_ground_truth_dances_score_on_their_own_beats_and_not_on_shuffled_ones()
     assert d["diff"] == pytest.approx(own.bas_kinematic.mean() - other.bas_kinematic.mean())
     with pytest.raises(ValueError, match="at least 2 songs"):
         mb.shuffled(1)
+    with pytest.raises(ValueError, match="onto itself"):
+        mb.shuffled(4, 4)
+
+
+def test_shuffled_music_never_pairs_a_song_with_one_of_its_own_tempo():
+    """The held-out songs come two offsets per tempo; at 80 bpm 0.05 s and 0.8 s lie one beat apart, so the
+    next song would share the grid. The partner is then two songs on (the next tempo); real songs (no tempo)
+    take the next one."""
+    held = mb.synthetic_songs(mb.HELD_OUT_BPM, mb.HELD_OUT_OFFSETS, 8.0, "t")
+    assert [s.bpm for s in held] == [75.0, 75.0, 80.0, 80.0, 150.0, 150.0, 160.0, 160.0]
+    part = mb.shuffle_partners(held)
+    assert part == [2, 3, 4, 5, 6, 7, 0, 1] and sorted(part) == list(range(8))
+    assert all(held[i].bpm != held[j].bpm for i, j in enumerate(part))
+    b80 = [held[2].beats(), held[3].beats()]  # why: the same grid, one beat apart
+    assert np.allclose(b80[1][:5], b80[0][1:6])
+    assert mb.shuffle_partners(mb.synthetic_songs((80.0, 150.0), (0.05,), 3.0, "t")) == [1, 0]
+    real = [mb.Song(f"r{i}", "real", np.zeros(100), 100) for i in range(3)]
+    assert mb.shuffle_partners(real) == [1, 2, 0]
+    same = mb.synthetic_songs((80.0,), (0.05, 0.3), 3.0, "t")
+    assert mb.shuffle_partners(same) == [1, 0]  # one tempo: no shift avoids it
 
 
 def test_the_beat_tracker_is_scored_against_the_true_beats_by_hand():
@@ -78,7 +103,9 @@ def test_the_music_benchmark_command_on_a_tiny_checkpoint(tmp_path, tiny_music_c
                  "1", "--boots", "10", "--loggers", "csv", "--log-dir", str(tmp_path / "logs"), "--out", str(out)]) == 0
     res = json.loads(out.with_suffix(".json").read_text())
     rows = res["synthetic"]["rows"]
-    assert set(rows) == {"ground truth", "unconditioned (w=0)", "model w=1", "model w=1, shuffled music"}
+    assert set(rows) == {"ground truth", "unconditioned (w=0)", "model w=1", "model w=1, shuffled music",
+                         "model w=1, random phase"}
+    assert "w=1 minus random phase, bas_kinematic" in res["synthetic"]["diffs"]
     assert rows["model w=1"]["samples"] == 8 and "fid_k" in rows["model w=1"]
     assert res["long"]["joins"] == 2 and res["long"]["inpainted"]["at_joins"] > 0
     assert "| ground truth |" in out.read_text()
@@ -91,14 +118,24 @@ def test_the_music_benchmark_command_on_a_tiny_checkpoint(tmp_path, tiny_music_c
     assert res["training_tempos"] == [[float(b), float(b)] for b in TEMPO_GRID]  # the tiny run's built-in dances
     assert "this checkpoint's training dances (with its parents'): 90, 100, 110, 120, 128, 140 bpm." in out.read_text()
     assert (tmp_path / "logs" / "csv" / "music2dance" / "version_0" / "metrics.csv").exists()
+    flat = mb.flat_metrics(res)  # what the loggers get: rows, and each difference with its interval
+    d = res["synthetic"]["diffs"]["w=1 minus shuffled, bas_kinematic"]
+    assert flat["synthetic/diffs/w=1 minus shuffled, bas_kinematic/ci_low"] == d["ci"][0]
+    assert flat["synthetic/model w=1/bas_music"] == rows["model w=1"]["bas_music"]
+    import csv
+
+    logged = next(csv.DictReader(open(tmp_path / "logs" / "csv" / "music2dance" / "version_0" / "metrics.csv")))
+    assert float(logged["synthetic/diffs/w=1 minus random phase, bas_music/diff"]) == pytest.approx(
+        res["synthetic"]["diffs"]["w=1 minus random phase, bas_music"]["diff"])
     assert main(["--ckpt", str(tiny_music_ckpt), "--k", "1", "--guidance", "1", "--steps", "2", "--reference", "3",
                  "--seconds", "3", "--no-real", "--long-seconds", "0", "--boots", "10", "--loggers", "csv",
                  "--synthetic-music", "clicks,band", "--log-dir", str(tmp_path / "logs"), "--out", str(out),
                  "--beat-refine", "--refine-iters", "2", "--best-of", "2"]) == 0
     res = json.loads(out.with_suffix(".json").read_text())  # one group per style, each with its ground truth
-    refined = {"unconditioned (w=0), beat-refined", "model w=1, beat-refined", "model w=1, beat-refined, shuffled music"}
+    refined = {"unconditioned (w=0), beat-refined", "model w=1, beat-refined", "model w=1, beat-refined, shuffled music",
+               "model w=1, beat-refined, random phase"}
     chosen = {f"{r}, best of 2{t}" for r in ("unconditioned (w=0)", "model w=1") for t in ("", ", beat-refined")}
-    chosen |= {f"model w=1, best of 2{t}, shuffled music" for t in ("", ", beat-refined")}
+    chosen |= {f"model w=1, best of 2{t}, {c}" for t in ("", ", beat-refined") for c in ("shuffled music", "random phase")}
     assert set(res["synthetic band"]["rows"]) == set(rows) | refined | chosen
     assert res["options"]["best_of"] == 2 and "model w=1, best of 2" not in res["synthetic"]["displacement_cm"]
     assert res["synthetic"]["displacement_cm"]["model w=1, best of 2, beat-refined"] >= 0
@@ -247,6 +284,20 @@ def test_mixing_rows_bookkeeping_and_the_bars(tiny_music_ckpt):
     assert r["content_acc"] == pytest.approx(0.5)  # half the prompts are walks
     assert r["content_of_text_only"] == pytest.approx(1.0)
     assert res["rows"]["music only"]["bas_kinematic_of_music_only"] == pytest.approx(1.0)
+    # per song: the row's means are the means of its songs' means (the song-clustered estimate)
+    b = r["by_song"]
+    assert b["songs"] == [sg.name for sg in songs] and b["pairs"] == [2, 2] and b["shuffled_against"] == b["songs"][::-1]
+    for v in ("kinematic", "music"):
+        assert np.mean(b[f"bas_{v}"]) == pytest.approx(r[f"bas_{v}"])
+        assert np.mean(b[f"bas_{v}_shuffled"]) == pytest.approx(r[f"bas_{v}_shuffled"])
+        assert np.mean(np.subtract(b[f"bas_{v}"], b[f"bas_{v}_shuffled"])) == \
+            pytest.approx(r[f"matched_minus_shuffled_{v}"]["diff"])
+        # two songs: the other songs are the next one, so both controls agree
+        assert np.mean(np.subtract(b[f"bas_{v}"], b[f"bas_{v}_chance"])) == \
+            pytest.approx(r[f"matched_minus_chance_{v}"]["diff"])
+        o, m = r[f"matched_minus_others_{v}"], r[f"matched_minus_shuffled_{v}"]
+        assert o["diff"] == pytest.approx(m["diff"]) and o["ci"] == pytest.approx(m["ci"])
+        assert [m[j] for j, m in enumerate(b[f"against_{v}"])] == pytest.approx(b[f"bas_{v}"])
     # the music as the coarse signal, the prompt as the fine one: other dances, the same bookkeeping
     flipped = mb.mixing_rows(sampler, _FirstContent("walk"), prompts, songs, [1.0], boots=20, coarse="music")
     assert flipped["coarse"] == "music" and res["coarse"] == "text"
@@ -290,6 +341,11 @@ def test_mixing_rows_bookkeeping_and_the_bars(tiny_music_ckpt):
     good = {**rows["gamma=1"], **{f"{k}_{v}": {"diff": 0.1, "ci": [0.05, 0.2]}
                                   for k in ("minus_text_only", "matched_minus_shuffled") for v in ("kinematic", "music")}}
     assert mb.mixing_passes(good) and not mb.mixing_passes(rows["gamma=2"])
+    # each missed bar is named with its value: a share, or an interval that reaches 0
+    shy = {**good, "bas_music_of_music_only": 0.79,
+           "matched_minus_shuffled_kinematic": {"diff": 0.08, "ci": [-0.076, 0.176]}}
+    assert mb.mixing_failures(shy) == ["music BAS 79% of music-only's (bar 80%)",
+                                       "kinematic BAS matched above shuffled: +0.080 [-0.076, +0.176]"]
     test = {"rows": {"gamma=1": good, "gamma=2": rows["gamma=2"]}}
     assert mb.judge_mixing(test, 1.0) == ["At gamma = 1 the bars hold."] and test["passes"]
     assert "refined_text_only_passes" not in test
@@ -297,9 +353,93 @@ def test_mixing_rows_bookkeeping_and_the_bars(tiny_music_ckpt):
     lines = mb.judge_mixing(test, 1.0)
     assert test["refined_text_only_passes"] and "the retiming alone passes them" in lines[1]
     test["rows"]["text only, beat-refined"] = rows["gamma=2"]
-    assert mb.judge_mixing(test, 2.0) == ["At gamma = 2 the bars do not all hold.",
+    missed = mb.mixing_failures(rows["gamma=2"])
+    assert missed[0] == "content 60% of text-only's (bar 70%)" and mb.mixing_failures(good) == []
+    assert mb.judge_mixing(test, 2.0) == [f"At gamma = 2 the bars do not all hold; missed: {'; '.join(missed)}.",
                                           "The refined text-only dances miss the same bars."]
     assert not test["passes"] and not test["refined_text_only_passes"]
+
+
+def test_mix_scores_read_matched_shuffled_and_other_songs_off_one_matrix_by_hand():
+    """Three pairs on three songs; ``against[v][i, j]`` is pair i's dance on song j's beats."""
+    a = np.array([[0.9, 0.2, 0.5],
+                  [0.1, 0.8, 0.3],
+                  [0.4, 0.6, 0.7]])
+    s = mb.MixScores(np.zeros(3, int), np.array([0, 1, 2]), np.array([True, False, True]),
+                     {"kinematic": a, "music": a / 2},
+                     {"kinematic": np.array([0.3, 0.4, 0.5]), "music": np.array([0.2, 0.2, 0.2])}, np.array([1, 2, 0]))
+    assert s.bas["kinematic"] == pytest.approx([0.9, 0.8, 0.7])
+    assert s.bas_shuffled["kinematic"] == pytest.approx([0.2, 0.3, 0.4])  # the next song's column, cyclically
+    assert s.bas_others["kinematic"] == pytest.approx([0.35, 0.2, 0.5])  # the mean off the diagonal
+    assert s.bas_others["music"] == pytest.approx([0.175, 0.1, 0.25])
+    b = mb.by_song(s, ["a", "b", "c"])
+    assert b["shuffled_against"] == ["b", "c", "a"] and b["content_acc"] == [1.0, 0.0, 1.0]
+    assert np.allclose(b["against_kinematic"], a) and b["bas_kinematic_others"] == pytest.approx(
+        [0.35, 0.2, 0.5])
+    md = mb.by_song_markdown({"row": {"by_song": b}}, ["row"])
+    assert "| row | a | 1 | 1.00 | 0.900 | 0.200 | 0.350 | 0.300 | 0.450 | 0.100 | 0.175 | 0.200 |" in md
+    assert "| b | 0.100 | 0.800 | 0.300 |" in md
+
+
+def test_a_dance_is_scored_on_a_shorter_song_only_while_that_song_lasts():
+    """Kinematic beats every 0.5 s for 6 s; a song with beats on them that ends at 3 s. Scored without its end,
+    the dance's last 3 s of beats meet no music beat (half the kinematic beats score ~0); over the common span
+    every beat meets one. The music variant and a song as long as the dance do not change."""
+    x = np.zeros((181, 2, 3))  # 6 s at 30 fps: only its length is read here
+    kb = np.arange(0.5, 6.0, 0.5)
+    song_beats = np.arange(0.5, 3.01, 0.5)
+    whole = mb.bas_on(x, song_beats, None, 0.1, kb)
+    cut = mb.bas_on(x, song_beats, 3.0, 0.1, kb)
+    assert cut["kinematic"] == pytest.approx(1.0)
+    assert whole["kinematic"] == pytest.approx(6 / 11, abs=1e-6)  # 6 of the 11 kinematic beats meet a beat
+    assert cut["music"] == whole["music"] == pytest.approx(1.0)
+    assert mb.bas_on(x, np.arange(0.5, 6.0, 0.5), 6.0, 0.1, kb) == mb.bas_on(x, np.arange(0.5, 6.0, 0.5), None, 0.1, kb)
+
+
+def test_the_random_phase_chance_of_a_regular_beat_train_by_hand():
+    """Kinematic beats every 0.5 s on a 6 s span, music beats every 0.5 s from 0: shifted by s, every kinematic
+    beat sits r = s mod 0.5 off the grid, so the kinematic chance is the mean over the 50 shifts of
+    exp(-min(r, 0.5 - r)^2 / (2 sigma^2)); matched (no shift) scores 1."""
+    x = np.zeros((181, 2, 3))
+    kb = np.arange(0.5, 6.0, 0.5)
+    beats = np.arange(0.0, 6.01, 0.5)
+    r = ((np.arange(50) + 0.5) / 50 * 6.0) % 0.5
+    want = np.exp(-np.minimum(r, 0.5 - r) ** 2 / (2 * 0.1 ** 2)).mean()
+    got = mb.phase_chance(x, beats, None, 0.1, kb)
+    assert got["kinematic"] == pytest.approx(want, abs=1e-9)
+    assert 0.45 < want < 0.55  # near the continuous mean, sqrt(2 pi) sigma / 0.5 * erf(...) = 0.495
+    assert mb.bas_on(x, beats, None, 0.1, kb)["kinematic"] == pytest.approx(1.0)
+    assert 0 < got["music"] < 1
+    # the chance is taken over the span both cover: a song that ends at 3 s shifts the beats within 3 s
+    short = mb.phase_chance(x, beats[beats <= 3.0], 3.0, 0.1, kb)
+    r3 = ((np.arange(50) + 0.5) / 50 * 3.0) % 0.5
+    assert short["kinematic"] == pytest.approx(np.exp(-np.minimum(r3, 0.5 - r3) ** 2 / 0.02).mean(), abs=1e-9)
+
+
+def test_the_mixing_scores_are_the_beat_alignment_of_each_dance_on_each_songs_beats(tiny_music_ckpt):
+    """``_score_mix`` against a direct :func:`beat_alignment` call per (dance, song)."""
+    from mofusion.metrics.dance import beat_alignment, kinematic_beats
+
+    sampler = mb.DanceSampler(str(tiny_music_ckpt), steps=2, bf16=False)
+    # two songs of 3 s and one of 2 s: a 3 s dance on the short song is scored over its 2 s alone
+    songs = mb.synthetic_songs((80.0, 150.0), (0.05,), 3.0, "t") + mb.synthetic_songs((120.0,), (0.3,), 2.0, "t")
+    dances = [g[0] for g in sampler.generate(songs, 1, 0)]
+    pairs = [(0, j) for j in range(len(songs))]
+    s = mb._score_mix(dances, pairs, [("a person walks", "walk")], songs, _FirstContent("walk"), 3.0)
+    for i, x in enumerate(dances):
+        kb = kinematic_beats(x, mb.FPS)
+        for j, sg in enumerate(songs):
+            for v in ("kinematic", "music"):
+                own = kb if (x.shape[0] - 1) / mb.FPS <= sg.seconds + 1e-9 else kb[kb <= sg.seconds + 1e-9]
+                want = beat_alignment(own, mb.beats_within(sg.beats(), x), 0.1, v)
+                assert s.against[v][i, j] == want
+    assert (len(dances[0]) - 1) / mb.FPS > songs[2].seconds  # the cut case is exercised
+    for i, x in enumerate(dances):  # each dance's chance at its own song (pair i's song is song i)
+        want = mb.phase_chance(x, songs[i].beats(), songs[i].seconds)
+        assert s.chance["kinematic"][i] == want["kinematic"] and s.chance["music"][i] == want["music"]
+    assert s.content_ok.all()
+    with pytest.raises(ValueError, match="at least 2 songs"):
+        mb._score_mix(dances[:1], pairs[:1], [("a person walks", "walk")], songs[:1], _FirstContent("walk"), 3.0)
 
 
 def test_the_fine_steps_guidance_scale_in_the_mixing_rows(tiny_music_ckpt):
@@ -524,6 +664,10 @@ def test_the_mixing_command_chooses_the_fine_steps_scale_with_gamma_on_validatio
               "--long-seconds", "0", "--out", str(out)]
     assert main([*common, "--mix-guidance", "2.5", "--mix-fine-guidance", "2.5,5"]) == 0
     mix = json.loads(out.with_suffix(".json").read_text())["mixing"]
+    flat = mb.flat_metrics({"mixing": mix})  # the mixing rows reach the loggers too
+    assert flat["mixing/test/gamma=1/content_acc"] == mix["test"]["rows"]["gamma=1"]["content_acc"]
+    assert flat["mixing/test/gamma=4/matched_minus_chance_kinematic/ci_low"] == \
+        mix["test"]["rows"]["gamma=4"]["matched_minus_chance_kinematic"]["ci"][0]
     by = mix["validation_by_fine_guidance"]
     assert set(by) == {"2.5", "5"} and "text only, w=5" in by["5"]["rows"] and "text only, w=2.5" not in by["2.5"]["rows"]
     margins = {(w, g): mb.mixing_margin(by[w]["rows"][f"gamma={g:g}"]) for w in by for g in (1.0, 4.0)}
@@ -550,6 +694,9 @@ def test_the_mixing_command_chooses_the_fine_steps_scale_with_gamma_on_validatio
     agree = mix["agreement"]
     assert len(agree["cells"]) == 4 and 1 <= agree["chosen_test_rank"] <= 4
     assert "Test at every setting" in out.read_text() and "Spearman rank correlation" in out.read_text()
+    assert "Test per song. Two diagnostics beside the shuffled control" in out.read_text()
+    assert "gamma=1: kinematic BAS, the dance's song (row)" in out.read_text() or \
+        "gamma=4: kinematic BAS, the dance's song (row)" in out.read_text()
     assert set(by) == {"fine_guidance=none, coarse_anchor=0", "fine_guidance=none, coarse_anchor=1"}
     a0, a1 = (by[f"fine_guidance=none, coarse_anchor={a}"] for a in (0, 1))
     assert a0["rows"]["music only"] == a1["rows"]["music only"] and a0["rows"]["text only"] == a1["rows"]["text only"]
