@@ -24,10 +24,11 @@ same resampling. The ground truth of a synthetic song is the built-in generator'
 tempo and offset (its other parameters drawn per sample); real songs have none.
 
 **Rows.** ground truth (synthetic songs), the model unconditioned (w = 0: the music is ignored), the model
-with shuffled music (each dance scored against another song's beats: a cyclic shift within the song
-group that pairs no song with one of its own tempo, :func:`shuffle_partners`, over the span the dance and that song both cover, :func:`bas_on`), and the model. Beside the shuffled
-row, a diagnostic: the model's dances on their own songs at a random phase (:func:`phase_chance`), a chance
-level with no other song's tempo or length in it. Metrics: both Beat Alignment Score variants and PFC per sample; FID_k, FID_g,
+with shuffled music (each dance scored against another song's beats, within its song group: the partners of
+:func:`shuffle_partners`, never of a related tempo where that can be avoided, and over the span the dance and
+that song both cover, :func:`bas_on`), and the model. Beside the shuffled row, a diagnostic: the model's dances
+on their own songs at a random phase (:func:`phase_chance`), a chance level with no other song's tempo or length
+in it. Metrics: both Beat Alignment Score variants and PFC per sample; FID_k, FID_g,
 Div_k, Div_g over the row's set, against a reference set of the built-in corpus's synthetic dances at
 training draws (the only dance reference this repository has; the ``aistpp`` source gives AIST++'s to
 users with the release). Intervals: 95% percentile bootstrap over songs (clusters: a song's samples
@@ -500,9 +501,11 @@ def phase_chance(x: np.ndarray, beats, end_s: float | None = None, sigma: float 
                  kb: np.ndarray | None = None, shifts: int = 50) -> dict[str, float]:
     """:func:`bas_on` of a dance on a song's beats, averaged over ``shifts`` circular shifts of the dance's
     kinematic beats by (k + 1/2) / ``shifts`` of the scored span, k = 0 .. shifts - 1. It is the score the dance's
-    own beat train gets on those beats at a uniformly random phase: the chance level for its beat density and
-    the song's tempo. A dance minus this on its own song is its alignment above chance, with no other song's
-    tempo or length in it (as scoring on another song's beats has)."""
+    own beat train gets on those beats at a uniformly random phase: a chance level. For the kinematic variant
+    each shifted beat is near-uniform over the span, so this is nearly the song's Gaussian-weighted beat
+    coverage, whatever the dance; the music variant's depends on the dance's beat density too. A dance minus
+    this on its own song is its alignment above chance, with no other song's tempo or length in it (as scoring
+    on another song's beats has)."""
     if kb is None:
         kb = kinematic_beats(x, FPS)
     span = (x.shape[0] - 1) / FPS if end_s is None else min((x.shape[0] - 1) / FPS, end_s)
@@ -570,19 +573,53 @@ def shuffled(n: int, shift: int = 1) -> list[int]:
     return [(i + shift) % n for i in range(n)]
 
 
-def shuffle_partners(songs: Sequence[Song]) -> list[int]:
-    """The shuffled-music derangement of ``songs``: each song's partner is the song the smallest cyclic shift
-    after it such that no song is paired with one of its own tempo. Songs of one tempo at other offsets can
-    share the beat grid up to whole beats (the held-out songs at 0.05 and 0.8 s: 0.75 s is one beat at 80 bpm,
-    two at 160, and within 0.05 s of whole beats at 75 and 150), which would make the control a second matched
-    score. Real songs have no known tempo: the next song."""
-    n = len(songs)
-    bpm = [s.bpm for s in songs]
-    for shift in range(1, n):
-        if all(bpm[i] is None or bpm[i] != bpm[(i + shift) % n] for i in range(n)):
-            return shuffled(n, shift)
-    return shuffled(n)  # every song at one tempo: no shift avoids it
+def related_tempos(a: float | None, b: float | None, tol: float = 0.02) -> bool:
+    """Whether two known tempos (bpm) are equal or one an integer multiple of the other, within ``tol``
+    (relative): at a common offset their beat grids then coincide or one holds the other (75 and 150 bpm).
+    Unknown tempos (None) are never related."""
+    if a is None or b is None:
+        return False
+    r = max(a, b) / min(a, b)
+    return abs(r - round(r)) <= tol * r
 
+
+def shuffle_partners(songs: Sequence[Song]) -> list[int]:
+    """The shuffled-music derangement of ``songs``: each song's partner, never a song of a related tempo
+    (:func:`related_tempos`). Songs of one tempo at other offsets can share the beat grid up to whole beats
+    (the held-out songs at 0.05 and 0.8 s: 0.75 s is one beat at 80 bpm, two at 160, and within 0.05 s of whole
+    beats at 75 and 150), which would make the control a second matched score. The smallest cyclic shift that
+    avoids related pairs is taken (real songs, whose tempo is unknown: the next song); failing that, the first
+    such derangement in lexicographic order; failing that (e.g. every song at one tempo), the next song, with a
+    warning that the control pairs related songs."""
+    n = len(songs)
+    if n < 2:
+        raise ValueError("shuffled music needs at least 2 songs")
+    bpm = [s.bpm for s in songs]
+    ok = [[i != j and not related_tempos(bpm[i], bpm[j]) for j in range(n)] for i in range(n)]
+    for shift in range(1, n):
+        if all(ok[i][(i + shift) % n] for i in range(n)):
+            return shuffled(n, shift)
+    taken, out = [False] * n, [0] * n
+
+    def place(i: int) -> bool:  # backtracking over the songs in order; n is a handful of songs
+        if i == n:
+            return True
+        for j in range(n):
+            if ok[i][j] and not taken[j]:
+                taken[j], out[i] = True, j
+                if place(i + 1):
+                    return True
+                taken[j] = False
+        return False
+
+    if place(0):
+        return out
+    import warnings
+
+    warnings.warn(f"shuffled music: no pairing of these {n} songs avoids related tempos "
+                  f"({', '.join(f'{b:g}' if b else '?' for b in bpm)} bpm); each is scored against the next song",
+                  stacklevel=2)
+    return shuffled(n)
 
 METRICS = ("bas_kinematic", "bas_music", "pfc")
 #: the tag of a beat-refined row (:mod:`mofusion.tasks.beats`)
@@ -1048,17 +1085,18 @@ def fine_tag(w: float) -> str:
 
 def mixing_failures(r: dict) -> list[str]:
     """The issue's bars that one gamma row misses, each with its value: content >= 70% of text-only's, both BAS
-    variants >= 80% of music-only's, and both above text-only's and above shuffled (95% intervals excluding 0)."""
+    variants >= 80% of music-only's, and both above text-only's and above shuffled (95% intervals excluding 0).
+    A NaN misses its bar."""
     out = []
-    if r["content_of_text_only"] < 0.7:
+    if not r["content_of_text_only"] >= 0.7:
         out.append(f"content {r['content_of_text_only']:.0%} of text-only's (bar 70%)")
     for v in ("kinematic", "music"):
-        if r[f"bas_{v}_of_music_only"] < 0.8:
+        if not r[f"bas_{v}_of_music_only"] >= 0.8:
             out.append(f"{v} BAS {r[f'bas_{v}_of_music_only']:.0%} of music-only's (bar 80%)")
     for v in ("kinematic", "music"):
         for key, what in (("minus_text_only", "above text-only"), ("matched_minus_shuffled", "matched above shuffled")):
             d = r[f"{key}_{v}"]
-            if d["ci"][0] <= 0:
+            if not d["ci"][0] > 0:
                 out.append(f"{v} BAS {what}: {d['diff']:+.3f} [{d['ci'][0]:+.3f}, {d['ci'][1]:+.3f}]")
     return out
 
@@ -1188,7 +1226,7 @@ def by_song_markdown(rows: dict, names: Sequence[str]) -> str:
         b = rows[name]["by_song"]
         lines += ["", f"{name}: kinematic BAS, the dance's song (row) scored on each song's beats (column); "
                   "the diagonal is matched; shuffled pairs each row with "
-                  + ", ".join(f"{a} -> {b}" for a, b in zip(b["songs"], b["shuffled_against"])) + ":", "",
+                  + ", ".join(f"{own} -> {other}" for own, other in zip(b["songs"], b["shuffled_against"])) + ":", "",
                   "| dance \\ beats | " + " | ".join(b["songs"]) + " |", "| --- |" + " --- |" * len(b["songs"])]
         for song, vals in zip(b["songs"], b["against_kinematic"]):
             lines.append(f"| {song} | " + " | ".join(f"{x:.3f}" for x in vals) + " |")

@@ -58,22 +58,32 @@ def test_ground_truth_dances_score_on_their_own_beats_and_not_on_shuffled_ones()
         mb.shuffled(4, 4)
 
 
-def test_shuffled_music_never_pairs_a_song_with_one_of_its_own_tempo():
+def test_shuffled_music_never_pairs_a_song_with_one_of_a_related_tempo():
     """The held-out songs come two offsets per tempo; at 80 bpm 0.05 s and 0.8 s lie one beat apart, so the
     next song would share the grid. The partner is then two songs on (the next tempo); real songs (no tempo)
-    take the next one."""
+    take the next one; where no cyclic shift avoids related tempos, a general derangement does."""
     held = mb.synthetic_songs(mb.HELD_OUT_BPM, mb.HELD_OUT_OFFSETS, 8.0, "t")
     assert [s.bpm for s in held] == [75.0, 75.0, 80.0, 80.0, 150.0, 150.0, 160.0, 160.0]
     part = mb.shuffle_partners(held)
     assert part == [2, 3, 4, 5, 6, 7, 0, 1] and sorted(part) == list(range(8))
-    assert all(held[i].bpm != held[j].bpm for i, j in enumerate(part))
+    assert not any(mb.related_tempos(held[i].bpm, held[j].bpm) for i, j in enumerate(part))
     b80 = [held[2].beats(), held[3].beats()]  # why: the same grid, one beat apart
     assert np.allclose(b80[1][:5], b80[0][1:6])
-    assert mb.shuffle_partners(mb.synthetic_songs((80.0, 150.0), (0.05,), 3.0, "t")) == [1, 0]
-    real = [mb.Song(f"r{i}", "real", np.zeros(100), 100) for i in range(3)]
-    assert mb.shuffle_partners(real) == [1, 2, 0]
-    same = mb.synthetic_songs((80.0,), (0.05, 0.3), 3.0, "t")
-    assert mb.shuffle_partners(same) == [1, 0]  # one tempo: no shift avoids it
+    assert mb.related_tempos(75.0, 150.0) and mb.related_tempos(80.0, 80.0) and mb.related_tempos(160.0, 79.5)
+    assert not mb.related_tempos(75.0, 80.0) and not mb.related_tempos(80.0, 150.0) and not mb.related_tempos(None, 80.0)
+
+    def songs(bpms):
+        return [mb.Song(f"s{i}", "t", np.zeros(100), 100, bpm=b) for i, b in enumerate(bpms)]
+
+    assert mb.shuffle_partners(songs([None, None, None])) == [1, 2, 0]
+    # every cyclic shift of these pairs two songs of one tempo (shifts 1 and 4: 90 -> 90; 2 and 3: 100 -> 100)
+    odd = songs([90.0, 90.0, 100.0, 110.0, 100.0])
+    assert all(any(mb.related_tempos(odd[i].bpm, odd[(i + k) % 5].bpm) for i in range(5)) for k in range(1, 5))
+    part = mb.shuffle_partners(odd)
+    assert sorted(part) == list(range(5)) and all(i != j for i, j in enumerate(part))
+    assert not any(mb.related_tempos(odd[i].bpm, odd[j].bpm) for i, j in enumerate(part))
+    with pytest.warns(UserWarning, match="no pairing of these 3 songs avoids related tempos"):
+        assert mb.shuffle_partners(songs([80.0, 80.0, 160.0])) == [1, 2, 0]
 
 
 def test_the_beat_tracker_is_scored_against_the_true_beats_by_hand():
@@ -292,9 +302,9 @@ def test_mixing_rows_bookkeeping_and_the_bars(tiny_music_ckpt):
         assert np.mean(b[f"bas_{v}_shuffled"]) == pytest.approx(r[f"bas_{v}_shuffled"])
         assert np.mean(np.subtract(b[f"bas_{v}"], b[f"bas_{v}_shuffled"])) == \
             pytest.approx(r[f"matched_minus_shuffled_{v}"]["diff"])
-        # two songs: the other songs are the next one, so both controls agree
         assert np.mean(np.subtract(b[f"bas_{v}"], b[f"bas_{v}_chance"])) == \
             pytest.approx(r[f"matched_minus_chance_{v}"]["diff"])
+        # two songs: the other songs are the next one, so both controls agree
         o, m = r[f"matched_minus_others_{v}"], r[f"matched_minus_shuffled_{v}"]
         assert o["diff"] == pytest.approx(m["diff"]) and o["ci"] == pytest.approx(m["ci"])
         assert [m[j] for j, m in enumerate(b[f"against_{v}"])] == pytest.approx(b[f"bas_{v}"])
@@ -346,6 +356,7 @@ def test_mixing_rows_bookkeeping_and_the_bars(tiny_music_ckpt):
            "matched_minus_shuffled_kinematic": {"diff": 0.08, "ci": [-0.076, 0.176]}}
     assert mb.mixing_failures(shy) == ["music BAS 79% of music-only's (bar 80%)",
                                        "kinematic BAS matched above shuffled: +0.080 [-0.076, +0.176]"]
+    assert mb.mixing_failures({**good, "content_of_text_only": float("nan")}) == ["content nan% of text-only's (bar 70%)"]
     test = {"rows": {"gamma=1": good, "gamma=2": rows["gamma=2"]}}
     assert mb.judge_mixing(test, 1.0) == ["At gamma = 1 the bars hold."] and test["passes"]
     assert "refined_text_only_passes" not in test
@@ -362,23 +373,29 @@ def test_mixing_rows_bookkeeping_and_the_bars(tiny_music_ckpt):
 
 def test_mix_scores_read_matched_shuffled_and_other_songs_off_one_matrix_by_hand():
     """Three pairs on three songs; ``against[v][i, j]`` is pair i's dance on song j's beats."""
-    a = np.array([[0.9, 0.2, 0.5],
+    # four pairs, not in song order: pairs 0 and 3 are song 2's, pair 1 song 0's, pair 2 song 1's
+    a = np.array([[0.4, 0.6, 0.7],
+                  [0.9, 0.2, 0.5],
                   [0.1, 0.8, 0.3],
-                  [0.4, 0.6, 0.7]])
-    s = mb.MixScores(np.zeros(3, int), np.array([0, 1, 2]), np.array([True, False, True]),
+                  [0.2, 0.4, 0.9]])
+    s = mb.MixScores(np.zeros(4, int), np.array([2, 0, 1, 2]), np.array([True, True, False, False]),
                      {"kinematic": a, "music": a / 2},
-                     {"kinematic": np.array([0.3, 0.4, 0.5]), "music": np.array([0.2, 0.2, 0.2])}, np.array([1, 2, 0]))
-    assert s.bas["kinematic"] == pytest.approx([0.9, 0.8, 0.7])
-    assert s.bas_shuffled["kinematic"] == pytest.approx([0.2, 0.3, 0.4])  # the next song's column, cyclically
-    assert s.bas_others["kinematic"] == pytest.approx([0.35, 0.2, 0.5])  # the mean off the diagonal
-    assert s.bas_others["music"] == pytest.approx([0.175, 0.1, 0.25])
+                     {"kinematic": np.array([0.5, 0.3, 0.4, 0.7]), "music": np.full(4, 0.2)}, np.array([1, 2, 0]))
+    assert s.bas["kinematic"] == pytest.approx([0.7, 0.9, 0.8, 0.9])  # each pair's own song's column
+    # the partner of each pair's song (song 2 -> 0, 0 -> 1, 1 -> 2), not of the pair's index
+    assert s.bas_shuffled["kinematic"] == pytest.approx([0.4, 0.2, 0.3, 0.2])
+    assert s.bas_others["kinematic"] == pytest.approx([0.5, 0.35, 0.2, 0.3])  # the mean of the other columns
+    assert s.bas_others["music"] == pytest.approx([0.25, 0.175, 0.1, 0.15])
     b = mb.by_song(s, ["a", "b", "c"])
-    assert b["shuffled_against"] == ["b", "c", "a"] and b["content_acc"] == [1.0, 0.0, 1.0]
-    assert np.allclose(b["against_kinematic"], a) and b["bas_kinematic_others"] == pytest.approx(
-        [0.35, 0.2, 0.5])
+    assert b["shuffled_against"] == ["b", "c", "a"] and b["content_acc"] == [1.0, 0.0, 0.5] and b["pairs"] == [1, 1, 2]
+    assert b["bas_kinematic"] == pytest.approx([0.9, 0.8, 0.8]) and b["bas_kinematic_shuffled"] == pytest.approx(
+        [0.2, 0.3, 0.3])
+    assert np.allclose(b["against_kinematic"], [a[1], a[2], (a[0] + a[3]) / 2])
+    assert b["bas_kinematic_others"] == pytest.approx([0.35, 0.2, 0.4]) and b["bas_kinematic_chance"] == pytest.approx(
+        [0.3, 0.4, 0.6])
     md = mb.by_song_markdown({"row": {"by_song": b}}, ["row"])
     assert "| row | a | 1 | 1.00 | 0.900 | 0.200 | 0.350 | 0.300 | 0.450 | 0.100 | 0.175 | 0.200 |" in md
-    assert "| b | 0.100 | 0.800 | 0.300 |" in md
+    assert "| b | 0.100 | 0.800 | 0.300 |" in md and "a -> b, b -> c, c -> a" in md
 
 
 def test_a_dance_is_scored_on_a_shorter_song_only_while_that_song_lasts():
