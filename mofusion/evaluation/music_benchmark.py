@@ -588,8 +588,8 @@ def shuffle_partners(songs: Sequence[Song]) -> list[int]:
     (:func:`related_tempos`). Songs of one tempo at other offsets can share the beat grid up to whole beats
     (the held-out songs at 0.05 and 0.8 s: 0.75 s is one beat at 80 bpm, two at 160, and within 0.05 s of whole
     beats at 75 and 150), which would make the control a second matched score. The smallest cyclic shift that
-    avoids related pairs is taken (real songs, whose tempo is unknown: the next song); failing that, the first
-    such derangement in lexicographic order; failing that (e.g. every song at one tempo), the next song, with a
+    avoids related pairs is taken (real songs, whose tempo is unknown: the next song); failing that, a derangement
+    that avoids them, found as an assignment; failing that (e.g. every song at one tempo), the next song, with a
     warning that the control pairs related songs."""
     n = len(songs)
     if n < 2:
@@ -599,21 +599,13 @@ def shuffle_partners(songs: Sequence[Song]) -> list[int]:
     for shift in range(1, n):
         if all(ok[i][(i + shift) % n] for i in range(n)):
             return shuffled(n, shift)
-    taken, out = [False] * n, [0] * n
+    # else a pairing by assignment (polynomial, where a search over derangements could run for ever): cost 1 on
+    # every forbidden pair (a song with itself or a related tempo), so a cost of 0 is a valid derangement
+    from scipy.optimize import linear_sum_assignment
 
-    def place(i: int) -> bool:  # backtracking over the songs in order; n is a handful of songs
-        if i == n:
-            return True
-        for j in range(n):
-            if ok[i][j] and not taken[j]:
-                taken[j], out[i] = True, j
-                if place(i + 1):
-                    return True
-                taken[j] = False
-        return False
-
-    if place(0):
-        return out
+    rows, cols = linear_sum_assignment(1.0 - np.array(ok, dtype=float))
+    if all(ok[i][j] for i, j in zip(rows, cols)):
+        return [int(j) for j in cols]
     import warnings
 
     warnings.warn(f"shuffled music: no pairing of these {n} songs avoids related tempos "

@@ -84,6 +84,9 @@ def test_shuffled_music_never_pairs_a_song_with_one_of_a_related_tempo():
     assert not any(mb.related_tempos(odd[i].bpm, odd[j].bpm) for i, j in enumerate(part))
     with pytest.warns(UserWarning, match="no pairing of these 3 songs avoids related tempos"):
         assert mb.shuffle_partners(songs([80.0, 80.0, 160.0])) == [1, 2, 0]
+    # 40 songs, 25 at one tempo: no pairing exists, and an assignment says so at once (no search over 40!)
+    with pytest.warns(UserWarning, match="no pairing of these 40 songs"):
+        assert mb.shuffle_partners(songs([90.0] * 25 + [101.0 + i for i in range(15)])) == mb.shuffled(40)
 
 
 def test_the_beat_tracker_is_scored_against_the_true_beats_by_hand():
