@@ -29,7 +29,7 @@ with shuffled music (each dance scored against another song's beats, within its 
 that song both cover, :func:`bas_on`), and the model. Beside the shuffled row, a diagnostic: the model's dances
 on their own songs at a random phase (:func:`phase_chance`), a chance level with no other song's tempo or length
 in it. Metrics: both Beat Alignment Score variants and PFC per sample; FID_k, FID_g,
-Div_k, Div_g over the row's set, against a reference set of the built-in corpus's synthetic dances at
+Div_k, Div_g over the row's set (not for those two rows, whose dances are the model row's), against a reference set of the built-in corpus's synthetic dances at
 training draws (the only dance reference this repository has; the ``aistpp`` source gives AIST++'s to
 users with the release). Intervals: 95% percentile bootstrap over songs (clusters: a song's samples
 move together); differences are paired by song.
@@ -614,6 +614,8 @@ def shuffle_partners(songs: Sequence[Song]) -> list[int]:
     return shuffled(n)
 
 METRICS = ("bas_kinematic", "bas_music", "pfc")
+#: the name endings of the rows that rescore a model row's dances (no FID or diversity of their own)
+CONTROLS = (", shuffled music", ", random phase")
 #: the tag of a beat-refined row (:mod:`mofusion.tasks.beats`)
 REFINED = "beat-refined"
 
@@ -755,7 +757,9 @@ def music_benchmark(ckpt, opts: MusicBenchmarkOptions, log: Callable[[str], None
         sampled("unconditioned (w=0)", use_music=False)
         for w in opts.guidance:
             sampled(f"model w={w:g}", shuffle=True, guidance=w)
-        summary = {name: summarize_dances(s, reference, opts.boots, opts.seed) for name, s in rows.items()}
+        # the control rows score the model's own dances on other beats: their FID and diversity are the model row's
+        summary = {name: summarize_dances(s, None if name.endswith(CONTROLS) else reference, opts.boots, opts.seed)
+                   for name, s in rows.items()}
         diffs = {}
         for w in opts.guidance:
             for tag in tags:
@@ -838,9 +842,10 @@ def markdown(results: dict) -> str:
         for name, r in g["rows"].items():
             def ci(key):
                 return f"{r[key]:.3f} [{r[key + '_ci'][0]:.3f}, {r[key + '_ci'][1]:.3f}]"
+            def num(key):
+                return f"{r[key]:.2f}" if key in r else "-"  # a control row: the model row's dances
             lines.append(f"| {name} | {ci('bas_kinematic')} | {ci('bas_music')} | {r['pfc']:.4f} | "
-                         f"{r.get('fid_k', float('nan')):.2f} | {r.get('fid_g', float('nan')):.2f} | "
-                         f"{r.get('div_k', float('nan')):.2f} | {r.get('div_g', float('nan')):.2f} |")
+                         f"{num('fid_k')} | {num('fid_g')} | {num('div_k')} | {num('div_g')} |")
         lines.append("")
         for name, d in g["diffs"].items():
             lines.append(f"* {name}: {d['diff']:+.3f} [{d['ci'][0]:+.3f}, {d['ci'][1]:+.3f}]")

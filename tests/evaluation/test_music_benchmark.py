@@ -120,6 +120,10 @@ def test_the_music_benchmark_command_on_a_tiny_checkpoint(tmp_path, tiny_music_c
                          "model w=1, random phase"}
     assert "w=1 minus random phase, bas_kinematic" in res["synthetic"]["diffs"]
     assert rows["model w=1"]["samples"] == 8 and "fid_k" in rows["model w=1"]
+    # the control rows rescore the model's dances: no FID of their own, a dash in the table
+    assert "fid_k" not in rows["model w=1, shuffled music"] and "fid_k" not in rows["model w=1, random phase"]
+    assert rows["model w=1, random phase"]["pfc"] == rows["model w=1"]["pfc"]
+    assert "| model w=1, random phase |" in out.read_text() and "| - | - | - | - |" in out.read_text()
     assert res["long"]["joins"] == 2 and res["long"]["inpainted"]["at_joins"] > 0
     assert "| ground truth |" in out.read_text()
     tr = res["synthetic"]["tracker"]  # the beat column's own score against the true beats, per song too
