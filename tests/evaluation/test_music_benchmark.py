@@ -842,3 +842,22 @@ def test_the_agreement_command_ranks_one_runs_validation_against_another_runs_te
     (tmp_path / "bad.json").write_text("{")
     with pytest.raises(SystemExit, match="bad.json: not JSON"):
         main(["--validation", str(tmp_path / "bad.json"), "--test", test])
+
+
+def test_the_phase_null_command_finds_no_bias_without_edges_and_one_with_them(tmp_path, monkeypatch, capsys):
+    """``benchmarks/phase_null.py``: music-blind beat trains score ~0 over random phase; kept off the window's
+    ends, they score above it on a song whose first beat is late (its first 0.8 s has none to meet)."""
+    from benchmarks.phase_null import main, simulated_bias
+
+    late = mb.synthetic_songs((75.0,), (0.8,), 4.0, "t")[0]
+    free = simulated_bias(late, 0.0, 100, np.random.default_rng(0))
+    kept = simulated_bias(late, 0.17, 100, np.random.default_rng(0))
+    assert abs(free) < 0.015 and kept > free + 0.015
+    monkeypatch.setenv("MOFUSION_SHARED_DATA", str(tmp_path))  # no shared songs: the synthetic ones
+    assert main(["--trains", "5", "--edges", "0,0.17", "--seconds", "3"]) == 0
+    out = capsys.readouterr().out
+    assert "8 songs (held-out synthetic clicks)" in out and "| 0 |" in out and "| 0.17 |" in out
+    with pytest.raises(SystemExit, match="--edges 'x'"):
+        main(["--edges", "x"])
+    with pytest.raises(SystemExit, match="no such folder"):
+        main(["--songs", str(tmp_path / "none")])
