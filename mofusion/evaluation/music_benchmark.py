@@ -757,7 +757,7 @@ def music_benchmark(ckpt, opts: MusicBenchmarkOptions, log: Callable[[str], None
         sampled("unconditioned (w=0)", use_music=False)
         for w in opts.guidance:
             sampled(f"model w={w:g}", shuffle=True, guidance=w)
-        # the control rows score the model's own dances on other beats: their FID and diversity are the model row's
+        # the control rows rescore the model row's dances (other beats, or shifted): their FID would be its own
         summary = {name: summarize_dances(s, None if name.endswith(CONTROLS) else reference, opts.boots, opts.seed)
                    for name, s in rows.items()}
         diffs = {}
