@@ -613,6 +613,7 @@ def shuffle_partners(songs: Sequence[Song]) -> list[int]:
                   stacklevel=2)
     return shuffled(n)
 
+
 METRICS = ("bas_kinematic", "bas_music", "pfc")
 #: the name endings of the rows that rescore a model row's dances (no FID or diversity of their own)
 CONTROLS = (", shuffled music", ", random phase")
