@@ -320,8 +320,7 @@ def main(argv=None) -> int:
         chosen = (f"gamma = {gamma:g}" + ("" if len(fines) == 1 else f" and {wf:g} at the {fine} steps")
                   + ("" if len(anchors) == 1 else f" and anchor {anchor:g}"))
         def dd(res: dict, v: str, control: str) -> str:
-            d = res["rows"][f"gamma={gamma:g}"][f"matched_minus_{control}_{v}"]
-            return f"{d['diff']:+.3f} [{d['ci'][0]:+.3f}, {d['ci'][1]:+.3f}]"
+            return mb.diff_text(res["rows"][f"gamma={gamma:g}"][f"matched_minus_{control}_{v}"])
 
         seeded = "" if args.mix_test_seed == 0 else f" (sampling seed {args.mix_test_seed})"
         parts += [f"{chosen} chosen on validation. Test{seeded}:", "",

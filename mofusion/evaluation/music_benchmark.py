@@ -28,9 +28,9 @@ with shuffled music (each dance scored against another song's beats, within its 
 :func:`shuffle_partners`, never of a related tempo where that can be avoided, and over the span the dance and
 that song both cover, :func:`bas_on`), and the model. Beside the shuffled row, a diagnostic: the model's dances
 on their own songs at a random phase (:func:`phase_chance`), a chance level with no other song's tempo or length
-in it. Metrics: both Beat Alignment Score variants and PFC per sample; FID_k, FID_g,
-Div_k, Div_g over the row's set (not for those two rows, whose dances are the model row's), against a reference set of the built-in corpus's synthetic dances at
-training draws (the only dance reference this repository has; the ``aistpp`` source gives AIST++'s to
+in it. Metrics: both Beat Alignment Score variants and PFC per sample; FID_k, FID_g, Div_k, Div_g over the
+row's set (not for those two rows, whose dances are the model row's), against a reference set of the built-in
+corpus's synthetic dances at training draws (the only dance reference this repository has; the ``aistpp`` source gives AIST++'s to
 users with the release). Intervals: 95% percentile bootstrap over songs (clusters: a song's samples
 move together); differences are paired by song.
 """
@@ -655,6 +655,11 @@ def summarize_dances(s: DanceScores, reference: Sequence[np.ndarray] | None, boo
     return out
 
 
+def diff_text(d: dict) -> str:
+    """A paired difference ``{"diff", "ci"}`` as text: ``+0.080 [-0.076, +0.176]``."""
+    return f"{d['diff']:+.3f} [{d['ci'][0]:+.3f}, {d['ci'][1]:+.3f}]"
+
+
 def paired_song_difference(a: DanceScores, b: DanceScores, key: str, boots: int = 1000, seed: int = 0) -> dict:
     """Mean of ``a`` minus ``b`` in ``key`` with a bootstrap interval over songs (paired: the same songs)."""
     n = int(a.song.max()) + 1
@@ -849,7 +854,7 @@ def markdown(results: dict) -> str:
                          f"{num('fid_k')} | {num('fid_g')} | {num('div_k')} | {num('div_g')} |")
         lines.append("")
         for name, d in g["diffs"].items():
-            lines.append(f"* {name}: {d['diff']:+.3f} [{d['ci'][0]:+.3f}, {d['ci'][1]:+.3f}]")
+            lines.append(f"* {name}: {diff_text(d)}")
         for name, cm in g.get("displacement_cm", {}).items():
             lines.append(f"* {name}: joints moved {cm:.1f} cm on average by the refinement")
         if "tracker" in g:
@@ -930,11 +935,8 @@ class MixScores:
     def bas_others(self) -> dict[str, np.ndarray]:
         """Each pair's dance scored against every other song's beats, averaged: (pairs,). Its expectation is the
         shuffled score's over a random other song, without the draw of one song."""
-        out = {}
-        for v, a in self.against.items():
-            own = a[np.arange(len(a)), self.song]
-            out[v] = (a.sum(1) - own) / (a.shape[1] - 1)
-        return out
+        own = self.bas
+        return {v: (a.sum(1) - own[v]) / (a.shape[1] - 1) for v, a in self.against.items()}
 
 
 def _score_mix(samples: list[np.ndarray], pairs: list[tuple[int, int]], prompts, songs, recognizer,
@@ -962,15 +964,15 @@ def by_song(s: MixScores, names: Sequence[str]) -> dict:
     """One :func:`mixing_rows` row's scores per song (a diagnostic of the song-clustered intervals): pairs and
     content accuracy per song; per BAS variant the matched, shuffled and other-songs means per song, and the
     (dance's song x beats' song) matrix of mean scores. Lists follow ``names``."""
+    def per(vals: np.ndarray) -> list:  # each song's mean over its pairs (rows of a matrix: per column too)
+        return [np.asarray(vals[s.song == j], dtype=float).mean(0).tolist() for j in range(len(names))]
+
     out: dict = {"songs": list(names), "shuffled_against": [names[k] for k in s.partner],
-                 "pairs": [int((s.song == j).sum()) for j in range(len(names))],
-                 "content_acc": [float(s.content_ok[s.song == j].mean()) for j in range(len(names))]}
+                 "pairs": [int((s.song == j).sum()) for j in range(len(names))], "content_acc": per(s.content_ok)}
+    matched, shuffled_, others = s.bas, s.bas_shuffled, s.bas_others
     for v, a in s.against.items():
-        for key, vals in ((f"bas_{v}", s.bas[v]), (f"bas_{v}_shuffled", s.bas_shuffled[v]),
-                          (f"bas_{v}_others", s.bas_others[v])):
-            out[key] = [float(vals[s.song == j].mean()) for j in range(len(names))]
-        out[f"bas_{v}_chance"] = [float(s.chance[v][s.song == j].mean()) for j in range(len(names))]
-        out[f"against_{v}"] = [[float(a[s.song == j, k].mean()) for k in range(len(names))] for j in range(len(names))]
+        out.update({f"bas_{v}": per(matched[v]), f"bas_{v}_shuffled": per(shuffled_[v]),
+                    f"bas_{v}_others": per(others[v]), f"bas_{v}_chance": per(s.chance[v]), f"against_{v}": per(a)})
     return out
 
 
@@ -1095,7 +1097,7 @@ def mixing_failures(r: dict) -> list[str]:
         for key, what in (("minus_text_only", "above text-only"), ("matched_minus_shuffled", "matched above shuffled")):
             d = r[f"{key}_{v}"]
             if not d["ci"][0] > 0:
-                out.append(f"{v} BAS {what}: {d['diff']:+.3f} [{d['ci'][0]:+.3f}, {d['ci'][1]:+.3f}]")
+                out.append(f"{v} BAS {what}: {diff_text(d)}")
     return out
 
 
@@ -1196,7 +1198,7 @@ def mixing_markdown(res: dict) -> str:
             return f"{r[k]:.3f} [{r[k + '_ci'][0]:.3f}, {r[k + '_ci'][1]:.3f}]"
 
         def d(k):
-            return f"{r[k]['diff']:+.3f} [{r[k]['ci'][0]:+.3f}, {r[k]['ci'][1]:+.3f}]"
+            return diff_text(r[k])
         lines.append(f"| {name} | {ci('content_acc')} | {r['content_of_text_only']:.0%} | {ci('bas_kinematic')} | "
                      f"{r['bas_kinematic_of_music_only']:.0%} | {ci('bas_music')} | {r['bas_music_of_music_only']:.0%} | "
                      f"{d('minus_text_only_kinematic')} | {d('matched_minus_shuffled_kinematic')} | "
