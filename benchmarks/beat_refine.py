@@ -48,7 +48,7 @@ def main(argv=None) -> int:
 
     from mofusion.evaluation import music_benchmark as mb
     from mofusion.tasks.beats import BeatRefineConfig
-    from mofusion.utils.io import atomic_write_text
+    from mofusion.utils.io import atomic_write_text, table_json_paths
 
     t0 = time.perf_counter()
     base = BeatRefineConfig() if args.iters is None else BeatRefineConfig(iters=args.iters)
@@ -86,11 +86,11 @@ def main(argv=None) -> int:
         lines += ["", "No setting kept FID_k at or below the unrefined dances': the highest BAS is chosen."]
     table = "\n".join(lines)
     print(table)
-    out = Path(args.out)
+    out, js = table_json_paths(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     atomic_write_text(out, table + "\n")
     cfgs = {_name(c): asdict(c) for c in grid}
-    atomic_write_text(out.with_suffix(".json"), json.dumps(
+    atomic_write_text(js, json.dumps(
         {"ckpt": args.ckpt, "songs": [s.name for s in songs], "rows": rows, "settings": cfgs, "chosen": chosen,
          "chosen_config": cfgs[chosen], "wall_s": time.perf_counter() - t0}, indent=1))
     print(f"chosen: {chosen}; table: {out} ({time.perf_counter() - t0:.0f} s)")

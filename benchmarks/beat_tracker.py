@@ -93,7 +93,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     from mofusion.evaluation import music_benchmark as mb
     from mofusion.metrics.dance import beat_alignment
-    from mofusion.utils.io import atomic_write_text
+    from mofusion.utils.io import atomic_write_text, table_json_paths
 
     deltas = [float(x) for x in args.deltas.split(",") if x.strip()]
     groups = {f"{split} {style}": mb.synthetic_songs(bpm, off, args.seconds, split, style, known_tempo=False)
@@ -142,10 +142,11 @@ def main(argv=None) -> int:
                          + " | ".join("changed" if c else "kept" for c in changed) + " |")
     table = "\n".join(lines)
     print(table)
-    out = Path(args.out)
+    out, js = table_json_paths(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
     atomic_write_text(out, table + "\n")
-    atomic_write_text(out.with_suffix(".json"), json.dumps(results, indent=1))
-    print(f"table: {out}, json: {out.with_suffix('.json')}")
+    atomic_write_text(js, json.dumps(results, indent=1))
+    print(f"table: {out}, json: {js}")
     return 0
 
 

@@ -46,7 +46,7 @@ def main(argv=None) -> int:
 
     from mofusion.evaluation import music_benchmark as mb
     from mofusion.tasks.beats import positions_objective
-    from mofusion.utils.io import atomic_write_text
+    from mofusion.utils.io import atomic_write_text, table_json_paths
 
     styles = [m.strip() for m in args.synthetic_music.split(",") if m.strip()]
     songs = {m: mb.synthetic_songs(mb.VAL_BPM, mb.VAL_OFFSETS, args.seconds, "validation", m) for m in styles}
@@ -93,10 +93,10 @@ def main(argv=None) -> int:
               + ", ".join(f"{m} {wall[m]:.2f} s" for m in styles) + " a candidate on this machine."]
     text = "\n".join(lines) + "\n"
     print(text)
-    out = Path(args.out)
+    out, js = table_json_paths(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     atomic_write_text(out, text)
-    atomic_write_text(out.with_suffix(".json"), json.dumps(
+    atomic_write_text(js, json.dumps(
         {"ckpt": args.ckpt, "songs": {m: [s.name for s in songs[m]] for m in styles}, "rows": rows,
          "chosen": chosen, "seconds_per_candidate": wall}, indent=2) + "\n")
     return 0

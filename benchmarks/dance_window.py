@@ -58,7 +58,7 @@ def main(argv=None) -> int:
     import numpy as np
 
     from mofusion.evaluation import music_benchmark as mb
-    from mofusion.utils.io import atomic_write_text
+    from mofusion.utils.io import atomic_write_text, table_json_paths
 
     styles = [m.strip() for m in args.synthetic_music.split(",") if m.strip()]
     songs = {m: mb.synthetic_songs(mb.VAL_BPM, mb.VAL_OFFSETS, args.seconds, "validation", m) for m in styles}
@@ -104,11 +104,10 @@ def main(argv=None) -> int:
     lines += ["", f"Chosen: {chosen}."]
     text = "\n".join(lines) + "\n"
     print(text)
-    out = Path(args.out)
+    out, js = table_json_paths(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     atomic_write_text(out, text)
-    atomic_write_text(out.with_suffix(".json"), json.dumps({"ckpt": args.ckpt, "rows": rows, "chosen": chosen},
-                                                           indent=2) + "\n")
+    atomic_write_text(js, json.dumps({"ckpt": args.ckpt, "rows": rows, "chosen": chosen}, indent=2) + "\n")
     return 0
 
 

@@ -149,7 +149,7 @@ def main(argv=None) -> int:
     from mofusion.formats.audio import AudioError
     from mofusion.evaluation import music_benchmark as mb
     from mofusion.evaluation.loggers import benchmark_loggers, log_rows
-    from mofusion.utils.io import atomic_write_text
+    from mofusion.utils.io import atomic_write_text, table_json_paths
 
     for flag, p in (("--ckpt", args.ckpt), ("--mix-ckpt", args.mix_ckpt), ("--mix-music-ckpt", args.mix_music_ckpt)):
         if p and not Path(p).is_file():
@@ -334,10 +334,9 @@ def main(argv=None) -> int:
             parts += _agreement_markdown(tagged, agree)
     table = "\n".join(parts)
     print(table)
-    out = Path(args.out)
+    out, js = table_json_paths(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     atomic_write_text(out, table + "\n")
-    js = out.with_suffix(".json")
     atomic_write_text(js, json.dumps(results, indent=1, default=float))
     log_rows(loggers, mb.flat_metrics(results), {"ckpt": args.ckpt, "k": args.k, "steps": args.steps,
                                                  "mix_ckpt": args.mix_ckpt or ""})

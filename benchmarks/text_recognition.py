@@ -57,7 +57,7 @@ def main(argv=None) -> int:
     from mofusion.evaluation import recognition as R
     from mofusion.evaluation import text_benchmark as tb
     from mofusion.evaluation.loggers import benchmark_loggers, log_rows
-    from mofusion.utils.io import atomic_write_text
+    from mofusion.utils.io import atomic_write_text, table_json_paths
 
     ckpts = {}
     for spec in args.ckpt:
@@ -105,10 +105,10 @@ def main(argv=None) -> int:
     results = tb.recognition_benchmark(args.split, ckpts, opts)
     table = tb.markdown(results)
     print(table)
-    out = Path(args.out or f"outputs/text_recognition_{args.split}.md")
+    out, js = table_json_paths(args.out or f"outputs/text_recognition_{args.split}.md")
     out.parent.mkdir(parents=True, exist_ok=True)
     atomic_write_text(out, table + "\n")
-    js = Path(args.json or out.with_suffix(".json"))
+    js = Path(args.json) if args.json else js
     atomic_write_text(js, json.dumps(results, indent=1))
     log_rows(loggers, tb.flat_metrics(results), {"split": args.split, "k": args.k, "steps": args.steps,
                                                  "checkpoints": json.dumps(ckpts)})

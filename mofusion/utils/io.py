@@ -57,12 +57,21 @@ def atomic_write_text(path, text: str) -> None:
     atomic_write_bytes(path, text.encode("utf-8"))
 
 
+def table_json_paths(out: str | os.PathLike) -> tuple[Path, Path]:
+    """A benchmark's ``--out`` as (markdown table, JSON) paths: the table at ``out`` and the JSON beside it (.json);
+    an ``out`` that ends in .json keeps the JSON there and puts the table beside it (.md), so that neither file
+    overwrites the other."""
+    p = Path(out)
+    return (p.with_suffix(".md"), p) if p.suffix.lower() == ".json" else (p, p.with_suffix(".json"))
+
+
 def write_table_and_json(out: str | os.PathLike, table: str, results: dict) -> Path:
-    """A benchmark's markdown ``out`` and its JSON beside it (``out`` with .json), both written atomically."""
+    """A benchmark's markdown table and its JSON at :func:`table_json_paths` of ``out``, both written atomically;
+    returns the table's path."""
     import json
 
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(out, table + "\n")
-    atomic_write_text(out.with_suffix(".json"), json.dumps(results, indent=1, default=float))
-    return out
+    table_path, json_path = table_json_paths(out)
+    table_path.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(table_path, table + "\n")
+    atomic_write_text(json_path, json.dumps(results, indent=1, default=float))
+    return table_path

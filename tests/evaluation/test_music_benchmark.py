@@ -144,11 +144,15 @@ def test_the_music_benchmark_command_on_a_tiny_checkpoint(tmp_path, tiny_music_c
     logged = next(csv.DictReader(open(tmp_path / "logs" / "csv" / "music2dance" / "version_0" / "metrics.csv")))
     assert float(logged["synthetic/diffs/w=1 minus random phase, bas_music/diff"]) == pytest.approx(
         res["synthetic"]["diffs"]["w=1 minus random phase, bas_music"]["diff"])
+    js = tmp_path / "m2d2.json"
+    out = js.with_suffix(".md")
     assert main(["--ckpt", str(tiny_music_ckpt), "--k", "1", "--guidance", "1", "--steps", "2", "--reference", "3",
                  "--seconds", "3", "--no-real", "--long-seconds", "0", "--boots", "10", "--loggers", "csv",
-                 "--synthetic-music", "clicks,band", "--log-dir", str(tmp_path / "logs"), "--out", str(out),
+                 "--synthetic-music", "clicks,band", "--log-dir", str(tmp_path / "logs"), "--out", str(js),
                  "--beat-refine", "--refine-iters", "2", "--best-of", "2"]) == 0
-    res = json.loads(out.with_suffix(".json").read_text())  # one group per style, each with its ground truth
+    # --out X.json: the JSON stays at X.json and the table goes beside it, X.md (the asserts below read both)
+    assert out.read_text().startswith("## ") and not (tmp_path / "m2d2.json.json").exists()
+    res = json.loads(js.read_text())  # one group per style, each with its ground truth
     refined = {"unconditioned (w=0), beat-refined", "model w=1, beat-refined", "model w=1, beat-refined, shuffled music",
                "model w=1, beat-refined, random phase"}
     chosen = {f"{r}, best of 2{t}" for r in ("unconditioned (w=0)", "model w=1") for t in ("", ", beat-refined")}
