@@ -101,3 +101,23 @@ def test_shipped_yaml_states_only_what_it_changes():
         y.pop("defaults", None)
         bad += [f"experiment/{f.name}: {k}" for k in _restated(y, effective(parent) if parent else defaults)]
     assert not bad, bad
+
+
+def test_the_pipeline_scripts_name_shipped_experiments():
+    """Each `experiment=NAME` in benchmarks/*.sh is a shipped config (a `$split`-style name expands over its loop's
+    words), so a renamed recipe cannot leave a pipeline script pointing at nothing."""
+    import re
+    from pathlib import Path
+
+    scripts = sorted((Path(__file__).resolve().parents[2] / "benchmarks").glob("*.sh"))
+    assert any(p.name == "joint_pipeline.sh" for p in scripts)
+    named = set()
+    for p in scripts:
+        text = p.read_text()
+        loops = dict(re.findall(r"for (\w+) in ([^;]+);", text))
+        for name in re.findall(r'experiment="?([\w$]+)"?', text):
+            var = re.search(r"\$(\w+)", name)
+            words = loops[var.group(1)].split() if var else [None]
+            named |= {name if w is None else name.replace(f"${var.group(1)}", w) for w in words}
+    assert {"pretrain_joint_frame", "finetune_music2dance_phase_mixed_long", "text2motion_compositional"} <= named
+    assert named <= set(GROUPS["experiment"]), sorted(named - set(GROUPS["experiment"]))
