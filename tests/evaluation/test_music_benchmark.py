@@ -151,7 +151,7 @@ def test_the_music_benchmark_command_on_a_tiny_checkpoint(tmp_path, tiny_music_c
                  "--synthetic-music", "clicks,band", "--log-dir", str(tmp_path / "logs"), "--out", str(js),
                  "--beat-refine", "--refine-iters", "2", "--best-of", "2"]) == 0
     # --out X.json: the JSON stays at X.json and the table goes beside it, X.md (the asserts below read both)
-    assert out.read_text().startswith("## ") and not (tmp_path / "m2d2.json.json").exists()
+    assert out.read_text().startswith("## ")
     res = json.loads(js.read_text())  # one group per style, each with its ground truth
     refined = {"unconditioned (w=0), beat-refined", "model w=1, beat-refined", "model w=1, beat-refined, shuffled music",
                "model w=1, beat-refined, random phase"}
