@@ -31,11 +31,13 @@ for split in standard compositional; do
 done
 M2D="$OUT/joint_frame_music2dance/checkpoints/last.ckpt"
 T2M="$OUT/joint_frame_text2motion_standard/checkpoints/last.ckpt"
-mkdir -p outputs
 python benchmarks/music2dance.py --ckpt "$M2D" --synthetic-music clicks,band --long-seconds 0 --guidance 1 \
   --beat-refine --best-of 8 --out outputs/music2dance.md
 VAL=()
-if [[ -d "$VAL_MUSIC" ]] && compgen -G "$VAL_MUSIC/*.ogg" > /dev/null; then
+shopt -s nullglob nocaseglob  # the audio the benchmark reads (music_benchmark.AUDIO_SUFFIXES), any case
+songs=("$VAL_MUSIC"/*.{ogg,wav,flac,mp3})
+shopt -u nullglob nocaseglob
+if (( ${#songs[@]} )); then
   VAL=(--mix-val-music "$VAL_MUSIC")
 else
   echo "$VAL_MUSIC: no validation songs (bash benchmarks/validation_music.sh); the mixing chooses on synthetic songs"
