@@ -330,6 +330,20 @@ def _idle(pose: _Pose, t: np.ndarray, p: dict):
     pose.spine += 0.02 * np.sin(2 * np.pi * 0.25 * t + 3.0 * p["phase"])
 
 
+def beat_index(t: np.ndarray, beats: np.ndarray) -> np.ndarray:
+    """Beats since the first beat at times ``t`` (s): piecewise linear through ``(beats[k], k)``, carried
+    on before the first beat and after the last at the first and last intervals, so a dance on irregular
+    beats (a real song's) bounces deepest on each of them. ``beats``: (B >= 2,) strictly increasing s."""
+    beats = np.asarray(beats, dtype=np.float64)
+    if beats.ndim != 1 or beats.size < 2 or not np.all(np.diff(beats) > 0):
+        raise ValueError(f"beat_index: beats must be 2 or more strictly increasing times, got {beats.tolist()}")
+    k = np.arange(beats.size, dtype=np.float64)
+    u = np.interp(t, beats, k)
+    first, last = beats[1] - beats[0], beats[-1] - beats[-2]
+    u = np.where(t < beats[0], (t - beats[0]) / first, u)
+    return np.where(t > beats[-1], k[-1] + (t - beats[-1]) / last, u)
+
+
 def _program(spec: ClipSpec, t: np.ndarray) -> _Pose:
     k, p, T = spec.kind, spec.params, spec.duration
     N = len(t)
@@ -409,8 +423,11 @@ def _program(spec: ClipSpec, t: np.ndarray) -> _Pose:
         pose.arm_raise[:, :] += np.deg2rad(20) * lift[:, None]
         pose.hip_out[:, 1 - s] = np.deg2rad(3) * lift
     elif k == "dance":
-        beat = 60.0 / p["bpm"]
-        u = (t - p["offset"]) / beat  # beats since the first beat
+        if "beats" in p:  # a song's tracked beats (mofusion.data.sources.music_folder); u = 0 at the offset
+            b = np.asarray(p["beats"], dtype=np.float64)
+            u = beat_index(t, b) - beat_index(np.array([p["offset"]]), b)[0]
+        else:
+            u = (t - p["offset"]) / (60.0 / p["bpm"])  # beats since the first beat
         env = _envelope(t, T, ramp=0.4)
         # deepest knee bend exactly on each beat: cos^2 peaks at integer u
         bounce = env * np.cos(np.pi * u) ** 2 * (u > -0.5)
@@ -662,18 +679,7 @@ def generate(spec: ClipSpec, fps: float = 30.0, music: str = "clicks", seed: int
     """Animate ``spec`` at ``fps`` on the canonical skeleton. A dance's ``music`` is one of
     :data:`CORPUS_MUSIC` (:func:`music_of`); ``band`` draws its arrangement from ``(seed, spec.index)``."""
     music = music_of(music, spec.index, seed)
-
-    skel = canonical_skeleton()
-    N = int(round(spec.duration * fps)) + 1
-    t = np.arange(N) / fps
-    pose = _program(spec, t)
-    R = _local_rotations(pose)
-    Rt = torch.as_tensor(R)
-    trans = skel.translations(N)
-    G, P = forward_kinematics(Rt, trans, skel.parents)
-    root = _solve_root(G.numpy(), P.numpy(), pose, fps)
-    trans[:, 0] = torch.as_tensor(root)
-    motion = Motion(skel, Rt, trans, fps=fps, name=f"{spec.kind}_{spec.index:05d}")
+    motion, contact = animate(spec, fps)
     labels = {"kind": spec.kind, **{k: (f"{v:.3f}" if isinstance(v, float) else str(v)) for k, v in spec.params.items()}}
     audio = beats = None
     if spec.kind == "dance":
@@ -683,4 +689,20 @@ def generate(spec: ClipSpec, fps: float = 30.0, music: str = "clicks", seed: int
         else:
             audio, beats = synth_beats(spec.duration, spec.params["bpm"], spec.params["offset"])
         labels["beats"] = " ".join(f"{b:.4f}" for b in beats)
-    return GeneratedClip(spec, motion, describe(spec), labels, pose.contact.copy(), audio, AUDIO_SR, beats)
+    return GeneratedClip(spec, motion, describe(spec), labels, contact, audio, AUDIO_SR, beats)
+
+
+def animate(spec: ClipSpec, fps: float = 30.0) -> tuple[Motion, np.ndarray]:
+    """(the motion of ``spec`` at ``fps`` on the canonical skeleton, its stance flags (N, 2) (left, right)),
+    with no music: what :func:`generate` animates. A dance whose ``params["beats"]`` (s) are given bounces
+    on those beats (:func:`beat_index`) instead of on a grid from ``bpm``, starting, as on the grid, half a
+    beat before its first beat, ``offset`` (one of ``beats``)."""
+    skel = canonical_skeleton()
+    N = int(round(spec.duration * fps)) + 1
+    t = np.arange(N) / fps
+    pose = _program(spec, t)
+    Rt = torch.as_tensor(_local_rotations(pose))
+    trans = skel.translations(N)
+    G, P = forward_kinematics(Rt, trans, skel.parents)
+    trans[:, 0] = torch.as_tensor(_solve_root(G.numpy(), P.numpy(), pose, fps))
+    return Motion(skel, Rt, trans, fps=fps, name=f"{spec.kind}_{spec.index:05d}"), pose.contact.copy()

@@ -45,6 +45,7 @@ import numpy as np
 import torch
 
 from mofusion.evaluation.resample import upsample
+from mofusion.formats.audio import AUDIO_SUFFIXES, audio_files  # noqa: F401  (AUDIO_SUFFIXES: benchmarks/music2dance.py)
 from mofusion.tasks.beats import BeatRefineConfig
 from mofusion.tasks.long import DANCE_OVERLAP_S, DANCE_WINDOW_S
 from mofusion.metrics.dance import (DanceDiversity, DanceFID, beat_alignment, kinematic_beats,
@@ -133,12 +134,6 @@ def synthetic_songs(bpms: Sequence[float], offsets: Sequence[float], seconds: fl
     return out
 
 
-AUDIO_SUFFIXES = (".ogg", ".wav", ".flac", ".mp3")
-
-
-def audio_files(root: str | Path) -> list[Path]:
-    """The audio files directly in ``root`` (:data:`AUDIO_SUFFIXES`), sorted by name."""
-    return [p for p in sorted(Path(root).iterdir()) if p.suffix.lower() in AUDIO_SUFFIXES]
 
 
 def shared_songs(root: str | Path, seconds: float, start: float = 10.0, trim_db: float | None = None,
@@ -164,15 +159,17 @@ def shared_songs(root: str | Path, seconds: float, start: float = 10.0, trim_db:
     return out
 
 
-def check_disjoint_songs(validation: str | Path, test: str | Path | None) -> None:
+def check_disjoint_songs(validation: str | Path, test: str | Path | None, roles: tuple[str, str] = ("validation", "test"),
+                         fix: str = "give songs never tested on") -> None:
     """A folder of validation songs must share no song with the test folder: ValueError naming the folders,
-    or the two files whose bytes are the same (a copy under another name counts)."""
+    or the two files whose bytes are the same (a copy under another name counts). ``roles`` and ``fix``
+    word the message for other pairs of folders (a checkpoint's training songs against the test songs)."""
     import hashlib
 
     if test is None:
         return
     if Path(validation).resolve() == Path(test).resolve():
-        raise ValueError(f"validation songs {validation}: the test songs' own folder; give songs never tested on")
+        raise ValueError(f"{roles[0]} songs {validation}: the {roles[1]} songs' own folder; {fix}")
 
     def digests(root) -> dict[str, Path]:
         return {hashlib.sha256(p.read_bytes()).hexdigest(): p for p in audio_files(root)}
@@ -180,7 +177,35 @@ def check_disjoint_songs(validation: str | Path, test: str | Path | None) -> Non
     tested = digests(test)
     for h, p in digests(validation).items():
         if h in tested:
-            raise ValueError(f"validation song {p} is the test song {tested[h]}: give songs never tested on")
+            raise ValueError(f"{roles[0]} song {p} is the {roles[1]} song {tested[h]}: {fix}")
+
+
+def training_music_folders(meta: dict) -> list[Path]:
+    """The folders of real songs (the ``music_folder`` source's roots) a checkpoint and each of its parents
+    whose file is still there trained on, as their run configs give them (a relative root read from the
+    working directory). ``[]`` where none did."""
+    from mofusion.data.config import source_config
+    from mofusion.data.sources.music_folder import MusicFolderSource
+
+    out: list[Path] = []
+    for opts in _lineage_sources(meta):
+        if "music_folder" in opts:
+            root = MusicFolderSource(source_config("music_folder", opts["music_folder"])).root
+            if root not in out:
+                out.append(root)
+    return out
+
+
+def check_untrained_songs(meta: dict, folders: dict[str, str | Path | None], name: str = "checkpoint") -> None:
+    """No song a model is scored or tuned on may be one it trained on: ValueError naming the two files where
+    a song of ``folders`` (role -> folder, e.g. ``{"test": ..., "validation": ...}``; None skipped) is one of
+    :func:`training_music_folders`. A training folder no longer there cannot be checked and is skipped."""
+    for train in training_music_folders(meta):
+        if not train.is_dir():
+            continue
+        for role, folder in folders.items():
+            if folder is not None:
+                check_disjoint_songs(train, folder, (f"{name}: training", role), f"no {role} song may train")
 
 
 def _dance(bpm: float | None, offset: float | None, seconds: float, index: int, seed: int, fps: float) -> np.ndarray:
@@ -212,26 +237,37 @@ def training_tempos(meta: dict, parents: bool = True) -> tuple[tuple[float, floa
     """The tempos (bpm) of the built-in dances a checkpoint trained on, as closed intervals (a grid's
     tempos as ``(b, b)``), read from its run config and, with ``parents``, from each parent checkpoint's
     whose file is still there: a fine-tuning inherits what its pretraining saw. ``()`` where none trained
-    on built-in dances. Other sources' tempos (AIST++) are not known here and are not checked."""
+    on built-in dances. A folder of real songs (``music_folder``) adds the tempo bands its segments were kept
+    in. Other sources' tempos (AIST++) are not known here and are not checked."""
     from mofusion.data.config import source_config
     from mofusion.data.sources.builtin import BuiltinSource
-    from mofusion.stages.checkpoint import read_checkpoint
+    from mofusion.data.sources.music_folder import MusicFolderSource
 
     draws: set[tuple[float, float]] = set()
-    seen: set[str] = set()
-    while meta is not None:
-        opts = ((meta.get("run_config") or {}).get("data") or {}).get("sources") or {}
+    for opts in _lineage_sources(meta, parents):
         if "builtin" in opts:
             src = BuiltinSource(source_config("builtin", opts["builtin"]))
             if "dance" in src.cfg.kinds:
                 draws.update(src.tempo_draws())
+        if "music_folder" in opts:
+            draws.update(MusicFolderSource(source_config("music_folder", opts["music_folder"])).tempo_draws())
+    return tuple(sorted(draws))
+
+
+def _lineage_sources(meta: dict, parents: bool = True):
+    """The ``data.sources`` of a checkpoint's run config, then, with ``parents``, of each parent checkpoint's
+    whose file is still there (its ``init_from``, and so on up)."""
+    from mofusion.stages.checkpoint import read_checkpoint
+
+    seen: set[str] = set()
+    while meta is not None:
+        yield ((meta.get("run_config") or {}).get("data") or {}).get("sources") or {}
         parent = meta.get("parent") if parents else None
         path = Path(parent["path"]) if isinstance(parent, dict) and parent.get("path") else None
         if path is None or not path.is_file() or str(path) in seen:
-            break
+            return
         seen.add(str(path))
         meta = read_checkpoint(path).meta
-    return tuple(sorted(draws))
 
 
 def module_tempos(module) -> tuple[tuple[float, float], ...]:

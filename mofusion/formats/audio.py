@@ -18,6 +18,15 @@ from mofusion.utils.io import atomic_path
 class AudioError(MoFusionError):
     """An unreadable audio file; the message names it."""
 
+#: the audio a folder of songs is read for (any case): what libsndfile decodes
+AUDIO_SUFFIXES = (".ogg", ".wav", ".flac", ".mp3")
+
+
+def audio_files(root: str | os.PathLike) -> list[Path]:
+    """The audio files directly in ``root`` (:data:`AUDIO_SUFFIXES`, any case), sorted by name."""
+    return [p for p in sorted(Path(root).iterdir()) if p.suffix.lower() in AUDIO_SUFFIXES]
+
+
 def read_audio(path: str | os.PathLike, sample_rate: int | None = None) -> tuple[np.ndarray, int]:
     """(waveform (S,) float32 mono, sample rate). Resamples (linear) when ``sample_rate`` differs."""
     import soundfile

@@ -222,3 +222,34 @@ def test_mixed_music_gives_each_dance_one_of_the_two_styles():
     assert np.array_equal(mixed.audio, same.audio) and np.array_equal(mixed.beats, same.beats)
     with pytest.raises(ValueError, match="music='orchestra'"):
         P.music_of("orchestra", 0)
+
+
+def test_beat_index_runs_through_each_beat_and_on_at_the_end_intervals():
+    """By hand: beats at 0.5, 1 and 2 s; before the first at its interval (0.5 s), after the last at its (1 s)."""
+    u = P.beat_index(np.array([0.0, 0.25, 0.5, 0.75, 1.0, 1.5, 2.0, 2.5, 3.0]), np.array([0.5, 1.0, 2.0]))
+    assert np.allclose(u, [-1.0, -0.5, 0.0, 0.5, 1.0, 1.5, 2.0, 2.5, 3.0])
+    for bad in ([1.0], [1.0, 1.0], [2.0, 1.0]):
+        with pytest.raises(ValueError, match="strictly increasing"):
+            P.beat_index(np.zeros(3), np.array(bad))
+
+
+def test_a_dance_on_given_beats_is_the_grid_dance_when_they_are_the_grid():
+    """A dance animated on explicit beat times that are a regular grid is the grid dance itself; on uneven
+    beats its deepest bounces follow them."""
+    spec = P.clip_spec(P.KINDS.index("dance"), seed=3)
+    grid = P.animate(spec, FPS)[0]
+    beat = 60.0 / spec.params["bpm"]
+    on = P.ClipSpec(spec.index, "dance", spec.duration, {**spec.params, "beats": tuple(
+        spec.params["offset"] + beat * np.arange(-2, spec.duration / beat + 1))})
+    given = P.animate(on, FPS)[0]
+    assert torch.allclose(given.rotations, grid.rotations, atol=1e-6)
+    assert torch.allclose(given.translations, grid.translations, atol=1e-6)
+    uneven = np.cumsum([0.3, 0.5, 0.45, 0.6, 0.4, 0.55, 0.5, 0.35, 0.6, 0.5])
+    pelvis = P.animate(P.ClipSpec(0, "dance", 5.0, {**spec.params, "beats": tuple(uneven), "offset": uneven[0]}),
+                       FPS)[0]
+    y = pelvis.positions().numpy()[:, 0, 1]
+    deep = [i for i in range(1, len(y) - 1) if y[i] < y[i - 1] and y[i] <= y[i + 1] and y[i] < np.percentile(y, 30)
+            and 1.0 < i / FPS < 4.0]
+    assert len(deep) >= 4
+    for i in deep:
+        assert np.abs(uneven - i / FPS).min() <= 1.0 / FPS + 1e-9

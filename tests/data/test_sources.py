@@ -27,7 +27,7 @@ def test_registry_names_match_modules_and_yaml():
     from mofusion.data.config import conf_dir
 
     names = source_names()
-    assert set(names) == {"aistpp", "amass", "bandai", "builtin", "bvh_folder", "kit", "lafan1"}
+    assert set(names) == {"aistpp", "amass", "bandai", "builtin", "bvh_folder", "kit", "lafan1", "music_folder"}
     for n in names:
         assert source_class(n).name == n
         assert (conf_dir() / "data" / f"{n}.yaml").exists()
@@ -275,3 +275,65 @@ def test_builtin_dances_carry_the_chosen_music():
         _source("builtin", dance_tempo="uniform", tempo_bands=[[70, 60]]).items()
     with pytest.raises(DataError, match="tempo_grid=\\[\\]"):
         _source("builtin", tempo_grid=[]).items()
+
+
+def test_music_folder_dances_on_each_songs_tracked_beats(tmp_path, monkeypatch):
+    """Segments of each song, danced on librosa's beats of the song there: the deepest bounces sit within a
+    frame of them, the music is the song's file from the segment's start, every clip trains; a song too
+    quiet to track is skipped with its reason, a file that is not audio names itself, and a song's dances
+    do not change when another song joins the folder."""
+    from mofusion.formats.audio import write_wav
+    from mofusion.formats.music import MusicFeatureOptions, beat_times, load_music_features
+
+    monkeypatch.setenv("MOFUSION_MUSIC_CACHE", str(tmp_path / "cache"))
+    songs = tmp_path / "songs"
+    songs.mkdir()
+    wave, _ = procedural.synth_beats(21.0, 132.0, 0.3)
+    write_wav(songs / "b_clicks.wav", wave, procedural.AUDIO_SR)
+    src = _source("music_folder", root=str(songs), seconds=[6.0, 8.0], hop=5.0)
+    items = src.items()
+    assert [i.id for i in items] == [f"b_clicks_{s:07.2f}s" for s in (2.0, 7.0, 12.0)]  # each ends by 21 s
+    tracked = beat_times(load_music_features(songs / "b_clicks.wav", MusicFeatureOptions(fps=30.0)), 30.0)
+    for it in items:
+        clip = src.load(it)
+        assert clip.music == str(songs.absolute() / "b_clicks.wav") and clip.music_offset == it.data.start
+        assert clip.split == "train" and clip.labels["song"] == "b_clicks" and clip.texts
+        beats = np.array([float(b) for b in clip.labels["beats"].split()])
+        inside = tracked[(tracked >= it.data.start) & (tracked <= it.data.start + it.data.seconds)] - it.data.start
+        assert np.allclose(beats, inside, atol=1e-4) and abs(float(clip.labels["bpm"]) - 132.0) < 1.0
+        y = clip.motion.positions().numpy()[:, 0, 1]
+        fps = clip.motion.fps
+        deep = [i for i in range(1, len(y) - 1) if y[i] < y[i - 1] and y[i] <= y[i + 1]
+                and y[i] < np.percentile(y, 30) and 1.0 < i / fps < it.data.seconds - 1.0]
+        assert len(deep) >= 4
+        assert all(np.abs(beats - i / fps).min() <= 1.0 / fps + 1e-9 for i in deep)
+    first = src.load(items[0]).motion
+    write_wav(songs / "a_quiet.wav", np.zeros(procedural.AUDIO_SR * 12, dtype=np.float32), procedural.AUDIO_SR)
+    (songs / "c_broken.ogg").write_bytes(b"OggS not really")
+    again = _source("music_folder", root=str(songs), seconds=[6.0, 8.0], hop=5.0)
+    by_id = {i.id: i for i in again.items()}
+    assert torch.equal(again.load(by_id[items[0].id]).motion.rotations, first.rotations)
+    quiet = [i for i in by_id.values() if i.id.startswith("a_quiet")]
+    assert quiet
+    with pytest.raises(DataError, match="a_quiet.wav at 2.00-.* tracked beats \\(< min_beats=4\\)|a_quiet.wav.*silent"):
+        again.load(quiet[0])
+    (broken,) = [i for i in by_id.values() if i.id.startswith("c_broken")]
+    with pytest.raises(DataError, match="c_broken.ogg"):
+        again.load(broken)
+    # a song whose tracked tempo lies outside tempo_bands (default: the built-in dances' 90-140 bpm) is skipped
+    fast = tmp_path / "fast"
+    fast.mkdir()
+    write_wav(fast / "fast.wav", procedural.synth_beats(13.0, 165.0, 0.3)[0], procedural.AUDIO_SR)
+    item = _source("music_folder", root=str(fast)).items()[0]
+    with pytest.raises(DataError, match=r"fast.wav at 2.00-.* s: tempo 16[0-9] bpm outside tempo_bands=\[\[90.0, 140.0\]\]"):
+        _source("music_folder", root=str(fast)).load(item)
+    wide = _source("music_folder", root=str(fast), tempo_bands=[[90.0, 140.0], [150.0, 175.0]])
+    assert wide.tempo_draws() == ((90.0, 140.0), (150.0, 175.0)) and wide.load(item).split == "train"
+    for bad, match in (({"seconds": [8.0, 6.0]}, "seconds=\\[8.0, 6.0\\]"), ({"hop": 0.0}, "hop=0.0"),
+                       ({"min_beats": 1}, "min_beats=1"), ({"tempo_bands": [[140, 90]]}, "tempo_bands\\[0\\]")):
+        with pytest.raises(DataError, match=match):
+            _source("music_folder", root=str(songs), **bad).items()
+    with pytest.raises(DataError, match="no audio files"):
+        _source("music_folder", root=str(tmp_path / "cache")).items()
+    with pytest.raises(DataError, match="none does not exist; .*benchmarks/training_music.sh"):
+        _source("music_folder", root=str(tmp_path / "none")).items()

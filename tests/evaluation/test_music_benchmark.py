@@ -220,6 +220,43 @@ def test_held_out_tempos_inside_a_checkpoints_training_draws_are_refused(tmp_pat
         mb.music_benchmark(str(slow), mb.MusicBenchmarkOptions(k=1, steps=2))
 
 
+def test_a_song_a_checkpoint_trained_on_is_never_a_test_or_validation_song(tmp_path, tiny_music_ckpt):
+    """The music_folder source's songs (read from a checkpoint's run config and its parents') against the test
+    and validation folders: a copy under another name is refused, naming both files, in the library and by
+    the benchmark's command before any sampling; disjoint folders pass; a training folder gone is skipped."""
+    import shutil
+    import torch
+
+    from benchmarks.music2dance import main
+    from mofusion.formats.audio import write_wav
+
+    train, test, val = (tmp_path / n for n in ("train", "test", "val"))
+    for d, offset in ((train, 0.1), (test, 0.2), (val, 0.3)):
+        d.mkdir()
+        write_wav(d / f"{d.name}_song.wav", mb.synthetic_songs((120.0,), (offset,), 3.0, d.name)[0].waveform, 22050)
+    ck = torch.load(tiny_music_ckpt, map_location="cpu", weights_only=False)
+    ck["mofusion"]["run_config"]["data"]["sources"]["music_folder"] = {"root": str(train)}
+    trained = tmp_path / "trained.ckpt"
+    torch.save(ck, trained)
+    child = {"run_config": {"data": {"sources": {}}}, "parent": {"path": str(trained)}}
+    assert mb.training_music_folders(child) == [train] and mb.training_music_folders({"run_config": {}}) == []
+    assert (90.0, 140.0) in mb.training_tempos(child)  # its segments' tempo band joins the held-out check
+    mb.check_untrained_songs(child, {"test": test, "validation": val, "other": None})
+    shutil.copy(test / "test_song.wav", train / "renamed.wav")
+    with pytest.raises(ValueError, match=r"ft: training song .*renamed.wav is the test song .*test_song.wav: "
+                                         r"no test song may train"):
+        mb.check_untrained_songs(child, {"test": test, "validation": val}, "ft")
+    with pytest.raises(SystemExit, match=r"--ckpt .*trained.ckpt: training song .*renamed.wav is the test song"):
+        main(["--ckpt", str(trained), "--real-root", str(test), "--out", str(tmp_path / "m.md")])
+    (train / "renamed.wav").unlink()
+    shutil.copy(val / "val_song.wav", train / "v.wav")
+    with pytest.raises(SystemExit, match=r"--mix-ckpt .*: training song .*v.wav is the validation song"):
+        main(["--ckpt", str(tiny_music_ckpt), "--mix-ckpt", str(trained), "--mix-coarse", "music",
+              "--real-root", str(test), "--mix-val-music", str(val), "--out", str(tmp_path / "m.md")])
+    shutil.rmtree(train)
+    mb.check_untrained_songs(child, {"test": test, "validation": val})
+
+
 def test_dances_are_as_long_as_their_songs_and_scored_on_the_beats_they_span(tiny_music_ckpt):
     long, short = mb.synthetic_songs((120.0,), (0.05,), 4.0, "t") + mb.synthetic_songs((120.0,), (0.05,), 2.0, "u")
     sampler = mb.DanceSampler(str(tiny_music_ckpt), steps=2, bf16=False)

@@ -121,3 +121,25 @@ def test_the_pipeline_scripts_name_shipped_experiments():
             named |= {name if w is None else name.replace(f"${var.group(1)}", w) for w in words}
     assert {"pretrain_joint_frame", "finetune_music2dance_phase_mixed_long", "text2motion_compositional"} <= named
     assert named <= set(GROUPS["experiment"]), sorted(named - set(GROUPS["experiment"]))
+
+
+def test_the_training_music_shares_no_song_with_the_validation_music(tmp_path):
+    """benchmarks/training_music.sh links every track of the eight game-music packages but the one
+    benchmarks/validation_music.sh takes from each: no file is in both folders, by name or by content."""
+    import hashlib
+    import subprocess
+    from pathlib import Path
+
+    games = ("gunroar", "mu-cade", "noiz2sa", "parsec47", "rrootage", "titanion", "torus-trooper", "tumiki-fighters")
+    missing = [g for g in games if not Path("/usr/share/games", g).is_dir()]
+    if missing:
+        pytest.skip(f"Debian game-music packages not installed: {', '.join(f'{g}-data' for g in missing)}")
+    bench = Path(__file__).resolve().parents[2] / "benchmarks"
+    folders = {}
+    for script in ("validation_music.sh", "training_music.sh"):
+        out = tmp_path / script
+        subprocess.run(["bash", str(bench / script), str(out)], check=True, capture_output=True)
+        folders[script] = {hashlib.sha256(p.read_bytes()).hexdigest(): p.name for p in out.iterdir()}
+    val, train = folders["validation_music.sh"], folders["training_music.sh"]
+    assert len(val) == 8 and len(train) >= 8 and not set(val) & set(train)
+    assert not set(val.values()) & set(train.values())

@@ -3,6 +3,8 @@ encoder handed off from the pretraining and trained on, generation from the stag
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import torch
 
@@ -190,3 +192,29 @@ def test_the_music_row_fine_tunes_once_and_benchmarks(tmp_path, capsys, monkeypa
     assert "pipeline.best_of=0: at least 1 sample a dance" in capsys.readouterr().err
     assert main(["row", "experiment=row_text2motion", f"init_from={tiny_music_ckpt}", "data=builtin", *common]) == 2
     assert "Bandai-Namco split" in capsys.readouterr().err
+
+
+def test_the_real_music_recipe_trains_on_a_folder_of_songs_beside_the_built_in_dances(tmp_path, monkeypatch,
+                                                                                        tiny_music_ckpt):
+    """finetune_music2dance_real, two steps: its corpus holds the folder's song segments (music read from the
+    song's file at each segment's start) and the built-in dances, and the checkpoint names the folder, so
+    the music benchmark can refuse its songs as test songs."""
+    from mofusion.data import procedural
+    from mofusion.evaluation.music_benchmark import training_music_folders
+    from mofusion.formats.audio import write_wav
+
+    monkeypatch.setenv("MOFUSION_MUSIC_CACHE", str(tmp_path / "music_cache"))
+    songs = tmp_path / "songs"
+    songs.mkdir()
+    write_wav(songs / "clicks.wav", procedural.synth_beats(16.0, 126.0, 0.25)[0], procedural.AUDIO_SR)
+    args = ["experiment=finetune_music2dance_real", f"init_from={tiny_music_ckpt}", *TINY,
+            f"data.cache_dir={tmp_path / 'cache'}", f"run.out_dir={tmp_path / 'runs'}", "trainer.precision=32-true",
+            "run.plot=false", "logger=none", "data.builtin.num_clips=20", "data.min_frames=16", "data.max_frames=32",
+            f"data.music_folder.root={songs}", "trainer.max_steps=2", "trainer.val_check_interval=2", "run.name=real"]
+    assert main(["finetune", *args]) == 0
+    ck = read_checkpoint(tmp_path / "runs" / "real" / "checkpoints" / "last.ckpt", expect="finetune_music2dance")
+    assert set(ck.meta["run_config"]["data"]["sources"]) == {"builtin", "music_folder"}
+    assert training_music_folders(ck.meta) == [songs]
+    index = next((tmp_path / "cache").glob("music_folder-*/index.json"))
+    summary = json.loads(index.read_text())["summary"]
+    assert summary["clips"] == 2 and summary["skipped"] == 0  # starts 2 and 6 s: 6-10 s each, within 16 s
