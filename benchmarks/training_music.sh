@@ -8,16 +8,12 @@
 #   titanion-data torus-trooper-data tumiki-fighters-data
 # Usage: bash benchmarks/training_music.sh [DIR]   (default: outputs/training_music)
 set -euo pipefail
-export LC_ALL=C
 dir=${1:-outputs/training_music}
-games=(gunroar mu-cade noiz2sa parsec47 rrootage titanion torus-trooper tumiki-fighters)
-for pkg in "${games[@]}"; do
-  [ -d "/usr/share/games/$pkg" ] || { echo "/usr/share/games/$pkg: missing (apt-get install $pkg-data)" >&2; exit 1; }
-done
+source "$(dirname "${BASH_SOURCE[0]}")/game_music.sh"
 mkdir -p "$dir"
 n=0
 for pkg in "${games[@]}"; do
-  mapfile -t tracks < <(find "/usr/share/games/$pkg" -name '*.ogg' -size +200k | sort)
+  mapfile -t tracks < <(game_tracks "$pkg")
   (( ${#tracks[@]} > 1 )) || { echo "/usr/share/games/$pkg: no music track beyond the validation one" >&2; exit 1; }
   for f in "${tracks[@]:1}"; do  # the first is validation_music.sh's
     ln -sfn "$f" "$dir/${pkg}_$(basename "$f")"

@@ -6,15 +6,11 @@
 #   titanion-data torus-trooper-data tumiki-fighters-data
 # Usage: bash benchmarks/validation_music.sh [DIR]   (default: outputs/validation_music)
 set -euo pipefail
-export LC_ALL=C
 dir=${1:-outputs/validation_music}
-games=(gunroar mu-cade noiz2sa parsec47 rrootage titanion torus-trooper tumiki-fighters)
-for pkg in "${games[@]}"; do
-  [ -d "/usr/share/games/$pkg" ] || { echo "/usr/share/games/$pkg: missing (apt-get install $pkg-data)" >&2; exit 1; }
-done
+source "$(dirname "${BASH_SOURCE[0]}")/game_music.sh"
 mkdir -p "$dir"
 for pkg in "${games[@]}"; do
-  f=$(find "/usr/share/games/$pkg" -name '*.ogg' -size +200k | sort | head -n 1)
+  f=$(game_tracks "$pkg" | head -n 1)
   [ -n "$f" ] || { echo "/usr/share/games/$pkg: no music track" >&2; exit 1; }
   ln -sfn "$f" "$dir/${pkg}_$(basename "$f")"
 done
