@@ -134,8 +134,6 @@ def synthetic_songs(bpms: Sequence[float], offsets: Sequence[float], seconds: fl
     return out
 
 
-
-
 def shared_songs(root: str | Path, seconds: float, start: float = 10.0, trim_db: float | None = None,
                  group: str = "real") -> list[Song]:
     """The real songs of ``root`` (every audio file libsndfile reads), each cropped to ``seconds`` from

@@ -325,7 +325,8 @@ def test_music_folder_dances_on_each_songs_tracked_beats(tmp_path, monkeypatch):
     fast.mkdir()
     write_wav(fast / "fast.wav", procedural.synth_beats(13.0, 165.0, 0.3)[0], procedural.AUDIO_SR)
     item = _source("music_folder", root=str(fast)).items()[0]
-    with pytest.raises(DataError, match=r"fast.wav at 2.00-.* s: tempo 16[0-9] bpm outside tempo_bands=\[\[90.0, 140.0\]\]"):
+    outside = r"fast.wav at 2.00-.* s: tempo 16[0-9] bpm outside tempo_bands=\[\[90.0, 140.0\]\]"
+    with pytest.raises(DataError, match=outside):
         _source("music_folder", root=str(fast)).load(item)
     wide = _source("music_folder", root=str(fast), tempo_bands=[[90.0, 140.0], [150.0, 175.0]])
     assert wide.tempo_draws() == ((90.0, 140.0), (150.0, 175.0)) and wide.load(item).split == "train"

@@ -15,9 +15,10 @@ pairs carry the tracker's errors too: where it is off the beat, the dance is off
 
 Segments whose beats are too few (``min_beats``), whose tempo lies outside ``tempo_bands`` (by default the
 built-in dances' 90-140 bpm, so the music benchmark's held-out tempos stay outside every training draw), or
-whose audio cannot be read are skipped, and the prepared cache counts and reports them. Every clip is training data (``split`` "train"): a folder of
-songs for validation or test belongs to the benchmark (``benchmarks/music2dance.py``), which refuses a
-test song that is also in a checkpoint's training folder.
+whose audio cannot be read are skipped, and the prepared cache counts and reports them. Every clip is
+training data (``split`` "train"): a folder of songs for validation or test belongs to the benchmark
+(``benchmarks/music2dance.py``), which refuses a test or validation song that is also in a checkpoint's
+training folder.
 """
 
 from __future__ import annotations
@@ -36,8 +37,9 @@ from mofusion.data.source import Clip, DataError, Item, MotionSource, SourceConf
 @dataclass
 class MusicFolderConfig(SourceConfig):
     """Options: the segments' length (``seconds``, [lo, hi] s, drawn per segment), their tempos
-    (``tempo_bands``), their spacing (``hop`` s), the seconds skipped at each song's start (``skip_seconds``: intros without a beat), the fewest
-    tracked beats a segment needs (``min_beats``), the dancer's seed and generation rate (``fps``)."""
+    (``tempo_bands``), their spacing (``hop`` s), the seconds skipped at each song's start
+    (``skip_seconds``: intros without a beat), the fewest tracked beats a segment needs (``min_beats``),
+    the dancer's seed and generation rate (``fps``)."""
 
     seconds: List[float] = field(default_factory=lambda: [6.0, 10.0])
     #: the tempos (bpm, [lo, hi] bands, increasing, not overlapping) a segment's tracked beats may have; a
@@ -144,7 +146,8 @@ class MusicFolderSource(MotionSource):
         if inside.size < int(self.cfg.min_beats):
             raise DataError(f"{seg.path} at {seg.start:.2f}-{seg.start + seg.seconds:.2f} s: "
                             f"{inside.size} tracked beats (< min_beats={self.cfg.min_beats})")
-        bpm = 60.0 * (inside.size - 1) / float(song_beats[inside[-1]] - song_beats[inside[0]])  # beats: a 1/30 s grid
+        # the mean period, not the median: the beats sit on a 1/30 s grid
+        bpm = 60.0 * (inside.size - 1) / float(song_beats[inside[-1]] - song_beats[inside[0]])
         if not any(lo <= bpm <= hi for lo, hi in self.tempo_draws()):
             raise DataError(f"{seg.path} at {seg.start:.2f}-{seg.start + seg.seconds:.2f} s: tempo {bpm:.0f} bpm "
                             f"outside tempo_bands={[list(b) for b in self.tempo_draws()]}")
