@@ -204,13 +204,13 @@ def main(argv=None) -> int:
         # every synthetic test or validation tempo must lie outside each model's training dances
         from mofusion.stages.checkpoint import read_checkpoint
 
-        mb.check_held_out_tempos(mb.training_tempos(read_checkpoint(args.ckpt).meta), mb.HELD_OUT_BPM,
+        metas = {f"{flag} {p}": read_checkpoint(p).meta for flag, p in
+                 (("--ckpt", args.ckpt), ("--mix-ckpt", args.mix_ckpt), ("--mix-music-ckpt", args.mix_music_ckpt)) if p}
+        mb.check_held_out_tempos(mb.training_tempos(metas[f"--ckpt {args.ckpt}"]), mb.HELD_OUT_BPM,
                                  f"--ckpt {args.ckpt}: held-out")
         # and no real test or validation song may be one a model trained on (the music_folder source)
-        for flag, p in (("--ckpt", args.ckpt), ("--mix-ckpt", args.mix_ckpt), ("--mix-music-ckpt", args.mix_music_ckpt)):
-            if p:
-                mb.check_untrained_songs(read_checkpoint(p).meta, {"test": real_root, "validation": args.mix_val_music},
-                                         f"{flag} {p}")
+        for name, meta in metas.items():
+            mb.check_untrained_songs(meta, {"test": real_root, "validation": args.mix_val_music}, name)
         for m in ([mix_sampler.module, mix_sampler.expert] if mix_sampler else []):
             if m is not None:
                 draws = mb.module_tempos(m)
