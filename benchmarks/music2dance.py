@@ -146,7 +146,7 @@ def main(argv=None) -> int:
     from dataclasses import replace
 
     from mofusion.errors import ConfigError
-    from mofusion.formats.audio import AudioError
+    from mofusion.formats.audio import AUDIO_SUFFIXES, AudioError, audio_files
     from mofusion.evaluation import music_benchmark as mb
     from mofusion.evaluation.loggers import benchmark_loggers, log_rows
     from mofusion.utils.io import atomic_write_text, table_json_paths
@@ -190,9 +190,9 @@ def main(argv=None) -> int:
         val_real = None  # the real validation songs, read (and a bad file named) before any sampling
         if args.mix_val_music:
             mb.check_disjoint_songs(args.mix_val_music, real_root)
-            if not mb.audio_files(args.mix_val_music):
+            if not audio_files(args.mix_val_music):
                 raise ValueError(f"--mix-val-music {args.mix_val_music}: no audio files "
-                                 f"({', '.join(mb.AUDIO_SUFFIXES)})")
+                                 f"({', '.join(AUDIO_SUFFIXES)})")
             val_real = mb.shared_songs(args.mix_val_music, args.seconds, mb.MusicBenchmarkOptions.real_start,
                                        args.trim_db or None, group="validation")
         if not music_styles or set(music_styles) - set(MUSIC_STYLES):

@@ -45,7 +45,7 @@ import numpy as np
 import torch
 
 from mofusion.evaluation.resample import upsample
-from mofusion.formats.audio import AUDIO_SUFFIXES, audio_files  # noqa: F401  (AUDIO_SUFFIXES: benchmarks/music2dance.py)
+from mofusion.formats.audio import audio_files
 from mofusion.tasks.beats import BeatRefineConfig
 from mofusion.tasks.long import DANCE_OVERLAP_S, DANCE_WINDOW_S
 from mofusion.metrics.dance import (DanceDiversity, DanceFID, beat_alignment, kinematic_beats,
