@@ -83,6 +83,9 @@ def main(argv=None) -> int:
     ap.add_argument("--no-real", action="store_true", help="skip the real songs")
     ap.add_argument("--trim-db", type=float, default=60.0,
                     help="cut the real songs' leading and trailing silence at this many dB below their peak (0: keep it)")
+    ap.add_argument("--real-beats", choices=("untrimmed", "trimmed"), default="untrimmed",  # mb.REFERENCE_BEATS
+                    help="the beats the real songs' dances are scored against: librosa's without its end trim "
+                         "(untrimmed), or the beat column the model reads (trimmed, the protocol before stop 49)")
     ap.add_argument("--long-seconds", type=float, default=30.0, help="length of the long-song join test (0: skip)")
     ap.add_argument("--dance-window-seconds", type=float, default=DANCE_WINDOW_S,
                     help="the dance rows' sampling window (s): longer dances go in overlapping windows, each "
@@ -194,7 +197,7 @@ def main(argv=None) -> int:
                 raise ValueError(f"--mix-val-music {args.mix_val_music}: no audio files "
                                  f"({', '.join(AUDIO_SUFFIXES)})")
             val_real = mb.shared_songs(args.mix_val_music, args.seconds, mb.MusicBenchmarkOptions.real_start,
-                                       args.trim_db or None, group="validation")
+                                       args.trim_db or None, group="validation", reference_beats=args.real_beats)
         if not music_styles or set(music_styles) - set(MUSIC_STYLES):
             raise ValueError(f"--synthetic-music {args.synthetic_music!r}: valid styles are {list(MUSIC_STYLES)}")
         # the mixing checkpoints are loaded and matched before any scoring
@@ -226,7 +229,7 @@ def main(argv=None) -> int:
     known_tempo = not args.estimated_tempo  # the synthetic songs' beat tracker starts at their tempo
     opts = mb.MusicBenchmarkOptions(seconds=args.seconds, k=args.k, guidance=guidance, steps=args.steps,
                                     reference=args.reference, real_root=real_root, boots=args.boots,
-                                    real_trim_db=args.trim_db or None,
+                                    real_trim_db=args.trim_db or None, real_beats=args.real_beats,
                                     synthetic_music=music_styles, beat_refine=refine,
                                     known_tempo=known_tempo, window_s=args.dance_window_seconds or None,
                                     overlap_s=args.dance_overlap_seconds, best_of=args.best_of)
@@ -237,7 +240,8 @@ def main(argv=None) -> int:
         parts = ["## Music-to-dance", "", mb.markdown(results)]
     if args.long_seconds > 0 and not args.mix_only:
         if real_root:
-            song = mb.shared_songs(real_root, args.long_seconds, opts.real_start, opts.real_trim_db)[0]
+            song = mb.shared_songs(real_root, args.long_seconds, opts.real_start, opts.real_trim_db,
+                                   reference_beats=opts.real_beats)[0]
         else:
             song = mb.synthetic_songs(mb.HELD_OUT_BPM[:1], mb.HELD_OUT_OFFSETS[:1], args.long_seconds, "long",
                                        music_styles[0], known_tempo=known_tempo)[0]
@@ -278,7 +282,8 @@ def main(argv=None) -> int:
                                         refine=refine, best=args.best_of > 1, singles=singles)
         (wf, anchor), gamma = mb.choose_mixing(vals, gammas)
         sampler.fine_guidance, sampler.coarse_anchor, val = wf, anchor, vals[wf, anchor]
-        test_songs = mb.shared_songs(real_root, args.seconds, opts.real_start, opts.real_trim_db) if real_root else \
+        test_songs = mb.shared_songs(real_root, args.seconds, opts.real_start, opts.real_trim_db,
+                                     reference_beats=opts.real_beats) if real_root else \
             mb.synthetic_songs(mb.HELD_OUT_BPM, mb.HELD_OUT_OFFSETS, args.seconds, "synthetic", music_styles[0],
                                known_tempo=known_tempo)
         test_singles: dict = {}
@@ -300,7 +305,7 @@ def main(argv=None) -> int:
         results["mixing"] = {"validation": val, "test": test, "guidance": args.mix_guidance,
                              "prompt_ckpt": args.mix_ckpt, "music_expert": args.mix_music_ckpt,
                              "validation_music": args.mix_val_music or f"synthetic {music_styles[0]}",
-                             "test_seed": args.mix_test_seed}
+                             "test_seed": args.mix_test_seed, "real_beats": opts.real_beats}
         if len(fines) > 1 and len(anchors) == 1:
             results["mixing"]["validation_by_fine_guidance"] = {f"{w:g}": v for (w, _), v in vals.items()}
         if len(settings) > 1:
@@ -317,7 +322,10 @@ def main(argv=None) -> int:
                   if wf is not None else "")
         if len(anchors) > 1 or anchor != 0.0:
             scales += f"; the {args.mix_coarse} direction at the {fine} steps with weight {anchor:g}"
-        parts += [f"## Alternating control: {args.mix_coarse} coarse, {fine} fine{expert}{retimed}{scales}", ""]
+        beats = ("librosa's beats without its end trim" if opts.real_beats == "untrimmed"
+                 else "the beat column the model reads")
+        parts += [f"## Alternating control: {args.mix_coarse} coarse, {fine} fine{expert}{retimed}{scales}", "",
+                  f"Real songs' dances are scored on {beats}.", ""]
         for (w, a), v in vals.items():
             what = [*([] if len(fines) == 1 else [f"{w:g} at the {fine} steps"]),
                     *([] if len(anchors) == 1 else [f"anchor {a:g}"])]

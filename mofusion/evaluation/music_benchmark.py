@@ -60,6 +60,8 @@ VAL_BPM = (85.0, 145.0)
 VAL_OFFSETS = (0.1, 0.7)
 #: which signal alternating control treats as the coarse one in the mixing rows (the other is the fine one)
 MIX_COARSE = ("text", "music")
+#: what a real song's dances are scored against (:attr:`Song.reference_beats`)
+REFERENCE_BEATS = ("untrimmed", "trimmed")
 #: the feet of the canonical skeleton for PFC: L_ankle, L_foot, R_ankle, R_foot
 FEET = (7, 10, 8, 11)
 
@@ -70,7 +72,8 @@ class Song:
     "validation" or "real"; ``bpm`` / ``offset`` for the synthetic ones (None for real songs).
     ``known_tempo``: the beat tracker of :meth:`features` starts at ``bpm``, as AIST++'s extraction starts
     it at each AIST++ song's tempo and the built-in corpus's training features start it at each song's
-    (False: at librosa's estimate, as for a song of unknown tempo)."""
+    (False: at librosa's estimate, as for a song of unknown tempo). ``reference_beats``: what a song of no
+    known beats (a real song) is scored against, :meth:`beats`."""
 
     name: str
     group: str
@@ -81,7 +84,15 @@ class Song:
     #: the beat times (s) where they are known (synthetic songs)
     true_beats: np.ndarray | None = None
     known_tempo: bool = True
+    #: a real song's scoring beats (:data:`REFERENCE_BEATS`): "untrimmed", the tracker without librosa's end
+    #: trim (:func:`~mofusion.formats.music.untrimmed_beat_times`); "trimmed", the beat column the model
+    #: reads (:meth:`tracked_beats`), the protocol until stop 49
+    reference_beats: str = "untrimmed"
     _cache: dict = field(default_factory=dict, repr=False)
+
+    def __post_init__(self):
+        if self.reference_beats not in REFERENCE_BEATS:
+            raise ValueError(f"{self.name}: reference_beats={self.reference_beats!r}; valid: {list(REFERENCE_BEATS)}")
 
     @property
     def seconds(self) -> float:
@@ -98,10 +109,20 @@ class Song:
         return self._cache[fps]
 
     def beats(self) -> np.ndarray:
-        """Music beat times (s) a dance is scored against: the known ones, else :meth:`tracked_beats`."""
+        """Music beat times (s) a dance is scored against: the known ones, else librosa's as
+        :attr:`reference_beats` says. "untrimmed" is :meth:`tracked_beats` plus the beats librosa's end trim
+        removes from a crop, where the dances keep pausing on the song's pulse (benchmarks/README.md, stop 49);
+        post-processes (best of K, beat refinement) read :meth:`tracked_beats` either way."""
         if self.true_beats is not None:
             return np.asarray(self.true_beats, dtype=np.float64)
-        return self.tracked_beats()
+        if self.reference_beats == "trimmed":
+            return self.tracked_beats()
+        if "untrimmed" not in self._cache:
+            from mofusion.formats.music import untrimmed_beat_times
+
+            self._cache["untrimmed"] = untrimmed_beat_times(self.waveform, self.sr, name=self.name,
+                                                            bpm=self.bpm if self.known_tempo else None)
+        return self._cache["untrimmed"]
 
     def tracked_beats(self) -> np.ndarray:
         """librosa's beat times (s) on the 30-frames-a-second analysis grid: what a user's tool knows of the
@@ -135,13 +156,14 @@ def synthetic_songs(bpms: Sequence[float], offsets: Sequence[float], seconds: fl
 
 
 def shared_songs(root: str | Path, seconds: float, start: float = 10.0, trim_db: float | None = None,
-                 group: str = "real") -> list[Song]:
+                 group: str = "real", reference_beats: str = "untrimmed") -> list[Song]:
     """The real songs of ``root`` (every audio file libsndfile reads), each cropped to ``seconds`` from
     ``start`` s (from 0 where the song is shorter). ``trim_db``: each crop's leading and trailing silence
     (quieter than ``trim_db`` dB below its loudest frame, :func:`mofusion.formats.audio.trim_silence`) is
     then cut, so no dance is scored over seconds without music (the shared solo trumpet is a 5.3 s loop
     file whose last 2.3 s are silent). ``group``: the songs' :attr:`Song.group` ("validation" for a folder
-    of real songs that chooses the mixing's setting, :func:`check_disjoint_songs`)."""
+    of real songs that chooses the mixing's setting, :func:`check_disjoint_songs`); ``reference_beats``: the beats
+    their dances are scored against, :attr:`Song.reference_beats`."""
     from mofusion.formats.audio import read_audio, trim_silence
 
     out = []
@@ -151,7 +173,7 @@ def shared_songs(root: str | Path, seconds: float, start: float = 10.0, trim_db:
         y = y[a: a + int(round(seconds * sr))]
         if trim_db:
             y = trim_silence(y, sr, trim_db)[0]
-        out.append(Song(p.stem, group, np.asarray(y, dtype=np.float32), sr))
+        out.append(Song(p.stem, group, np.asarray(y, dtype=np.float32), sr, reference_beats=reference_beats))
     if not out:
         raise FileNotFoundError(f"{root}: no audio files")
     return out
@@ -719,6 +741,8 @@ class MusicBenchmarkOptions:
     real_start: float = 10.0
     #: the real songs' leading and trailing silence cut at this many dB below their loudest frame (None: kept)
     real_trim_db: float | None = 60.0
+    #: the beats the real songs' dances are scored against (:attr:`Song.reference_beats`)
+    real_beats: str = "untrimmed"
     seed: int = 0
     boots: int = 1000
     #: the held-out synthetic songs' styles (procedural.MUSIC_STYLES), one group each: "synthetic" for the
@@ -741,6 +765,8 @@ class MusicBenchmarkOptions:
     best_of: int = 1
 
     def __post_init__(self):
+        if self.real_beats not in REFERENCE_BEATS:
+            raise ValueError(f"real_beats={self.real_beats!r}; valid: {list(REFERENCE_BEATS)}")
         if int(self.best_of) < 1:
             raise ValueError(f"best_of={self.best_of}: at least 1 sample a dance")
 
@@ -759,7 +785,8 @@ def music_benchmark(ckpt, opts: MusicBenchmarkOptions, log: Callable[[str], None
                                                   known_tempo=opts.known_tempo)
               for m in opts.synthetic_music}
     if opts.real_root:
-        groups["real"] = shared_songs(opts.real_root, opts.seconds, opts.real_start, opts.real_trim_db)
+        groups["real"] = shared_songs(opts.real_root, opts.seconds, opts.real_start, opts.real_trim_db,
+                                      reference_beats=opts.real_beats)
     reference = reference_dances(opts.reference, opts.seconds, sampler.fps)
     out: dict = {"options": {**opts.__dict__, "guidance": list(opts.guidance),
                              "beat_refine": None if opts.beat_refine is None else asdict(opts.beat_refine)},
@@ -875,8 +902,12 @@ def markdown(results: dict) -> str:
                else "in one window")
     for gname in song_groups(results):
         g = results[gname]
+        scored = ""
+        if gname == "real":  # absent from tables before stop 49: those scored on the trimmed column
+            scored = (", scored on librosa's beats without its end trim" if o.get("real_beats") == "untrimmed"
+                      else ", scored on the beat column the model reads (librosa's, end-trimmed)")
         lines += [f"**{gname} songs** ({len(g['songs'])}: {', '.join(g['songs'])}); "
-                  f"{o['k']} samples each, {o['seconds']:g} s, sampled {sampled}:", "",
+                  f"{o['k']} samples each, {o['seconds']:g} s, sampled {sampled}{scored}:", "",
                   "| row | BAS (kinematic) | BAS (music) | PFC | FID_k | FID_g | Div_k | Div_g |",
                   "| --- | --- | --- | --- | --- | --- | --- | --- |"]
         for name, r in g["rows"].items():

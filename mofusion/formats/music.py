@@ -123,6 +123,24 @@ def beat_phase(beats: np.ndarray, low_env: np.ndarray) -> np.ndarray:
     return beats
 
 
+def _track(env: np.ndarray, y: np.ndarray, sr: int, hop: int, tightness: float, bpm: float | None,
+           phase: str, low_hz: float, trim: bool = True) -> np.ndarray:
+    """Beat frames on the analysis grid from the onset envelope ``env`` of ``y``: librosa's tracker, started at
+    ``bpm`` (else at librosa's estimate), then :func:`beat_phase` where ``phase`` is "low_band". ``trim``:
+    librosa's removal of the leading and trailing beats whose onsets are weak (the reference's default)."""
+    librosa = _librosa()
+
+    if bpm is None:
+        start_bpm = float(np.atleast_1d(librosa.feature.tempo(onset_envelope=env, sr=sr, hop_length=hop))[0])
+    else:
+        start_bpm = float(bpm)
+    _, beats = librosa.beat.beat_track(onset_envelope=env, sr=sr, hop_length=hop, start_bpm=start_bpm,
+                                       tightness=tightness, trim=trim)
+    if phase == "low_band":
+        beats = beat_phase(beats, low_band_onsets(y, sr, hop, low_hz))
+    return np.asarray(beats)
+
+
 def _analysis(y: np.ndarray, sr: int, hop: int, tightness: float, bpm: float | None = None,
               phase: str = "low_band", low_hz: float = 200.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(continuous (n, 33), onset frames, beat frames) on the analysis grid; ``bpm``: the song's known tempo,
@@ -133,17 +151,10 @@ def _analysis(y: np.ndarray, sr: int, hop: int, tightness: float, bpm: float | N
     mfcc = librosa.feature.mfcc(y=y, sr=sr, n_mfcc=20, hop_length=hop).T
     chroma = librosa.feature.chroma_cens(y=y, sr=sr, hop_length=hop, n_chroma=12).T
     peaks = librosa.onset.onset_detect(onset_envelope=env, sr=sr, hop_length=hop)
-    if bpm is None:
-        start_bpm = float(np.atleast_1d(librosa.feature.tempo(onset_envelope=env, sr=sr, hop_length=hop))[0])
-    else:
-        start_bpm = float(bpm)
-    _, beats = librosa.beat.beat_track(onset_envelope=env, sr=sr, hop_length=hop, start_bpm=start_bpm,
-                                       tightness=tightness)
-    if phase == "low_band":
-        beats = beat_phase(beats, low_band_onsets(y, sr, hop, low_hz))
+    beats = _track(env, y, sr, hop, tightness, bpm, phase, low_hz)
     n = min(len(env), len(mfcc), len(chroma))
     cont = np.concatenate([env[:n, None], mfcc[:n], chroma[:n]], axis=1)
-    return cont, np.asarray(peaks), np.asarray(beats)
+    return cont, np.asarray(peaks), beats
 
 
 def check_bpm(bpm: float | None, name: str = "audio") -> float | None:
@@ -156,15 +167,13 @@ def check_bpm(bpm: float | None, name: str = "audio") -> float | None:
     return b
 
 
-def music_features(waveform: np.ndarray, sample_rate: int, opts: MusicFeatureOptions = MusicFeatureOptions(),
-                   name: str = "audio", bpm: float | None = None) -> np.ndarray:
-    """(N, 35) float32 features at ``opts.fps`` for a mono waveform; N = floor(duration * fps) + 1 (the
-    frames whose time lies inside the audio). ``name`` goes into the errors (a file's path). ``bpm``: the
-    song's known tempo (beats per minute), where the beat tracker starts, as AIST++'s code starts it; None
-    for a song of unknown tempo (the tracker starts at librosa's estimate)."""
+def _prepared(waveform: np.ndarray, sample_rate: int, opts: MusicFeatureOptions,
+              name: str) -> tuple[np.ndarray, int, float, float]:
+    """A mono waveform checked and resampled to the analysis rate: (y, its rate (Hz), the analysis frames
+    a second, the duration (s)); an AudioError naming ``name`` for empty, non-finite, too short or silent
+    audio."""
     librosa = _librosa()
 
-    bpm = check_bpm(bpm, name)
     y = np.asarray(waveform, dtype=np.float32).reshape(-1)
     if y.size == 0 or not np.isfinite(y).all():
         raise AudioError(f"{name}: {'no samples' if y.size == 0 else 'non-finite samples'}")
@@ -180,6 +189,17 @@ def music_features(waveform: np.ndarray, sample_rate: int, opts: MusicFeatureOpt
         raise AudioError(f"{name}: silent (peak amplitude {float(np.abs(y).max()):.1e})")
     if sample_rate != sr:
         y = librosa.resample(y, orig_sr=sample_rate, target_sr=sr, res_type="soxr_hq")
+    return y, sr, afps, duration
+
+
+def music_features(waveform: np.ndarray, sample_rate: int, opts: MusicFeatureOptions = MusicFeatureOptions(),
+                   name: str = "audio", bpm: float | None = None) -> np.ndarray:
+    """(N, 35) float32 features at ``opts.fps`` for a mono waveform; N = floor(duration * fps) + 1 (the
+    frames whose time lies inside the audio). ``name`` goes into the errors (a file's path). ``bpm``: the
+    song's known tempo (beats per minute), where the beat tracker starts, as AIST++'s code starts it; None
+    for a song of unknown tempo (the tracker starts at librosa's estimate)."""
+    y, sr, afps, duration = _prepared(waveform, sample_rate, opts, name)
+    bpm = check_bpm(bpm, name)
     if opts.beat_phase not in BEAT_PHASES:
         raise ValueError(f"MusicFeatureOptions.beat_phase={opts.beat_phase!r}: valid phases are {list(BEAT_PHASES)}")
     cont, peaks, beats = _analysis(y, sr, opts.hop_length, opts.tightness, bpm, opts.beat_phase, opts.low_hz)
@@ -199,6 +219,31 @@ def beat_times(features: np.ndarray, fps: float) -> np.ndarray:
     """Times (s) of the beats of (N, 35) features at ``fps``: their one-hot beat column (librosa's beats; at
     the analysis rate, 30 fps, exactly where the tracker put them)."""
     return np.flatnonzero(np.asarray(features)[:, BEATS] > 0.5) / float(fps)
+
+
+def untrimmed_beat_times(waveform: np.ndarray, sample_rate: int,
+                         opts: MusicFeatureOptions = MusicFeatureOptions(), name: str = "audio",
+                         bpm: float | None = None) -> np.ndarray:
+    """Beat times (s) of a waveform: the tracker of :func:`music_features`'s beat column with librosa's end trim
+    off (``beat_track(trim=False)``), less any beat on the first or last analysis frame. The same beats as the
+    column inside the audio, plus those at its ends.
+
+    Why: librosa drops the leading and trailing beats whose onsets are weak. Over a whole song that removes
+    beats in silent intros and outros; in a few seconds cut from a song it removes beats that are there,
+    because the onset envelope is weak at any cut. On the shared songs' benchmark crops the trim drops a
+    beat at the start of two songs and the solo trumpet's last two beats, where the dances kept pausing on
+    the song's pulse (benchmarks/README.md, stop 49). A dance scored on the trimmed beats loses those
+    pauses. Without the trim, librosa's dynamic programme puts a beat on the last frame whatever the audio
+    holds (and on the first where the envelope starts high): those are dropped, since neither is a found
+    beat and no speed minimum (a kinematic beat) can lie on a sequence's first or last frame."""
+    y, sr, afps, _ = _prepared(waveform, sample_rate, opts, name)
+    bpm = check_bpm(bpm, name)
+    if opts.beat_phase not in BEAT_PHASES:
+        raise ValueError(f"MusicFeatureOptions.beat_phase={opts.beat_phase!r}: valid phases are {list(BEAT_PHASES)}")
+    env = _librosa().onset.onset_strength(y=y, sr=sr, hop_length=opts.hop_length)
+    beats = _track(env, y, sr, opts.hop_length, opts.tightness, bpm, opts.beat_phase, opts.low_hz, trim=False)
+    beats = beats[(beats > 0) & (beats < len(env) - 1)]
+    return beats / afps
 
 
 def default_music_cache() -> Path:

@@ -803,6 +803,7 @@ def test_the_mixing_command_chooses_on_a_folder_of_real_validation_songs(tmp_pat
     assert mix["validation"]["songs"] == ["a_song", "b_song"] and mix["test"]["songs"] == ["c_song", "d_song"]
     assert mix["validation_music"] == str(val) and mix["validation"]["pairs"] == 4
     assert f"Validation (2 songs of {val}):" in out.read_text() and mix["test_seed"] == 0
+    assert mix["real_beats"] == "untrimmed" and "scored on librosa's beats without its end trim." in out.read_text()
     # another test seed: validation (and so the choice) as before, the test dances others
     assert main([*common, "--mix-val-music", str(val), "--mix-test-seed", "5"]) == 0
     seeded = json.loads(out.with_suffix(".json").read_text())["mixing"]
@@ -902,3 +903,46 @@ def test_the_phase_null_command_finds_no_bias_without_edges_and_one_with_them(tm
         main(["--edges", "x"])
     with pytest.raises(SystemExit, match="no such folder"):
         main(["--songs", str(tmp_path / "none")])
+
+
+def test_real_songs_are_scored_on_the_beats_librosa_trims_off_a_crop(tmp_path):
+    """A dance that stops on every click of a recording scores near 1 on the untrimmed beats (the default),
+    and loses the stops of its fade-out on the beat column the model reads (``trimmed``), from which librosa's
+    end trim drops those quiet clicks; post-processes read the column either way."""
+    from mofusion.formats.audio import write_wav
+    from mofusion.metrics.dance import kinematic_beats
+
+    sr, bpm, offset, seconds = 22050, 120.0, 0.2, 6.0  # clicks on frames, so each stop is one minimum
+    t = np.arange(int(sr * seconds)) / sr
+    clicks = np.arange(offset, seconds - 0.05, 60.0 / bpm)
+    y = np.zeros_like(t, dtype=np.float32)
+    n = int(0.02 * sr)
+    burst = np.sin(2 * np.pi * 1000 * t[:n]) * np.exp(-np.arange(n) / (0.004 * sr))
+    for c in clicks:
+        y[int(round(c * sr)): int(round(c * sr)) + n] += burst * (1.0 if c < 4.6 else 0.1)  # a fade-out
+    write_wav(tmp_path / "clicks.wav", y, sr)
+    (untrimmed,) = mb.shared_songs(tmp_path, seconds, 0.0)
+    (trimmed,) = mb.shared_songs(tmp_path, seconds, 0.0, reference_beats="trimmed")
+    assert untrimmed.reference_beats == mb.MusicBenchmarkOptions().real_beats == "untrimmed"
+    np.testing.assert_array_equal(trimmed.beats(), trimmed.tracked_beats())
+    np.testing.assert_array_equal(untrimmed.tracked_beats(), trimmed.tracked_beats())
+    assert len(untrimmed.beats()) == len(clicks) >= len(trimmed.beats()) + 3  # the fade-out kept
+    # a body travelling with speed sin^2(pi u), u in beats since the first click: it stops on every click
+    f = np.arange(int(seconds * mb.FPS) + 1) / mb.FPS
+    u = (f - offset) * bpm / 60.0
+    x = np.zeros((len(f), 3, 3))
+    x[..., 2] += (0.5 * u - np.sin(2 * np.pi * u) / (4 * np.pi))[:, None]
+    kb = kinematic_beats(x, mb.FPS)
+    assert len(kb) >= len(clicks) - 1 and np.abs(kb[:, None] - clicks[None]).min(1).max() <= 1.5 / mb.FPS
+    on_untrimmed, on_trimmed = mb.bas_on(x, untrimmed.beats()), mb.bas_on(x, trimmed.beats())
+    assert on_untrimmed["kinematic"] > 0.9 and on_untrimmed["music"] > 0.9
+    assert on_trimmed["kinematic"] < on_untrimmed["kinematic"] - 0.2  # the end stops meet no beat
+    for beats, said in (("untrimmed", "scored on librosa's beats without its end trim:"),
+                        ("trimmed", "scored on the beat column the model reads (librosa's, end-trimmed):")):
+        res = {"options": {"k": 1, "seconds": 6.0, "window_s": None, "real_beats": beats},
+               "real": {"songs": ["clicks"], "rows": {}, "diffs": {}}}
+        assert said in mb.markdown(res)  # the table says which beats its real songs were scored on
+    with pytest.raises(ValueError, match="reference_beats='column'"):
+        mb.Song("a", "real", y, sr, reference_beats="column")
+    with pytest.raises(ValueError, match="real_beats='column'"):
+        mb.MusicBenchmarkOptions(real_beats="column")

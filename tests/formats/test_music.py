@@ -150,3 +150,22 @@ def test_a_known_tempo_keeps_the_tracker_off_double_time_and_is_part_of_the_cach
     for bad in (0.0, -5.0, float("nan"), 1e4):
         with pytest.raises(ValueError, match=f"{wav}: tempo"):
             M.load_music_features(wav, cache_dir=tmp_path / "c", bpm=bad)
+
+
+def test_untrimmed_beats_keep_the_quiet_ends_the_column_loses_and_match_it_inside():
+    """librosa's end trim drops a click track's first click, and the clicks of a fade-out; the scoring beats
+    (:func:`M.untrimmed_beat_times`) keep one beat a click, the beat column's beats among them."""
+    y, clicks = click_track(120.0, 6.0, 0.25)
+    t = np.arange(y.size) / SR
+    for fade in (1.0, 0.1):  # the clicks after 4.6 s at full level, then at a tenth of it
+        z = y * np.where(t > 4.6, fade, 1.0).astype(np.float32)
+        column = M.beat_times(M.music_features(z, SR), 30.0)
+        kept = M.untrimmed_beat_times(z, SR)
+        assert len(kept) == len(clicks)
+        assert np.abs(kept - clicks).max() * 30.0 <= 1.0  # one beat a click, within a frame
+        assert np.abs(column[:, None] - kept[None]).min(1).max() < 1e-9  # the column's beats, unmoved
+        assert len(column) <= len(clicks) - (1 if fade == 1.0 else 4)
+        # no beat on the first or last analysis frame, where the tracker's programme puts one whatever it hears
+        assert kept.min() > 0 and kept.max() < 6.0 - 0.5 / 30.0
+    with pytest.raises(AudioError, match="quiet.wav: silent"):
+        M.untrimmed_beat_times(np.zeros(SR, np.float32), SR, name="quiet.wav")
