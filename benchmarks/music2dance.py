@@ -83,9 +83,10 @@ def main(argv=None) -> int:
     ap.add_argument("--no-real", action="store_true", help="skip the real songs")
     ap.add_argument("--trim-db", type=float, default=60.0,
                     help="cut the real songs' leading and trailing silence at this many dB below their peak (0: keep it)")
-    ap.add_argument("--real-beats", choices=("untrimmed", "trimmed"), default="untrimmed",  # mb.REFERENCE_BEATS
-                    help="the beats the real songs' dances are scored against: librosa's without its end trim "
-                         "(untrimmed), or the beat column the model reads (trimmed, the protocol before stop 49)")
+    ap.add_argument("--real-beats", choices=("trimmed", "untrimmed"), default="trimmed",  # mb.REFERENCE_BEATS
+                    help="the beats the real songs' dances are scored against: the beat column the model reads "
+                         "(trimmed: librosa's, AIST++'s protocol), or a diagnostic, the same tracker without "
+                         "librosa's end trim (untrimmed, benchmarks/README.md stop 49)")
     ap.add_argument("--long-seconds", type=float, default=30.0, help="length of the long-song join test (0: skip)")
     ap.add_argument("--dance-window-seconds", type=float, default=DANCE_WINDOW_S,
                     help="the dance rows' sampling window (s): longer dances go in overlapping windows, each "
@@ -323,9 +324,9 @@ def main(argv=None) -> int:
         if len(anchors) > 1 or anchor != 0.0:
             scales += f"; the {args.mix_coarse} direction at the {fine} steps with weight {anchor:g}"
         beats = ("librosa's beats without its end trim" if opts.real_beats == "untrimmed"
-                 else "the beat column the model reads")
+                 else "the beat column the model reads (librosa's, end-trimmed)")
         parts += [f"## Alternating control: {args.mix_coarse} coarse, {fine} fine{expert}{retimed}{scales}", "",
-                  f"Real songs' dances are scored on {beats}.", ""]
+                  *([f"Real songs' dances are scored on {beats}.", ""] if real_root or val_real is not None else [])]
         for (w, a), v in vals.items():
             what = [*([] if len(fines) == 1 else [f"{w:g} at the {fine} steps"]),
                     *([] if len(anchors) == 1 else [f"anchor {a:g}"])]

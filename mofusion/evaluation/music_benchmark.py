@@ -61,7 +61,7 @@ VAL_OFFSETS = (0.1, 0.7)
 #: which signal alternating control treats as the coarse one in the mixing rows (the other is the fine one)
 MIX_COARSE = ("text", "music")
 #: what a real song's dances are scored against (:attr:`Song.reference_beats`)
-REFERENCE_BEATS = ("untrimmed", "trimmed")
+REFERENCE_BEATS = ("trimmed", "untrimmed")
 #: the feet of the canonical skeleton for PFC: L_ankle, L_foot, R_ankle, R_foot
 FEET = (7, 10, 8, 11)
 
@@ -84,10 +84,10 @@ class Song:
     #: the beat times (s) where they are known (synthetic songs)
     true_beats: np.ndarray | None = None
     known_tempo: bool = True
-    #: a real song's scoring beats (:data:`REFERENCE_BEATS`): "untrimmed", the tracker without librosa's end
-    #: trim (:func:`~mofusion.formats.music.untrimmed_beat_times`); "trimmed", the beat column the model
-    #: reads (:meth:`tracked_beats`), the protocol until stop 49
-    reference_beats: str = "untrimmed"
+    #: a real song's scoring beats (:data:`REFERENCE_BEATS`): "trimmed", the beat column the model reads
+    #: (:meth:`tracked_beats`; AIST++'s and Bailando's protocol); "untrimmed", a diagnostic: the same tracker
+    #: without librosa's end trim (:func:`~mofusion.formats.music.untrimmed_beat_times`)
+    reference_beats: str = "trimmed"
     _cache: dict = field(default_factory=dict, repr=False)
 
     def __post_init__(self):
@@ -111,8 +111,8 @@ class Song:
     def beats(self) -> np.ndarray:
         """Music beat times (s) a dance is scored against: the known ones, else librosa's as
         :attr:`reference_beats` says. "untrimmed" is :meth:`tracked_beats` plus the beats librosa's end trim
-        removes from a crop, where the dances keep pausing on the song's pulse (benchmarks/README.md, stop 49);
-        post-processes (best of K, beat refinement) read :meth:`tracked_beats` either way."""
+        removes from the crop (benchmarks/README.md, stop 49); post-processes (best of K, beat refinement)
+        read :meth:`tracked_beats` either way."""
         if self.true_beats is not None:
             return np.asarray(self.true_beats, dtype=np.float64)
         if self.reference_beats == "trimmed":
@@ -156,7 +156,7 @@ def synthetic_songs(bpms: Sequence[float], offsets: Sequence[float], seconds: fl
 
 
 def shared_songs(root: str | Path, seconds: float, start: float = 10.0, trim_db: float | None = None,
-                 group: str = "real", reference_beats: str = "untrimmed") -> list[Song]:
+                 group: str = "real", reference_beats: str = "trimmed") -> list[Song]:
     """The real songs of ``root`` (every audio file libsndfile reads), each cropped to ``seconds`` from
     ``start`` s (from 0 where the song is shorter). ``trim_db``: each crop's leading and trailing silence
     (quieter than ``trim_db`` dB below its loudest frame, :func:`mofusion.formats.audio.trim_silence`) is
@@ -742,7 +742,7 @@ class MusicBenchmarkOptions:
     #: the real songs' leading and trailing silence cut at this many dB below their loudest frame (None: kept)
     real_trim_db: float | None = 60.0
     #: the beats the real songs' dances are scored against (:attr:`Song.reference_beats`)
-    real_beats: str = "untrimmed"
+    real_beats: str = "trimmed"
     seed: int = 0
     boots: int = 1000
     #: the held-out synthetic songs' styles (procedural.MUSIC_STYLES), one group each: "synthetic" for the
@@ -771,6 +771,18 @@ class MusicBenchmarkOptions:
             raise ValueError(f"best_of={self.best_of}: at least 1 sample a dance")
 
 
+def benchmark_songs(opts: MusicBenchmarkOptions) -> dict[str, list[Song]]:
+    """The benchmark's test songs by group: the held-out synthetic songs of each style, then (with
+    ``opts.real_root``) the real songs, cropped, trimmed and scored as the options say."""
+    groups = {synthetic_group(m): synthetic_songs(HELD_OUT_BPM, HELD_OUT_OFFSETS, opts.seconds, "synthetic", m,
+                                                  known_tempo=opts.known_tempo)
+              for m in opts.synthetic_music}
+    if opts.real_root:
+        groups["real"] = shared_songs(opts.real_root, opts.seconds, opts.real_start, opts.real_trim_db,
+                                      reference_beats=opts.real_beats)
+    return groups
+
+
 def music_benchmark(ckpt, opts: MusicBenchmarkOptions, log: Callable[[str], None] = print) -> dict:
     """Every row on the held-out synthetic songs and (with ``real_root``) the shared real songs:
     ``{group: {"rows": {row: summary}, "diffs": {...}}}``, plus the wall time."""
@@ -781,12 +793,7 @@ def music_benchmark(ckpt, opts: MusicBenchmarkOptions, log: Callable[[str], None
     sampler.use_window(window_frames(opts.window_s, opts.overlap_s, sampler.fps))
     draws = module_tempos(sampler.module)
     check_held_out_tempos(draws, HELD_OUT_BPM, "held-out")
-    groups = {synthetic_group(m): synthetic_songs(HELD_OUT_BPM, HELD_OUT_OFFSETS, opts.seconds, "synthetic", m,
-                                                  known_tempo=opts.known_tempo)
-              for m in opts.synthetic_music}
-    if opts.real_root:
-        groups["real"] = shared_songs(opts.real_root, opts.seconds, opts.real_start, opts.real_trim_db,
-                                      reference_beats=opts.real_beats)
+    groups = benchmark_songs(opts)
     reference = reference_dances(opts.reference, opts.seconds, sampler.fps)
     out: dict = {"options": {**opts.__dict__, "guidance": list(opts.guidance),
                              "beat_refine": None if opts.beat_refine is None else asdict(opts.beat_refine)},

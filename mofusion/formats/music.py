@@ -127,18 +127,30 @@ def _track(env: np.ndarray, y: np.ndarray, sr: int, hop: int, tightness: float, 
            phase: str, low_hz: float, trim: bool = True) -> np.ndarray:
     """Beat frames on the analysis grid from the onset envelope ``env`` of ``y``: librosa's tracker, started at
     ``bpm`` (else at librosa's estimate), then :func:`beat_phase` where ``phase`` is "low_band". ``trim``:
-    librosa's removal of the leading and trailing beats whose onsets are weak (the reference's default)."""
+    librosa's removal of the leading and trailing beats whose onsets are weak (the reference's default). Without
+    it the phase is still decided on the trimmed beats, and the same shift applied, so the beats inside stay the
+    trimmed ones whatever the ends hold."""
     librosa = _librosa()
 
     if bpm is None:
         start_bpm = float(np.atleast_1d(librosa.feature.tempo(onset_envelope=env, sr=sr, hop_length=hop))[0])
     else:
         start_bpm = float(bpm)
-    _, beats = librosa.beat.beat_track(onset_envelope=env, sr=sr, hop_length=hop, start_bpm=start_bpm,
-                                       tightness=tightness, trim=trim)
+
+    def track(trimmed: bool) -> np.ndarray:
+        return np.asarray(librosa.beat.beat_track(onset_envelope=env, sr=sr, hop_length=hop, start_bpm=start_bpm,
+                                                  tightness=tightness, trim=trimmed)[1])
+
+    beats = track(True)
+    out = beats if trim else track(False)
     if phase == "low_band":
-        beats = beat_phase(beats, low_band_onsets(y, sr, hop, low_hz))
-    return np.asarray(beats)
+        moved = beat_phase(beats, low_band_onsets(y, sr, hop, low_hz))
+        if trim:
+            return np.asarray(moved)
+        if moved.shape != beats.shape or not np.array_equal(moved, beats):  # moved: the same half period
+            out = np.rint(out + float(np.median(np.diff(beats))) / 2.0).astype(out.dtype)
+            out = out[out < len(env)]
+    return out
 
 
 def _analysis(y: np.ndarray, sr: int, hop: int, tightness: float, bpm: float | None = None,
@@ -198,8 +210,8 @@ def music_features(waveform: np.ndarray, sample_rate: int, opts: MusicFeatureOpt
     frames whose time lies inside the audio). ``name`` goes into the errors (a file's path). ``bpm``: the
     song's known tempo (beats per minute), where the beat tracker starts, as AIST++'s code starts it; None
     for a song of unknown tempo (the tracker starts at librosa's estimate)."""
-    y, sr, afps, duration = _prepared(waveform, sample_rate, opts, name)
     bpm = check_bpm(bpm, name)
+    y, sr, afps, duration = _prepared(waveform, sample_rate, opts, name)
     if opts.beat_phase not in BEAT_PHASES:
         raise ValueError(f"MusicFeatureOptions.beat_phase={opts.beat_phase!r}: valid phases are {list(BEAT_PHASES)}")
     cont, peaks, beats = _analysis(y, sr, opts.hop_length, opts.tightness, bpm, opts.beat_phase, opts.low_hz)
@@ -225,19 +237,20 @@ def untrimmed_beat_times(waveform: np.ndarray, sample_rate: int,
                          opts: MusicFeatureOptions = MusicFeatureOptions(), name: str = "audio",
                          bpm: float | None = None) -> np.ndarray:
     """Beat times (s) of a waveform: the tracker of :func:`music_features`'s beat column with librosa's end trim
-    off (``beat_track(trim=False)``), less any beat on the first or last analysis frame. The same beats as the
-    column inside the audio, plus those at its ends.
+    off (``beat_track(trim=False)``; the low-band phase decided on the column's beats, :func:`_track`), less any
+    beat on the first or last analysis frame. The column's beats inside the audio, plus those the trim drops.
 
-    Why: librosa drops the leading and trailing beats whose onsets are weak. Over a whole song that removes
-    beats in silent intros and outros; in a few seconds cut from a song it removes beats that are there,
-    because the onset envelope is weak at any cut. On the shared songs' benchmark crops the trim drops a
-    beat at the start of two songs and the solo trumpet's last two beats, where the dances kept pausing on
-    the song's pulse (benchmarks/README.md, stop 49). A dance scored on the trimmed beats loses those
-    pauses. Without the trim, librosa's dynamic programme puts a beat on the last frame whatever the audio
-    holds (and on the first where the envelope starts high): those are dropped, since neither is a found
-    beat and no speed minimum (a kinematic beat) can lie on a sequence's first or last frame."""
-    y, sr, afps, _ = _prepared(waveform, sample_rate, opts, name)
+    What the trim does: librosa clears beats from each end until the smoothed onset score at a beat exceeds half
+    its RMS over the beats. Over a whole song that removes beats in silent intros and outros, as the AIST++
+    protocol intends. In a few seconds cut from a song it can also drop beats that carry clear onsets: on the
+    shared songs' 8 s benchmark crops, one at the start of the Sugar Plum Fairy and of Vibe Ace, each on an
+    onset peak. It also drops the solo trumpet's last two, which are the tracker's grid continued into the
+    clip's decay, with no onset near them (benchmarks/README.md, stop 49). A diagnostic scoring beside the
+    reference's, not a replacement for it. Without the trim, librosa's dynamic programme usually puts a beat
+    on the last frame (and on the first where the envelope starts high): those are dropped, since neither is a
+    found beat and no speed minimum (a kinematic beat) can lie on a sequence's first or last frame."""
     bpm = check_bpm(bpm, name)
+    y, sr, afps, _ = _prepared(waveform, sample_rate, opts, name)
     if opts.beat_phase not in BEAT_PHASES:
         raise ValueError(f"MusicFeatureOptions.beat_phase={opts.beat_phase!r}: valid phases are {list(BEAT_PHASES)}")
     env = _librosa().onset.onset_strength(y=y, sr=sr, hop_length=opts.hop_length)

@@ -803,13 +803,17 @@ def test_the_mixing_command_chooses_on_a_folder_of_real_validation_songs(tmp_pat
     assert mix["validation"]["songs"] == ["a_song", "b_song"] and mix["test"]["songs"] == ["c_song", "d_song"]
     assert mix["validation_music"] == str(val) and mix["validation"]["pairs"] == 4
     assert f"Validation (2 songs of {val}):" in out.read_text() and mix["test_seed"] == 0
-    assert mix["real_beats"] == "untrimmed" and "scored on librosa's beats without its end trim." in out.read_text()
+    assert mix["real_beats"] == "trimmed" and "scored on the beat column the model reads" in out.read_text()
     # another test seed: validation (and so the choice) as before, the test dances others
     assert main([*common, "--mix-val-music", str(val), "--mix-test-seed", "5"]) == 0
     seeded = json.loads(out.with_suffix(".json").read_text())["mixing"]
     assert seeded["validation"] == mix["validation"] and seeded["test_seed"] == 5
     assert seeded["test"]["rows"]["music only"]["bas_kinematic"] != mix["test"]["rows"]["music only"]["bas_kinematic"]
     assert "Test (sampling seed 5):" in out.read_text()
+    # the diagnostic scoring reaches the validation and test songs: the same dances, other beats
+    assert main([*common, "--mix-val-music", str(val), "--real-beats", "untrimmed"]) == 0
+    untrimmed = json.loads(out.with_suffix(".json").read_text())["mixing"]
+    assert untrimmed["real_beats"] == "untrimmed" and "without its end trim." in out.read_text()
     # the validation songs' features are those of the files, cropped as the test songs are
     (a,) = [s for s in mb.shared_songs(val, 3.0, group="validation") if s.name == "a_song"]
     assert a.group == "validation" and np.allclose(a.waveform, songs[1].waveform, atol=1e-4)
@@ -906,9 +910,9 @@ def test_the_phase_null_command_finds_no_bias_without_edges_and_one_with_them(tm
 
 
 def test_real_songs_are_scored_on_the_beats_librosa_trims_off_a_crop(tmp_path):
-    """A dance that stops on every click of a recording scores near 1 on the untrimmed beats (the default),
-    and loses the stops of its fade-out on the beat column the model reads (``trimmed``), from which librosa's
-    end trim drops those quiet clicks; post-processes read the column either way."""
+    """A dance that stops on every click of a recording scores near 1 on the untrimmed beats, and loses the
+    stops of its fade-out on the beat column the model reads (``trimmed``, the default), from which librosa's
+    end trim drops those quiet clicks; the options carry the choice to the songs."""
     from mofusion.formats.audio import write_wav
     from mofusion.metrics.dance import kinematic_beats
 
@@ -921,9 +925,9 @@ def test_real_songs_are_scored_on_the_beats_librosa_trims_off_a_crop(tmp_path):
     for c in clicks:
         y[int(round(c * sr)): int(round(c * sr)) + n] += burst * (1.0 if c < 4.6 else 0.1)  # a fade-out
     write_wav(tmp_path / "clicks.wav", y, sr)
-    (untrimmed,) = mb.shared_songs(tmp_path, seconds, 0.0)
-    (trimmed,) = mb.shared_songs(tmp_path, seconds, 0.0, reference_beats="trimmed")
-    assert untrimmed.reference_beats == mb.MusicBenchmarkOptions().real_beats == "untrimmed"
+    (untrimmed,) = mb.shared_songs(tmp_path, seconds, 0.0, reference_beats="untrimmed")
+    (trimmed,) = mb.shared_songs(tmp_path, seconds, 0.0)
+    assert trimmed.reference_beats == mb.MusicBenchmarkOptions().real_beats == "trimmed"
     np.testing.assert_array_equal(trimmed.beats(), trimmed.tracked_beats())
     np.testing.assert_array_equal(untrimmed.tracked_beats(), trimmed.tracked_beats())
     assert len(untrimmed.beats()) == len(clicks) >= len(trimmed.beats()) + 3  # the fade-out kept
@@ -937,6 +941,9 @@ def test_real_songs_are_scored_on_the_beats_librosa_trims_off_a_crop(tmp_path):
     on_untrimmed, on_trimmed = mb.bas_on(x, untrimmed.beats()), mb.bas_on(x, trimmed.beats())
     assert on_untrimmed["kinematic"] > 0.9 and on_untrimmed["music"] > 0.9
     assert on_trimmed["kinematic"] < on_untrimmed["kinematic"] - 0.2  # the end stops meet no beat
+    for real_beats in mb.REFERENCE_BEATS:  # the benchmark's songs take the options' choice
+        opts = mb.MusicBenchmarkOptions(real_root=str(tmp_path), real_start=0.0, seconds=seconds, real_beats=real_beats)
+        assert mb.benchmark_songs(opts)["real"][0].reference_beats == real_beats
     for beats, said in (("untrimmed", "scored on librosa's beats without its end trim:"),
                         ("trimmed", "scored on the beat column the model reads (librosa's, end-trimmed):")):
         res = {"options": {"k": 1, "seconds": 6.0, "window_s": None, "real_beats": beats},

@@ -167,5 +167,15 @@ def test_untrimmed_beats_keep_the_quiet_ends_the_column_loses_and_match_it_insid
         assert len(column) <= len(clicks) - (1 if fade == 1.0 else 4)
         # no beat on the first or last analysis frame, where the tracker's programme puts one whatever it hears
         assert kept.min() > 0 and kept.max() < 6.0 - 0.5 / 30.0
+    # where the low-band check moves the column by half a period (the built-in click track), the same shift
+    from mofusion.data.procedural import AUDIO_SR, synth_beats
+
+    z, truth = synth_beats(8.0, 75.0, 0.05)
+    column = M.beat_times(M.music_features(z, AUDIO_SR, bpm=75.0), 30.0)
+    kept = M.untrimmed_beat_times(z, AUDIO_SR, bpm=75.0)
+    assert np.abs(column[:, None] - kept[None]).min(1).max() < 1e-9  # the column's beats, moved alike
+    assert len(kept) > len(column) and _dist_s(kept, truth).max() <= 0.1  # on the kicks, not the clicks
     with pytest.raises(AudioError, match="quiet.wav: silent"):
         M.untrimmed_beat_times(np.zeros(SR, np.float32), SR, name="quiet.wav")
+    with pytest.raises(ValueError, match="quiet.wav: tempo"):  # the tempo is checked before the audio
+        M.untrimmed_beat_times(np.zeros(SR, np.float32), SR, name="quiet.wav", bpm=-1.0)
