@@ -915,15 +915,11 @@ def test_real_songs_are_scored_on_the_beats_librosa_trims_off_a_crop(tmp_path):
     end trim drops those quiet clicks; the options carry the choice to the songs."""
     from mofusion.formats.audio import write_wav
     from mofusion.metrics.dance import kinematic_beats
+    from tests.formats.test_music import SR as sr, click_track
 
-    sr, bpm, offset, seconds = 22050, 120.0, 0.2, 6.0  # clicks on frames, so each stop is one minimum
-    t = np.arange(int(sr * seconds)) / sr
-    clicks = np.arange(offset, seconds - 0.05, 60.0 / bpm)
-    y = np.zeros_like(t, dtype=np.float32)
-    n = int(0.02 * sr)
-    burst = np.sin(2 * np.pi * 1000 * t[:n]) * np.exp(-np.arange(n) / (0.004 * sr))
-    for c in clicks:
-        y[int(round(c * sr)): int(round(c * sr)) + n] += burst * (1.0 if c < 4.6 else 0.1)  # a fade-out
+    bpm, offset, seconds = 120.0, 0.2, 6.0  # clicks on frames, so each stop is one minimum
+    y, clicks = click_track(bpm, seconds, offset)
+    y = y * np.where(np.arange(y.size) / sr > 4.6, 0.1, 1.0).astype(np.float32)  # a fade-out
     write_wav(tmp_path / "clicks.wav", y, sr)
     (untrimmed,) = mb.shared_songs(tmp_path, seconds, 0.0, reference_beats="untrimmed")
     (trimmed,) = mb.shared_songs(tmp_path, seconds, 0.0)
