@@ -128,9 +128,10 @@ class Music2DanceConfig(Text2MotionConfig):
     training window's envelope, MFCCs, chroma and peaks are blanked independently with this probability
     (:meth:`~mofusion.nn.encoders.MusicEncoder.blank`; the beat column never), so the model can dance from
     the beats alone. ``beat_phase``: the encoder also gives each frame its place in the beat cycle, from the
-    beat column (:func:`~mofusion.nn.encoders.music.beat_phase`), through a zero-initialised projection.
-    ``beat_loss``: the weight of an auxiliary term on the x0 prediction of every window whose music is kept,
-    beat refinement's slope hinge (:func:`~mofusion.tasks.beats.beat_hinge`) against the window's own beat
+    beat column (:func:`~mofusion.nn.encoders.music.beat_phase`), through a zero-initialised projection;
+    ``beat_phase_ends``: that phase before the first and after the last beat of a window, carried on at the
+    nearest period ("carry") or unknown ("rest"). ``beat_loss``: the weight of an auxiliary term on the x0
+    prediction of every window whose music is kept, beat refinement's slope hinge (:func:`~mofusion.tasks.beats.beat_hinge`) against the window's own beat
     column, with margin ``beat_margin`` (a share of the dance's mean speed per 0.1 s), so that the model's
     own dances pause on the beats the metric reads; 0 leaves the paper's loss alone."""
 
@@ -138,6 +139,7 @@ class Music2DanceConfig(Text2MotionConfig):
     window_norm: bool = False
     group_drop: float = 0.0
     beat_phase: bool = False
+    beat_phase_ends: str = "carry"
     beat_loss: float = 0.0
     beat_margin: float = 0.01
 

@@ -426,9 +426,13 @@ def _program(spec: ClipSpec, t: np.ndarray) -> _Pose:
         if "beats" in p:  # a song's tracked beats (mofusion.data.sources.music_folder); u = 0 at the offset
             b = np.asarray(p["beats"], dtype=np.float64)
             u = beat_index(t, b) - beat_index(np.array([p["offset"]]), b)[0]
+            if p.get("hold", False):  # rest upright (the bounce's top, arms down) from half a beat outside them
+                ends = beat_index(b[[0, -1]], b) - beat_index(np.array([p["offset"]]), b)[0]
+                u = np.clip(u, ends[0] - 0.5, ends[1] + 0.5)
         else:
             u = (t - p["offset"]) / (60.0 / p["bpm"])  # beats since the first beat
-        env = _envelope(t, T, ramp=0.4)
+        # a held dance eases neither in nor out: its rests are still, so no pause lies where no beat does
+        env = np.ones_like(t) if p.get("hold", False) else _envelope(t, T, ramp=0.4)
         # deepest knee bend exactly on each beat: cos^2 peaks at integer u
         bounce = env * np.cos(np.pi * u) ** 2 * (u > -0.5)
         pose.thigh[:] = (np.deg2rad(22) * bounce)[:, None]
@@ -696,7 +700,8 @@ def animate(spec: ClipSpec, fps: float = 30.0) -> tuple[Motion, np.ndarray]:
     """(the motion of ``spec`` at ``fps`` on the canonical skeleton, its stance flags (N, 2) (left, right)),
     with no music: what :func:`generate` animates. A dance whose ``params["beats"]`` (s) are given bounces
     on those beats (:func:`beat_index`) instead of on a grid from ``bpm``, starting, as on the grid, half a
-    beat before its first beat, ``offset`` (one of ``beats``)."""
+    beat before its first beat, ``offset`` (one of ``beats``); with ``params["hold"]`` it also stops half a
+    beat after the last of them, and stands upright, arms down, outside them."""
     skel = canonical_skeleton()
     N = int(round(spec.duration * fps)) + 1
     t = np.arange(N) / fps

@@ -39,7 +39,8 @@ class Clip:
         texts: sentences describing it (empty when none).
         labels: raw labels, e.g. ``{"content": "walk", "style": "happy"}``.
         music: an audio file path, or None.
-        music_waveform: (S,) float32 audio instead of a file (the built-in corpus), with ``music_sr``.
+        music_waveform: (S,) float32 audio instead of a file (the built-in corpus, a ``music_folder``
+            segment), with ``music_sr``.
         music_offset: seconds into the audio where frame 0 sits.
         music_bpm: the music's known tempo (beats per minute: AIST++'s music names, the built-in corpus's
             songs), where its beat tracker starts (:func:`mofusion.formats.music.music_features`); None when

@@ -19,7 +19,7 @@ from mofusion.data.batch import MotionBatch
 from mofusion.errors import ConfigError
 from mofusion.formats.music import BEATS
 from mofusion.nn.encoders import MusicEncoder
-from mofusion.nn.encoders.music import BLANK_GROUPS
+from mofusion.nn.encoders.music import BLANK_GROUPS, PHASE_ENDS
 from mofusion.stages.checkpoint import register_stage
 from mofusion.stages.conditional import ConditionalFinetuneModule
 from mofusion.tasks.beats import BeatRefineConfig, beat_hinge
@@ -47,7 +47,11 @@ class Music2DanceFinetuneModule(ConditionalFinetuneModule):
         self._beat_skeleton = None  # built once from the meta on the term's first step, not every step
         if cfg.frame_cond:  # the backbone gains the zero-initialised frame-aligned music path
             backbone = {**backbone, "model": {**backbone["model"], "frame_cond": True}}
-        encoder = MusicEncoder(int(backbone["model"]["cond_dim"]), window_norm=cfg.window_norm, beat_phase=cfg.beat_phase)
+        if cfg.beat_phase_ends not in PHASE_ENDS:
+            raise ConfigError(f"music2dance.beat_phase_ends={cfg.beat_phase_ends!r}: give one of "
+                              f"{', '.join(PHASE_ENDS)}")
+        encoder = MusicEncoder(int(backbone["model"]["cond_dim"]), window_norm=cfg.window_norm,
+                               beat_phase=cfg.beat_phase, phase_ends=cfg.beat_phase_ends)
         self.build(backbone, encoder, cfg, adapter, native_meta, optim, seed)
 
     def augment(self, batch: MotionBatch, g: torch.Generator) -> MotionBatch:

@@ -233,6 +233,30 @@ def test_beat_index_runs_through_each_beat_and_on_at_the_end_intervals():
             P.beat_index(np.zeros(3), np.array(bad))
 
 
+def test_a_held_dance_rests_outside_its_beats_and_pauses_only_on_them():
+    """With ``hold``, a dance on given beats stands still (upright, arms down) up to half a beat before the
+    first beat and from half a beat after the last, so its speed minima (the kinematic beats, Bailando's
+    smoothing) all lie within two frames of a beat; without it, the same beats carried on past the last one
+    give pauses there too."""
+    from mofusion.metrics.dance import kinematic_beats
+
+    spec = P.clip_spec(P.KINDS.index("dance"), seed=3)
+    beats = 1.2 + 0.5 * np.arange(8)  # 1.2 .. 4.7 s in a 7 s clip
+    params = {**spec.params, "beats": tuple(beats), "offset": beats[0]}
+    held = P.animate(P.ClipSpec(spec.index, "dance", 7.0, {**params, "hold": True}), FPS)[0]
+    R = held.rotations.numpy()
+    t = np.arange(R.shape[0]) / FPS
+    before, after = t < beats[0] - 0.25 - 1e-9, t > beats[-1] + 0.25 + 1e-9
+    for rest in (before, after):
+        assert np.abs(R[rest] - R[rest][:1]).max() < 1e-6  # still
+    assert np.allclose(R[before][0], R[after][0], atol=1e-6)  # the same upright pose at both ends
+    assert np.abs(R[(t > beats[0]) & (t < beats[-1])] - R[before][0]).max() > 0.3  # it dances between them
+    kb = kinematic_beats(held.positions().numpy(), FPS)
+    assert len(kb) >= 6 and all(np.abs(beats - k).min() <= 2 / FPS + 1e-9 for k in kb)
+    free = P.animate(P.ClipSpec(spec.index, "dance", 7.0, params), FPS)[0]
+    assert any(np.abs(beats - k).min() > 0.2 for k in kinematic_beats(free.positions().numpy(), FPS))
+
+
 def test_a_dance_on_given_beats_is_the_grid_dance_when_they_are_the_grid():
     """A dance animated on explicit beat times that are a regular grid is the grid dance itself; on uneven
     beats its deepest bounces follow them."""

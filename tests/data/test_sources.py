@@ -277,6 +277,41 @@ def test_builtin_dances_carry_the_chosen_music():
         _source("builtin", tempo_grid=[]).items()
 
 
+def test_music_folder_segment_beats_are_the_segments_own(tmp_path, monkeypatch):
+    """``beats="segment"``: each clip carries its segment's audio (the song's samples there, at the built-in
+    rate, frame 0 at its start), its dance's beats are those librosa tracks in that audio alone, and the dance
+    rests after the last of them where the clicks stop; under ``beats="song"`` the same segment's dance goes
+    on bouncing there. A bad ``beats`` names itself."""
+    from mofusion.formats.audio import read_audio, write_wav
+    from mofusion.formats.music import MusicFeatureOptions, beat_times, music_features
+
+    monkeypatch.setenv("MOFUSION_MUSIC_CACHE", str(tmp_path / "cache"))
+    songs = tmp_path / "songs"
+    songs.mkdir()
+    wave, _ = procedural.synth_beats(21.0, 120.0, 0.3)
+    wave[int(12.0 * procedural.AUDIO_SR):] = 0.0  # the clicks stop at 12 s
+    write_wav(songs / "stops.wav", wave, procedural.AUDIO_SR)
+    own = _source("music_folder", root=str(songs), seconds=[8.0, 8.0], hop=5.0, beats="segment")
+    item = next(i for i in own.items() if i.data.start == 7.0)  # 7-15 s: the clicks stop 5 s in
+    clip = own.load(item)
+    y = read_audio(songs / "stops.wav", procedural.AUDIO_SR)[0]
+    a = int(7.0 * procedural.AUDIO_SR)
+    assert clip.music is None and clip.music_offset == 0.0 and clip.music_sr == procedural.AUDIO_SR
+    assert np.array_equal(clip.music_waveform, y[a: a + 8 * procedural.AUDIO_SR])
+    beats = np.array([float(b) for b in clip.labels["beats"].split()])
+    tracked = beat_times(music_features(clip.music_waveform, procedural.AUDIO_SR, MusicFeatureOptions(fps=30.0),
+                                        name="segment"), 30.0)
+    assert np.allclose(beats, tracked, atol=1e-4) and beats[-1] < 5.0 + 1 / 30 and len(beats) >= 8
+    R = clip.motion.rotations.numpy()
+    t = np.arange(R.shape[0]) / clip.motion.fps
+    rest = t > beats[-1] + 0.25 + 1e-9
+    assert rest.sum() > 60 and np.abs(R[rest] - R[rest][:1]).max() < 1e-6
+    song = _source("music_folder", root=str(songs), seconds=[8.0, 8.0], hop=5.0).load(item).motion.rotations.numpy()
+    assert np.abs(song[rest] - song[rest][:1]).max() > 0.1
+    with pytest.raises(DataError, match="beats='bar': give one of song, segment"):
+        _source("music_folder", root=str(songs), beats="bar").items()
+
+
 def test_music_folder_dances_on_each_songs_tracked_beats(tmp_path, monkeypatch):
     """Segments of each song, danced on librosa's beats of the song there: the deepest bounces sit within a
     frame of them, the music is the song's file from the segment's start, every clip trains; a song too

@@ -3,6 +3,7 @@ stays frozen."""
 
 from __future__ import annotations
 
+import pytest
 import torch
 
 from mofusion.data.batch import Conditions
@@ -160,3 +161,34 @@ def test_beat_phase_is_the_place_in_each_beat_interval_and_starts_at_zero():
     tok, _ = phased.encode_features(feats, mask)
     tok.sum().backward()
     assert phased.phase_proj.weight.grad.abs().sum() > 0  # and it trains
+
+
+def test_beat_phase_rest_is_unknown_outside_the_windows_beats():
+    """``ends="rest"``: the carried phase between a window's first and last beat (padding's beats not counted),
+    zero before and after them, the flag too; an encoder with ``phase_ends="rest"`` reads it, and a bad value
+    names itself."""
+    from mofusion.formats.music import BEATS
+    from mofusion.nn.encoders.music import beat_phase
+
+    feats = torch.zeros(2, 16, 35)
+    feats[0, [2, 6, 12], BEATS] = 1
+    feats[1, [3, 7, 13], BEATS] = 1  # the beat at 13 lies in the padding
+    mask = torch.ones(2, 16, dtype=torch.bool)
+    mask[1, 11:] = False
+    carry, rest = beat_phase(feats, mask), beat_phase(feats, mask, ends="rest")
+    for b, (lo, hi) in enumerate(((2, 12), (3, 7))):
+        inside = torch.zeros(16, dtype=torch.bool)
+        inside[lo: hi + 1] = True
+        assert torch.equal(rest[b, inside], carry[b, inside]) and not rest[b, ~inside].any()
+        assert carry[b, ~inside, 4].eq(1).all()  # carried on, the flag set
+    torch.manual_seed(0)
+    feats[..., :BEATS] = torch.randn(2, 16, BEATS)
+    a, r = MusicEncoder(8, beat_phase=True), MusicEncoder(8, beat_phase=True, phase_ends="rest")
+    torch.nn.init.normal_(a.phase_proj.weight)
+    r.load_state_dict(a.state_dict())
+    ta, tr = a.encode_features(feats, mask)[0], r.encode_features(feats, mask)[0]
+    assert torch.equal(ta[0, 2:13], tr[0, 2:13]) and not torch.allclose(ta[0, :2], tr[0, :2])
+    with pytest.raises(ValueError, match="ends='none'"):
+        beat_phase(feats, mask, ends="none")
+    with pytest.raises(ValueError, match="phase_ends='none'"):
+        MusicEncoder(8, beat_phase=True, phase_ends="none")

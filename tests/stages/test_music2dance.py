@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 
 import numpy as np
+import pytest
 import torch
 
 from mofusion.cli.main import main
@@ -194,11 +195,13 @@ def test_the_music_row_fine_tunes_once_and_benchmarks(tmp_path, capsys, monkeypa
     assert "Bandai-Namco split" in capsys.readouterr().err
 
 
+@pytest.mark.parametrize("experiment", ["finetune_music2dance_real", "finetune_music2dance_real_rest"])
 def test_the_real_music_recipe_trains_on_a_folder_of_songs_beside_the_built_in_dances(tmp_path, monkeypatch,
-                                                                                        tiny_music_ckpt):
+                                                                                        tiny_music_ckpt, experiment):
     """finetune_music2dance_real, two steps: its corpus holds the folder's song segments (music read from the
     song's file at each segment's start) and the built-in dances, and the checkpoint names the folder, so
-    the music benchmark can refuse its songs as test songs."""
+    the music benchmark can refuse its songs as test songs. finetune_music2dance_real_rest: each segment
+    carries its own audio, and the checkpoint's encoder keeps the phase unknown outside the beats."""
     from mofusion.data import procedural
     from mofusion.evaluation.music_benchmark import training_music_folders
     from mofusion.formats.audio import write_wav
@@ -207,7 +210,7 @@ def test_the_real_music_recipe_trains_on_a_folder_of_songs_beside_the_built_in_d
     songs = tmp_path / "songs"
     songs.mkdir()
     write_wav(songs / "clicks.wav", procedural.synth_beats(16.0, 126.0, 0.25)[0], procedural.AUDIO_SR)
-    args = ["experiment=finetune_music2dance_real", f"init_from={tiny_music_ckpt}", *TINY,
+    args = [f"experiment={experiment}", f"init_from={tiny_music_ckpt}", *TINY,
             f"data.cache_dir={tmp_path / 'cache'}", f"run.out_dir={tmp_path / 'runs'}", "trainer.precision=32-true",
             "run.plot=false", "logger=none", "data.builtin.num_clips=20", "data.min_frames=16", "data.max_frames=32",
             f"data.music_folder.root={songs}", "trainer.max_steps=2", "trainer.val_check_interval=2", "run.name=real"]
@@ -218,3 +221,10 @@ def test_the_real_music_recipe_trains_on_a_folder_of_songs_beside_the_built_in_d
     index = next((tmp_path / "cache").glob("music_folder-*/index.json"))
     summary = json.loads(index.read_text())["summary"]
     assert summary["clips"] == 2 and summary["skipped"] == 0  # starts 2 and 6 s: 6-10 s each, within 16 s
+    music = {c["labels"]["music"] for c in json.loads(index.read_text())["clips"]}
+    module = load_stage(tmp_path / "runs" / "real" / "checkpoints" / "last.ckpt", expect="finetune_music2dance")
+    if experiment.endswith("_rest"):  # each segment its own recording, the phase unknown outside the beats
+        assert len(music) == 2 and all(m.startswith("audio/") for m in music)
+        assert module.encoder.phase_ends == "rest" and module.task.beat_phase_ends == "rest"
+    else:  # the song's file, shared
+        assert music == {str(songs.absolute() / "clicks.wav")} and module.encoder.phase_ends == "carry"

@@ -13,6 +13,16 @@ estimate), which is what a dance on a real song is scored against (``Song.tracke
 :mod:`mofusion.evaluation.music_benchmark`) and what the model's beat features read. So the training
 pairs carry the tracker's errors too: where it is off the beat, the dance is off with it.
 
+``beats="segment"`` makes each segment its own recording, as the music benchmark crops a test song: the
+clip carries the segment's audio, so the model hears the features of the segment alone (their beat column
+tracked on it, :meth:`mofusion.data.cache.PreparedCorpus.music_features`), and the dancer dances on the beats
+librosa tracks in the segment (the column a dance on a crop is scored against) and rests, upright, from half a
+beat outside the first and last of them (``params["hold"]`` of :func:`mofusion.data.procedural.animate`).
+The default, ``"song"``, tracks the whole song and dances each segment on its beats there, the pulse carried
+through the segment's ends, so the column it hears never stops inside a window. A crop's tracker differs:
+it trims weak beats at the crop's ends (librosa's ``trim``), and a song's last notes can decay past its last
+beat, where the model would go on pausing on the beat (benchmarks/README.md, stop 50).
+
 Segments whose beats are too few (``min_beats``), whose tempo lies outside ``tempo_bands`` (by default the
 built-in dances' 90-140 bpm, so the music benchmark's held-out tempos stay outside every training draw), or
 whose audio cannot be read are skipped, and the prepared cache counts and reports them. Every clip is
@@ -49,12 +59,17 @@ class MusicFolderConfig(SourceConfig):
     hop: float = 4.0
     skip_seconds: float = 2.0
     min_beats: int = 4
+    #: where the beats come from: "song" (tracked on the whole song; the features the song's) or "segment"
+    #: (tracked on the segment's own audio, which the clip carries; the dancer rests outside them)
+    beats: str = "song"
     seed: int = 0
     fps: float = 30.0
 
 
 #: bump when the segments or their dances change (the prepared cache keys on it)
 SEGMENTS_VERSION = 2
+#: :attr:`MusicFolderConfig.beats`' choices
+BEATS = ("song", "segment")
 #: the dancers' clip indices start here, so no segment's draws repeat a built-in dance's (same seed)
 _INDEX_BASE = 1_000_000
 
@@ -83,6 +98,8 @@ class MusicFolderSource(MotionSource):
             raise DataError(f"music_folder: skip_seconds={c.skip_seconds}: give 0 or more")
         if int(c.min_beats) < 2:
             raise DataError(f"music_folder: min_beats={c.min_beats}: a dance needs 2 beats or more")
+        if c.beats not in BEATS:
+            raise DataError(f"music_folder: beats={c.beats!r}: give one of {', '.join(BEATS)}")
         self.tempo_draws()
         return float(c.seconds[0]), float(c.seconds[1])
 
@@ -133,34 +150,46 @@ class MusicFolderSource(MotionSource):
         return self.limit(out)
 
     def load(self, item: Item) -> Clip:
-        from mofusion.formats.audio import AudioError
-        from mofusion.formats.music import MusicFeatureOptions, beat_times, load_music_features
+        from mofusion.formats.audio import AudioError, read_audio
+        from mofusion.formats.music import MusicFeatureOptions, beat_times, load_music_features, music_features
 
         seg: _Segment = item.data
+        where = f"{seg.path} at {seg.start:.2f}-{seg.start + seg.seconds:.2f} s"
+        own = self.cfg.beats == "segment"
+        wave = None
         try:
-            song_beats = beat_times(load_music_features(seg.path, MusicFeatureOptions(fps=30.0)), 30.0)
+            if own:  # the segment alone, at the built-in corpus's rate (the prepared corpus's default)
+                y, _ = read_audio(seg.path, procedural.AUDIO_SR)
+                a = int(round(seg.start * procedural.AUDIO_SR))
+                wave = np.ascontiguousarray(y[a: a + int(round(seg.seconds * procedural.AUDIO_SR))])
+                song_beats = beat_times(music_features(wave, procedural.AUDIO_SR, MusicFeatureOptions(fps=30.0),
+                                                       name=where), 30.0) + seg.start
+            else:
+                song_beats = beat_times(load_music_features(seg.path, MusicFeatureOptions(fps=30.0)), 30.0)
         except AudioError as e:
             raise DataError(str(e)) from e
-        # the segment's beats and one either side, so the dance's phase runs through its ends
         inside = np.flatnonzero((song_beats >= seg.start) & (song_beats <= seg.start + seg.seconds))
         if inside.size < int(self.cfg.min_beats):
-            raise DataError(f"{seg.path} at {seg.start:.2f}-{seg.start + seg.seconds:.2f} s: "
-                            f"{inside.size} tracked beats (< min_beats={self.cfg.min_beats})")
+            raise DataError(f"{where}: {inside.size} tracked beats (< min_beats={self.cfg.min_beats})")
         # the mean period, not the median: the beats sit on a 1/30 s grid
         bpm = 60.0 * (inside.size - 1) / float(song_beats[inside[-1]] - song_beats[inside[0]])
         if not any(lo <= bpm <= hi for lo, hi in self.tempo_draws()):
-            raise DataError(f"{seg.path} at {seg.start:.2f}-{seg.start + seg.seconds:.2f} s: tempo {bpm:.0f} bpm "
+            raise DataError(f"{where}: tempo {bpm:.0f} bpm "
                             f"outside tempo_bands={[list(b) for b in self.tempo_draws()]}")
+        # "song": the segment's beats and one either side, so the dance's phase runs through its ends
         k = np.arange(max(0, inside[0] - 1), min(song_beats.size, inside[-1] + 2))
         beats = song_beats[k] - seg.start
         spec = procedural.clip_spec(seg.index, int(self.cfg.seed), kinds=("dance",))
         spec.duration = seg.seconds
         spec.params.update(bpm=round(bpm, 3), offset=round(float(beats[beats >= 0][0]), 4),
-                           beats=tuple(float(b) for b in beats))
+                           beats=tuple(float(b) for b in beats), hold=own)
         motion, _ = procedural.animate(spec, float(self.cfg.fps))
         motion.name = item.id
         inner = beats[(beats >= 0) & (beats <= seg.seconds)]
         labels = {"kind": "dance", "song": Path(seg.path).stem, "start": f"{seg.start:.3f}",
                   "bpm": f"{spec.params['bpm']:.3f}", "beats": " ".join(f"{b:.4f}" for b in inner)}
+        if own:  # the clip's own recording: the prepared corpus computes its features on it alone
+            return Clip(item.id, motion, texts=(procedural.describe(spec),), labels=labels, music_waveform=wave,
+                        music_sr=procedural.AUDIO_SR, split="train")
         return Clip(item.id, motion, texts=(procedural.describe(spec),), labels=labels, music=seg.path,
                     music_offset=seg.start, split="train")

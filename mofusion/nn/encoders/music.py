@@ -25,9 +25,11 @@ makes the model able to dance from the beat column alone: the one column that is
 impulse: to put a pose on every beat the model must infer the period from the distance between impulses,
 and at tempos it never trained on it dances at half time (stops 31-32). With ``beat_phase`` each frame also
 gets where it lies in the beat cycle, from the same column (:func:`beat_phase`): phi = 0 on a beat, rising
-linearly to 1 at the next one, continued at the nearest period before the first beat and after the last.
-Its harmonics (sin, cos of 2 pi phi and 4 pi phi) and a flag for windows with two beats or more go through
-a second, zero-initialised projection, so a fine-tuning starts exactly at the pretrained encoder. This is
+linearly to 1 at the next one, continued at the nearest period before the first beat and after the last
+(``phase_ends="carry"``), or unknown there (``"rest"``: zero, its flag too), so a crop whose tracker stops
+early, or a song whose last note decays, gives no beat clock where no beat was tracked. Its harmonics
+(sin, cos of 2 pi phi and 4 pi phi) and a flag for windows with two beats or more go through a second,
+zero-initialised projection, so a fine-tuning starts exactly at the pretrained encoder. This is
 the beat-phase input of phase-based dance synthesis (e.g. Aristidou et al. 2022, "Rhythm is a Dancer"),
 here derived from librosa's beats and nothing else.
 """
@@ -55,14 +57,20 @@ BLANK_GROUPS = (("envelope", ENVELOPE), ("mfcc", MFCC), ("chroma", CHROMA), ("pe
 WINDOW_STD_FLOOR = 1e-2
 #: :func:`beat_phase`'s width: sin and cos of 2 pi phi and of 4 pi phi, and the window's known-phase flag
 PHASE_DIM = 5
+#: :func:`beat_phase`'s ``ends``: the phase before the first beat and after the last carried on at the
+#: nearest period, or unknown (zero, the flag too)
+PHASE_ENDS = ("carry", "rest")
 
 
-def beat_phase(feats: torch.Tensor, mask: torch.Tensor | None = None) -> torch.Tensor:
+def beat_phase(feats: torch.Tensor, mask: torch.Tensor | None = None, ends: str = "carry") -> torch.Tensor:
     """(B, N, 35) raw features (their beat column one-hot) -> (B, N, :data:`PHASE_DIM`) float32: sin and cos of
     2 pi phi and 4 pi phi, then 1, where phi in [0, 1) is the frame's place in its beat interval: 0 on a beat,
-    (n - b_k) / (b_{k+1} - b_k) between beats b_k < b_{k+1} (frames), continued at the first interval's period
-    before the first beat and at the last one's after the last beat. A window with fewer than two beats among
-    its valid frames (``mask`` (B, N) bool; None: all) has no period: all zeros, the flag too."""
+    (n - b_k) / (b_{k+1} - b_k) between beats b_k < b_{k+1} (frames). ``ends="carry"``: continued at the first
+    interval's period before the first beat and at the last one's after the last beat; ``"rest"``: all zeros
+    there, the flag too. A window with fewer than two beats among its valid frames (``mask`` (B, N) bool;
+    None: all) has no period: all zeros, the flag too."""
+    if ends not in PHASE_ENDS:
+        raise ValueError(f"beat_phase: ends={ends!r}; valid: {', '.join(PHASE_ENDS)}")
     B, N = feats.shape[:2]
     beats = feats[..., BEATS].float() > 0.5
     if mask is not None:
@@ -82,7 +90,10 @@ def beat_phase(feats: torch.Tensor, mask: torch.Tensor | None = None) -> torch.T
     phi = torch.remainder((n - lo).float() / (hi - lo).clamp_min(1).float(), 1.0)
     a = 2 * torch.pi * phi
     out = torch.stack([a.sin(), a.cos(), (2 * a).sin(), (2 * a).cos(), torch.ones_like(a)], -1)
-    return out * (beats.sum(1) >= 2)[:, None, None].float()
+    known = (beats.sum(1) >= 2)[:, None].expand(B, N)
+    if ends == "rest":
+        known = known & (n >= first) & (n <= last)
+    return out * known[..., None].float()
 
 
 def window_standardise(feats: torch.Tensor, mask: torch.Tensor | None = None) -> torch.Tensor:
@@ -107,9 +118,14 @@ class MusicEncoder(ConditionEncoder):
     #: token k carries motion frame k: a denoiser with ``frame_cond`` also adds it to motion token k
     frame_aligned = True
 
-    def __init__(self, dim: int, in_dim: int = MUSIC_DIM, window_norm: bool = False, beat_phase: bool = False):
+    def __init__(self, dim: int, in_dim: int = MUSIC_DIM, window_norm: bool = False, beat_phase: bool = False,
+                 phase_ends: str = "carry"):
         super().__init__()
+        if phase_ends not in PHASE_ENDS:
+            raise ValueError(f"MusicEncoder: phase_ends={phase_ends!r}; valid: {', '.join(PHASE_ENDS)}")
         self.dim = int(dim)
+        #: :func:`beat_phase`'s ``ends`` (see the module docstring)
+        self.phase_ends = phase_ends
         #: standardise the envelope and the MFCCs over each window (see the module docstring)
         self.window_norm = bool(window_norm)
         self.register_buffer("mean", torch.zeros(in_dim))
@@ -165,7 +181,7 @@ class MusicEncoder(ConditionEncoder):
         x = self.standardise(feats, mask)
         tok = self.proj(x) + sinusoid(x.shape[1], self.dim, x.device, x.dtype)[None]
         if self.phase_proj is not None:
-            tok = tok + self.phase_proj(beat_phase(feats, mask).to(x.dtype))
+            tok = tok + self.phase_proj(beat_phase(feats, mask, self.phase_ends).to(x.dtype))
         return tok * mask[..., None].to(tok.dtype), mask
 
     def forward(self, conditions) -> tuple[torch.Tensor, torch.Tensor]:
