@@ -131,9 +131,10 @@ class Music2DanceConfig(Text2MotionConfig):
     beat column (:func:`~mofusion.nn.encoders.music.beat_phase`), through a zero-initialised projection;
     ``beat_phase_ends``: that phase before the first and after the last beat of a window, carried on at the
     nearest period ("carry") or unknown ("rest"). ``beat_loss``: the weight of an auxiliary term on the x0
-    prediction of every window whose music is kept, beat refinement's slope hinge (:func:`~mofusion.tasks.beats.beat_hinge`) against the window's own beat
-    column, with margin ``beat_margin`` (a share of the dance's mean speed per 0.1 s), so that the model's
-    own dances pause on the beats the metric reads; 0 leaves the paper's loss alone."""
+    prediction of every window whose music is kept, beat refinement's slope hinge
+    (:func:`~mofusion.tasks.beats.beat_hinge`) against the window's own beat column, with margin
+    ``beat_margin`` (a share of the dance's mean speed per 0.1 s), so that the model's own dances pause on the
+    beats the metric reads; 0 leaves the paper's loss alone."""
 
     frame_cond: bool = False
     window_norm: bool = False

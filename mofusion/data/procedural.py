@@ -426,7 +426,7 @@ def _program(spec: ClipSpec, t: np.ndarray) -> _Pose:
         if "beats" in p:  # a song's tracked beats (mofusion.data.sources.music_folder); u = 0 at the offset
             b = np.asarray(p["beats"], dtype=np.float64)
             u = beat_index(t, b) - beat_index(np.array([p["offset"]]), b)[0]
-            if p.get("hold", False):  # rest upright (the bounce's top, arms down) from half a beat outside them
+            if p.get("hold", False):  # rest upright (the bounce's top, arms lowered) from half a beat outside them
                 ends = beat_index(b[[0, -1]], b) - beat_index(np.array([p["offset"]]), b)[0]
                 u = np.clip(u, ends[0] - 0.5, ends[1] + 0.5)
         else:
@@ -701,7 +701,7 @@ def animate(spec: ClipSpec, fps: float = 30.0) -> tuple[Motion, np.ndarray]:
     with no music: what :func:`generate` animates. A dance whose ``params["beats"]`` (s) are given bounces
     on those beats (:func:`beat_index`) instead of on a grid from ``bpm``, starting, as on the grid, half a
     beat before its first beat, ``offset`` (one of ``beats``); with ``params["hold"]`` it also stops half a
-    beat after the last of them, and stands upright, arms down, outside them."""
+    beat after the last of them, and stands still outside them, upright, arms lowered."""
     skel = canonical_skeleton()
     N = int(round(spec.duration * fps)) + 1
     t = np.arange(N) / fps

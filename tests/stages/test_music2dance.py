@@ -81,6 +81,8 @@ def test_music2dance_finetunes_hands_off_the_encoder_and_generates(tmp_path, cap
     assert m.auxiliary_losses(bb, pred, torch.ones(4, dtype=torch.long), keep) == {}
     assert main(["finetune", *args, "trainer.max_steps=1", "music2dance.beat_loss=-1", "run.name=bad_b"]) == 2
     assert "music2dance.beat_loss=-1" in capsys.readouterr().err
+    assert main(["finetune", *args, "trainer.max_steps=1", "music2dance.beat_phase_ends=none", "run.name=bad_e"]) == 2
+    assert "music2dance.beat_phase_ends='none': give one of carry, rest" in capsys.readouterr().err
     # generation from the fine-tuned stage, read back by joint name
     from mofusion.formats.audio import write_wav
     from mofusion.skeleton import canonical_skeleton

@@ -13,11 +13,14 @@ estimate), which is what a dance on a real song is scored against (``Song.tracke
 :mod:`mofusion.evaluation.music_benchmark`) and what the model's beat features read. So the training
 pairs carry the tracker's errors too: where it is off the beat, the dance is off with it.
 
-``beats="segment"`` makes each segment its own recording, as the music benchmark crops a test song: the
-clip carries the segment's audio, so the model hears the features of the segment alone (their beat column
-tracked on it, :meth:`mofusion.data.cache.PreparedCorpus.music_features`), and the dancer dances on the beats
-librosa tracks in the segment (the column a dance on a crop is scored against) and rests, upright, from half a
-beat outside the first and last of them (``params["hold"]`` of :func:`mofusion.data.procedural.animate`).
+``beats="segment"`` makes each segment its own recording, as the music benchmark crops a test song (there
+from the file's own rate, here from the song resampled to 22,050 Hz): the clip carries the segment's audio,
+so the model hears the features of the segment alone (their beat column tracked on it,
+:meth:`mofusion.data.cache.PreparedCorpus.music_features`), and the dancer dances on the beats librosa tracks
+in the segment (the column a dance on a crop is scored against) and rests, upright, from half a beat outside
+the first and last of them (``params["hold"]`` of :func:`mofusion.data.procedural.animate`). The corpus's
+column is the dancer's beats when it keeps the audio at that rate (``data.music_sr``'s default); at another
+rate it is tracked again on resampled audio and may differ.
 The default, ``"song"``, tracks the whole song and dances each segment on its beats there, the pulse carried
 through the segment's ends, so the column it hears never stops inside a window. A crop's tracker differs:
 it trims weak beats at the crop's ends (librosa's ``trim``), and a song's last notes can decay past its last
