@@ -294,7 +294,7 @@ def _cmd_generate(args) -> int:
     import math
     from pathlib import Path
 
-    from mofusion.run.pretrain import generate
+    from mofusion.run.pretrain import default_guidance, generate
 
     prompts = list(args.text or [])
     if args.text_file:
@@ -314,7 +314,7 @@ def _cmd_generate(args) -> int:
             raise MoFusionError("--bpm is the tempo of --music: give --music too")
         if not (math.isfinite(args.bpm) and 0 < args.bpm <= 400):
             raise MoFusionError(f"--bpm {args.bpm:g}: give the song's tempo, above 0 and at most 400")
-    if not math.isfinite(args.guidance):
+    if args.guidance is not None and not math.isfinite(args.guidance):
         raise MoFusionError(f"--guidance {args.guidance}: must be a finite number")
     if not math.isfinite(args.contrast):
         raise MoFusionError(f"--contrast {args.contrast}: must be a finite number")
@@ -337,7 +337,8 @@ def _cmd_generate(args) -> int:
         raise MoFusionError(f"--fine-guidance {args.fine_guidance}: must be a finite number")
     if not math.isfinite(args.coarse_anchor):
         raise MoFusionError(f"--coarse-anchor {args.coarse_anchor}: must be a finite number")
-    paths, per_clip = generate(args.ckpt, prompts, args.seconds, args.num, args.guidance, args.steps,
+    guidance = args.guidance if args.guidance is not None else default_guidance(prompts, args.music)
+    paths, per_clip = generate(args.ckpt, prompts, args.seconds, args.num, guidance, args.steps,
                                Path(args.out), seed=args.seed, progress=not args.no_progress, music=args.music,
                                fine_prompts=list(args.text_fine or []), gamma=args.gamma,
                                window_seconds=args.window_seconds, overlap_seconds=args.overlap_seconds,
@@ -349,7 +350,7 @@ def _cmd_generate(args) -> int:
     length = "the whole song" if args.seconds is None and args.music else f"{args.seconds or 4.0:g} s"
     what = f"{len(prompts)} prompts x {args.num}" if prompts else f"{args.num} clips"
     music = f", music {args.music}" if args.music else ""
-    scale = f"guidance {args.guidance:g}"
+    scale = f"guidance {guidance:g}"
     if args.fine_guidance is not None:
         scale += f" ({args.fine_guidance:g} at the fine steps)"
     if args.coarse_anchor:
@@ -634,7 +635,9 @@ def build_parser() -> argparse.ArgumentParser:
                           "the song's beats (mofusion.tasks.beats.select_on_beats; nothing is moved, before "
                           "--beat-refine); the candidates' scores are saved in the .npz as beat_choice")
     gen.add_argument("--num", type=int, default=1, help="clips per prompt")
-    gen.add_argument("--guidance", type=float, default=2.5, help="classifier-free guidance scale (1: none, 0: no text)")
+    gen.add_argument("--guidance", type=float, default=None,
+                     help="classifier-free guidance scale (1: none, 0: unconditioned); default 2.5 with a prompt, "
+                          "1 for a dance to --music alone (chosen on validation songs, benchmarks/dance_guidance.py)")
     gen.add_argument("--steps", type=int, default=50, help="respaced sampling steps (T or more: the full chain)")
     gen.add_argument("--seed", type=int, default=0)
     gen.add_argument("--out", required=True)

@@ -112,7 +112,8 @@ def write_samples(module: PretrainModule, out: Path, num: int, frames: int, step
         if choice is not None:
             extra["beat_choice"] = choice.objective[i].numpy()
             extra["beat_chosen"] = int(choice.index[i])
-        atomic_np_savez(out / f"{name}.npz", features=x[i].numpy(), positions=m.positions().numpy(), fps=fps, **extra)
+        atomic_np_savez(out / f"{name}.npz", features=x[i].numpy(), positions=m.positions().numpy(), fps=fps,
+                        guidance=float(guidance), seed=int(seed), **extra)
         paths.append(p)
     return paths
 
@@ -161,7 +162,21 @@ def per_prompt(flag: str, given: list[str] | None, prompts: list[str]) -> list[s
     return list(given) * len(prompts) if len(given) == 1 else list(given)
 
 
-def generate(ckpt: str, prompts: list[str], seconds: float | None, num: int, guidance: float, steps: int | None,
+#: the classifier-free guidance scale of ``mofusion generate`` when a prompt is given (text, text with music, and
+#: alternating control: the scale the text benchmarks and the mixing rows sample at, benchmarks/README.md)
+PROMPT_GUIDANCE = 2.5
+
+
+def default_guidance(prompts, music) -> float:
+    """``mofusion generate``'s guidance scale when none is given: :data:`PROMPT_GUIDANCE` with a prompt,
+    :data:`~mofusion.tasks.long.DANCE_GUIDANCE` for a dance to music alone."""
+    from mofusion.tasks.long import DANCE_GUIDANCE
+
+    return PROMPT_GUIDANCE if prompts or not music else DANCE_GUIDANCE
+
+
+def generate(ckpt: str, prompts: list[str], seconds: float | None, num: int, guidance: float | None,
+             steps: int | None,
              out: Path, seed: int = 0, progress: bool = True, music: str | None = None,
              fine_prompts: list[str] | None = None, gamma: float | None = None,
              window_seconds: float | None = None, overlap_seconds: float | None = None,
@@ -191,7 +206,10 @@ def generate(ckpt: str, prompts: list[str], seconds: float | None, num: int, gui
     the best of that many samples on the song's beats (:func:`~mofusion.tasks.beats.select_on_beats`).
     ``fine_guidance``: with ``gamma``, the guidance scale at the fine signal's steps (None: ``guidance``).
     ``coarse_anchor``: with ``gamma``, the weight of the coarse signal's guidance direction added at the fine
-    signal's steps (:meth:`~mofusion.stages.common.CanonicalSampling.sample`; 0: plain alternating control)."""
+    signal's steps (:meth:`~mofusion.stages.common.CanonicalSampling.sample`; 0: plain alternating control).
+    ``guidance`` None: :func:`default_guidance`. Each clip's .npz keeps the scale and seed it was sampled with."""
+    if guidance is None:
+        guidance = default_guidance(prompts, music)
     if window_seconds is not None and window_seconds < 0:
         raise MoFusionError(f"--window-seconds {window_seconds:g}: give a length in seconds, or 0 for one window")
     if window_seconds and gamma is not None:

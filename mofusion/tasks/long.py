@@ -16,6 +16,11 @@ import numpy as np
 #: falls off its beats (benchmarks/README.md, stop 39)
 DANCE_WINDOW_S = 5.0
 DANCE_OVERLAP_S = 2.0
+#: the classifier-free guidance scale of a dance to music alone (``mofusion generate --music`` without a prompt,
+#: :class:`~mofusion.evaluation.music_benchmark.DanceSampler`): chosen on the validation songs by
+#: ``benchmarks/dance_guidance.py``. Larger scales give no better beat alignment there, and their dances lie
+#: several times further from the built-in dances in FID_k (benchmarks/README.md, stop 51)
+DANCE_GUIDANCE = 1.0
 
 
 def check_window(window: int, overlap: int) -> None:

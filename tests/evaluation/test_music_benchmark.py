@@ -648,6 +648,45 @@ def test_the_best_of_k_command_scores_nested_choices_on_validation_songs(tmp_pat
         main(["--ckpt", str(tmp_path / "x.ckpt"), "--out", str(out)])
 
 
+def test_the_dance_guidance_command_chooses_the_smallest_scale_near_the_best_on_validation_songs(tmp_path,
+                                                                                                tiny_music_ckpt):
+    from benchmarks.dance_guidance import choose_scale, main
+    from mofusion.formats.audio import write_wav
+
+    # the rule by hand: the smallest scale within the tolerance of the best mean
+    assert choose_scale({1.0: 0.80, 2.5: 0.805, 4.0: 0.70}, 0.01) == 1.0
+    assert choose_scale({1.0: 0.80, 2.5: 0.83, 4.0: 0.835}, 0.01) == 2.5
+    assert choose_scale({1.0: 0.80, 2.5: 0.83}, 0.0) == 2.5
+    val, test = tmp_path / "val", tmp_path / "test"
+    for d, bpm in ((val, 120.0), (test, 100.0)):
+        d.mkdir()
+        write_wav(d / f"{d.name}.wav", mb.synthetic_songs((bpm,), (0.3,), 3.0, d.name)[0].waveform, 22050)
+    out = tmp_path / "dg.md"
+    assert main(["--ckpt", str(tiny_music_ckpt), "--guidance", "2,1", "--k", "1", "--seconds", "3", "--steps", "2",
+                 "--reference", "3", "--synthetic-music", "clicks", "--val-music", str(val), "--real-root", str(test),
+                 "--out", str(out)]) == 0
+    res = json.loads(out.with_suffix(".json").read_text())
+    assert list(res["rows"]) == ["1", "2"] and res["songs"]["validation real"] == ["val"]
+    assert res["songs"]["validation clicks"] == [s.name for s in mb.synthetic_songs(mb.VAL_BPM, mb.VAL_OFFSETS, 3.0,
+                                                                                     "validation")]
+    # w = 1's clicks row is the plain sampler's dances scored on the true beats
+    songs = mb.synthetic_songs(mb.VAL_BPM, mb.VAL_OFFSETS, 3.0, "validation")
+    sc = mb.score_dances(mb.DanceSampler(str(tiny_music_ckpt), steps=2).generate(songs, 1, 0),
+                         [np.asarray(s.true_beats) for s in songs])
+    assert res["rows"]["1"]["validation clicks"]["bas_kinematic"] == pytest.approx(float(sc.bas_kinematic.mean()))
+    for r in res["rows"].values():
+        parts = [r[g][v] for g in ("validation clicks", "validation real") for v in ("bas_kinematic", "bas_music")]
+        assert r["mean"] == pytest.approx(float(np.mean(parts)))
+    assert res["chosen"] == choose_scale({float(w): r["mean"] for w, r in res["rows"].items()}, 0.01)
+    assert f"| {res['chosen']:g} (chosen) |" in out.read_text()
+    for bad, msg in ((["--guidance", "0,1"], "each scale a finite number above 0"),
+                     (["--guidance", "a"], "give numbers"),
+                     (["--val-music", str(val), "--real-root", str(val)], "the test songs' own folder"),
+                     (["--val-music", str(tmp_path / "none")], "no such folder")):
+        with pytest.raises(SystemExit, match=msg):
+            main(["--ckpt", str(tiny_music_ckpt), "--k", "1", "--seconds", "3", "--steps", "2", *bad, "--out", str(out)])
+
+
 def test_the_beat_refinement_sweep_command_chooses_on_validation_songs(tmp_path, tiny_music_ckpt):
     from benchmarks.beat_refine import main
 

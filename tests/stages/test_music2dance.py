@@ -100,7 +100,7 @@ def test_music2dance_finetunes_hands_off_the_encoder_and_generates(tmp_path, cap
 
     assert z["positions"].shape[0] == load_music_features(song, MusicFeatureOptions(fps=12.5)).shape[0]  # the whole song
     assert max(np.abs(seen[n] - z["positions"][:, k]).max() for k, n in enumerate(canonical_skeleton().joint_names)) < 1e-4
-    capsys.readouterr()
+    assert ", guidance 1, 2 steps)" in capsys.readouterr().out and float(z["guidance"]) == 1.0  # the dance's default
     # retimed onto the song's beats: the file read back by joint name holds the retimed clip, the warp is saved
     out_r = tmp_path / "dance_refined"
     assert main(["generate", "--ckpt", str(run / "checkpoints" / "last.ckpt"), "--music", str(song), "--num", "1",

@@ -351,8 +351,15 @@ def test_pretraining_with_text_and_music_drops_each_on_its_own(tmp_path):
     # the music coarse and the prompt fine: gamma = 0 is the music alone, exactly; the fine prompt is saved
     assert main(["generate", "--ckpt", ck, "--music", str(song), "--text", "a person walks", "--gamma", "0",
                  "--music-coarse", "--steps", "2", "--out", str(tmp_path / "flipped"), "--no-progress"]) == 0
-    assert main(["generate", "--ckpt", ck, "--music", str(song), "--num", "1", "--steps", "2",
+    assert main(["generate", "--ckpt", ck, "--music", str(song), "--num", "1", "--steps", "2", "--guidance", "2.5",
                  "--out", str(tmp_path / "music1"), "--no-progress"]) == 0
+    # each clip keeps its scale: a dance to music alone samples at DANCE_GUIDANCE unless told, a prompt at 2.5
+    from mofusion.run.pretrain import PROMPT_GUIDANCE
+    from mofusion.tasks.long import DANCE_GUIDANCE
+
+    for folder, w in (("dance", DANCE_GUIDANCE), ("both", 2.0), ("mixed", PROMPT_GUIDANCE), ("music1", 2.5)):
+        for f in sorted((tmp_path / folder).glob("*.npz")):
+            assert float(np.load(f)["guidance"]) == w and int(np.load(f)["seed"]) == 0, (folder, f)
     (flipped,) = sorted((tmp_path / "flipped").glob("*.npz"))
     (music1,) = sorted((tmp_path / "music1").glob("*.npz"))
     assert str(np.load(flipped)["text"]) == "a person walks"
