@@ -25,9 +25,13 @@ from pathlib import Path
 
 
 def choose_scale(means: dict[float, float], tolerance: float) -> float:
-    """The smallest scale whose mean BAS is within ``tolerance`` of the largest mean."""
-    best = max(means.values())
-    return min(w for w, m in means.items() if m >= best - tolerance)
+    """The smallest scale whose mean BAS is within ``tolerance`` (>= 0) of the largest mean; a ValueError when
+    no mean is a number."""
+    scored = {w: m for w, m in means.items() if math.isfinite(m)}
+    if not scored:
+        raise ValueError(f"no scale has a mean BAS: {means}")
+    best = max(scored.values())
+    return min(w for w, m in scored.items() if m >= best - tolerance)
 
 
 def main(argv=None) -> int:
@@ -37,7 +41,8 @@ def main(argv=None) -> int:
     ap.add_argument("--val-music", default=None,
                     help="a folder of real validation songs (none of them a test song or a training song)")
     ap.add_argument("--real-root", default=None,
-                    help="the real test songs, which --val-music must not share (default: ../shared/data/music)")
+                    help="the real test songs, which --val-music must not share (default: ../shared/data/music, "
+                         "checked when it is there)")
     ap.add_argument("--k", type=int, default=4, help="dances per song")
     ap.add_argument("--seconds", type=float, default=8.0, help="dance length, as the benchmark's")
     ap.add_argument("--steps", type=int, default=20, help="respaced sampling steps")
@@ -57,11 +62,19 @@ def main(argv=None) -> int:
         raise SystemExit(f"--guidance {args.guidance!r}: each scale a finite number above 0 (0 is no music)")
     if args.val_music and not Path(args.val_music).is_dir():
         raise SystemExit(f"--val-music {args.val_music}: no such folder")
-    if args.k < 1:
-        raise SystemExit(f"--k {args.k}: at least 1 dance a song")
+    if args.real_root and not Path(args.real_root).is_dir():
+        raise SystemExit(f"--real-root {args.real_root}: no such folder")
+    for flag, v, lo in (("--k", args.k, 1), ("--steps", args.steps, 1), ("--reference", args.reference, 2)):
+        if v < lo:
+            raise SystemExit(f"{flag} {v}: at least {lo}")
+    if not (math.isfinite(args.seconds) and args.seconds > 0):
+        raise SystemExit(f"--seconds {args.seconds:g}: give a length above 0")
+    if not (math.isfinite(args.tolerance) and args.tolerance >= 0):
+        raise SystemExit(f"--tolerance {args.tolerance:g}: give a margin of at least 0")
     import numpy as np
 
     from mofusion.data.procedural import MUSIC_STYLES
+    from mofusion.errors import ConfigError
     from mofusion.evaluation import music_benchmark as mb
     from mofusion.formats.audio import AudioError, audio_files
     from mofusion.stages.checkpoint import read_checkpoint
@@ -72,8 +85,10 @@ def main(argv=None) -> int:
         raise SystemExit(f"--synthetic-music {args.synthetic_music!r}: valid styles are {list(MUSIC_STYLES)}")
     songs = {f"validation {m}": mb.synthetic_songs(mb.VAL_BPM, mb.VAL_OFFSETS, args.seconds, "validation", m)
              for m in styles}
-    meta = read_checkpoint(args.ckpt).meta
     try:
+        meta = read_checkpoint(args.ckpt).meta
+        sampler = mb.DanceSampler(args.ckpt, steps=args.steps)  # refuses a checkpoint without music
+        sampler.use_window(mb.window_frames(mb.DANCE_WINDOW_S, mb.DANCE_OVERLAP_S, sampler.fps))
         mb.check_held_out_tempos(mb.training_tempos(meta), mb.VAL_BPM, f"--ckpt {args.ckpt}: validation")
         if args.val_music:
             real_root = args.real_root
@@ -87,15 +102,14 @@ def main(argv=None) -> int:
                 raise ValueError(f"--val-music {args.val_music}: no audio files")
             songs["validation real"] = mb.shared_songs(args.val_music, args.seconds, mb.MusicBenchmarkOptions.real_start,
                                                        mb.MusicBenchmarkOptions.real_trim_db, group="validation")
-    except (ValueError, AudioError) as e:
+    except (ValueError, ConfigError, AudioError) as e:
         raise SystemExit(str(e)) from None
     groups = list(songs)
     reference = mb.reference_dances(args.reference, args.seconds, float(meta["fps"]))
     rows: dict[float, dict] = {}
     wall: dict[float, float] = {}
     for w in scales:
-        sampler = mb.DanceSampler(args.ckpt, guidance=w, steps=args.steps)
-        sampler.use_window(mb.window_frames(mb.DANCE_WINDOW_S, mb.DANCE_OVERLAP_S, sampler.fps))
+        sampler.guidance = w
         t0, row = time.perf_counter(), {}
         for g in groups:
             dances = sampler.generate(songs[g], args.k, args.seed)
@@ -127,7 +141,8 @@ def main(argv=None) -> int:
     atomic_write_text(out, text)
     atomic_write_text(js, json.dumps(
         {"ckpt": args.ckpt, "songs": {g: [s.name for s in songs[g]] for g in groups},
-         "rows": {f"{w:g}": r for w, r in rows.items()}, "chosen": chosen, "tolerance": args.tolerance,
+         "rows": {f"{w:g}": {g: ({k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in c.items()}
+                                if isinstance(c, dict) else c) for g, c in r.items()} for w, r in rows.items()}, "chosen": chosen, "tolerance": args.tolerance,
          "seconds_per_scale": {f"{w:g}": t for w, t in wall.items()}}, indent=2) + "\n")
     return 0
 

@@ -356,7 +356,7 @@ def _cmd_generate(args) -> int:
     if args.coarse_anchor:
         scale += f", the coarse direction at the fine steps x{args.coarse_anchor:g}"
     print(f"wrote {len(paths)} clips ({what}, {length}{music}, {scale}, {args.steps} steps) to "
-          f"{args.out}: BVH on the checkpoint's skeleton and .npz (features, positions, the prompt); "
+          f"{args.out}: BVH on the checkpoint's skeleton and .npz (features, positions, the prompt, guidance, seed); "
           f"{per_clip:.2f} s per clip")
     for p in paths:
         print(f"  {p}")

@@ -18,8 +18,8 @@ DANCE_WINDOW_S = 5.0
 DANCE_OVERLAP_S = 2.0
 #: the classifier-free guidance scale of a dance to music alone (``mofusion generate --music`` without a prompt,
 #: :class:`~mofusion.evaluation.music_benchmark.DanceSampler`): chosen on the validation songs by
-#: ``benchmarks/dance_guidance.py``. Larger scales give no better beat alignment there, and their dances lie
-#: several times further from the built-in dances in FID_k (benchmarks/README.md, stop 51)
+#: ``benchmarks/dance_guidance.py``. Larger scales align within 0.01 of it there, and their dances lie further
+#: from the built-in dances in FID_k: 1.6-1.9x at 1.5, 4-6x at 2.5 (benchmarks/README.md, stop 51)
 DANCE_GUIDANCE = 1.0
 
 

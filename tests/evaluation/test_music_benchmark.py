@@ -657,6 +657,9 @@ def test_the_dance_guidance_command_chooses_the_smallest_scale_near_the_best_on_
     assert choose_scale({1.0: 0.80, 2.5: 0.805, 4.0: 0.70}, 0.01) == 1.0
     assert choose_scale({1.0: 0.80, 2.5: 0.83, 4.0: 0.835}, 0.01) == 2.5
     assert choose_scale({1.0: 0.80, 2.5: 0.83}, 0.0) == 2.5
+    assert choose_scale({1.0: float("nan"), 2.5: 0.83}, 0.01) == 2.5
+    with pytest.raises(ValueError, match="no scale has a mean BAS"):
+        choose_scale({1.0: float("nan")}, 0.01)
     val, test = tmp_path / "val", tmp_path / "test"
     for d, bpm in ((val, 120.0), (test, 100.0)):
         d.mkdir()
@@ -665,15 +668,25 @@ def test_the_dance_guidance_command_chooses_the_smallest_scale_near_the_best_on_
     assert main(["--ckpt", str(tiny_music_ckpt), "--guidance", "2,1", "--k", "1", "--seconds", "3", "--steps", "2",
                  "--reference", "3", "--synthetic-music", "clicks", "--val-music", str(val), "--real-root", str(test),
                  "--out", str(out)]) == 0
-    res = json.loads(out.with_suffix(".json").read_text())
+    def strict(c):
+        raise AssertionError(f"not JSON: {c}")
+
+    res = json.loads(out.with_suffix(".json").read_text(), parse_constant=strict)
     assert list(res["rows"]) == ["1", "2"] and res["songs"]["validation real"] == ["val"]
+    assert res["rows"]["1"]["validation real"]["fid_k"] is None  # one dance: no FID, written as null
     assert res["songs"]["validation clicks"] == [s.name for s in mb.synthetic_songs(mb.VAL_BPM, mb.VAL_OFFSETS, 3.0,
                                                                                      "validation")]
     # w = 1's clicks row is the plain sampler's dances scored on the true beats
     songs = mb.synthetic_songs(mb.VAL_BPM, mb.VAL_OFFSETS, 3.0, "validation")
-    sc = mb.score_dances(mb.DanceSampler(str(tiny_music_ckpt), steps=2).generate(songs, 1, 0),
-                         [np.asarray(s.true_beats) for s in songs])
-    assert res["rows"]["1"]["validation clicks"]["bas_kinematic"] == pytest.approx(float(sc.bas_kinematic.mean()))
+    true = [np.asarray(s.true_beats) for s in songs]
+    d1 = mb.DanceSampler(str(tiny_music_ckpt), steps=2).generate(songs, 1, 0)
+    assert res["rows"]["1"]["validation clicks"]["bas_kinematic"] == pytest.approx(
+        float(mb.score_dances(d1, true).bas_kinematic.mean()))
+    # and w = 2's is sampled at w = 2: dances that differ from w = 1's
+    d2 = mb.DanceSampler(str(tiny_music_ckpt), guidance=2.0, steps=2).generate(songs, 1, 0)
+    assert not np.allclose(d1[0][0], d2[0][0])
+    assert res["rows"]["2"]["validation clicks"]["bas_music"] == pytest.approx(
+        float(mb.score_dances(d2, true).bas_music.mean()))
     for r in res["rows"].values():
         parts = [r[g][v] for g in ("validation clicks", "validation real") for v in ("bas_kinematic", "bas_music")]
         assert r["mean"] == pytest.approx(float(np.mean(parts)))
@@ -682,7 +695,10 @@ def test_the_dance_guidance_command_chooses_the_smallest_scale_near_the_best_on_
     for bad, msg in ((["--guidance", "0,1"], "each scale a finite number above 0"),
                      (["--guidance", "a"], "give numbers"),
                      (["--val-music", str(val), "--real-root", str(val)], "the test songs' own folder"),
-                     (["--val-music", str(tmp_path / "none")], "no such folder")):
+                     (["--val-music", str(tmp_path / "none")], "no such folder"),
+                     (["--val-music", str(val), "--real-root", str(tmp_path / "none")], "--real-root .*: no such folder"),
+                     (["--tolerance", "-0.1"], "--tolerance -0.1: give a margin of at least 0"),
+                     (["--reference", "1"], "--reference 1: at least 2")):
         with pytest.raises(SystemExit, match=msg):
             main(["--ckpt", str(tiny_music_ckpt), "--k", "1", "--seconds", "3", "--steps", "2", *bad, "--out", str(out)])
 
