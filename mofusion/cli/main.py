@@ -384,9 +384,13 @@ def _render_next_to(args, paths, together: list | None = None) -> None:
     from mofusion.viz.render import render_bvh
 
     jobs = [(together, paths[0].with_suffix(".mp4"))] if together else [([p], p.with_suffix(".mp4")) for p in paths]
+    song = getattr(args, "music", None)  # a dance's video plays its song (the clip starts with the song)
     for srcs, out in jobs:
-        render_bvh(srcs, out, progress=not getattr(args, "no_progress", False))
-        print(f"  render: {out}")
+        try:
+            render_bvh(srcs, out, progress=not getattr(args, "no_progress", False), audio=song)
+        except ValueError as e:
+            raise MoFusionError(str(e)) from None
+        print(f"  render: {out}" + (f" (with {song})" if song else ""))
 
 
 def _cmd_edit(args) -> int:
@@ -436,9 +440,15 @@ def _cmd_render(args) -> int:
         raise MoFusionError(f"--size {args.size}: give WIDTHxHEIGHT in pixels, e.g. 480x360") from None
     if not (16 <= w <= 4096 and 16 <= h <= 4096) or not 0 < args.max_fps <= 120:
         raise MoFusionError(f"--size {args.size} / --max-fps {args.max_fps:g}: 16-4096 pixels a side, 0-120 fps")
-    out = render_bvh(args.files, args.out, frame_counter=not args.no_frame_counter, progress=not args.no_progress,
-                     size=(w, h), max_fps=args.max_fps)
-    print(f"wrote {out} ({len(args.files)} clip{'s' if len(args.files) > 1 else ''} side by side)")
+    if args.audio_start and not args.audio:
+        raise MoFusionError("--audio-start is where --audio's song starts: give --audio too")
+    try:
+        out = render_bvh(args.files, args.out, frame_counter=not args.no_frame_counter, progress=not args.no_progress,
+                         size=(w, h), max_fps=args.max_fps, audio=args.audio, audio_start=args.audio_start)
+    except ValueError as e:
+        raise MoFusionError(str(e)) from None
+    said = f", with {args.audio} from {args.audio_start:g} s" if args.audio else ""
+    print(f"wrote {out} ({len(args.files)} clip{'s' if len(args.files) > 1 else ''} side by side{said})")
     return 0
 
 
@@ -585,6 +595,8 @@ def build_parser() -> argparse.ArgumentParser:
     rd.add_argument("--no-frame-counter", action="store_true", help="no frame number in the corner")
     rd.add_argument("--size", default="480x360", help="WIDTHxHEIGHT in pixels")
     rd.add_argument("--max-fps", type=float, default=30.0, help="faster clips show every k-th frame (real time kept)")
+    rd.add_argument("--audio", default=None, help="a song for the MP4's sound track (any format ffmpeg reads)")
+    rd.add_argument("--audio-start", type=float, default=0.0, help="where in --audio the first frame plays (s)")
     rd.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
     rd.set_defaults(func=_cmd_render)
     gen = sub.add_parser("generate", help="text (and / or music) to motion from a text- or music-trained checkpoint, as BVH and .npz",
@@ -642,7 +654,8 @@ def build_parser() -> argparse.ArgumentParser:
     gen.add_argument("--seed", type=int, default=0)
     gen.add_argument("--out", required=True)
     gen.add_argument("--no-progress", action="store_true")
-    gen.add_argument("--render", action="store_true", help="also write an MP4 next to each BVH")
+    gen.add_argument("--render", action="store_true",
+                     help="also write an MP4 next to each BVH (with --music, the song is its sound track)")
     gen.set_defaults(func=_cmd_generate)
     mg = sub.add_parser("merge", help="the weighted mean of checkpoints' weights, as a checkpoint: a fine-tuning "
                         "interpolated with its prior (WiSE-FT), or checkpoints of one run averaged",

@@ -4,7 +4,8 @@
 Several clips go side by side in one camera that follows their mean root on the floor, over a floor grid
 at the lowest joint's height, with the frame number in a corner. Each clip keeps its own skeleton and
 units (converted to metres); Y is up, as in BVH. Clips faster than ``max_fps`` are shown every k-th
-frame, so a 120 fps capture plays at 30 frames a second in real time.
+frame, so a 120 fps capture plays at 30 frames a second in real time. An MP4 can carry a song: frame 0
+plays with the song at ``audio_start`` seconds, and the sound stops with the video.
 """
 
 from __future__ import annotations
@@ -40,9 +41,12 @@ def track_from_bvh(path: str | os.PathLike) -> Track:
 
 
 def render(tracks: Sequence[Track], out: str | os.PathLike, frame_counter: bool = True, progress: bool = True,
-           size: tuple[int, int] = (480, 360), max_fps: float = 30.0, spacing: float | None = None) -> Path:
+           size: tuple[int, int] = (480, 360), max_fps: float = 30.0, spacing: float | None = None,
+           audio: str | os.PathLike | None = None, audio_start: float = 0.0) -> Path:
     """Write ``tracks`` side by side to ``out`` (.mp4 or .gif); returns the path. ``spacing``: metres
-    between clips (default: the widest clip's extent plus half a metre)."""
+    between clips (default: the widest clip's extent plus half a metre). ``audio``: a song (any format
+    ffmpeg decodes) for an MP4's sound track, from ``audio_start`` s, AAC, cut at the video's end
+    (:func:`mux_audio`)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -54,6 +58,13 @@ def render(tracks: Sequence[Track], out: str | os.PathLike, frame_counter: bool 
         raise ValueError(f"{out}: write .mp4 or .gif")
     if not tracks:
         raise ValueError("nothing to render")
+    if audio is not None:
+        if kind != ".mp4":
+            raise ValueError(f"{out}: a GIF has no sound track; write .mp4 to hear {audio}")
+        if not Path(audio).is_file():
+            raise ValueError(f"{audio}: no such audio file")
+        if not (np.isfinite(audio_start) and audio_start >= 0):
+            raise ValueError(f"audio_start={audio_start}: give a time of at least 0 s")
     fps = min(float(t.fps) for t in tracks)
     stride = max(1, int(round(fps / max_fps))) if fps > max_fps else 1
     shown_fps = fps / stride
@@ -140,6 +151,8 @@ def render(tracks: Sequence[Track], out: str | os.PathLike, frame_counter: bool 
             for f in bar:
                 writer.send(np.ascontiguousarray(first if f == 0 else draw(f)))
             writer.close()
+            if audio is not None:
+                mux_audio(tmp, audio, audio_start, n / shown_fps)
         else:
             from PIL import Image
 
@@ -152,6 +165,30 @@ def render(tracks: Sequence[Track], out: str | os.PathLike, frame_counter: bool 
         if tmp.exists():
             tmp.unlink()
     return out
+
+
+def mux_audio(video: str | os.PathLike, audio: str | os.PathLike, start: float, seconds: float) -> None:
+    """Give the MP4 ``video`` (in place, through a temporary file) the sound of ``audio`` from ``start`` s, for
+    ``seconds`` at most (a shorter song falls silent, the video plays on): the video stream is copied, the sound
+    encoded as AAC. A ValueError names a song ffmpeg cannot read."""
+    import subprocess
+
+    import imageio_ffmpeg
+
+    video = Path(video)
+    tmp = video.with_name(f".{video.stem}.audio{video.suffix}")
+    cmd = [imageio_ffmpeg.get_ffmpeg_exe(), "-y", "-v", "error", "-i", str(video), "-ss", f"{start:.6f}",
+           "-i", str(audio), "-map", "0:v:0", "-map", "1:a:0", "-c:v", "copy", "-c:a", "aac", "-b:a", "160k",
+           "-t", f"{seconds:.6f}", str(tmp)]  # no -shortest: a song shorter than the dance must not cut the video
+    try:
+        r = subprocess.run(cmd, capture_output=True, text=True)
+        if r.returncode != 0 or not tmp.is_file():
+            why = (r.stderr.strip().splitlines() or ["no sound track written"])[-1]
+            raise ValueError(f"{audio}: no sound for the video ({why})")
+        os.replace(tmp, video)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
 
 
 def render_bvh(paths: Sequence[str | os.PathLike], out: str | os.PathLike, **kw) -> Path:

@@ -93,14 +93,19 @@ def test_music2dance_finetunes_hands_off_the_encoder_and_generates(tmp_path, cap
     write_wav(song, click_track(120.0, 2.0, 0.1)[0], 22050)
     out = tmp_path / "dance"
     assert main(["generate", "--ckpt", str(run / "checkpoints" / "last.ckpt"), "--music", str(song), "--num", "1",
-                 "--steps", "2", "--out", str(out), "--no-progress"]) == 0
+                 "--steps", "2", "--out", str(out), "--no-progress", "--render"]) == 0
     (b,) = sorted(out.glob("*.bvh"))
+    from tests.viz.test_render import _decoded_sound
+
+    assert _decoded_sound(b.with_suffix(".mp4")).size > 0  # the dance's video plays its song
     z, seen = np.load(b.with_suffix(".npz")), world_by_name(b)
     from mofusion.formats.music import MusicFeatureOptions, load_music_features
 
     assert z["positions"].shape[0] == load_music_features(song, MusicFeatureOptions(fps=12.5)).shape[0]  # the whole song
     assert max(np.abs(seen[n] - z["positions"][:, k]).max() for k, n in enumerate(canonical_skeleton().joint_names)) < 1e-4
-    assert ", guidance 1, 2 steps)" in capsys.readouterr().out and float(z["guidance"]) == 1.0  # the dance's default
+    said = capsys.readouterr().out
+    assert ", guidance 1, 2 steps)" in said and float(z["guidance"]) == 1.0  # the dance's default
+    assert f"(with {song})" in said
     # retimed onto the song's beats: the file read back by joint name holds the retimed clip, the warp is saved
     out_r = tmp_path / "dance_refined"
     assert main(["generate", "--ckpt", str(run / "checkpoints" / "last.ckpt"), "--music", str(song), "--num", "1",

@@ -88,3 +88,66 @@ def test_a_still_clip_does_not_move(tmp_path):
         im.seek(k)
         assert np.array_equal(f0, np.asarray(im.convert("RGB")))
 
+
+
+def _decoded_sound(mp4, sr: int = 22050) -> np.ndarray:
+    """The MP4's sound track decoded by ffmpeg alone (mono float32 at ``sr``); empty when it has none."""
+    import subprocess
+
+    import imageio_ffmpeg
+
+    r = subprocess.run([imageio_ffmpeg.get_ffmpeg_exe(), "-v", "error", "-i", str(mp4), "-vn", "-map", "0:a:0?",
+                        "-f", "f32le", "-ac", "1", "-ar", str(sr), "-"], capture_output=True)
+    if r.returncode != 0 and b"does not contain any stream" in r.stderr:
+        return np.zeros(0, dtype=np.float32)  # no sound track to decode
+    assert r.returncode == 0, r.stderr.decode()
+    return np.frombuffer(r.stdout, dtype=np.float32)
+
+
+def _onsets(y: np.ndarray, sr: int) -> np.ndarray:
+    """The times (s) where a click starts: the loudness crosses half its peak after 50 ms of quiet."""
+    loud = np.abs(y) > 0.5 * np.abs(y).max()
+    idx = np.flatnonzero(loud)
+    keep = idx[np.concatenate([[True], np.diff(idx) > 0.05 * sr])]
+    return keep / sr
+
+
+def test_a_dance_video_carries_its_song_from_the_chosen_start(tmp_path, capsys):
+    """The MP4's sound, decoded on its own, holds the song's clicks shifted by --audio-start, and is as long as
+    the video; a GIF or a song that is not audio gets a one-line error naming it."""
+    from mofusion.formats.audio import write_wav
+    from tests.formats.test_music import click_track
+
+    bvh, n = _wave_bvh(tmp_path, frames_s=3.0)
+    sr = 22050
+    y, clicks = click_track(120.0, 5.0, 0.3, sr)
+    song = tmp_path / "clicks.wav"
+    write_wav(song, y, sr)
+    mp4 = tmp_path / "dance.mp4"
+    assert main(["render", str(bvh), "--out", str(mp4), "--audio", str(song), "--audio-start", "0.2",
+                 "--no-progress"]) == 0  # 0.2 s: not a whole number of the clicks' 0.5 s period
+    assert f"with {song} from 0.2 s" in capsys.readouterr().out
+    heard = _decoded_sound(mp4, sr)
+    assert abs(heard.size / sr - n / 30.0) < 0.05  # the video's length, not the song's
+    want = clicks[(clicks >= 0.2) & (clicks < 0.2 + n / 30.0 - 0.05)] - 0.2
+    got = _onsets(heard, sr)
+    assert len(got) == len(want) and np.abs(got - want).max() < 0.01, (got, want)
+    # the frames are the silent render's
+    silent = tmp_path / "silent.mp4"
+    assert main(["render", str(bvh), "--out", str(silent), "--no-progress"]) == 0
+    assert _decoded_sound(silent, sr).size == 0
+    import imageio_ffmpeg
+
+    def frames(p):
+        r = imageio_ffmpeg.read_frames(str(p))
+        r.__next__()
+        return [bytes(f) for f in r]
+
+    assert frames(mp4) == frames(silent)
+    for bad, msg in ((["--out", str(tmp_path / "d.gif"), "--audio", str(song)], "a GIF has no sound track"),
+                     (["--out", str(mp4), "--audio", str(bvh)], f"{bvh}: no sound for the video"),
+                     (["--out", str(mp4), "--audio", str(tmp_path / "none.wav")], "no such audio file"),
+                     (["--out", str(mp4), "--audio-start", "1"], "--audio-start is where --audio's song starts")):
+        assert main(["render", str(bvh), *bad, "--no-progress"]) == 2
+        assert msg in capsys.readouterr().err
+    assert not list(tmp_path.glob(".*audio*")) and not list(tmp_path.glob(".*partial*"))
