@@ -534,8 +534,10 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--metrics", default=None, help="comma list as L2Q@30 (default: sweep.metrics' default)")
     rp.add_argument("--loggers", default="csv", help="comma list of csv, tensorboard, wandb (offline), none")
     rp.set_defaults(func=_cmd_report)
-    ib = sub.add_parser("inbetween", help="fill the frames of a BVH that are not kept, with a fine-tuned model")
-    ib.add_argument("--ckpt", required=True, help="a fine-tuning checkpoint (mofusion finetune or row)")
+    ib = sub.add_parser("inbetween", help="fill the frames of a BVH that are not kept, with an in-betweening "
+                        "fine-tuning or zero-shot with a pretraining")
+    ib.add_argument("--ckpt", required=True, help="an in-betweening fine-tuning (mofusion finetune or row), or a "
+                    "pretraining checkpoint for zero-shot in-filling")
     ib.add_argument("--bvh", required=True, help="input clip on the model's skeleton, at the model's fps")
     ib.add_argument("--keep", required=True, help="kept frames, 0-based, e.g. 0-9,40")
     ib.add_argument("--out", required=True, help="output BVH (the input's skeleton; kept frames unchanged)")
@@ -556,7 +558,8 @@ def build_parser() -> argparse.ArgumentParser:
     ed = sub.add_parser("edit", help="re-synthesise body parts over some frames of a BVH (zero-shot, any skeleton)",
                         description="e.g. mofusion edit --ckpt PRETRAIN.ckpt --bvh IN.bvh --joints left_arm "
                         "--frames 30-90 --text 'a person waves the left hand' --out OUT.bvh")
-    ed.add_argument("--ckpt", required=True, help="a pretraining checkpoint (with text for --text)")
+    ed.add_argument("--ckpt", required=True,
+                    help="a pretraining or text-to-motion checkpoint (one trained with text for --text)")
     ed.add_argument("--bvh", required=True, help="the clip, on its own skeleton")
     ed.add_argument("--joints", required=True,
                     help="comma list of parts (left_arm, right_arm, left_leg, right_leg, spine, head, root, upper_body, "
@@ -602,7 +605,9 @@ def build_parser() -> argparse.ArgumentParser:
     gen = sub.add_parser("generate", help="text (and / or music) to motion from a text- or music-trained checkpoint, as BVH and .npz",
                          description='e.g. mofusion generate --ckpt C --text "a person walks in a happy way" '
                          "--seconds 4 --num 3 --guidance 2.5 --out DIR")
-    gen.add_argument("--ckpt", required=True, help="a pretraining checkpoint trained with text.enabled=true")
+    gen.add_argument("--ckpt", required=True,
+                     help="a text- and / or music-trained checkpoint: a pretraining (text.enabled / music.enabled), "
+                          "or a text-to-motion or music-to-dance fine-tuning")
     gen.add_argument("--text", action="append", help="a prompt (repeatable); \"A | B\" encodes the phrases A and B one by one, as a model fine-tuned with phrased sentences was trained")
     gen.add_argument("--text-file", default=None, help="one prompt per line; all prompts go in one batch")
     gen.add_argument("--text-fine", action="append", default=None,
@@ -615,7 +620,7 @@ def build_parser() -> argparse.ArgumentParser:
                           "then scales the coarse steps only)")
     gen.add_argument("--coarse-anchor", type=float, default=0.0,
                      help="with --gamma: at the fine signal's steps, also guide towards the coarse signal with this "
-                          "weight, x0_u + w_f (x0_f - x0_u) + lambda (x0_c - x0_u) (0: plain alternating control)")
+                          "weight L, x0_u + w_f (x0_f - x0_u) + L (x0_c - x0_u) (0: plain alternating control)")
     gen.add_argument("--music-coarse", action="store_true",
                      help="with --text, --music and --gamma: the music is the coarse signal and the prompt the fine one")
     gen.add_argument("--music-expert", default=None,
@@ -646,11 +651,12 @@ def build_parser() -> argparse.ArgumentParser:
                      help="with --music: sample this many candidates a clip and keep the one whose pauses lie best on "
                           "the song's beats (mofusion.tasks.beats.select_on_beats; nothing is moved, before "
                           "--beat-refine); the candidates' scores are saved in the .npz as beat_choice")
-    gen.add_argument("--num", type=int, default=1, help="clips per prompt")
+    gen.add_argument("--num", type=int, default=1, help="clips per prompt (with --music alone: clips of the song)")
     gen.add_argument("--guidance", type=float, default=None,
                      help="classifier-free guidance scale (1: none, 0: unconditioned); default 2.5 with a prompt, "
                           "1 for a dance to --music alone (chosen on validation songs, benchmarks/dance_guidance.py)")
-    gen.add_argument("--steps", type=int, default=50, help="respaced sampling steps (T or more: the full chain)")
+    gen.add_argument("--steps", type=int, default=50,
+                     help="respaced sampling steps, default 50 (T or more: the full chain)")
     gen.add_argument("--seed", type=int, default=0)
     gen.add_argument("--out", required=True)
     gen.add_argument("--no-progress", action="store_true")
