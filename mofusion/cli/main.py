@@ -294,7 +294,7 @@ def _cmd_generate(args) -> int:
     import math
     from pathlib import Path
 
-    from mofusion.run.pretrain import default_guidance, generate
+    from mofusion.run.pretrain import default_guidance, default_steps, generate
 
     prompts = list(args.text or [])
     if args.text_file:
@@ -303,7 +303,7 @@ def _cmd_generate(args) -> int:
             raise MoFusionError(f"--text-file {f}: no such file")
         prompts += [line.strip() for line in f.read_text(encoding="utf-8").splitlines() if line.strip()]
     for flag, v in (("--num", args.num), ("--steps", args.steps)):
-        if v < 1:
+        if v is not None and v < 1:
             raise MoFusionError(f"{flag} {v}: must be at least 1")
     if args.seconds is not None and not (math.isfinite(args.seconds) and 0 < args.seconds <= 600):
         raise MoFusionError(f"--seconds {args.seconds:g}: give a duration above 0 and at most 600")
@@ -338,7 +338,8 @@ def _cmd_generate(args) -> int:
     if not math.isfinite(args.coarse_anchor):
         raise MoFusionError(f"--coarse-anchor {args.coarse_anchor}: must be a finite number")
     guidance = args.guidance if args.guidance is not None else default_guidance(prompts, args.music)
-    paths, per_clip = generate(args.ckpt, prompts, args.seconds, args.num, guidance, args.steps,
+    steps = args.steps if args.steps is not None else default_steps(prompts, args.music)
+    paths, per_clip = generate(args.ckpt, prompts, args.seconds, args.num, guidance, steps,
                                Path(args.out), seed=args.seed, progress=not args.no_progress, music=args.music,
                                fine_prompts=list(args.text_fine or []), gamma=args.gamma,
                                window_seconds=args.window_seconds, overlap_seconds=args.overlap_seconds,
@@ -355,7 +356,7 @@ def _cmd_generate(args) -> int:
         scale += f" ({args.fine_guidance:g} at the fine steps)"
     if args.coarse_anchor:
         scale += f", the coarse direction at the fine steps x{args.coarse_anchor:g}"
-    print(f"wrote {len(paths)} clips ({what}, {length}{music}, {scale}, {args.steps} steps) to "
+    print(f"wrote {len(paths)} clips ({what}, {length}{music}, {scale}, {steps} steps) to "
           f"{args.out}: BVH on the checkpoint's skeleton and .npz (features, positions, the prompt, guidance, seed); "
           f"{per_clip:.2f} s per clip")
     for p in paths:
@@ -655,8 +656,9 @@ def build_parser() -> argparse.ArgumentParser:
     gen.add_argument("--guidance", type=float, default=None,
                      help="classifier-free guidance scale (1: none, 0: unconditioned); default 2.5 with a prompt, "
                           "1 for a dance to --music alone (chosen on validation songs, benchmarks/dance_guidance.py)")
-    gen.add_argument("--steps", type=int, default=50,
-                     help="respaced sampling steps, default 50 (T or more: the full chain)")
+    gen.add_argument("--steps", type=int, default=None,
+                     help="respaced sampling steps (T or more: the full chain); default 50 with a prompt, 20 for a "
+                          "dance to --music alone")
     gen.add_argument("--seed", type=int, default=0)
     gen.add_argument("--out", required=True)
     gen.add_argument("--no-progress", action="store_true")

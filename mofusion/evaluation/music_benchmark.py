@@ -47,7 +47,7 @@ import torch
 from mofusion.evaluation.resample import upsample
 from mofusion.formats.audio import audio_files
 from mofusion.tasks.beats import BeatRefineConfig
-from mofusion.tasks.long import DANCE_GUIDANCE, DANCE_OVERLAP_S, DANCE_WINDOW_S
+from mofusion.tasks.long import DANCE_GUIDANCE, DANCE_OVERLAP_S, DANCE_STEPS, DANCE_WINDOW_S
 from mofusion.metrics.dance import (DanceDiversity, DanceFID, beat_alignment, kinematic_beats,
                                     physical_foot_contact)
 
@@ -374,7 +374,7 @@ class DanceSampler:
     the fine signal's steps (:meth:`~mofusion.stages.common.CanonicalSampling.sample`'s ``coarse_anchor``;
     0: plain alternating control)."""
 
-    def __init__(self, ckpt, guidance: float = DANCE_GUIDANCE, steps: int | None = 20, bf16: bool | None = None,
+    def __init__(self, ckpt, guidance: float = DANCE_GUIDANCE, steps: int | None = DANCE_STEPS, bf16: bool | None = None,
                  music_expert=None, window: tuple[int, int] | None = None, best_of: int = 1,
                  fine_guidance: float | None = None, coarse_anchor: float = 0.0):
         from mofusion.stages.checkpoint import load_music_expert

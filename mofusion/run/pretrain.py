@@ -165,6 +165,9 @@ def per_prompt(flag: str, given: list[str] | None, prompts: list[str]) -> list[s
 #: the classifier-free guidance scale of ``mofusion generate`` when a prompt is given (text, text with music, and
 #: alternating control: the scale the text benchmarks and the mixing rows sample at, benchmarks/README.md)
 PROMPT_GUIDANCE = 2.5
+#: and its respaced sampling steps with a prompt (on the standard split's validation clips 50 steps read 2 points
+#: more content than the text tables' 20, at 2.3x the time: benchmarks/README.md, stop 51)
+PROMPT_STEPS = 50
 
 
 def default_guidance(prompts, music) -> float:
@@ -173,6 +176,14 @@ def default_guidance(prompts, music) -> float:
     from mofusion.tasks.long import DANCE_GUIDANCE
 
     return PROMPT_GUIDANCE if prompts or not music else DANCE_GUIDANCE
+
+
+def default_steps(prompts, music) -> int:
+    """``mofusion generate``'s respaced sampling steps when none are given: :data:`PROMPT_STEPS` with a prompt,
+    :data:`~mofusion.tasks.long.DANCE_STEPS` for a dance to music alone."""
+    from mofusion.tasks.long import DANCE_STEPS
+
+    return PROMPT_STEPS if prompts or not music else DANCE_STEPS
 
 
 def generate(ckpt: str, prompts: list[str], seconds: float | None, num: int, guidance: float | None,

@@ -140,9 +140,13 @@ def test_music2dance_finetunes_hands_off_the_encoder_and_generates(tmp_path, cap
         assert main(["generate", "--ckpt", str(run / "checkpoints" / "last.ckpt"), *bad, "--out", str(out_b)]) == 2
         assert msg in capsys.readouterr().err
     # a known tempo starts the song's beat tracker there (and is its own cache entry); it needs a song
+    capsys.readouterr()
     assert main(["generate", "--ckpt", str(run / "checkpoints" / "last.ckpt"), "--music", str(song), "--num", "1",
-                 "--steps", "2", "--out", str(tmp_path / "dance_bpm"), "--no-progress", "--bpm", "120"]) == 0
+                 "--out", str(tmp_path / "dance_bpm"), "--no-progress", "--bpm", "120"]) == 0
     assert len(list((tmp_path / "dance_bpm").glob("*.bvh"))) == 1
+    from mofusion.tasks.long import DANCE_STEPS
+
+    assert f", guidance 1, {DANCE_STEPS} steps)" in capsys.readouterr().out  # a dance's default steps, not 50
     for bad, msg in ((["--music", str(song), "--bpm", "0"], "--bpm 0: give the song's tempo"),
                      (["--text", "a person dances", "--bpm", "120"], "--bpm is the tempo of --music: give --music too")):
         assert main(["generate", "--ckpt", str(run / "checkpoints" / "last.ckpt"), *bad, "--out", str(out_r)]) == 2
