@@ -35,6 +35,8 @@ def choose_scale(means: dict[float, float], tolerance: float) -> float:
 
 
 def main(argv=None) -> int:
+    from mofusion.tasks.long import DANCE_STEPS
+
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--ckpt", required=True, help="a music-trained checkpoint")
     ap.add_argument("--guidance", default="1,2.5,4", help="the scales to compare, comma-separated")
@@ -45,7 +47,7 @@ def main(argv=None) -> int:
                          "checked when it is there)")
     ap.add_argument("--k", type=int, default=4, help="dances per song")
     ap.add_argument("--seconds", type=float, default=8.0, help="dance length, as the benchmark's")
-    ap.add_argument("--steps", type=int, default=20, help="respaced sampling steps")
+    ap.add_argument("--steps", type=int, default=DANCE_STEPS, help="respaced sampling steps (default: generate's)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--reference", type=int, default=48, help="size of FID's synthetic reference set")
     ap.add_argument("--synthetic-music", default="clicks,band")

@@ -218,7 +218,8 @@ def generate(ckpt: str, prompts: list[str], seconds: float | None, num: int, gui
     ``fine_guidance``: with ``gamma``, the guidance scale at the fine signal's steps (None: ``guidance``).
     ``coarse_anchor``: with ``gamma``, the weight of the coarse signal's guidance direction added at the fine
     signal's steps (:meth:`~mofusion.stages.common.CanonicalSampling.sample`; 0: plain alternating control).
-    ``guidance`` None: :func:`default_guidance`. Each clip's .npz keeps the scale and seed it was sampled with."""
+    ``guidance`` None: :func:`default_guidance`; ``steps`` None is the full chain (the CLI's default is
+    :func:`default_steps`). Each clip's .npz keeps the scale and seed it was sampled with."""
     if guidance is None:
         guidance = default_guidance(prompts, music)
     if window_seconds is not None and window_seconds < 0:

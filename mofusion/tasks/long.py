@@ -22,7 +22,7 @@ DANCE_OVERLAP_S = 2.0
 #: from the built-in dances in FID_k: 1.6-1.9x at 1.5, 4-6x at 2.5 (benchmarks/README.md, stop 51)
 DANCE_GUIDANCE = 1.0
 #: the respaced sampling steps of such a dance: the steps every dance table samples with. On the validation songs 10,
-#: 20 and 50 steps are within 0.007 of each other in mean BAS, with FID_k alike (benchmarks/README.md, stop 51)
+#: 20 and 50 steps are within 0.007 of each other in mean BAS, FID_k 42-76 at each (benchmarks/README.md, stop 51)
 DANCE_STEPS = 20
 
 

@@ -65,6 +65,7 @@ def render(tracks: Sequence[Track], out: str | os.PathLike, frame_counter: bool 
             raise ValueError(f"{audio}: no such audio file")
         if not (np.isfinite(audio_start) and audio_start >= 0):
             raise ValueError(f"audio_start={audio_start}: give a time of at least 0 s")
+        check_audio(audio, audio_start)  # before any frame is drawn
     fps = min(float(t.fps) for t in tracks)
     stride = max(1, int(round(fps / max_fps))) if fps > max_fps else 1
     shown_fps = fps / stride
@@ -167,24 +168,48 @@ def render(tracks: Sequence[Track], out: str | os.PathLike, frame_counter: bool 
     return out
 
 
-def mux_audio(video: str | os.PathLike, audio: str | os.PathLike, start: float, seconds: float) -> None:
-    """Give the MP4 ``video`` (in place, through a temporary file) the sound of ``audio`` from ``start`` s, for
-    ``seconds`` at most (a shorter song falls silent, the video plays on): the video stream is copied, the sound
-    encoded as AAC. A ValueError names a song ffmpeg cannot read."""
+def _ffmpeg(args: list[str]) -> "subprocess.CompletedProcess":
+    """imageio-ffmpeg's ffmpeg on ``args``, reading no stdin (a shell loop's input stays the loop's)."""
     import subprocess
 
     import imageio_ffmpeg
 
+    return subprocess.run([imageio_ffmpeg.get_ffmpeg_exe(), "-nostdin", "-v", "error", *args], capture_output=True,
+                          stdin=subprocess.DEVNULL)
+
+
+def _input(path: str | os.PathLike) -> str:
+    """A local file as ffmpeg input: never read as a protocol (a name like ``proto:x``) or an option."""
+    return f"file:{Path(path).resolve()}"
+
+
+def _last_line(r) -> str:
+    return (r.stderr.decode("utf-8", "replace").strip().splitlines() or ["no sound decoded"])[-1]
+
+
+def check_audio(audio: str | os.PathLike, start: float = 0.0) -> None:
+    """A ValueError naming ``audio`` unless ffmpeg decodes sound from it at ``start`` s (a song that is not audio,
+    or one that ends before ``start``)."""
+    r = _ffmpeg(["-ss", f"{start:.6f}", "-i", _input(audio), "-t", "0.1", "-vn", "-f", "f32le", "-ac", "1", "-"])
+    if r.returncode != 0:
+        raise ValueError(f"{audio}: no sound for the video ({_last_line(r)})")
+    if not r.stdout:
+        raise ValueError(f"{audio}: no sound at {start:g} s (the song ends before it)")
+
+
+def mux_audio(video: str | os.PathLike, audio: str | os.PathLike, start: float, seconds: float) -> None:
+    """Give the MP4 ``video`` (in place, through a temporary file) the sound of ``audio`` from ``start`` s, for
+    ``seconds`` at most (a shorter song falls silent, the video plays on): the video stream is copied, the sound
+    encoded as AAC. A ValueError names a song ffmpeg cannot read."""
     video = Path(video)
     tmp = video.with_name(f".{video.stem}.audio{video.suffix}")
-    cmd = [imageio_ffmpeg.get_ffmpeg_exe(), "-y", "-v", "error", "-i", str(video), "-ss", f"{start:.6f}",
-           "-i", str(audio), "-map", "0:v:0", "-map", "1:a:0", "-c:v", "copy", "-c:a", "aac", "-b:a", "160k",
-           "-t", f"{seconds:.6f}", str(tmp)]  # no -shortest: a song shorter than the dance must not cut the video
+    # no -shortest: a song shorter than the dance must not cut the video
     try:
-        r = subprocess.run(cmd, capture_output=True, text=True)
+        r = _ffmpeg(["-y", "-i", _input(video), "-ss", f"{start:.6f}", "-i", _input(audio), "-map", "0:v:0",
+                     "-map", "1:a:0", "-c:v", "copy", "-c:a", "aac", "-b:a", "160k", "-t", f"{seconds:.6f}",
+                     _input(tmp)])
         if r.returncode != 0 or not tmp.is_file():
-            why = (r.stderr.strip().splitlines() or ["no sound track written"])[-1]
-            raise ValueError(f"{audio}: no sound for the video ({why})")
+            raise ValueError(f"{audio}: no sound for the video ({_last_line(r)})")
         os.replace(tmp, video)
     finally:
         if tmp.exists():

@@ -360,6 +360,14 @@ def test_pretraining_with_text_and_music_drops_each_on_its_own(tmp_path):
     for folder, w in (("dance", DANCE_GUIDANCE), ("both", 2.0), ("mixed", PROMPT_GUIDANCE), ("music1", 2.5)):
         for f in sorted((tmp_path / folder).glob("*.npz")):
             assert float(np.load(f)["guidance"]) == w and int(np.load(f)["seed"]) == 0, (folder, f)
+    # the defaults by what is asked: a prompt (with or without music) takes the prompt's, music alone the dance's
+    from mofusion.run.pretrain import PROMPT_STEPS, default_guidance, default_steps
+    from mofusion.tasks.long import DANCE_STEPS
+
+    for prompts, music, want in ((["a"], None, (PROMPT_GUIDANCE, PROMPT_STEPS)),
+                                 (["a"], "s.ogg", (PROMPT_GUIDANCE, PROMPT_STEPS)),
+                                 ([], "s.ogg", (DANCE_GUIDANCE, DANCE_STEPS))):
+        assert (default_guidance(prompts, music), default_steps(prompts, music)) == want
     (flipped,) = sorted((tmp_path / "flipped").glob("*.npz"))
     (music1,) = sorted((tmp_path / "music1").glob("*.npz"))
     assert str(np.load(flipped)["text"]) == "a person walks"

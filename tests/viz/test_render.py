@@ -96,8 +96,9 @@ def _decoded_sound(mp4, sr: int = 22050) -> np.ndarray:
 
     import imageio_ffmpeg
 
-    r = subprocess.run([imageio_ffmpeg.get_ffmpeg_exe(), "-v", "error", "-i", str(mp4), "-vn", "-map", "0:a:0?",
-                        "-f", "f32le", "-ac", "1", "-ar", str(sr), "-"], capture_output=True)
+    r = subprocess.run([imageio_ffmpeg.get_ffmpeg_exe(), "-nostdin", "-v", "error", "-i", str(mp4), "-vn", "-map",
+                        "0:a:0?", "-f", "f32le", "-ac", "1", "-ar", str(sr), "-"], capture_output=True,
+                       stdin=subprocess.DEVNULL)
     if r.returncode != 0 and b"does not contain any stream" in r.stderr:
         return np.zeros(0, dtype=np.float32)  # no sound track to decode
     assert r.returncode == 0, r.stderr.decode()
@@ -128,7 +129,7 @@ def test_a_dance_video_carries_its_song_from_the_chosen_start(tmp_path, capsys):
                  "--no-progress"]) == 0  # 0.2 s: not a whole number of the clicks' 0.5 s period
     assert f"with {song} from 0.2 s" in capsys.readouterr().out
     heard = _decoded_sound(mp4, sr)
-    assert abs(heard.size / sr - n / 30.0) < 0.05  # the video's length, not the song's
+    assert abs(heard.size / sr - n / 30.0) < 0.1  # the video's length, not the song's (AAC frames: 46 ms)
     want = clicks[(clicks >= 0.2) & (clicks < 0.2 + n / 30.0 - 0.05)] - 0.2
     got = _onsets(heard, sr)
     assert len(got) == len(want) and np.abs(got - want).max() < 0.01, (got, want)
@@ -144,10 +145,16 @@ def test_a_dance_video_carries_its_song_from_the_chosen_start(tmp_path, capsys):
         return [bytes(f) for f in r]
 
     assert frames(mp4) == frames(silent)
+    # a song shorter than the dance falls silent; the video plays on to its last frame
+    short = tmp_path / "short.wav"
+    write_wav(short, y[: sr], sr)
+    assert main(["render", str(bvh), "--out", str(tmp_path / "short.mp4"), "--audio", str(short), "--no-progress"]) == 0
+    assert len(frames(tmp_path / "short.mp4")) == n and _decoded_sound(tmp_path / "short.mp4", sr).size / sr < 1.1
     for bad, msg in ((["--out", str(tmp_path / "d.gif"), "--audio", str(song)], "a GIF has no sound track"),
                      (["--out", str(mp4), "--audio", str(bvh)], f"{bvh}: no sound for the video"),
                      (["--out", str(mp4), "--audio", str(tmp_path / "none.wav")], "no such audio file"),
-                     (["--out", str(mp4), "--audio-start", "1"], "--audio-start is where --audio's song starts")):
+                     (["--out", str(mp4), "--audio-start", "1"], "--audio-start is where --audio's song starts"),
+                     (["--out", str(mp4), "--audio", str(song), "--audio-start", "9"], "no sound at 9 s")):
         assert main(["render", str(bvh), *bad, "--no-progress"]) == 2
         assert msg in capsys.readouterr().err
     assert not list(tmp_path.glob(".*audio*")) and not list(tmp_path.glob(".*partial*"))
