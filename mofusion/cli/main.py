@@ -357,8 +357,8 @@ def _cmd_generate(args) -> int:
     if args.coarse_anchor:
         scale += f", the coarse direction at the fine steps x{args.coarse_anchor:g}"
     print(f"wrote {len(paths)} clips ({what}, {length}{music}, {scale}, {steps} steps) to "
-          f"{args.out}: BVH on the checkpoint's skeleton and .npz (features, positions, the prompt, guidance, seed); "
-          f"{per_clip:.2f} s per clip")
+          f"{args.out}: BVH on the checkpoint's skeleton and .npz (features, positions, the prompt, guidance, seed"
+          f"{', the song and its beats' if args.music else ''}); {per_clip:.2f} s per clip")
     for p in paths:
         print(f"  {p}")
     _render_next_to(args, paths)

@@ -52,7 +52,8 @@ def load_weights(module: torch.nn.Module, state: dict, path: str, what: str) -> 
 
 def write_samples(module: PretrainModule, out: Path, num: int, frames: int, steps: int | None, seed: int = 0,
                   progress: bool = False, text: list[str] | None = None, guidance: float = 1.0,
-                  names: list[str] | None = None, music=None, refine=None, best_of=None, **mixing) -> list[Path]:
+                  names: list[str] | None = None, music=None, refine=None, best_of=None, keep: dict | None = None,
+                  **mixing) -> list[Path]:
     """Sample ``num`` clips (conditioned on ``text``, one sentence per clip, and / or ``music`` (features
     (num, frames, 35), mask), with guidance scale ``guidance``), decode them through FK on the module's
     skeleton, write ``<name>.bvh`` and ``<name>.npz`` (default names ``sample_XX``). ``mixing``: the
@@ -63,7 +64,7 @@ def write_samples(module: PretrainModule, out: Path, num: int, frames: int, step
     frame shows). ``best_of``: ``(K, beat times (s))``: K candidates are sampled for each clip and the one
     whose pauses lie best on those beats is kept (:func:`~mofusion.tasks.beats.select_on_beats`, before any
     refinement); each clip's candidates' objectives are saved as ``beat_choice`` and the kept one's index as
-    ``beat_chosen``."""
+    ``beat_chosen``. ``keep``: more arrays every clip's .npz holds (``generate``: the song and its beats)."""
     names = names or [f"sample_{i:02d}" for i in range(num)]
     said = text or mixing.get("fine_text")  # the prompts, coarse or fine, saved with the clips
     g = torch.Generator(device=module.device).manual_seed(seed)
@@ -106,7 +107,7 @@ def write_samples(module: PretrainModule, out: Path, num: int, frames: int, step
         m = decode(x[i].double(), skel, fps, name=name)
         p = out / f"{name}.bvh"
         save_bvh(p, m)
-        extra = {"text": said[i]} if said else {}
+        extra = {**(keep or {}), **({"text": said[i]} if said else {})}
         if warp is not None:
             extra["beat_time"] = warp[i]
         if choice is not None:
@@ -335,18 +336,24 @@ def generate(ckpt: str, prompts: list[str], seconds: float | None, num: int, gui
             print(f"sampling: {frames} frames in {window_seconds:g} s windows overlapping by {overlap_seconds:g} s, "
                   "each in-painted from the last (--window-seconds 0: one window)")
     refine = choose = None
-    if beat_refine or best_of > 1:
+    keep = {}
+    if music:
         from mofusion.formats.music import beat_times
-        from mofusion.tasks.beats import BeatRefineConfig
 
+        # the song's beats over the clip (librosa's, on the 30 fps analysis grid), kept with every clip for an
+        # animator's beat markers, and what --beat-refine and --best-of aim at
         beats = beat_times(load_music_features(music, MusicFeatureOptions(fps=30.0), bpm=bpm), 30.0)
         beats = beats[beats <= (frames - 1) / fps + 1e-9]
-        refine = (BeatRefineConfig(), beats) if beat_refine else None
-        choose = (best_of, beats) if best_of > 1 else None
+        keep = {"music": str(music), "music_beats": beats}
+        if beat_refine or best_of > 1:
+            from mofusion.tasks.beats import BeatRefineConfig
+
+            refine = (BeatRefineConfig(), beats) if beat_refine else None
+            choose = (best_of, beats) if best_of > 1 else None
     t0 = time.perf_counter()
     paths = write_samples(module, out, len(names), frames, steps, seed=seed, progress=progress, text=text,
                           guidance=guidance, names=names, music=cond_music, refine=refine, best_of=choose,
-                          **mixing)
+                          keep=keep, **mixing)
     return paths, (time.perf_counter() - t0) / len(paths)
 
 

@@ -102,6 +102,14 @@ def test_music2dance_finetunes_hands_off_the_encoder_and_generates(tmp_path, cap
     from mofusion.formats.music import MusicFeatureOptions, load_music_features
 
     assert z["positions"].shape[0] == load_music_features(song, MusicFeatureOptions(fps=12.5)).shape[0]  # the whole song
+    # the clip keeps its song and the song's beats (the 30 fps tracker's, over the clip): on the clicks, within a frame
+    from mofusion.formats.music import beat_times
+
+    assert str(z["music"]) == str(song)
+    beats = beat_times(load_music_features(song, MusicFeatureOptions(fps=30.0)), 30.0)
+    assert np.array_equal(z["music_beats"], beats[beats <= (z["positions"].shape[0] - 1) / 12.5 + 1e-9])
+    clicks = click_track(120.0, 2.0, 0.1)[1]
+    assert len(z["music_beats"]) >= 2 and all(np.abs(clicks - b).min() <= 1 / 30 + 1e-9 for b in z["music_beats"])
     assert max(np.abs(seen[n] - z["positions"][:, k]).max() for k, n in enumerate(canonical_skeleton().joint_names)) < 1e-4
     said = capsys.readouterr().out
     assert ", guidance 1, 2 steps)" in said and float(z["guidance"]) == 1.0  # the dance's default
