@@ -15,7 +15,7 @@ from pathlib import Path
 import torch
 
 from mofusion.run.config import ConfigError, ExperimentConfig, to_dict
-from mofusion.run.pretrain import load_weights
+from mofusion.run.pretrain import load_weights, music_statistics_frames
 from mofusion.run.trainer import train_stage
 from mofusion.stages.checkpoint import load_stage, parent_of, read_checkpoint
 from mofusion.stages.common import canonical_frames
@@ -131,6 +131,9 @@ def run_finetune_music2dance(cfg: ExperimentConfig) -> Path:
             total_steps=cfg.optim.total_steps or cfg.trainer.max_steps, run_config=to_dict(cfg))
         state = with_new_part(src.encoders["music"].state_dict(), module.encoder.phase_proj, "phase_proj")
         load_weights(module.encoder, state, path, "the music encoder")
+        # generate's far-music warning measures songs against the music this fine-tuning dances to (real songs,
+        # for the real-recordings recipes), not the pretraining's alone
+        module.encoder.fit_reference(music_statistics_frames(dm))
         _hand_off(module, src, dm, cfg, path)
         return module
 

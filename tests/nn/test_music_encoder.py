@@ -58,6 +58,31 @@ def test_far_music_is_measured_per_group_and_warned_about_by_name(caplog):
     assert "far.ogg: its mfcc lie up to 9.0 standard deviations" in caplog.text
 
 
+def test_a_fine_tunings_music_becomes_the_far_reference_and_the_standardisation_stays():
+    """fit_reference moves only what farthest measures against; a state dict from before the reference existed
+    loads with the standardisation as its reference, as it was measured then."""
+    torch.manual_seed(0)
+    enc = MusicEncoder(8)
+    pre, real = torch.randn(400, 35) * 0.5 + 1.0, torch.randn(400, 35) * 3.0 + 4.0
+    enc.fit(pre)
+    assert torch.equal(enc.far_mean, enc.mean) and torch.equal(enc.far_std, enc.std)
+    mean, std, x = enc.mean.clone(), enc.std.clone(), real[:20]
+    before = enc.farthest(x)
+    enc.fit_reference(torch.cat([pre, real]))
+    assert torch.equal(enc.mean, mean) and torch.equal(enc.std, std)  # the projection reads the same inputs
+    both = torch.cat([pre, real])
+    assert torch.allclose(enc.far_mean, both.mean(0)) and torch.allclose(enc.far_std, both.std(0).clamp_min(0.1))
+    z = ((x - both.mean(0)) / both.std(0).clamp_min(0.1)).abs()
+    from mofusion.formats.music import CHROMA
+
+    after = enc.farthest(x)
+    assert after["chroma"] == pytest.approx(float(z[:, CHROMA].max()), rel=1e-5) and after["chroma"] < before["chroma"]
+    old = {k: v for k, v in enc.state_dict().items() if not k.startswith("far_")}
+    again = MusicEncoder(8)
+    again.load_state_dict(old)  # strict: the missing reference is the standardisation
+    assert torch.equal(again.far_mean, enc.mean) and torch.equal(again.far_std, enc.std)
+
+
 def test_window_norm_ignores_a_songs_level_and_timbre_and_its_padding():
     import numpy as np
 

@@ -247,3 +247,18 @@ def test_the_real_music_recipe_trains_on_a_folder_of_songs_beside_the_built_in_d
         assert module.encoder.phase_ends == "rest" and module.task.beat_phase_ends == "rest"
     else:  # the song's file, shared
         assert music == {str(songs.absolute() / "clicks.wav")} and module.encoder.phase_ends == "carry"
+    # the far-music reference is the fine-tuning's own music (its corpus, songs and dances), the standardisation
+    # the pretraining's
+    from dataclasses import replace
+
+    from mofusion.data.datamodule import MotionDataModule
+    from mofusion.run.config import compose
+    from mofusion.run.pretrain import music_statistics_frames
+
+    cfg = compose(args, stage="finetune_inbetween")
+    dm = MotionDataModule(replace(cfg.data, music_features=True))
+    dm.open()
+    frames = music_statistics_frames(dm)
+    pre = load_stage(tiny_music_ckpt, expect="pretrain").encoders["music"]
+    assert torch.allclose(module.encoder.far_mean, frames.mean(0)) and torch.equal(module.encoder.mean, pre.mean)
+    assert torch.allclose(module.encoder.far_std, frames.std(0).clamp_min(0.1)) and torch.equal(module.encoder.std, pre.std)

@@ -130,6 +130,10 @@ class MusicEncoder(ConditionEncoder):
         self.window_norm = bool(window_norm)
         self.register_buffer("mean", torch.zeros(in_dim))
         self.register_buffer("std", torch.ones(in_dim))
+        # what :meth:`farthest` measures against: the music this encoder last trained on (a fine-tuning's own, which
+        # may be real songs, while ``mean`` / ``std`` stay the pretraining's standardisation)
+        self.register_buffer("far_mean", torch.zeros(in_dim))
+        self.register_buffer("far_std", torch.ones(in_dim))
         self.proj = nn.Linear(in_dim, self.dim)
         #: the beat phase's projection (see the module docstring), zero-initialised; None without ``beat_phase``
         self.phase_proj = nn.Linear(PHASE_DIM, self.dim) if beat_phase else None
@@ -139,19 +143,36 @@ class MusicEncoder(ConditionEncoder):
 
     @torch.no_grad()
     def fit(self, features: torch.Tensor) -> None:
-        """Standardisation from real feature frames (F, 35); one-hot columns keep a floor of 0.1."""
+        """Standardisation from real feature frames (F, 35); one-hot columns keep a floor of 0.1. It is also
+        :meth:`farthest`'s reference until :meth:`fit_reference` sets another."""
         x = torch.as_tensor(features, dtype=torch.float32).reshape(-1, self.mean.numel())
         self.mean.copy_(x.mean(0))
         self.std.copy_(x.std(0).clamp_min(0.1))
+        self.fit_reference(x)
+
+    @torch.no_grad()
+    def fit_reference(self, features: torch.Tensor) -> None:
+        """:meth:`farthest`'s reference from the feature frames (F, 35) a stage trains on (floor 0.1, as
+        :meth:`fit`); the standardisation the projection reads is not touched."""
+        x = torch.as_tensor(features, dtype=torch.float32).reshape(-1, self.far_mean.numel())
+        self.far_mean.copy_(x.mean(0))
+        self.far_std.copy_(x.std(0).clamp_min(0.1))
+
+    def _load_from_state_dict(self, state_dict, prefix, *args, **kwargs):
+        # checkpoints from before the reference had one: it was the standardisation
+        for name, src in (("far_mean", "mean"), ("far_std", "std")):
+            if prefix + name not in state_dict and prefix + src in state_dict:
+                state_dict[prefix + name] = state_dict[prefix + src].clone()
+        super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
 
     @torch.no_grad()
     def farthest(self, features) -> dict[str, float]:
         """The largest standardised distance |x - mean| / std of feature frames (F >= 1, 35) from the music this
-        encoder was fitted on, per continuous group: ``envelope``, ``mfcc``, ``chroma`` (the one-hot
-        peaks and beats are not distances). Compare with :data:`FAR_Z`. With ``window_norm`` the model
-        never sees the envelope's or the MFCCs' level, so only ``chroma`` is measured."""
-        x = torch.as_tensor(features, dtype=torch.float32).reshape(-1, self.mean.numel())
-        z = ((x - self.mean.float().cpu()) / self.std.float().cpu()).abs()
+        encoder last trained on (:meth:`fit_reference`), per continuous group: ``envelope``, ``mfcc``, ``chroma``
+        (the one-hot peaks and beats are not distances). Compare with :data:`FAR_Z`. With ``window_norm`` the
+        model never sees the envelope's or the MFCCs' level, so only ``chroma`` is measured."""
+        x = torch.as_tensor(features, dtype=torch.float32).reshape(-1, self.far_mean.numel())
+        z = ((x - self.far_mean.float().cpu()) / self.far_std.float().cpu()).abs()
         groups = (("chroma", CHROMA),) if self.window_norm else (("envelope", ENVELOPE), ("mfcc", MFCC), ("chroma", CHROMA))
         return {name: float(z[:, sl].max()) for name, sl in groups}
 
