@@ -19,7 +19,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
 import time
 from pathlib import Path
 
@@ -76,6 +75,7 @@ def main(argv=None) -> int:
     import numpy as np
 
     from mofusion.data.procedural import MUSIC_STYLES
+    from mofusion.data.source import default_data_root
     from mofusion.errors import ConfigError
     from mofusion.evaluation import music_benchmark as mb
     from mofusion.formats.audio import AudioError, audio_files
@@ -94,9 +94,8 @@ def main(argv=None) -> int:
         mb.check_held_out_tempos(mb.training_tempos(meta), mb.VAL_BPM, f"--ckpt {args.ckpt}: validation")
         if args.val_music:
             real_root = args.real_root
-            if real_root is None:
-                default = Path(os.environ.get("MOFUSION_SHARED_DATA", Path(__file__).resolve().parents[1] / ".."
-                                              / "shared" / "data")) / "music"
+            if real_root is None:  # the shared test songs, where they are
+                default = default_data_root() / "music"
                 real_root = str(default) if default.is_dir() else None
             mb.check_disjoint_songs(args.val_music, real_root)
             mb.check_untrained_songs(meta, {"validation": args.val_music}, f"--ckpt {args.ckpt}")
@@ -118,7 +117,7 @@ def main(argv=None) -> int:
             sc = mb.score_dances(dances, [s.beats() for s in songs[g]])
             summary = mb.summarize_dances(sc, reference, boots=200, seed=args.seed)
             row[g] = {"bas_kinematic": summary["bas_kinematic"], "bas_music": summary["bas_music"],
-                      "fid_k": summary.get("fid_k", float("nan"))}  # none for fewer than two dances
+                      "fid_k": summary.get("fid_k")}  # None (JSON null) for fewer than two dances
         row["mean"] = float(np.mean([row[g][v] for g in groups for v in ("bas_kinematic", "bas_music")]))
         rows[w], wall[w] = row, time.perf_counter() - t0
         print(f"w={w:g}: mean BAS {row['mean']:.3f} ({wall[w]:.0f} s)", flush=True)
@@ -131,7 +130,7 @@ def main(argv=None) -> int:
              "| --- | " + " | ".join("---" for _ in groups) + " | --- | --- |"]
     for w, r in rows.items():
         cells = [f"{r[g]['bas_kinematic']:.3f} / {r[g]['bas_music']:.3f}" for g in groups]
-        fid = ", ".join("-" if math.isnan(r[g]["fid_k"]) else f"{r[g]['fid_k']:.0f}" for g in groups)
+        fid = ", ".join("-" if r[g]["fid_k"] is None else f"{r[g]['fid_k']:.0f}" for g in groups)
         lines.append(f"| {f'{w:g} (chosen)' if w == chosen else f'{w:g}'} | " + " | ".join(cells)
                      + f" | {r['mean']:.3f} | {fid} |")
     lines += ["", f"Chosen: w = {chosen:g} (the smallest scale within {args.tolerance:g} of the best mean BAS). "
@@ -143,8 +142,7 @@ def main(argv=None) -> int:
     atomic_write_text(out, text)
     atomic_write_text(js, json.dumps(
         {"ckpt": args.ckpt, "songs": {g: [s.name for s in songs[g]] for g in groups},
-         "rows": {f"{w:g}": {g: ({k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in c.items()}
-                                if isinstance(c, dict) else c) for g, c in r.items()} for w, r in rows.items()}, "chosen": chosen, "tolerance": args.tolerance,
+         "rows": {f"{w:g}": r for w, r in rows.items()}, "chosen": chosen, "tolerance": args.tolerance,
          "seconds_per_scale": {f"{w:g}": t for w, t in wall.items()}}, indent=2) + "\n")
     return 0
 

@@ -171,12 +171,17 @@ PROMPT_GUIDANCE = 2.5
 PROMPT_STEPS = 50
 
 
+def _dance_alone(prompts, music) -> bool:
+    """A dance to music alone (the dance defaults), not a prompt with or without music."""
+    return bool(music) and not prompts
+
+
 def default_guidance(prompts, music) -> float:
     """``mofusion generate``'s guidance scale when none is given: :data:`PROMPT_GUIDANCE` with a prompt,
     :data:`~mofusion.tasks.long.DANCE_GUIDANCE` for a dance to music alone."""
     from mofusion.tasks.long import DANCE_GUIDANCE
 
-    return PROMPT_GUIDANCE if prompts or not music else DANCE_GUIDANCE
+    return DANCE_GUIDANCE if _dance_alone(prompts, music) else PROMPT_GUIDANCE
 
 
 def default_steps(prompts, music) -> int:
@@ -184,7 +189,7 @@ def default_steps(prompts, music) -> int:
     :data:`~mofusion.tasks.long.DANCE_STEPS` for a dance to music alone."""
     from mofusion.tasks.long import DANCE_STEPS
 
-    return PROMPT_STEPS if prompts or not music else DANCE_STEPS
+    return DANCE_STEPS if _dance_alone(prompts, music) else PROMPT_STEPS
 
 
 def generate(ckpt: str, prompts: list[str], seconds: float | None, num: int, guidance: float | None,

@@ -145,10 +145,9 @@ class MusicEncoder(ConditionEncoder):
     def fit(self, features: torch.Tensor) -> None:
         """Standardisation from real feature frames (F, 35); one-hot columns keep a floor of 0.1. It is also
         :meth:`farthest`'s reference until :meth:`fit_reference` sets another."""
-        x = torch.as_tensor(features, dtype=torch.float32).reshape(-1, self.mean.numel())
-        self.mean.copy_(x.mean(0))
-        self.std.copy_(x.std(0).clamp_min(0.1))
-        self.fit_reference(x)
+        self.fit_reference(features)
+        self.mean.copy_(self.far_mean)
+        self.std.copy_(self.far_std)
 
     @torch.no_grad()
     def fit_reference(self, features: torch.Tensor) -> None:
